@@ -1,0 +1,80 @@
+//! Session open/close and one-shot put.
+use std::ffi::c_char;
+use zenoh::{Config, Session, Wait};
+
+use crate::error::{bytes, c_str, guard, guard_void, out_ptr};
+
+pub struct FzSession {
+    pub(crate) inner: Session,
+}
+
+/// Opens a session from a JSON5 configuration (the zenohd/zenoh-python config format),
+/// e.g. `{mode:'peer', listen:{endpoints:['tcp/127.0.0.1:7447']},
+///        scouting:{multicast:{enabled:false}}}`. NULL or "" means the default config.
+#[no_mangle]
+pub unsafe extern "C" fn fz_session_open(json5: *const c_char, out: *mut *mut FzSession) -> i32 {
+    guard("fz_session_open", || {
+        out_ptr(out, "out")?;
+        let text = if json5.is_null() { "" } else { c_str(json5, "json5")? };
+        let config = if text.trim().is_empty() {
+            Config::default()
+        } else {
+            Config::from_json5(text).map_err(|e| format!("bad config: {e}"))?
+        };
+        let s = zenoh::open(config).wait().map_err(|e| e.to_string())?;
+        *out = Box::into_raw(Box::new(FzSession { inner: s }));
+        Ok(())
+    })
+}
+
+/// Closes the session (undeclaring whatever is still declared on it) and frees the handle.
+/// Entities declared on it must still be undeclared/freed by their own calls afterwards.
+#[no_mangle]
+pub unsafe extern "C" fn fz_session_close(s: *mut FzSession) {
+    if s.is_null() {
+        return;
+    }
+    guard_void("fz_session_close", || {
+        let s = Box::from_raw(s);
+        // (CloseBuilder::timeout is unstable in 1.10.2; zenoh's own default bound applies.)
+        let _ = s.inner.close().wait();
+    });
+}
+
+/// This session's Zenoh id as a hex string into buf (NUL-terminated, truncated to cap).
+#[no_mangle]
+pub unsafe extern "C" fn fz_session_zid(s: *const FzSession, buf: *mut c_char, cap: usize) -> i32 {
+    guard("fz_session_zid", || {
+        let s = s.as_ref().ok_or("session is NULL")?;
+        if buf.is_null() || cap == 0 {
+            return Err("buf is NULL or cap is 0".into());
+        }
+        let z = s.inner.zid().to_string();
+        let n = z.len().min(cap - 1);
+        std::ptr::copy_nonoverlapping(z.as_ptr(), buf as *mut u8, n);
+        *buf.add(n) = 0;
+        Ok(())
+    })
+}
+
+/// One-shot put without a declared publisher (status updates, control messages).
+#[no_mangle]
+pub unsafe extern "C" fn fz_put(s: *const FzSession, key: *const c_char, data: *const u8, len: usize) -> i32 {
+    guard("fz_put", || {
+        let s = s.as_ref().ok_or("session is NULL")?;
+        let key = c_str(key, "key")?;
+        let payload = bytes(data, len, "data")?.to_vec();
+        s.inner.put(key, payload).wait().map_err(|e| e.to_string())
+    })
+}
+
+/// Enables Zenoh's own logging to stderr: RUST_LOG if set, else `fallback` (e.g. "warn").
+/// Optional; call at most once, before fz_session_open.
+#[no_mangle]
+pub unsafe extern "C" fn fz_init_log(fallback: *const c_char) -> i32 {
+    guard("fz_init_log", || {
+        let level = if fallback.is_null() { "warn" } else { c_str(fallback, "fallback")? };
+        zenoh::init_log_from_env_or(level);
+        Ok(())
+    })
+}

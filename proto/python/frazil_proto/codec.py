@@ -1,0 +1,359 @@
+"""Encode and decode the Frazil v1 wire messages (proto/v1/*.fbs).
+
+Decoding is zero-copy: the numpy arrays are read-only views into the received buffer
+(FlatBuffers ...AsNumpy), so a 3 MB frame costs no copy; keep the buffer alive while you
+use them (the arrays hold a reference, so this is automatic) and .copy() to mutate.
+
+Encoding follows the canonical build order of proto/README.md, the same order as the C++
+encoders in engine/transport/include/frazil/wire.hpp, so both produce identical bytes for
+identical content (tests/proto/test_wire_examples.py and the C++ wire test check it).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterable, Mapping, Optional, Union
+
+import flatbuffers
+import numpy as np
+
+from .v1 import ControlCommand as _cc
+from .v1 import EngineAnnouncement as _ea
+from .v1 import JobControl as _jc
+from .v1 import JobState as _js
+from .v1 import JobStatus as _st
+from .v1 import NamedValue as _nv
+from .v1 import ParticleFrame as _pf
+from .v1 import Statistics as _stats
+
+SCHEMA_VERSION = 1
+
+FRAME_ID = b"FZFR"
+STATS_ID = b"FZST"
+STATUS_ID = b"FZJS"
+ENGINE_ID = b"FZEA"
+CONTROL_ID = b"FZCT"
+
+JobState = _js.JobState
+ControlCommand = _cc.ControlCommand
+
+# Names used in JSON (job API, examples) <-> enum values; keep in step with common.fbs.
+JOB_STATE_NAMES = {
+    JobState.Queued: "queued",
+    JobState.Running: "running",
+    JobState.Finished: "finished",
+    JobState.Failed: "failed",
+    JobState.Cancelled: "cancelled",
+}
+CONTROL_COMMAND_NAMES = {
+    ControlCommand.None_: "none",
+    ControlCommand.Cancel: "cancel",
+    ControlCommand.SendRadii: "send_radii",
+}
+
+Buffer = Union[bytes, bytearray, memoryview]
+
+
+class WireError(ValueError):
+    """A buffer is not a valid v1 message of the expected type."""
+
+
+# ----------------------------------------------------------------------------- messages
+
+@dataclass
+class Frame:
+    job_id: str
+    step: int
+    time: float
+    ids: np.ndarray                          # (N,) uint32
+    positions: np.ndarray                    # (N, 3) float32
+    velocities: np.ndarray                   # (N, 3) float32
+    radii: Optional[np.ndarray] = None       # (N,) float32, first frame / on request only
+    angular_velocities: Optional[np.ndarray] = None  # (N, 3) float32
+
+    @property
+    def count(self) -> int:
+        return int(self.ids.shape[0])
+
+
+@dataclass
+class Stats:
+    job_id: str
+    step: int
+    time: float
+    # Insertion order is the engine's order; names are unique by convention.
+    values: dict = field(default_factory=dict)
+
+
+@dataclass
+class Status:
+    job_id: str
+    state: int = JobState.Queued
+    progress: float = 0.0
+    eta_s: float = -1.0                      # -1 = unknown
+    message: str = ""
+
+    @property
+    def state_name(self) -> str:
+        return JOB_STATE_NAMES[self.state]
+
+
+@dataclass
+class Announcement:
+    engine_id: str
+    version: str
+    threads: int
+    host: str
+
+
+@dataclass
+class Control:
+    job_id: str
+    command: int
+    reason: str = ""
+
+
+# ----------------------------------------------------------------------------- helpers
+
+def _check(buf: Buffer, ident: bytes, what: str) -> bytes:
+    data = bytes(buf) if not isinstance(buf, (bytes, bytearray)) else buf
+    if len(data) < 8 or not flatbuffers.util.BufferHasIdentifier(data, 0, ident):
+        raise WireError(f"not a {what} buffer (want file identifier {ident.decode()})")
+    return data
+
+
+def _check_version(version: int, what: str) -> None:
+    if version != SCHEMA_VERSION:
+        raise WireError(f"{what}: schema_version {version}, this reader speaks {SCHEMA_VERSION}")
+
+
+def _str(value: Optional[bytes]) -> str:
+    return value.decode("utf-8") if value is not None else ""
+
+
+def _vec3(flat: np.ndarray, n: int, what: str) -> np.ndarray:
+    if flat.shape[0] != 3 * n:
+        raise WireError(f"{what}: {flat.shape[0]} floats for {n} particles (want 3N)")
+    return flat.reshape(n, 3)  # a view, still zero-copy
+
+
+def _f32(a, n_expected: Optional[int] = None, what: str = "") -> np.ndarray:
+    # '<f4' contiguous 1-D: what CreateNumpyVector writes verbatim.
+    out = np.ascontiguousarray(a, dtype="<f4").reshape(-1)
+    if n_expected is not None and out.shape[0] != n_expected:
+        raise ValueError(f"{what}: {out.shape[0]} values, want {n_expected}")
+    return out
+
+
+# ----------------------------------------------------------------------------- frames
+
+def encode_frame(job_id: str, step: int, time: float, ids, positions, velocities,
+                 radii=None, angular_velocities=None, builder: Optional[flatbuffers.Builder] = None) -> bytes:
+    ids = np.ascontiguousarray(ids, dtype="<u4").reshape(-1)
+    n = ids.shape[0]
+    pos = _f32(positions, 3 * n, "positions")
+    vel = _f32(velocities, 3 * n, "velocities")
+    rad = None if radii is None else _f32(radii, n, "radii")
+    ang = None if angular_velocities is None else _f32(angular_velocities, 3 * n, "angular_velocities")
+
+    b = builder or flatbuffers.Builder(64 + 4 * (n * 11))
+    # Canonical order: children in field order, then the table's fields in field order.
+    job = b.CreateString(job_id)
+    ids_off = b.CreateNumpyVector(ids)
+    rad_off = b.CreateNumpyVector(rad) if rad is not None else None
+    pos_off = b.CreateNumpyVector(pos)
+    vel_off = b.CreateNumpyVector(vel)
+    ang_off = b.CreateNumpyVector(ang) if ang is not None else None
+    _pf.Start(b)
+    _pf.AddSchemaVersion(b, SCHEMA_VERSION)
+    _pf.AddJobId(b, job)
+    _pf.AddStep(b, int(step))
+    _pf.AddTime(b, float(time))
+    _pf.AddIds(b, ids_off)
+    if rad_off is not None:
+        _pf.AddRadii(b, rad_off)
+    _pf.AddPositions(b, pos_off)
+    _pf.AddVelocities(b, vel_off)
+    if ang_off is not None:
+        _pf.AddAngularVelocities(b, ang_off)
+    b.Finish(_pf.End(b), file_identifier=FRAME_ID)
+    return bytes(b.Output())
+
+
+def decode_frame(buf: Buffer) -> Frame:
+    data = _check(buf, FRAME_ID, "ParticleFrame")
+    t = _pf.ParticleFrame.GetRootAs(data, 0)
+    _check_version(t.SchemaVersion(), "ParticleFrame")
+    ids = t.IdsAsNumpy() if not t.IdsIsNone() else np.zeros(0, np.uint32)
+    n = ids.shape[0]
+    empty3 = np.zeros(0, np.float32)
+    pos = t.PositionsAsNumpy() if not t.PositionsIsNone() else empty3
+    vel = t.VelocitiesAsNumpy() if not t.VelocitiesIsNone() else empty3
+    radii = None
+    if not t.RadiiIsNone():
+        radii = t.RadiiAsNumpy()
+        if radii.shape[0] != n:
+            raise WireError(f"ParticleFrame: {radii.shape[0]} radii for {n} particles")
+    ang = None
+    if not t.AngularVelocitiesIsNone():
+        ang = _vec3(t.AngularVelocitiesAsNumpy(), n, "angular_velocities")
+    return Frame(job_id=_str(t.JobId()), step=t.Step(), time=t.Time(), ids=ids,
+                 positions=_vec3(pos, n, "positions"), velocities=_vec3(vel, n, "velocities"),
+                 radii=radii, angular_velocities=ang)
+
+
+# ----------------------------------------------------------------------------- statistics
+
+def encode_stats(job_id: str, step: int, time: float,
+                 values: Union[Mapping[str, float], Iterable[tuple]]) -> bytes:
+    items = list(values.items()) if isinstance(values, Mapping) else list(values)
+    b = flatbuffers.Builder(128 + 48 * len(items))
+    job = b.CreateString(job_id)
+    # Each element: its name string, then its table; then the vector of their offsets.
+    offs = []
+    for name, value in items:
+        name_off = b.CreateString(name)
+        _nv.Start(b)
+        _nv.AddName(b, name_off)
+        _nv.AddValue(b, float(value))
+        offs.append(_nv.End(b))
+    _stats.StartValuesVector(b, len(offs))
+    for off in reversed(offs):
+        b.PrependUOffsetTRelative(off)
+    values_off = b.EndVector()
+    _stats.Start(b)
+    _stats.AddSchemaVersion(b, SCHEMA_VERSION)
+    _stats.AddJobId(b, job)
+    _stats.AddStep(b, int(step))
+    _stats.AddTime(b, float(time))
+    _stats.AddValues(b, values_off)
+    b.Finish(_stats.End(b), file_identifier=STATS_ID)
+    return bytes(b.Output())
+
+
+def decode_stats(buf: Buffer) -> Stats:
+    data = _check(buf, STATS_ID, "Statistics")
+    t = _stats.Statistics.GetRootAs(data, 0)
+    _check_version(t.SchemaVersion(), "Statistics")
+    values = {}
+    for i in range(t.ValuesLength()):
+        v = t.Values(i)
+        values[_str(v.Name())] = v.Value()
+    return Stats(job_id=_str(t.JobId()), step=t.Step(), time=t.Time(), values=values)
+
+
+# ----------------------------------------------------------------------------- job status
+
+def encode_status(job_id: str, state: int, progress: float = 0.0, eta_s: float = -1.0,
+                  message: str = "") -> bytes:
+    if isinstance(state, str):
+        state = job_state_from_name(state)
+    b = flatbuffers.Builder(128 + len(message))
+    job = b.CreateString(job_id)
+    msg = b.CreateString(message)
+    _st.Start(b)
+    _st.AddSchemaVersion(b, SCHEMA_VERSION)
+    _st.AddJobId(b, job)
+    _st.AddState(b, int(state))
+    _st.AddProgress(b, float(progress))
+    _st.AddEtaS(b, float(eta_s))
+    _st.AddMessage(b, msg)
+    b.Finish(_st.End(b), file_identifier=STATUS_ID)
+    return bytes(b.Output())
+
+
+def decode_status(buf: Buffer) -> Status:
+    data = _check(buf, STATUS_ID, "JobStatus")
+    t = _st.JobStatus.GetRootAs(data, 0)
+    _check_version(t.SchemaVersion(), "JobStatus")
+    state = t.State()
+    if state not in JOB_STATE_NAMES:
+        raise WireError(f"JobStatus: unknown state {state}")
+    return Status(job_id=_str(t.JobId()), state=state, progress=t.Progress(), eta_s=t.EtaS(),
+                  message=_str(t.Message()))
+
+
+def job_state_from_name(name: str) -> int:
+    for value, n in JOB_STATE_NAMES.items():
+        if n == name:
+            return value
+    raise ValueError(f"unknown job state {name!r}")
+
+
+# ----------------------------------------------------------------------------- engine announcement
+
+def encode_announcement(engine_id: str, version: str, threads: int, host: str) -> bytes:
+    b = flatbuffers.Builder(128)
+    eid = b.CreateString(engine_id)
+    ver = b.CreateString(version)
+    hst = b.CreateString(host)
+    _ea.Start(b)
+    _ea.AddSchemaVersion(b, SCHEMA_VERSION)
+    _ea.AddEngineId(b, eid)
+    _ea.AddVersion(b, ver)
+    _ea.AddThreads(b, int(threads))
+    _ea.AddHost(b, hst)
+    b.Finish(_ea.End(b), file_identifier=ENGINE_ID)
+    return bytes(b.Output())
+
+
+def decode_announcement(buf: Buffer) -> Announcement:
+    data = _check(buf, ENGINE_ID, "EngineAnnouncement")
+    t = _ea.EngineAnnouncement.GetRootAs(data, 0)
+    _check_version(t.SchemaVersion(), "EngineAnnouncement")
+    return Announcement(engine_id=_str(t.EngineId()), version=_str(t.Version()),
+                        threads=t.Threads(), host=_str(t.Host()))
+
+
+# ----------------------------------------------------------------------------- job control
+
+def encode_control(job_id: str, command: int, reason: str = "") -> bytes:
+    if isinstance(command, str):
+        command = control_command_from_name(command)
+    b = flatbuffers.Builder(96 + len(reason))
+    job = b.CreateString(job_id)
+    rsn = b.CreateString(reason)
+    _jc.Start(b)
+    _jc.AddSchemaVersion(b, SCHEMA_VERSION)
+    _jc.AddJobId(b, job)
+    _jc.AddCommand(b, int(command))
+    _jc.AddReason(b, rsn)
+    b.Finish(_jc.End(b), file_identifier=CONTROL_ID)
+    return bytes(b.Output())
+
+
+def decode_control(buf: Buffer) -> Control:
+    data = _check(buf, CONTROL_ID, "JobControl")
+    t = _jc.JobControl.GetRootAs(data, 0)
+    _check_version(t.SchemaVersion(), "JobControl")
+    return Control(job_id=_str(t.JobId()), command=t.Command(), reason=_str(t.Reason()))
+
+
+def control_command_from_name(name: str) -> int:
+    for value, n in CONTROL_COMMAND_NAMES.items():
+        if n == name:
+            return value
+    raise ValueError(f"unknown control command {name!r}")
+
+
+# ----------------------------------------------------------------------------- dispatch
+
+_DECODERS = {
+    FRAME_ID: decode_frame,
+    STATS_ID: decode_stats,
+    STATUS_ID: decode_status,
+    ENGINE_ID: decode_announcement,
+    CONTROL_ID: decode_control,
+}
+
+
+def identifier(buf: Buffer) -> bytes:
+    """The 4-byte file identifier of a buffer (bytes 4..8)."""
+    return bytes(buf[4:8])
+
+
+def decode(buf: Buffer):
+    """Decodes any v1 message by its file identifier."""
+    fn = _DECODERS.get(identifier(buf))
+    if fn is None:
+        raise WireError(f"unknown file identifier {identifier(buf)!r}")
+    return fn(buf)

@@ -1,0 +1,92 @@
+"""Key expressions of the Frazil v1 wire contract; the grammar is proto/keys.md.
+
+The C++ twin is engine/transport/include/frazil/keys.hpp; keep both in step with keys.md.
+"""
+from __future__ import annotations
+
+import re
+
+PREFIX = "frazil/v1"
+
+# One Zenoh chunk, no wildcards or verbatim markers: ids end up inside key expressions,
+# so '*', '$', '/', '?', '#' would change what a key matches.
+ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
+
+# Every key below frazil/v1/jobs/{id}/ that carries a message; latest_frame is a queryable.
+JOB_TOPICS = ("frames", "stats", "status", "control", "latest_frame")
+
+_JOB_KEY_RE = re.compile(r"^frazil/v1/jobs/([^/]+)/([^/]+)$")
+_ENGINE_KEY_RE = re.compile(r"^frazil/v1/engines/([^/]+)(/jobs)?$")
+
+
+def check_id(value: str) -> str:
+    """Returns value if it is a valid job or engine id, else raises ValueError."""
+    if not isinstance(value, str) or not ID_RE.match(value):
+        raise ValueError(f"invalid frazil id {value!r}: want {ID_RE.pattern}")
+    return value
+
+
+def job(job_id: str, topic: str) -> str:
+    if topic not in JOB_TOPICS:
+        raise ValueError(f"unknown job topic {topic!r}: one of {JOB_TOPICS}")
+    return f"{PREFIX}/jobs/{check_id(job_id)}/{topic}"
+
+
+def job_frames(job_id: str) -> str:
+    return job(job_id, "frames")
+
+
+def job_stats(job_id: str) -> str:
+    return job(job_id, "stats")
+
+
+def job_status(job_id: str) -> str:
+    return job(job_id, "status")
+
+
+def job_control(job_id: str) -> str:
+    return job(job_id, "control")
+
+
+def job_latest_frame(job_id: str) -> str:
+    return job(job_id, "latest_frame")
+
+
+def job_wildcard(topic: str) -> str:
+    """Subscribe to one topic of every job, e.g. the service watching all statuses."""
+    if topic not in JOB_TOPICS:
+        raise ValueError(f"unknown job topic {topic!r}: one of {JOB_TOPICS}")
+    return f"{PREFIX}/jobs/*/{topic}"
+
+
+def engine(engine_id: str) -> str:
+    return f"{PREFIX}/engines/{check_id(engine_id)}"
+
+
+def engine_jobs(engine_id: str) -> str:
+    return f"{engine(engine_id)}/jobs"
+
+
+ENGINES_WILDCARD = f"{PREFIX}/engines/*"
+WORK_REQUEST = f"{PREFIX}/work/request"
+
+
+def work_request_selector(engine_id: str) -> str:
+    """The selector a worker queries to ask for a job (reply: job envelope JSON or empty)."""
+    return f"{WORK_REQUEST}?engine_id={check_id(engine_id)}"
+
+
+def parse_job_key(key: str) -> tuple[str, str]:
+    """'frazil/v1/jobs/J/frames' -> ('J', 'frames'); raises ValueError otherwise."""
+    m = _JOB_KEY_RE.match(str(key))
+    if not m or m.group(2) not in JOB_TOPICS:
+        raise ValueError(f"not a frazil v1 job key: {key!r}")
+    return check_id(m.group(1)), m.group(2)
+
+
+def parse_engine_key(key: str) -> str:
+    """'frazil/v1/engines/E' (or .../E/jobs) -> 'E'; raises ValueError otherwise."""
+    m = _ENGINE_KEY_RE.match(str(key))
+    if not m:
+        raise ValueError(f"not a frazil v1 engine key: {key!r}")
+    return check_id(m.group(1))
