@@ -1,0 +1,33 @@
+"""Key-expression helpers follow proto/keys.md."""
+import pytest
+
+from frazil_proto import keys
+
+
+def test_job_keys():
+    assert keys.job_frames("job-1") == "frazil/v1/jobs/job-1/frames"
+    assert keys.job_stats("job-1") == "frazil/v1/jobs/job-1/stats"
+    assert keys.job_status("job-1") == "frazil/v1/jobs/job-1/status"
+    assert keys.job_control("job-1") == "frazil/v1/jobs/job-1/control"
+    assert keys.job_latest_frame("job-1") == "frazil/v1/jobs/job-1/latest_frame"
+    assert keys.job_wildcard("status") == "frazil/v1/jobs/*/status"
+
+
+def test_engine_and_work_keys():
+    assert keys.engine("e1") == "frazil/v1/engines/e1"
+    assert keys.engine_jobs("e1") == "frazil/v1/engines/e1/jobs"
+    assert keys.WORK_REQUEST == "frazil/v1/work/request"
+    assert keys.work_request_selector("e1") == "frazil/v1/work/request?engine_id=e1"
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "*", "a*", "$x", "a?b", "a#b", ".hidden", "x" * 129])
+def test_bad_ids_rejected(bad):
+    with pytest.raises(ValueError):
+        keys.job_frames(bad)
+
+
+def test_parse():
+    assert keys.parse_job_key("frazil/v1/jobs/j.2/stats") == ("j.2", "stats")
+    assert keys.parse_engine_key("frazil/v1/engines/e1/jobs") == "e1"
+    with pytest.raises(ValueError):
+        keys.parse_job_key("frazil/v1/jobs/j/unknown")
