@@ -4,6 +4,7 @@
 use std::ffi::c_char;
 use std::time::Duration;
 
+use zenoh::handlers::FifoChannelHandler;
 use zenoh::Wait;
 
 use crate::error::{bytes, c_str, guard, out_ptr};
@@ -40,25 +41,54 @@ pub unsafe extern "C" fn fz_get(
             b = b.payload(bytes(payload, len, "payload")?.to_vec());
         }
         let rx = b.wait().map_err(|e| e.to_string())?;
-        let mut replies = Vec::new();
-        // The channel closes when every queryable answered or the timeout passed.
-        while let Ok(r) = rx.recv() {
-            match r.result() {
-                Ok(sample) => replies.push(Reply {
-                    key: sample.key_expr().as_str().to_owned(),
-                    data: sample.payload().to_bytes().into_owned(),
-                    is_error: false,
-                }),
-                Err(err) => replies.push(Reply {
-                    key: String::new(),
-                    data: err.payload().to_bytes().into_owned(),
-                    is_error: true,
-                }),
-            }
-        }
-        *out = Box::into_raw(Box::new(FzReplies { replies }));
+        *out = Box::into_raw(Box::new(collect(rx)));
         Ok(())
     })
+}
+
+/// Lists the liveliness tokens matching `key_expr` (e.g. frazil/v1/engines/*): one reply
+/// per live token, its key in the reply key. Free with fz_replies_free.
+#[no_mangle]
+pub unsafe extern "C" fn fz_liveliness_get(
+    s: *const FzSession,
+    key_expr: *const c_char,
+    timeout_ms: u32,
+    out: *mut *mut FzReplies,
+) -> i32 {
+    guard("fz_liveliness_get", || {
+        out_ptr(out, "out")?;
+        let s = s.as_ref().ok_or("session is NULL")?;
+        let key = c_str(key_expr, "key_expr")?.to_owned();
+        let rx = s
+            .inner
+            .liveliness()
+            .get(key)
+            .timeout(Duration::from_millis(timeout_ms as u64))
+            .wait()
+            .map_err(|e| e.to_string())?;
+        *out = Box::into_raw(Box::new(collect(rx)));
+        Ok(())
+    })
+}
+
+fn collect(rx: FifoChannelHandler<zenoh::query::Reply>) -> FzReplies {
+    let mut replies = Vec::new();
+    // The channel closes when every queryable answered or the timeout passed.
+    while let Ok(r) = rx.recv() {
+        match r.result() {
+            Ok(sample) => replies.push(Reply {
+                key: sample.key_expr().as_str().to_owned(),
+                data: sample.payload().to_bytes().into_owned(),
+                is_error: false,
+            }),
+            Err(err) => replies.push(Reply {
+                key: String::new(),
+                data: err.payload().to_bytes().into_owned(),
+                is_error: true,
+            }),
+        }
+    }
+    FzReplies { replies }
 }
 
 #[no_mangle]

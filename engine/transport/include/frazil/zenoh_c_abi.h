@@ -88,6 +88,8 @@ void fz_replies_free(fz_replies* r);
 /* Liveliness */
 int fz_liveliness_declare(const fz_session* s, const char* key, fz_token** out);
 void fz_liveliness_undeclare(fz_token* t);
+/* One reply per live token matching key_expr (reply key = token key). */
+int fz_liveliness_get(const fz_session* s, const char* key_expr, uint32_t timeout_ms, fz_replies** out);
 
 #ifdef __cplusplus
 }

@@ -1,0 +1,52 @@
+// Key expressions of the Frazil v1 wire contract; the grammar is proto/keys.md.
+// The Python twin is proto/python/frazil_proto/keys.py; keep both in step with keys.md.
+#pragma once
+
+#include <stdexcept>
+#include <string>
+#include <string_view>
+
+namespace frazil::keys {
+
+inline constexpr std::string_view kPrefix = "frazil/v1";
+inline constexpr std::string_view kWorkRequest = "frazil/v1/work/request";
+inline constexpr std::string_view kEnginesWildcard = "frazil/v1/engines/*";
+
+// An id is one Zenoh chunk without wildcards or verbatim markers, because it is pasted
+// into key expressions: [A-Za-z0-9][A-Za-z0-9_.-]{0,127}.
+inline bool valid_id(std::string_view id) {
+  if (id.empty() || id.size() > 128) return false;
+  auto alnum = [](char c) { return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9'); };
+  if (!alnum(id.front())) return false;
+  for (char c : id) {
+    if (!alnum(c) && c != '_' && c != '.' && c != '-') return false;
+  }
+  return true;
+}
+
+inline std::string checked(std::string_view id) {
+  if (!valid_id(id)) throw std::invalid_argument("invalid frazil id '" + std::string(id) + "'");
+  return std::string(id);
+}
+
+inline std::string job(std::string_view job_id, std::string_view topic) {
+  return std::string(kPrefix) + "/jobs/" + checked(job_id) + "/" + std::string(topic);
+}
+
+inline std::string job_frames(std::string_view id) { return job(id, "frames"); }
+inline std::string job_stats(std::string_view id) { return job(id, "stats"); }
+inline std::string job_status(std::string_view id) { return job(id, "status"); }
+inline std::string job_control(std::string_view id) { return job(id, "control"); }
+inline std::string job_latest_frame(std::string_view id) { return job(id, "latest_frame"); }
+
+inline std::string engine(std::string_view engine_id) {
+  return std::string(kPrefix) + "/engines/" + checked(engine_id);
+}
+inline std::string engine_jobs(std::string_view engine_id) { return engine(engine_id) + "/jobs"; }
+
+// The selector a worker queries to ask the service for a job.
+inline std::string work_request_selector(std::string_view engine_id) {
+  return std::string(kWorkRequest) + "?engine_id=" + checked(engine_id);
+}
+
+}  // namespace frazil::keys
