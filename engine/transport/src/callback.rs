@@ -6,7 +6,9 @@
 //! running and will never run again, and its context has been dropped" is built here:
 //! each invocation holds a read lock; `close()` takes the write lock (waiting for running
 //! invocations) and drops the context. Consequence: never undeclare an entity from inside
-//! its own callback (it would wait for itself).
+//! its own callback (it would wait for itself), and don't put from a callback to a key its
+//! own subscriber matches in the same session (a nested read lock can deadlock against a
+//! waiting undeclare).
 use std::ffi::c_void;
 use std::sync::{Arc, RwLock};
 
