@@ -1,0 +1,76 @@
+cmake_minimum_required(VERSION 3.25)
+project(frazil_engine VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+# No -ffast-math: results must be bitwise reproducible and IEEE-exact across thread counts.
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+find_package(OpenMP REQUIRED)
+find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(CLI11 CONFIG QUIET)
+find_package(GTest REQUIRED)
+
+# Build facts recorded in every result file.
+execute_process(COMMAND git -C ${CMAKE_SOURCE_DIR} rev-parse --short HEAD
+  OUTPUT_VARIABLE FRAZIL_GIT_SHA OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+if(NOT FRAZIL_GIT_SHA)
+  set(FRAZIL_GIT_SHA "unknown")
+endif()
+set(FRAZIL_SCHEMA_PATH ${CMAKE_SOURCE_DIR}/../proto/job.schema.json)
+file(READ ${FRAZIL_SCHEMA_PATH} FRAZIL_JOB_SCHEMA_TEXT)
+configure_file(src/build_info.cpp.in ${CMAKE_BINARY_DIR}/generated/build_info.cpp @ONLY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${FRAZIL_SCHEMA_PATH})
+
+add_library(frazil_core STATIC
+  ${CMAKE_BINARY_DIR}/generated/build_info.cpp
+  src/contact/cor_table.cpp
+  src/contact/restitution.cpp
+  src/job.cpp
+  src/job_schema.cpp
+  src/insertion.cpp
+  src/neighbor/pair_list.cpp
+  src/state.cpp
+  src/simulation.cpp
+  src/impact.cpp
+  src/io/h5_file.cpp
+  src/io/result_writer.cpp
+  src/io/checkpoint.cpp
+  src/run_driver.cpp
+)
+target_include_directories(frazil_core PUBLIC include PRIVATE src)
+target_link_libraries(frazil_core PUBLIC OpenMP::OpenMP_CXX nlohmann_json::nlohmann_json
+  Eigen3::Eigen ${HDF5_C_LIBRARIES})
+target_include_directories(frazil_core PUBLIC ${HDF5_C_INCLUDE_DIRS})
+target_compile_options(frazil_core PRIVATE -Wall -Wextra)
+
+add_executable(frazil-engine apps/frazil_engine.cpp)
+target_link_libraries(frazil-engine PRIVATE frazil_core)
+if(TARGET CLI11::CLI11)
+  target_link_libraries(frazil-engine PRIVATE CLI11::CLI11)
+endif()
+
+enable_testing()
+add_executable(frazil_tests
+  tests/test_cor_table.cpp
+  tests/test_restitution.cpp
+  tests/test_impact.cpp
+  tests/test_job.cpp
+  tests/test_pair_list.cpp
+  tests/test_friction.cpp
+  tests/test_settling.cpp
+  tests/test_io.cpp
+)
+target_link_libraries(frazil_tests PRIVATE frazil_core GTest::gtest_main)
+target_compile_definitions(frazil_tests PRIVATE
+  FRAZIL_PROTO_DIR="${CMAKE_SOURCE_DIR}/../proto"
+  FRAZIL_ENGINE_BIN="${CMAKE_BINARY_DIR}/bin/frazil-engine")
+include(GoogleTest)
+gtest_discover_tests(frazil_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)

@@ -1,0 +1,174 @@
+// frazil-engine: the command-line face of the engine core.
+#include <omp.h>
+
+#include <atomic>
+#include <csignal>
+#include <cstdio>
+#include <iostream>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "frazil/build_info.hpp"
+#include "frazil/contact/cor_table.hpp"
+#include "frazil/impact.hpp"
+#include "frazil/io/h5_file.hpp"
+#include "frazil/job.hpp"
+#include "frazil/run_driver.hpp"
+
+namespace {
+
+std::atomic<bool> stop_requested{false};
+void on_signal(int) { stop_requested = true; }
+
+// Exit codes: 0 success, 2 bad input (one line on stderr), 3 stopped with a checkpoint,
+// 1 anything else (an internal error, also one line).
+constexpr int kBadInput = 2, kInterrupted = 3;
+
+frazil::ForceRule parse_rule(const std::string& s) {
+  return s == "keep" ? frazil::ForceRule::keep : frazil::ForceRule::cut;
+}
+
+double parse_damping(const std::string& model, double b) {
+  double out = b;
+  if (model != "generalised" && !frazil::damping_exponent(model, out))
+    throw frazil::JobError("--damping", "unknown model '" + model + "'");
+  return out;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"Frazil DEM engine: Hertz-Mindlin contacts with COR-consistent damping for granular ice.\n"
+               "Exit codes: 0 success, 2 bad input, 3 stopped with a checkpoint (resume later), 1 internal error."};
+  app.set_version_flag("--version", std::string(frazil::engine_version()) + " (" + frazil::build_info() + ")");
+  app.require_subcommand(1);
+  int threads = 0;
+
+  // run
+  auto* run = app.add_subcommand("run", "Run a job file; writes DIR/result.h5, result.xdmf and checkpoint.h5");
+  std::string job_path, out_dir;
+  std::int64_t stop_at = -1, crash_at = -1;
+  bool quiet = false;
+  run->add_option("JOB", job_path, "Job file (JSON, proto/job.schema.json)")->required();
+  run->add_option("--out", out_dir, "Output directory (must not hold a run yet)")->required();
+  run->add_option("--threads", threads, "OpenMP threads (default: all cores); results are bitwise the same for any count");
+  run->add_option("--stop-at-step", stop_at, "Write a checkpoint at this step and stop, as on SIGTERM (for testing resume)");
+  run->add_option("--crash-at-step", crash_at, "Die abruptly at this step, without a checkpoint (for testing crash safety)");
+  run->add_flag("--quiet", quiet, "No progress lines on stderr");
+
+  // resume
+  auto* resume = app.add_subcommand("resume", "Continue a stopped or crashed run from its last checkpoint");
+  resume->add_option("DIR", out_dir, "Run directory")->required();
+  resume->add_option("--threads", threads, "OpenMP threads");
+  resume->add_option("--stop-at-step", stop_at, "Checkpoint and stop at this step (testing)");
+  resume->add_flag("--quiet", quiet, "No progress lines on stderr");
+
+  // validate
+  auto* validate = app.add_subcommand("validate", "Check a job file; prints the job with every default filled in");
+  validate->add_option("JOB", job_path, "Job file")->required();
+
+  // impact
+  auto* impact = app.add_subcommand("impact", "Simulate one normal (or oblique) collision and print one JSON object");
+  double v = 1.0, e = 0.5, e_max = 0.89, v_c = 0.5, b = 0.25, vt = 0, radius = 0.015, steps_per_contact = 2000;
+  double friction = 0.3;
+  std::string model = "constant", damping = "tsuji", rule = "cut", pair = "sphere-sphere";
+  bool elastic = false;
+  impact->add_option("--v", v, "Normal approach speed, m/s")->check(CLI::PositiveNumber);
+  impact->add_option("--e", e, "Restitution (model constant)")->check(CLI::Range(1e-9, 1.0));
+  impact->add_option("--model", model, "Restitution model")->check(CLI::IsMember({"constant", "higa"}));
+  impact->add_option("--e-max", e_max, "Higa: quasi-elastic restitution")->check(CLI::Range(1e-9, 1.0));
+  impact->add_option("--v-c", v_c, "Higa: critical speed, m/s")->check(CLI::PositiveNumber);
+  impact->add_option("--damping", damping, "tsuji | kuwabara_kono | dashpot | hunt_crossley | generalised");
+  impact->add_option("--b", b, "Overlap exponent for --damping generalised")->check(CLI::Range(0.0, 2.0));
+  impact->add_option("--rule", rule, "cut (never pull) | keep")->check(CLI::IsMember({"cut", "keep"}));
+  impact->add_option("--pair", pair, "sphere-sphere | sphere-wall")->check(CLI::IsMember({"sphere-sphere", "sphere-wall"}));
+  impact->add_option("--tangential-speed", vt, "Oblique impact: tangential contact-point speed, m/s");
+  impact->add_option("--friction", friction, "Coulomb mu for oblique impacts")->check(CLI::NonNegativeNumber);
+  impact->add_option("--radius", radius, "Sphere radius, m")->check(CLI::PositiveNumber);
+  impact->add_option("--steps-per-contact", steps_per_contact, "dt = Hertz contact time / this")->check(CLI::Range(20.0, 1e6));
+  impact->add_flag("--elastic", elastic, "No damping at all (Hertz check)");
+
+  // cor-table
+  auto* cor = app.add_subcommand("cor-table", "Print the e -> c map the engine uses, as CSV e,c");
+  cor->add_option("--damping", damping, "tsuji | kuwabara_kono | dashpot | hunt_crossley | generalised");
+  cor->add_option("--b", b, "Overlap exponent for --damping generalised")->check(CLI::Range(0.0, 2.0));
+  cor->add_option("--rule", rule, "cut | keep")->check(CLI::IsMember({"cut", "keep"}));
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& err) {
+    return app.exit(err) == 0 ? 0 : kBadInput;
+  }
+  if (threads > 0) omp_set_num_threads(threads);
+
+  try {
+    if (*run || *resume) {
+      std::signal(SIGTERM, on_signal);
+      std::signal(SIGINT, on_signal);
+      frazil::RunOptions opt;
+      opt.out_dir = out_dir;
+      opt.progress = !quiet;
+      opt.stop = &stop_requested;
+      opt.stop_at_step = stop_at;
+      opt.crash_at_step = crash_at;
+      const frazil::RunOutcome outcome =
+          *run ? frazil::run_job(frazil::parse_job_file(job_path), opt) : frazil::resume_job(opt);
+      return outcome == frazil::RunOutcome::finished ? 0 : kInterrupted;
+    }
+    if (*validate) {
+      std::cout << frazil::parse_job_file(job_path).document.dump(2) << "\n";
+      return 0;
+    }
+    if (*impact) {
+      // Two bodies: threads would only add overhead.
+      if (threads <= 0) omp_set_num_threads(1);
+      frazil::ImpactSpec spec;
+      spec.speed = v;
+      spec.wall = pair == "sphere-wall";
+      spec.radius = radius;
+      spec.damping_b = parse_damping(damping, b);
+      spec.rule = parse_rule(rule);
+      spec.elastic = elastic;
+      spec.tangential_speed = vt;
+      spec.material.friction = friction;
+      spec.wall_material = spec.material;
+      spec.steps_per_contact = steps_per_contact;
+      if (model == "higa") {
+        spec.restitution.kind = frazil::RestitutionModel::Kind::higa;
+        spec.restitution.e_max = e_max;
+        spec.restitution.v_c = v_c;
+      } else {
+        spec.restitution.e = e;
+      }
+      const frazil::ImpactResult r = frazil::run_impact(spec);
+      nlohmann::json j = {{"e_target", r.e_target}, {"e_measured", r.e_measured}, {"contact_time", r.contact_time},
+                          {"max_overlap", r.max_overlap}, {"peak_force", r.peak_force},
+                          {"hertz_contact_time", r.hertz_contact_time}, {"hertz_max_overlap", r.hertz_max_overlap},
+                          {"hertz_peak_force", r.hertz_peak_force}, {"energy_error", r.energy_error},
+                          {"dt", r.dt}, {"steps", r.steps}, {"v0", v}, {"pair", pair}, {"damping", damping},
+                          {"rule", rule}};
+      if (vt != 0) j["tangential_ratio"] = r.tangential_ratio;
+      std::cout << j.dump() << "\n";
+      return 0;
+    }
+    if (*cor) {
+      const frazil::CorTable& table = frazil::CorTable::get(parse_damping(damping, b), parse_rule(rule));
+      std::printf("e,c\n");
+      for (int k = 1; k <= 999; ++k) {
+        const double ek = k / 1000.0;
+        if (ek < 0.005) continue;
+        std::printf("%.3f,%.10g\n", ek, table.c_for(ek));
+      }
+      std::printf("1.000,0\n");
+      return 0;
+    }
+  } catch (const frazil::JobError& err) {
+    std::fprintf(stderr, "error: %s\n", err.what());
+    return kBadInput;
+  } catch (const std::exception& err) {
+    std::fprintf(stderr, "error: internal: %s\n", err.what());
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,6 @@
+#pragma once
+namespace frazil {
+const char* engine_version();
+const char* build_info();       // git revision, compiler, build type, flags
+const char* job_schema_text();  // proto/job.schema.json, embedded at build time
+}  // namespace frazil

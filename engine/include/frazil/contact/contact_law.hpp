@@ -1,0 +1,113 @@
+#pragma once
+// The contact law: Hertz normal force, generalised (Tsuji by default) damping with e
+// chosen at first touch, Mindlin tangential spring with Coulomb cap, and optional rolling
+// resistance, composed in that order (the LAMMPS GRANULAR order). Stateless inline
+// functions; the parameters are plain values fixed for a pair type at start-up.
+#include <cmath>
+
+#include "frazil/contact/cor_table.hpp"
+#include "frazil/contact/damping.hpp"
+#include "frazil/contact/geometry.hpp"
+#include "frazil/contact/material.hpp"
+#include "frazil/contact/restitution.hpp"
+
+namespace frazil {
+
+enum class TangentialModel { none, mindlin };
+enum class RollingModel { none, constant_torque };
+
+// Everything the law needs for one pair type (particle-particle or particle-wall).
+struct ContactParams {
+  PairMaterial material;
+  DampingLaw damping;
+  ForceRule rule = ForceRule::cut;
+  const CorTable* cor = nullptr;
+  RestitutionModel restitution;
+  TangentialModel tangential = TangentialModel::mindlin;
+  double tangential_damping_ratio = 0;
+  RollingModel rolling = RollingModel::none;
+};
+
+// Hertz elastic force K d^{3/2} (seed Eq. 2), written as 4/3 E* sqrt(R* d) d.
+inline double hertz_normal(const PairMaterial& m, double sqrt_rd, double d) {
+  return 4.0 / 3.0 * m.e_star * sqrt_rd * d;
+}
+
+// Damping coefficient fixed at first touch: e from the restitution model at v0, c from
+// the e -> c map, times the dimensional prefactor (physics.md section 2).
+inline double first_touch_damping(const ContactParams& p, const ContactGeometry& g) {
+  const double v0 = std::fmax(-g.v_n, p.restitution.v_min);
+  const double e = p.restitution(v0);
+  const double k = hertz_stiffness(p.material.e_star, g.r_star);
+  return p.cor->c_for(e) * p.damping.prefactor(g.m_star, k, v0);
+}
+
+// Mindlin no-slip stiffness k_t = 8 G* sqrt(R* d).
+inline double mindlin_stiffness(const PairMaterial& m, double sqrt_rd) { return 8.0 * m.g_star * sqrt_rd; }
+
+inline ContactResult contact_force(const ContactParams& p, const ContactGeometry& g,
+                                   ContactHistory& h, double dt) {
+  ContactResult r;
+  const double d = g.overlap;
+  const double sqrt_rd = std::sqrt(g.r_star * d);
+  if (h.overlap_prev <= 0) {  // first touch
+    h.damping_coeff = first_touch_damping(p, g);
+    h.spring = {};
+  }
+  const double approach = -g.v_n;  // d'
+  const double f_el = hertz_normal(p.material, sqrt_rd, d);
+  const double damping = h.damping_coeff * p.damping.overlap_power(d);  // C(d)
+  double f_n = f_el + damping * approach;
+  if (p.rule == ForceRule::cut && f_n < 0) f_n = 0;
+  r.dissipated_normal = -(f_n - f_el) * approach * dt;
+  r.force_on_j = f_n * g.n;
+
+  if (p.tangential == TangentialModel::mindlin && p.material.friction > 0) {
+    const Vec3 v_t = g.v_rel - g.v_n * g.n;
+    const double k_t = mindlin_stiffness(p.material, sqrt_rd);
+    // Rotate the stored spring into the current tangent plane, keeping its magnitude.
+    Vec3 s = h.spring;
+    const double s2_old = dot(s, s);
+    s = s - dot(s, g.n) * g.n;
+    const double s2_proj = dot(s, s);
+    if (s2_proj > 0) s = std::sqrt(s2_old / s2_proj) * s;
+    // Unloading: scale the spring force with the stiffness so that no energy is created
+    // (the "mindlin_rescale" idea; stored energy |s|^2 / 2 k_t then only decreases).
+    const double k_t_prev = h.overlap_prev > 0 ? mindlin_stiffness(p.material, std::sqrt(g.r_star * h.overlap_prev)) : k_t;
+    double energy_before = h.overlap_prev > 0 ? s2_old / (2 * k_t_prev) : 0;
+    if (d < h.overlap_prev) s = (k_t / k_t_prev) * s;
+    const double energy_rescaled = dot(s, s) / (2 * k_t);
+    r.dissipated_stiffness = energy_before - energy_rescaled;
+    // Incremental spring, then damping, then the Coulomb cap on the total.
+    s = s - (k_t * dt) * v_t;
+    const double gamma_t = p.tangential_damping_ratio * damping;
+    Vec3 f_t = s - gamma_t * v_t;
+    const double cap = p.material.friction * f_n;
+    const double f_t2 = dot(f_t, f_t);
+    const double trial_energy = dot(s, s) / (2 * k_t);
+    if (f_t2 > cap * cap) {
+      f_t = (cap / std::sqrt(f_t2)) * f_t;
+      s = f_t + gamma_t * v_t;  // the spring that gives the capped force
+      r.dissipated_slip = trial_energy - dot(s, s) / (2 * k_t);
+    }
+    r.dissipated_tangential = gamma_t * dot(v_t, v_t) * dt;
+    h.spring = s;
+    r.tangential = f_t;
+    r.force_on_j = r.force_on_j + f_t;
+  }
+  if (p.rolling == RollingModel::constant_torque && p.material.rolling_friction > 0) {
+    // Constant-torque rolling resistance (Ai et al. 2011, Powder Technol. 206, model A):
+    // |M_r| = mu_r R* F_n against the relative rolling angular velocity.
+    const Vec3 w_roll = g.w_rel - dot(g.w_rel, g.n) * g.n;
+    const double w2 = dot(w_roll, w_roll);
+    if (w2 > 0) {
+      const double m_r = p.material.rolling_friction * g.r_star * f_n;
+      r.rolling_on_i = (-m_r / std::sqrt(w2)) * w_roll;
+      r.dissipated_rolling = m_r * std::sqrt(w2) * dt;
+    }
+  }
+  h.overlap_prev = d;
+  return r;
+}
+
+}  // namespace frazil

@@ -1,0 +1,41 @@
+#pragma once
+// Results of a run: diagnostics series, snapshots and the final result.h5 (docs/hdf5-layout.md).
+// Crash safety: snapshots go to their own files under DIR/snapshots/ (written under a
+// temporary name, then renamed), the series travel in each checkpoint, and result.h5 is
+// assembled at the end, again under a temporary name and renamed into place.
+#include <string>
+#include <vector>
+
+#include "frazil/job.hpp"
+#include "frazil/simulation.hpp"
+
+namespace frazil {
+
+struct Series {
+  std::vector<std::string> names;
+  std::vector<std::vector<double>> columns;
+  void append(const Diagnostics& d);
+  std::size_t rows() const { return columns.empty() ? 0 : columns[0].size(); }
+  // Keeps the rows whose step is <= last_step.
+  void truncate_after(double last_step);
+};
+
+class ResultWriter {
+ public:
+  ResultWriter(std::string out_dir, const JobConfig& job);
+  void write_snapshot(const Simulation& sim);
+  // Drops snapshot files past `step` (a resumed run writes them again).
+  void discard_snapshots_after(std::int64_t step);
+  // result.h5 (with every snapshot and the series) and result.xdmf.
+  void finish(const Series& series, const Simulation& sim, double wall_seconds);
+  std::string result_path() const { return out_dir_ + "/result.h5"; }
+
+ private:
+  std::string snapshot_path(std::int64_t step) const;
+  std::string out_dir_;
+  const JobConfig& job_;
+};
+
+void write_xdmf(const std::string& h5_path, const std::string& xdmf_path);
+
+}  // namespace frazil

@@ -1,0 +1,64 @@
+#pragma once
+// The job document (proto/job.schema.json): validation, defaults, and the physical set-up
+// it describes. Every rejection is a JobError naming the field and saying why.
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "frazil/sim_config.hpp"
+
+namespace frazil {
+
+class JobError : public std::runtime_error {
+ public:
+  JobError(std::string field, const std::string& why)
+      : std::runtime_error(field + ": " + why), field_(std::move(field)) {}
+  const std::string& field() const { return field_; }
+
+ private:
+  std::string field_;
+};
+
+struct InsertionSpec {
+  enum class Kind { grid_cloud, hdf5 } kind = Kind::grid_cloud;
+  std::int64_t count = 8000;
+  int nx = 20, ny = 20, nz = 20;
+  double radius = 0.015, radius_max = 0.015, spacing = 0.036;
+  double base_height = 0.14, shift = 0.1, velocity = 0.05;
+  std::uint64_t seed = 1;
+  std::string path;
+};
+
+struct OutputSpec {
+  int diagnostics_every = 200;
+  double snapshot_interval = 0.05, checkpoint_interval = 0.1;
+};
+
+struct JobConfig {
+  nlohmann::json document;  // the job with every default filled in, as recorded in results
+  std::string name;
+  SimConfig sim;
+  InsertionSpec insertion;
+  OutputSpec output;
+  double duration = 0.5;
+  double max_dt_fraction = 0.2;
+  std::int64_t total_steps() const;
+};
+
+// Schema validation (the same schema the service validates with), defaults from the
+// schema, then the checks a schema cannot express. Throws JobError.
+JobConfig parse_job(const nlohmann::json& document);
+JobConfig parse_job_file(const std::string& path);
+
+// Validates a document against proto/job.schema.json only; throws JobError.
+void validate_against_schema(const nlohmann::json& document);
+// Fills every "default" of the schema into the document (objects created as needed).
+nlohmann::json with_schema_defaults(const nlohmann::json& document);
+
+// The largest dt accepted: max_dt_fraction x min(Rayleigh time, Hertz contact time at
+// the fastest expected impact speed) (physics.md section 5). `why` describes the limit.
+double stable_dt_limit(const JobConfig& job, double r_min, double impact_speed, std::string* why);
+
+}  // namespace frazil

@@ -1,0 +1,66 @@
+#pragma once
+// Verlet pair list over a cell list, with contact history that survives rebuilds,
+// particle reordering and periodic wrapping. Pairs are stored once (half list), in CSR
+// order by their first particle; a transposed index by second particle lets the force
+// gather sum each particle's contacts in a fixed order, so results do not depend on the
+// number of threads.
+#include <cstdint>
+#include <vector>
+
+#include "frazil/contact/geometry.hpp"
+#include "frazil/sim_config.hpp"
+
+namespace frazil {
+
+// A uniform grid of cells at least `cutoff` wide over the particles' extent.
+struct CellGrid {
+  int nx = 1, ny = 1, nz = 1;
+  double x0 = 0, y0 = 0, z0 = 0, wx = 1, wy = 1, wz = 1;
+  bool periodic = true;
+  std::int64_t cell_of(double x, double y, double z) const;
+  std::int64_t count() const { return std::int64_t(nx) * ny * nz; }
+};
+
+struct PairList {
+  std::vector<std::uint32_t> first, second;     // particle indices
+  std::vector<std::uint32_t> row_start;         // N + 1, CSR by first
+  std::vector<std::uint32_t> col_start, col_pair;  // CSR by second: pair indices
+  std::vector<ContactHistory> history;
+  std::size_t size() const { return first.size(); }
+};
+
+// Walls: 0 ground z = 0, 1 x = 0, 2 x = size_x, 3 y = 0, 4 y = size_y.
+struct WallList {
+  std::vector<std::uint32_t> particle;
+  std::vector<std::uint8_t> wall;
+  std::vector<std::uint32_t> row_start;  // N + 1, CSR by particle
+  std::vector<ContactHistory> history;
+  std::size_t size() const { return particle.size(); }
+};
+
+// Sorting order for locality: particles by cell, stable, so the same positions always
+// give the same order. Returns order with new[k] = old[order[k]].
+std::vector<std::uint32_t> cell_sort_order(const CellGrid& grid, const std::vector<double>& x,
+                                           const std::vector<double>& y, const std::vector<double>& z);
+
+CellGrid make_grid(const Domain& domain, double cutoff, const std::vector<double>& z);
+
+// All pairs (i < j) with |x_j - x_i| < R_i + R_j + skin, minimum image where periodic.
+// History is zero; see transfer_history.
+PairList build_pairs(const CellGrid& grid, const Domain& domain, double skin,
+                     const std::vector<double>& x, const std::vector<double>& y,
+                     const std::vector<double>& z, const std::vector<double>& radius);
+
+WallList build_walls(const Domain& domain, double skin, const std::vector<double>& x,
+                     const std::vector<double>& y, const std::vector<double>& z,
+                     const std::vector<double>& radius);
+
+// Moves the history of contacts in touch from `old_list` (indices before a permutation)
+// to `fresh`; old_to_new maps old particle indices to new ones. A pair whose orientation
+// flips gets its vector history negated (the spring is the force on the second body).
+void transfer_history(const PairList& old_list, const std::vector<std::uint32_t>& old_to_new,
+                      PairList& fresh);
+void transfer_history(const WallList& old_list, const std::vector<std::uint32_t>& old_to_new,
+                      WallList& fresh);
+
+}  // namespace frazil

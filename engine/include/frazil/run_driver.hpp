@@ -1,0 +1,31 @@
+#pragma once
+// Runs a job to completion: diagnostics, snapshots and checkpoints on their triggers,
+// progress with ETA, a clean stop (checkpoint, then return) when asked.
+#include <atomic>
+#include <functional>
+#include <string>
+
+#include "frazil/job.hpp"
+#include "frazil/simulation.hpp"
+
+namespace frazil {
+
+enum class RunOutcome { finished, interrupted };
+
+struct RunOptions {
+  std::string out_dir;
+  bool progress = true;                       // progress lines with ETA on stderr
+  const std::atomic<bool>* stop = nullptr;    // checked every step: checkpoint and return
+  std::int64_t stop_at_step = -1;             // for tests: behave as if stopped at this step
+  std::int64_t crash_at_step = -1;            // for tests: die abruptly (no checkpoint) at this step
+  // Observers, for transports built on top (the Zenoh publisher): called on their triggers.
+  std::function<void(const Simulation&, const Diagnostics&)> on_diagnostics;
+  std::function<void(const Simulation&)> on_step;
+};
+
+// Fresh run into out_dir (which must not hold a run yet). Throws JobError on bad input.
+RunOutcome run_job(const JobConfig& job, const RunOptions& options);
+// Continues the run in out_dir from its checkpoint.
+RunOutcome resume_job(const RunOptions& options);
+
+}  // namespace frazil

@@ -1,0 +1,38 @@
+#pragma once
+// The physical set-up of a simulation, after validation (see job.hpp for the document).
+#include "frazil/contact/contact_law.hpp"
+
+namespace frazil {
+
+enum class Sides { periodic, walls };
+
+struct Domain {
+  double size_x = 1, size_y = 1;  // footprint [0, size_x) x [0, size_y), m
+  Sides sides = Sides::periodic;
+  bool ground = true;             // the plane z = 0
+};
+
+struct SimConfig {
+  Material particle_material;
+  Material wall_material;
+  RestitutionModel particle_restitution;
+  RestitutionModel wall_restitution;
+  double damping_b = 0.25;
+  ForceRule rule = ForceRule::cut;
+  TangentialModel tangential = TangentialModel::mindlin;
+  double tangential_damping_ratio = 0;
+  RollingModel rolling = RollingModel::none;
+  double gravity = 9.81;   // m/s^2 in -z
+  Domain domain;
+  double dt = 5e-6;        // s
+  double skin = 0.1;       // Verlet skin, fraction of the largest radius
+};
+
+// The initial particles, in id order.
+struct ParticleInit {
+  std::vector<double> x, y, z, vx, vy, vz, radius;
+  std::vector<double> wx, wy, wz;  // optional: empty means zero
+  std::size_t size() const { return x.size(); }
+};
+
+}  // namespace frazil

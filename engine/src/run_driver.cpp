@@ -1,0 +1,136 @@
+#include "frazil/run_driver.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+
+#include "frazil/insertion.hpp"
+#include "frazil/io/checkpoint.hpp"
+#include "frazil/io/result_writer.hpp"
+
+namespace fs = std::filesystem;
+
+namespace frazil {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+std::string duration_text(double s) {
+  char buf[32];
+  if (s < 60) std::snprintf(buf, sizeof buf, "%.0fs", s);
+  else if (s < 3600) std::snprintf(buf, sizeof buf, "%dm%02ds", int(s) / 60, int(s) % 60);
+  else std::snprintf(buf, sizeof buf, "%dh%02dm", int(s) / 3600, (int(s) % 3600) / 60);
+  return buf;
+}
+
+std::int64_t interval_steps(double interval, double dt) {
+  return interval > 0 ? std::max<std::int64_t>(1, std::llround(interval / dt)) : 0;
+}
+
+RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWriter& writer,
+                 const RunOptions& opt, double wall_before) {
+  const std::int64_t total = job.total_steps();
+  const std::int64_t diag_every = job.output.diagnostics_every;
+  const std::int64_t snap_every = interval_steps(job.output.snapshot_interval, job.sim.dt);
+  const std::int64_t ckpt_every = interval_steps(job.output.checkpoint_interval, job.sim.dt);
+  const std::string ckpt = opt.out_dir + "/checkpoint.h5";
+  const auto t0 = Clock::now();
+  auto last_print = t0;
+  const std::int64_t first_step = sim.step_index();
+  const double n = static_cast<double>(sim.state().size());
+  auto elapsed = [&] { return std::chrono::duration<double>(Clock::now() - t0).count(); };
+
+  while (sim.step_index() < total) {
+    sim.step();
+    const std::int64_t k = sim.step_index();
+    if (opt.on_step) opt.on_step(sim);
+    if (k % diag_every == 0 || k == total) {
+      const Diagnostics d = sim.diagnostics();
+      series.append(d);
+      if (opt.on_diagnostics) opt.on_diagnostics(sim, d);
+    }
+    if ((snap_every && k % snap_every == 0) || k == total) writer.write_snapshot(sim);
+    if (k == opt.crash_at_step) std::_Exit(137);
+    const bool stop = (opt.stop && opt.stop->load()) || k == opt.stop_at_step;
+    if ((ckpt_every && k % ckpt_every == 0 && k != total) || stop) write_checkpoint(ckpt, job, sim, series, false);
+    if (stop) {
+      if (opt.progress)
+        std::fprintf(stderr, "[frazil] stopped at step %lld; checkpoint written. Continue with: frazil-engine resume %s\n",
+                     static_cast<long long>(k), opt.out_dir.c_str());
+      return RunOutcome::interrupted;
+    }
+    if (opt.progress && std::chrono::duration<double>(Clock::now() - last_print).count() > 2.0) {
+      last_print = Clock::now();
+      const double done = static_cast<double>(k - first_step), el = elapsed();
+      const double rate = done / el;
+      const double eta = (total - k) / std::max(rate, 1e-9);
+      std::fprintf(stderr, "[frazil] step %lld/%lld (%.1f%%)  t = %.4f s  %.2f M particle-steps/s  ETA %s\n",
+                   static_cast<long long>(k), static_cast<long long>(total), 100.0 * k / total, sim.time(),
+                   rate * n / 1e6, duration_text(eta).c_str());
+    }
+  }
+  const double wall = wall_before + elapsed();
+  writer.finish(series, sim, wall);
+  write_checkpoint(ckpt, job, sim, series, true);
+  if (opt.progress)
+    std::fprintf(stderr, "[frazil] finished %lld steps of %.0f particles in %s (%.2f M particle-steps/s); results in %s\n",
+                 static_cast<long long>(total), n, duration_text(elapsed()).c_str(),
+                 (total - first_step) * n / std::max(elapsed(), 1e-9) / 1e6, writer.result_path().c_str());
+  return RunOutcome::finished;
+}
+
+}  // namespace
+
+RunOutcome run_job(const JobConfig& job, const RunOptions& opt) {
+  // Everything that can reject the job happens before anything is written.
+  const ParticleInit init = insert_particles(job);
+  check_particles(job, init);
+  if (fs::exists(opt.out_dir + "/checkpoint.h5") || fs::exists(opt.out_dir + "/result.h5"))
+    throw JobError("--out", "'" + opt.out_dir + "' already holds a run; continue it with 'frazil-engine resume " +
+                                opt.out_dir + "' or choose another directory");
+  Simulation sim(job.sim, init);
+  fs::create_directories(opt.out_dir);
+  {
+    std::FILE* f = std::fopen((opt.out_dir + "/job.json").c_str(), "w");
+    if (f) {
+      const std::string text = job.document.dump(2) + "\n";
+      std::fwrite(text.data(), 1, text.size(), f);
+      std::fclose(f);
+    }
+  }
+  ResultWriter writer(opt.out_dir, job);
+  Series series;
+  const Diagnostics d0 = sim.diagnostics();
+  series.append(d0);
+  if (opt.on_diagnostics) opt.on_diagnostics(sim, d0);
+  writer.write_snapshot(sim);
+  if (opt.progress)
+    std::fprintf(stderr, "[frazil] %s: %zu particles, %lld steps of %.3g s\n", job.name.c_str(), init.size(),
+                 static_cast<long long>(job.total_steps()), job.sim.dt);
+  return drive(job, sim, series, writer, opt, 0.0);
+}
+
+RunOutcome resume_job(const RunOptions& opt) {
+  const std::string ckpt = opt.out_dir + "/checkpoint.h5";
+  if (!fs::exists(ckpt)) throw JobError("DIR", "no checkpoint in '" + opt.out_dir + "'; start a run with 'frazil-engine run'");
+  Checkpoint c = read_checkpoint(ckpt);
+  const JobConfig job = parse_job(nlohmann::json::parse(c.job_document));
+  if (c.finished) {
+    if (opt.progress) std::fprintf(stderr, "[frazil] '%s' has already finished\n", opt.out_dir.c_str());
+    return RunOutcome::finished;
+  }
+  const std::int64_t step = c.snapshot.step;
+  Simulation sim = Simulation::restore(job.sim, std::move(c.snapshot));
+  ResultWriter writer(opt.out_dir, job);
+  writer.discard_snapshots_after(step);
+  Series series = std::move(c.series);
+  if (opt.progress)
+    std::fprintf(stderr, "[frazil] resuming %s at step %lld of %lld\n", job.name.c_str(), static_cast<long long>(step),
+                 static_cast<long long>(job.total_steps()));
+  return drive(job, sim, series, writer, opt, 0.0);
+}
+
+}  // namespace frazil

@@ -1,0 +1,37 @@
+#include "frazil/state.hpp"
+
+namespace frazil {
+
+void ParticleState::resize(std::size_t n) {
+  for (auto* a : double_arrays()) a->assign(n, 0.0);
+  id.resize(n);
+}
+
+std::vector<std::vector<double>*> ParticleState::double_arrays() {
+  return {&x, &y, &z, &vx, &vy, &vz, &wx, &wy, &wz, &fx, &fy, &fz, &tx, &ty, &tz,
+          &radius, &inv_mass, &inv_inertia, &x_ref, &y_ref, &z_ref,
+          &diss_normal, &diss_tangential, &diss_slip, &diss_stiffness, &diss_rolling};
+}
+
+const std::vector<const char*>& ParticleState::double_array_names() {
+  static const std::vector<const char*> names = {
+      "x", "y", "z", "vx", "vy", "vz", "wx", "wy", "wz", "fx", "fy", "fz", "tx", "ty", "tz",
+      "radius", "inv_mass", "inv_inertia", "x_ref", "y_ref", "z_ref",
+      "diss_normal", "diss_tangential", "diss_slip", "diss_stiffness", "diss_rolling"};
+  return names;
+}
+
+void ParticleState::permute(const std::vector<std::uint32_t>& order) {
+  const std::size_t n = order.size();
+  std::vector<double> tmp(n);
+  for (auto* a : double_arrays()) {
+#pragma omp parallel for schedule(static)
+    for (std::size_t k = 0; k < n; ++k) tmp[k] = (*a)[order[k]];
+    a->swap(tmp);
+  }
+  std::vector<std::uint32_t> ids(n);
+  for (std::size_t k = 0; k < n; ++k) ids[k] = id[order[k]];
+  id.swap(ids);
+}
+
+}  // namespace frazil

@@ -1,0 +1,84 @@
+// physics.md section 8, checks 6-8, on small settling runs through the job front end.
+#include <gtest/gtest.h>
+#include <omp.h>
+
+#include <cmath>
+#include <cstring>
+
+#include "frazil/insertion.hpp"
+#include "frazil/job.hpp"
+#include "frazil/simulation.hpp"
+
+using namespace frazil;
+
+namespace {
+
+JobConfig small_job(nlohmann::json extra) {
+  nlohmann::json doc = {{"insertion", {{"grid", {6, 6, 5}}}}, {"time", {{"duration", 0.3}}}};
+  doc.merge_patch(extra);
+  return parse_job(doc);
+}
+
+bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
+}
+
+}  // namespace
+
+// Check 7: the energy ledger closes to 1e-4 of the initial energy in a frictional settling
+// run of the seed's ice (Tsuji damping, force cut, Mindlin friction).
+TEST(Settling, EnergyLedgerCloses) {
+  omp_set_num_threads(2);
+  const JobConfig job = small_job({{"time", {{"duration", 0.35}}}, {"domain", {{"sides", "walls"}}}});
+  Simulation sim(job.sim, insert_particles(job));
+  double worst = 0;
+  while (sim.time() < job.duration) {
+    sim.run(500);
+    worst = std::max(worst, std::fabs(sim.diagnostics().get("energy_residual_relative")));
+  }
+  const Diagnostics d = sim.diagnostics();
+  // The run must really dissipate: most of the energy has gone through the ledger.
+  const double dissipated = d.get("dissipated_normal_damping") + d.get("dissipated_friction_slip") +
+                            d.get("dissipated_tangential_stiffness") + d.get("dissipated_tangential_damping");
+  EXPECT_GT(dissipated, 0.05 * sim.initial_energy());
+  EXPECT_GT(d.get("dissipated_friction_slip"), 0);
+  EXPECT_LT(worst, 1e-4);
+}
+
+// Check 6: a static bed's total ground force equals its weight within 1e-3.
+TEST(Settling, StaticBedGroundForceEqualsWeight) {
+  omp_set_num_threads(2);
+  // Soft particles settle in fewer steps; the force balance does not depend on stiffness.
+  const JobConfig job = small_job({{"material", {{"youngs_modulus", 2e7}, {"friction", 0.5}}},
+                                   {"restitution", {{"model", "constant"}, {"e", 0.2}}},
+                                   {"insertion", {{"base_height", 0.02}, {"velocity", 0.0}}},
+                                   {"time", {{"dt", 5e-5}}}});
+  Simulation sim(job.sim, insert_particles(job));
+  sim.run(static_cast<std::int64_t>(1.5 / job.sim.dt));
+  const Diagnostics d = sim.diagnostics();
+  EXPECT_LT(d.get("kinetic_energy"), 1e-9 * d.get("weight") * 0.015);
+  EXPECT_NEAR(d.get("ground_force") / d.get("weight"), 1.0, 1e-3);
+  EXPECT_GT(d.get("coordination_number"), 3.0);
+}
+
+// Check 8 (threads): the same job with 1 and 2 threads gives the same bits.
+TEST(Settling, OneAndTwoThreadsAreBitwiseEqual) {
+  const JobConfig job = small_job({{"insertion", {{"grid", {8, 8, 6}}, {"radius_max", 0.018}}},
+                                   {"time", {{"duration", 0.1}}}});
+  const ParticleInit init = insert_particles(job);
+  omp_set_num_threads(1);
+  Simulation one(job.sim, init);
+  one.run(20000);
+  omp_set_num_threads(2);
+  Simulation two(job.sim, init);
+  two.run(20000);
+  EXPECT_GT(one.rebuilds(), 5);
+  EXPECT_GT(one.diagnostics().get("contacts"), 10);
+  EXPECT_TRUE(same_bits(one.state().x, two.state().x));
+  EXPECT_TRUE(same_bits(one.state().vz, two.state().vz));
+  EXPECT_TRUE(same_bits(one.state().wx, two.state().wx));
+  EXPECT_TRUE(same_bits(one.state().diss_slip, two.state().diss_slip));
+  const auto da = one.diagnostics().values, db = two.diagnostics().values;
+  for (std::size_t k = 0; k < da.size(); ++k)
+    EXPECT_EQ(std::memcmp(&da[k].second, &db[k].second, sizeof(double)), 0) << da[k].first;
+}
