@@ -155,9 +155,8 @@ int main(int argc, char** argv) {
     if (*cor) {
       const frazil::CorTable& table = frazil::CorTable::get(parse_damping(damping, b), parse_rule(rule));
       std::printf("e,c\n");
-      for (int k = 1; k <= 999; ++k) {
+      for (int k = 1; k <= 999; ++k) {  // e = 0.001 ... 0.999
         const double ek = k / 1000.0;
-        if (ek < 0.005) continue;
         std::printf("%.3f,%.10g\n", ek, table.c_for(ek));
       }
       std::printf("1.000,0\n");

@@ -94,15 +94,19 @@ ImpactResult run_impact(const ImpactSpec& spec) {
     // Contact point (at -r z) velocity: v + w x (-r z) -> x component v_x - r w_y.
     if (vt != 0) out.tangential_ratio = (vx[0] - r * wy[0]) / vt;
   } else {
-    out.e_measured = (vx[1] - vx[0]) / v;
-    // Contact points at +r x (first) and -r x (second); y components of v + w x arm.
+    // Along the contact normal at separation: sliding turns the line of centres a little.
+    const std::vector<double> px = sim.by_id(s.x), py = sim.by_id(s.y);
+    const double dx = px[1] - px[0], dy = py[1] - py[0], len = std::hypot(dx, dy);
+    const double nx = dx / len, ny = dy / len;
+    out.e_measured = ((vx[1] - vx[0]) * nx + (vy[1] - vy[0]) * ny) / v;
+    // Contact points at +r n (first) and -r n (second); tangential direction t = (-ny, nx).
     if (vt != 0) {
-      const double u0 = vy[0] + r * wz[0], u1 = vy[1] - r * wz[1];
-      out.tangential_ratio = (u1 - u0) / vt;
+      const double u0x = vx[0] - r * wz[0] * ny, u0y = vy[0] + r * wz[0] * nx;
+      const double u1x = vx[1] + r * wz[1] * ny, u1y = vy[1] - r * wz[1] * nx;
+      out.tangential_ratio = (-(u1x - u0x) * ny + (u1y - u0y) * nx) / vt;
     }
   }
   (void)wx;
-  (void)vy;
   out.energy_error = (kinetic() - ke0) / ke0;
   return out;
 }

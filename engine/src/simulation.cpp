@@ -148,9 +148,7 @@ void Simulation::compute_forces() {
     const double ri = s.radius[i], rj = s.radius[j], reach = ri + rj;
     const double r2 = dx * dx + dy * dy + dz * dz;
     PairForce& out = pair_out_[p];
-    if (r2 >= reach * reach) {
-      h.overlap_prev = 0;
-      h.spring = {};
+    if (r2 >= reach * reach && h.overlap_prev <= 0) {  // apart, and was apart
       out = PairForce{};
       continue;
     }
@@ -182,9 +180,7 @@ void Simulation::compute_forces() {
     ContactGeometry g;
     wall_normal(walls_.wall[p], s.x[i], s.y[i], s.z[i], ri, dom, g.n, g.overlap);
     PairForce& out = wall_out_[p];
-    if (g.overlap <= 0) {
-      h.overlap_prev = 0;
-      h.spring = {};
+    if (g.overlap <= 0 && h.overlap_prev <= 0) {  // apart, and was apart
       out = PairForce{};
       continue;
     }
@@ -309,12 +305,8 @@ Diagnostics Simulation::diagnostics() const {
   const PairMaterial& pm = pair_params_.material;
   const PairMaterial& wm = wall_params_.material;
   auto elastic = [](const PairMaterial& m, const ContactHistory& h, double r_star, bool normal) {
-    const double d = h.overlap_prev;
-    if (d <= 0) return 0.0;
-    const double sqrt_rd = std::sqrt(r_star * d);
-    if (normal) return 0.4 * hertz_normal(m, sqrt_rd, d) * d;  // 2/5 K d^{5/2}
-    const double k_t = mindlin_stiffness(m, sqrt_rd);
-    return dot(h.spring, h.spring) / (2 * k_t);
+    return normal ? normal_elastic_energy(m, r_star, h.overlap_prev)
+                  : tangential_elastic_energy(m, r_star, h.overlap_prev, h.spring);
   };
   auto r_star_pair = [&](std::size_t p) {
     const double ri = s.radius[pairs_.first[p]], rj = s.radius[pairs_.second[p]];

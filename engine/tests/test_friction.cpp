@@ -55,8 +55,14 @@ TEST(Friction, SlidingSphereStartsRollingAtFiveSevenths) {
 // reverses (ratio < 0), the hallmark of Maw, Barber & Fawcett (1976) and Thornton (1997).
 TEST(Friction, ObliqueImpactsFollowStickThenSlideBehaviour) {
   omp_set_num_threads(1);
-  const double mu = 0.3, e = 0.5, vn = 1.0;
+  const double mu = 0.3, e = 0.5;
   for (bool wall : {true, false}) {
+    // The theory takes the normal as fixed; two spheres sliding past each other turn it by
+    // about v_t t_c / 2R, so the pair runs slowly enough that this stays below 1e-3 rad.
+    // The turning normal also feeds the tangential speed into the normal one (centripetal
+    // term v_t^2 / 2R), shifting the pair's normal e by about (v_t/v_n)^2 v_n t_c / 2R:
+    // 1e-2 at v_t = 10 v_n, so the pair's normal e is held to the target only up to 5 v_n.
+    const double vn = wall ? 1.0 : 0.01;
     double prev = -10;
     for (double tan_theta : {0.2, 0.5, 1.0, 2.0, 3.0, 5.0, 10.0}) {
       ImpactSpec s;
@@ -67,9 +73,9 @@ TEST(Friction, ObliqueImpactsFollowStickThenSlideBehaviour) {
       s.wall_material = s.material;
       s.restitution.e = e;
       const ImpactResult r = run_impact(s);
-      EXPECT_NEAR(r.e_measured, e, 2e-3);
+      if (wall || tan_theta <= 5.0) EXPECT_NEAR(r.e_measured, e, 2e-3) << (wall ? "wall" : "pair") << " tan " << tan_theta;
       const double sliding = 1 - 3.5 * mu * (1 + e) / tan_theta;
-      if (tan_theta >= 3.0) EXPECT_NEAR(r.tangential_ratio, sliding, 1e-2) << "tan " << tan_theta;
+      if (tan_theta >= 3.0) EXPECT_NEAR(r.tangential_ratio, sliding, 1e-2) << (wall ? "wall" : "pair") << " tan " << tan_theta;
       if (tan_theta <= 0.2) EXPECT_LT(r.tangential_ratio, 0.0) << "tan " << tan_theta;
       if (tan_theta >= 1.0) EXPECT_GT(r.tangential_ratio, prev) << "tan " << tan_theta;
       // Friction never reverses more than an elastic tangential spring could.

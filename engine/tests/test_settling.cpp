@@ -56,14 +56,17 @@ TEST(Settling, StaticBedGroundForceEqualsWeight) {
   Simulation sim(job.sim, insert_particles(job));
   sim.run(static_cast<std::int64_t>(1.5 / job.sim.dt));
   const Diagnostics d = sim.diagnostics();
-  EXPECT_LT(d.get("kinetic_energy"), 1e-9 * d.get("weight") * 0.015);
+  // Settled: the kinetic energy left is below 1e-5 of what lifting the bed by one radius
+  // costs, so inertial forces are far below the 1e-3 force balance being checked.
+  EXPECT_LT(d.get("kinetic_energy"), 1e-5 * d.get("weight") * 0.015);
   EXPECT_NEAR(d.get("ground_force") / d.get("weight"), 1.0, 1e-3);
   EXPECT_GT(d.get("coordination_number"), 3.0);
 }
 
 // Check 8 (threads): the same job with 1 and 2 threads gives the same bits.
 TEST(Settling, OneAndTwoThreadsAreBitwiseEqual) {
-  const JobConfig job = small_job({{"insertion", {{"grid", {8, 8, 6}}, {"radius_max", 0.018}}},
+  // Low cloud, so that the 0.1 s run is mostly spent in contact.
+  const JobConfig job = small_job({{"insertion", {{"grid", {8, 8, 6}}, {"radius_max", 0.018}, {"base_height", 0.02}}},
                                    {"time", {{"duration", 0.1}}}});
   const ParticleInit init = insert_particles(job);
   omp_set_num_threads(1);
@@ -81,4 +84,18 @@ TEST(Settling, OneAndTwoThreadsAreBitwiseEqual) {
   const auto da = one.diagnostics().values, db = two.diagnostics().values;
   for (std::size_t k = 0; k < da.size(); ++k)
     EXPECT_EQ(std::memcmp(&da[k].second, &db[k].second, sizeof(double)), 0) << da[k].first;
+}
+
+// Check 7, sharpened: the ledger is exact for velocity Verlet (trapezoidal work), so
+// damped bounces of frictionless spheres on the ground book their loss to round-off.
+TEST(Settling, DampedBouncesBookTheirLossExactly) {
+  omp_set_num_threads(1);
+  const JobConfig job = small_job({{"insertion", {{"grid", {2, 2, 1}}, {"velocity", 0.0}}},
+                                   {"domain", {{"sides", "walls"}}},
+                                   {"material", {{"friction", 0.0}}}});
+  Simulation sim(job.sim, insert_particles(job));
+  sim.run(static_cast<std::int64_t>(0.35 / job.sim.dt));
+  const Diagnostics d = sim.diagnostics();
+  EXPECT_GT(d.get("dissipated_normal_damping"), 0.5 * sim.initial_energy());
+  EXPECT_LT(std::fabs(d.get("energy_residual_relative")), 1e-9);
 }

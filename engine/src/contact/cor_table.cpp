@@ -80,7 +80,7 @@ CorTable::CorTable(double b, ForceRule rule)
     y_.push_back(-std::log(e));
     c_.push_back(c);
     e_.push_back(e);
-    if (e < 0.005) break;
+    if (e < 0.0009) break;
     if (c > 1e4) throw std::runtime_error("COR table: c grows without bound for this damping law");
   }
   slope_ = pchip_slopes(y_, c_);

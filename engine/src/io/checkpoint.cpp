@@ -8,28 +8,34 @@ namespace frazil {
 namespace {
 
 void write_history(hid_t g, const std::vector<ContactHistory>& h) {
-  std::vector<double> damping(h.size()), overlap(h.size()), spring(3 * h.size());
+  std::vector<double> damping(h.size()), overlap(h.size()), spring(3 * h.size()), force(3 * h.size());
   for (std::size_t k = 0; k < h.size(); ++k) {
     damping[k] = h[k].damping_coeff;
     overlap[k] = h[k].overlap_prev;
     spring[3 * k] = h[k].spring.x;
     spring[3 * k + 1] = h[k].spring.y;
     spring[3 * k + 2] = h[k].spring.z;
+    force[3 * k] = h[k].force_prev.x;
+    force[3 * k + 1] = h[k].force_prev.y;
+    force[3 * k + 2] = h[k].force_prev.z;
   }
   h5::write(g, "damping_coeff", damping);
   h5::write(g, "overlap_prev", overlap);
   h5::write(g, "spring", spring, {h.size(), 3});
+  h5::write(g, "force_prev", force, {h.size(), 3});
 }
 
 std::vector<ContactHistory> read_history(hid_t g) {
   const std::vector<double> damping = h5::read_doubles(g, "damping_coeff");
   const std::vector<double> overlap = h5::read_doubles(g, "overlap_prev");
   const std::vector<double> spring = h5::read_doubles(g, "spring");
+  const std::vector<double> force = h5::read_doubles(g, "force_prev");
   std::vector<ContactHistory> h(damping.size());
   for (std::size_t k = 0; k < h.size(); ++k) {
     h[k].damping_coeff = damping[k];
     h[k].overlap_prev = overlap[k];
     h[k].spring = {spring[3 * k], spring[3 * k + 1], spring[3 * k + 2]};
+    h[k].force_prev = {force[3 * k], force[3 * k + 1], force[3 * k + 2]};
   }
   return h;
 }

@@ -154,6 +154,7 @@ std::string attr_string(hid_t loc, const std::string& name) {
   std::string out(size, '\0');
   Handle mem(check(H5Tcopy(H5T_C_S1), "copy a type"), H5Tclose);
   H5Tset_size(mem, size);
+  H5Tset_cset(mem, H5Tget_cset(type));
   check_status(H5Aread(a, mem, out.data()), "read attribute " + name);
   while (!out.empty() && out.back() == '\0') out.pop_back();
   return out;

@@ -192,7 +192,10 @@ void transfer_history(const PairList& old_list, const std::vector<std::uint32_t>
     for (std::uint32_t q = fresh.row_start[a]; q < fresh.row_start[a + 1]; ++q) {
       if (fresh.second[q] != b) continue;
       fresh.history[q] = h;
-      if (flipped) fresh.history[q].spring = -1.0 * h.spring;
+      if (flipped) {
+        fresh.history[q].spring = -1.0 * h.spring;
+        fresh.history[q].force_prev = -1.0 * h.force_prev;
+      }
       break;
     }
   }

@@ -45,24 +45,74 @@ inline double first_touch_damping(const ContactParams& p, const ContactGeometry&
 // Mindlin no-slip stiffness k_t = 8 G* sqrt(R* d).
 inline double mindlin_stiffness(const PairMaterial& m, double sqrt_rd) { return 8.0 * m.g_star * sqrt_rd; }
 
+// Energy held by a contact: Hertz 2/5 K d^{5/2} and the Mindlin spring |s|^2 / 2 k_t.
+inline double normal_elastic_energy(const PairMaterial& m, double r_star, double d) {
+  if (d <= 0) return 0.0;
+  return 0.4 * hertz_normal(m, std::sqrt(r_star * d), d) * d;
+}
+inline double tangential_elastic_energy(const PairMaterial& m, double r_star, double d, Vec3 spring) {
+  if (d <= 0) return 0.0;
+  return dot(spring, spring) / (2 * mindlin_stiffness(m, std::sqrt(r_star * d)));
+}
+
+// The energy ledger is exact for velocity Verlet: over a step the kinetic energy changes by
+// the trapezoidal work 1/2 (F_prev + F_now) . v_half dt (up to a telescoping dt^2 F^2 / 8m
+// term), so each contact books dissipated = -(that work) - (change of its stored energy).
+// A right-endpoint estimate such as F_damp . v dt is off by O(dt / t_c), about 2 % here.
+inline void book_work(const ContactGeometry& g, const ContactHistory& h, Vec3 force_now,
+                      double f_n_now, double stored_n_change, double stored_t_change, double dt,
+                      bool tangential, ContactResult& r) {
+  const Vec3 f_mean = 0.5 * (h.force_prev + force_now);
+  const double work = dot(f_mean, g.v_rel) * dt;
+  if (!tangential) {  // normal force only: all of the work is normal
+    r.dissipated_normal = -work - stored_n_change;
+    return;
+  }
+  const double work_n = 0.5 * (dot(h.force_prev, g.n) + f_n_now) * g.v_n * dt;
+  r.dissipated_normal = -work_n - stored_n_change;
+  // Tangential: the spring rescaling is booked where it happens, damping from its power,
+  // slip takes the rest, which makes the tangential books close exactly.
+  const double dissipated_t = -(work - work_n) - stored_t_change;
+  r.dissipated_slip = dissipated_t - r.dissipated_stiffness - r.dissipated_tangential;
+}
+
+// A listed contact whose overlap has just ended: the force of the last step did its last
+// half-step of work, and whatever energy was stored is released (the spring's is lost).
+inline ContactResult contact_release(const ContactParams& p, const ContactGeometry& g,
+                                     ContactHistory& h, double dt) {
+  ContactResult r;
+  const double e_n = normal_elastic_energy(p.material, g.r_star, h.overlap_prev);
+  const double e_t = tangential_elastic_energy(p.material, g.r_star, h.overlap_prev, h.spring);
+  r.dissipated_stiffness = e_t;
+  const bool tangential = p.tangential == TangentialModel::mindlin && p.material.friction > 0;
+  book_work(g, h, Vec3{}, 0.0, -e_n, -e_t, dt, tangential, r);
+  h = ContactHistory{};
+  return r;
+}
+
 inline ContactResult contact_force(const ContactParams& p, const ContactGeometry& g,
                                    ContactHistory& h, double dt) {
+  if (g.overlap <= 0) return contact_release(p, g, h, dt);
   ContactResult r;
   const double d = g.overlap;
   const double sqrt_rd = std::sqrt(g.r_star * d);
-  if (h.overlap_prev <= 0) {  // first touch
+  const bool first_touch = h.overlap_prev <= 0;
+  if (first_touch) {
     h.damping_coeff = first_touch_damping(p, g);
     h.spring = {};
+    h.force_prev = {};
   }
+  const double e_n_before = normal_elastic_energy(p.material, g.r_star, h.overlap_prev);
+  const double e_t_before = tangential_elastic_energy(p.material, g.r_star, h.overlap_prev, h.spring);
   const double approach = -g.v_n;  // d'
   const double f_el = hertz_normal(p.material, sqrt_rd, d);
   const double damping = h.damping_coeff * p.damping.overlap_power(d);  // C(d)
   double f_n = f_el + damping * approach;
   if (p.rule == ForceRule::cut && f_n < 0) f_n = 0;
-  r.dissipated_normal = -(f_n - f_el) * approach * dt;
   r.force_on_j = f_n * g.n;
 
-  if (p.tangential == TangentialModel::mindlin && p.material.friction > 0) {
+  const bool tangential = p.tangential == TangentialModel::mindlin && p.material.friction > 0;
+  if (tangential) {
     const Vec3 v_t = g.v_rel - g.v_n * g.n;
     const double k_t = mindlin_stiffness(p.material, sqrt_rd);
     // Rotate the stored spring into the current tangent plane, keeping its magnitude.
@@ -73,31 +123,32 @@ inline ContactResult contact_force(const ContactParams& p, const ContactGeometry
     if (s2_proj > 0) s = std::sqrt(s2_old / s2_proj) * s;
     // Unloading: scale the spring force with the stiffness so that no energy is created
     // (the "mindlin_rescale" idea; stored energy |s|^2 / 2 k_t then only decreases).
-    const double k_t_prev = h.overlap_prev > 0 ? mindlin_stiffness(p.material, std::sqrt(g.r_star * h.overlap_prev)) : k_t;
-    double energy_before = h.overlap_prev > 0 ? s2_old / (2 * k_t_prev) : 0;
-    if (d < h.overlap_prev) s = (k_t / k_t_prev) * s;
-    const double energy_rescaled = dot(s, s) / (2 * k_t);
-    r.dissipated_stiffness = energy_before - energy_rescaled;
+    if (!first_touch && d < h.overlap_prev) {
+      const double k_t_prev = mindlin_stiffness(p.material, std::sqrt(g.r_star * h.overlap_prev));
+      s = (k_t / k_t_prev) * s;
+      r.dissipated_stiffness = e_t_before - dot(s, s) / (2 * k_t);
+    }
     // Incremental spring, then damping, then the Coulomb cap on the total.
     s = s - (k_t * dt) * v_t;
     const double gamma_t = p.tangential_damping_ratio * damping;
     Vec3 f_t = s - gamma_t * v_t;
     const double cap = p.material.friction * f_n;
     const double f_t2 = dot(f_t, f_t);
-    const double trial_energy = dot(s, s) / (2 * k_t);
     if (f_t2 > cap * cap) {
       f_t = (cap / std::sqrt(f_t2)) * f_t;
       s = f_t + gamma_t * v_t;  // the spring that gives the capped force
-      r.dissipated_slip = trial_energy - dot(s, s) / (2 * k_t);
     }
     r.dissipated_tangential = gamma_t * dot(v_t, v_t) * dt;
     h.spring = s;
     r.tangential = f_t;
     r.force_on_j = r.force_on_j + f_t;
+  } else {
+    h.spring = {};
   }
   if (p.rolling == RollingModel::constant_torque && p.material.rolling_friction > 0) {
     // Constant-torque rolling resistance (Ai et al. 2011, Powder Technol. 206, model A):
-    // |M_r| = mu_r R* F_n against the relative rolling angular velocity.
+    // |M_r| = mu_r R* F_n against the relative rolling angular velocity. Its work is
+    // booked from its power (right endpoint), not exactly; it is off by default.
     const Vec3 w_roll = g.w_rel - dot(g.w_rel, g.n) * g.n;
     const double w2 = dot(w_roll, w_roll);
     if (w2 > 0) {
@@ -106,7 +157,11 @@ inline ContactResult contact_force(const ContactParams& p, const ContactGeometry
       r.dissipated_rolling = m_r * std::sqrt(w2) * dt;
     }
   }
+  const double e_n_after = 0.4 * f_el * d;
+  const double e_t_after = tangential_elastic_energy(p.material, g.r_star, d, h.spring);
+  book_work(g, h, r.force_on_j, f_n, e_n_after - e_n_before, e_t_after - e_t_before, dt, tangential, r);
   h.overlap_prev = d;
+  h.force_prev = r.force_on_j;
   return r;
 }
 

@@ -14,7 +14,7 @@ double dimensionless_restitution(double c, double b, ForceRule rule);
 // c = sqrt(5) (-ln e) / sqrt(ln^2 e + pi^2).
 double tsuji_keep_closed_form(double e);
 
-// Tabulated once at start-up over e in [0.005, 0.9995] and interpolated with a monotone
+// Tabulated once at start-up over e in [0.001, 1) and interpolated with a monotone
 // cubic in y = -ln e; the exact closed form is used where it exists.
 class CorTable {
  public:

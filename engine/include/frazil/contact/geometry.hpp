@@ -32,6 +32,7 @@ struct ContactHistory {
   double damping_coeff = 0;  // c m*^{b_m} K^{b_K} v0^{b_v}, fixed at first touch
   double overlap_prev = 0;   // d of the previous step, m
   Vec3 spring;               // Mindlin spring force acting on j, N
+  Vec3 force_prev;           // total contact force on j applied last step, N (energy ledger)
 };
 
 // What a contact returns for the force gather and the energy ledger.
