@@ -146,6 +146,7 @@ int main(int argc, char** argv) {
                           {"max_overlap", r.max_overlap}, {"peak_force", r.peak_force},
                           {"hertz_contact_time", r.hertz_contact_time}, {"hertz_max_overlap", r.hertz_max_overlap},
                           {"hertz_peak_force", r.hertz_peak_force}, {"energy_error", r.energy_error},
+                          {"ledger_residual", r.ledger_residual},
                           {"dt", r.dt}, {"steps", r.steps}, {"v0", v}, {"pair", pair}, {"damping", damping},
                           {"rule", rule}};
       if (vt != 0) j["tangential_ratio"] = r.tangential_ratio;

@@ -108,6 +108,7 @@ ImpactResult run_impact(const ImpactSpec& spec) {
   }
   (void)wx;
   out.energy_error = (kinetic() - ke0) / ke0;
+  out.ledger_residual = sim.diagnostics().get("energy_residual_relative");
   return out;
 }
 

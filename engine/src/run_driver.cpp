@@ -41,12 +41,14 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
   auto last_print = t0;
   const std::int64_t first_step = sim.step_index();
   const double n = static_cast<double>(sim.state().size());
+  ProgressMeter meter(first_step, total);
   auto elapsed = [&] { return std::chrono::duration<double>(Clock::now() - t0).count(); };
 
   while (sim.step_index() < total) {
     sim.step();
     const std::int64_t k = sim.step_index();
-    if (opt.on_step) opt.on_step(sim);
+    meter.update(k);
+    if (opt.on_step) opt.on_step(sim, meter);
     if (k % diag_every == 0 || k == total) {
       const Diagnostics d = sim.diagnostics();
       series.append(d);
@@ -64,12 +66,10 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
     }
     if (opt.progress && std::chrono::duration<double>(Clock::now() - last_print).count() > 2.0) {
       last_print = Clock::now();
-      const double done = static_cast<double>(k - first_step), el = elapsed();
-      const double rate = done / el;
-      const double eta = (total - k) / std::max(rate, 1e-9);
+      const double rate = meter.steps_per_s(k), eta = meter.eta_s(k);
       std::fprintf(stderr, "[frazil] step %lld/%lld (%.1f%%)  t = %.4f s  %.2f M particle-steps/s  ETA %s\n",
                    static_cast<long long>(k), static_cast<long long>(total), 100.0 * k / total, sim.time(),
-                   rate * n / 1e6, duration_text(eta).c_str());
+                   rate * n / 1e6, eta < 0 ? "unknown" : duration_text(eta).c_str());
     }
   }
   const double wall = wall_before + elapsed();

@@ -4,6 +4,7 @@
 
 #include <cmath>
 
+#include "figure.hpp"
 #include "frazil/impact.hpp"
 #include "frazil/simulation.hpp"
 
@@ -42,6 +43,8 @@ TEST(Friction, SlidingSphereStartsRollingAtFiveSevenths) {
     }
   }
   ASSERT_GT(t_found, 0);
+  test::figure("check4.rolling_time_over_theory", t_found / t_roll);
+  test::figure("check4.rolling_speed_over_v0", v_found / v0);
   EXPECT_NEAR(t_found / t_roll, 1.0, 1e-2);
   EXPECT_NEAR(v_found / v0, 5.0 / 7.0, 2e-3);
   // Rolling without resistance goes on at 5/7 v0.
@@ -56,6 +59,7 @@ TEST(Friction, SlidingSphereStartsRollingAtFiveSevenths) {
 TEST(Friction, ObliqueImpactsFollowStickThenSlideBehaviour) {
   omp_set_num_threads(1);
   const double mu = 0.3, e = 0.5;
+  test::WorstOf sliding_error("check5.sliding_ratio_error_max"), e_error("check5.normal_e_error_max");
   for (bool wall : {true, false}) {
     // The theory takes the normal as fixed; two spheres sliding past each other turn it by
     // about v_t t_c / 2R, so the pair runs slowly enough that this stays below 1e-3 rad.
@@ -75,6 +79,9 @@ TEST(Friction, ObliqueImpactsFollowStickThenSlideBehaviour) {
       const ImpactResult r = run_impact(s);
       if (wall || tan_theta <= 5.0) EXPECT_NEAR(r.e_measured, e, 2e-3) << (wall ? "wall" : "pair") << " tan " << tan_theta;
       const double sliding = 1 - 3.5 * mu * (1 + e) / tan_theta;
+      if (wall || tan_theta <= 5.0) e_error.add(r.e_measured - e);
+      if (tan_theta >= 3.0) sliding_error.add(r.tangential_ratio - sliding);
+      if (tan_theta <= 0.2) test::figure(wall ? "check5.wall_ratio_at_tan0.2" : "check5.pair_ratio_at_tan0.2", r.tangential_ratio);
       if (tan_theta >= 3.0) EXPECT_NEAR(r.tangential_ratio, sliding, 1e-2) << (wall ? "wall" : "pair") << " tan " << tan_theta;
       if (tan_theta <= 0.2) EXPECT_LT(r.tangential_ratio, 0.0) << "tan " << tan_theta;
       if (tan_theta >= 1.0) EXPECT_GT(r.tangential_ratio, prev) << "tan " << tan_theta;

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstring>
 
+#include "figure.hpp"
 #include "frazil/insertion.hpp"
 #include "frazil/job.hpp"
 #include "frazil/simulation.hpp"
@@ -43,6 +44,8 @@ TEST(Settling, EnergyLedgerCloses) {
   EXPECT_GT(dissipated, 0.05 * sim.initial_energy());
   EXPECT_GT(d.get("dissipated_friction_slip"), 0);
   EXPECT_LT(worst, 1e-4);
+  test::figure("check7.settle_ledger_residual_max", worst);
+  test::figure("check7.settle_dissipated_over_initial", dissipated / sim.initial_energy());
 }
 
 // Check 6: a static bed's total ground force equals its weight within 1e-3.
@@ -60,6 +63,7 @@ TEST(Settling, StaticBedGroundForceEqualsWeight) {
   // costs, so inertial forces are far below the 1e-3 force balance being checked.
   EXPECT_LT(d.get("kinetic_energy"), 1e-5 * d.get("weight") * 0.015);
   EXPECT_NEAR(d.get("ground_force") / d.get("weight"), 1.0, 1e-3);
+  test::figure("check6.ground_force_over_weight_minus_1", d.get("ground_force") / d.get("weight") - 1);
   EXPECT_GT(d.get("coordination_number"), 3.0);
 }
 
@@ -98,4 +102,5 @@ TEST(Settling, DampedBouncesBookTheirLossExactly) {
   const Diagnostics d = sim.diagnostics();
   EXPECT_GT(d.get("dissipated_normal_damping"), 0.5 * sim.initial_energy());
   EXPECT_LT(std::fabs(d.get("energy_residual_relative")), 1e-9);
+  test::figure("check7.bounce_ledger_residual", d.get("energy_residual_relative"));
 }

@@ -25,6 +25,7 @@ struct ImpactResult {
   double contact_time = 0, max_overlap = 0, peak_force = 0;   // measured
   double hertz_contact_time = 0, hertz_max_overlap = 0, hertz_peak_force = 0;  // theory (elastic)
   double energy_error = 0;      // (KE after - KE before) / KE before, elastic runs
+  double ledger_residual = 0;   // energy ledger residual / initial energy, any run
   double tangential_ratio = 0;  // contact-point tangential velocity after / before (oblique)
   double dt = 0;
   long steps = 0;

@@ -6,6 +6,7 @@
 #include <string>
 
 #include "frazil/job.hpp"
+#include "frazil/progress_meter.hpp"
 #include "frazil/simulation.hpp"
 
 namespace frazil {
@@ -20,7 +21,7 @@ struct RunOptions {
   std::int64_t crash_at_step = -1;            // for tests: die abruptly (no checkpoint) at this step
   // Observers, for transports built on top (the Zenoh publisher): called on their triggers.
   std::function<void(const Simulation&, const Diagnostics&)> on_diagnostics;
-  std::function<void(const Simulation&)> on_step;
+  std::function<void(const Simulation&, const ProgressMeter&)> on_step;
 };
 
 // Fresh run into out_dir (which must not hold a run yet). Throws JobError on bad input.
