@@ -13,12 +13,14 @@ setup: setup-system venv
 setup-system:
 	bash scripts/setup-system.sh
 
-# Python environment from the lockfile; re-created when the lockfile changes.
+# Python environment from the lockfile, plus the project's own packages (editable, no
+# dependencies of their own beyond the lockfile); re-made when either changes.
+LOCAL_PKGS := $(wildcard proto/python/pyproject.toml service/pyproject.toml viewer/pyproject.toml)
 venv: $(VENV)/.stamp
-$(VENV)/.stamp: requirements.lock
+$(VENV)/.stamp: requirements.lock $(LOCAL_PKGS)
 	python3 -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -r requirements.lock
+	for p in $(dir $(LOCAL_PKGS)); do $(PY) -m pip install -q --no-deps --no-build-isolation -e $$p || exit 1; done
 	touch $@
 
 build: setup-system
