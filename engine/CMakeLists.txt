@@ -51,7 +51,7 @@ target_link_libraries(frazil_core PUBLIC OpenMP::OpenMP_CXX nlohmann_json::nlohm
 target_include_directories(frazil_core PUBLIC ${HDF5_C_INCLUDE_DIRS})
 target_compile_options(frazil_core PRIVATE -Wall -Wextra)
 
-add_executable(frazil-engine apps/frazil_engine.cpp)
+add_executable(frazil-engine apps/frazil_engine.cpp apps/bench_command.cpp)
 target_link_libraries(frazil-engine PRIVATE frazil_core)
 if(TARGET CLI11::CLI11)
   target_link_libraries(frazil-engine PRIVATE CLI11::CLI11)

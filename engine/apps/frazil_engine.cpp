@@ -9,6 +9,7 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include "bench_command.hpp"
 #include "frazil/build_info.hpp"
 #include "frazil/contact/cor_table.hpp"
 #include "frazil/impact.hpp"
@@ -95,6 +96,8 @@ int main(int argc, char** argv) {
   cor->add_option("--b", b, "Overlap exponent for --damping generalised")->check(CLI::Range(0.0, 2.0));
   cor->add_option("--rule", rule, "cut | keep")->check(CLI::IsMember({"cut", "keep"}));
 
+  CLI::App* bench = frazil::apps::add_bench_command(app);
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& err) {
@@ -116,6 +119,7 @@ int main(int argc, char** argv) {
           *run ? frazil::run_job(frazil::parse_job_file(job_path), opt) : frazil::resume_job(opt);
       return outcome == frazil::RunOutcome::finished ? 0 : kInterrupted;
     }
+    if (*bench) return frazil::apps::run_bench_command();
     if (*validate) {
       std::cout << frazil::parse_job_file(job_path).document.dump(2) << "\n";
       return 0;
