@@ -30,7 +30,10 @@ build: setup-system
 test-engine: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS)
 
+# The binaries are required here (not skipped): a test that cannot find them fails.
 test-python: build venv
+	FRAZIL_ENGINE_BIN=$(abspath $(BUILD_DIR))/bin/frazil-engine \
+	FRAZIL_LOOPBACK_BIN=$(abspath $(BUILD_DIR))/bin/frazil-zenoh-loopback \
 	$(PY) -m pytest -q tests
 
 test: test-engine test-python

@@ -17,6 +17,9 @@ find_package(nlohmann_json 3.10 REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(CLI11 CONFIG QUIET)
 find_package(GTest REQUIRED)
+# The Zenoh worker (`frazil-engine serve`). OFF builds the core, the CLI and its tests only
+# (no Rust toolchain needed; the zenoh crate takes minutes to build from scratch).
+option(FRAZIL_WITH_ZENOH "Build the Zenoh transport and the serve command" ON)
 
 # Build facts recorded in every result file.
 execute_process(COMMAND git -C ${CMAKE_SOURCE_DIR} rev-parse --short HEAD
@@ -44,6 +47,7 @@ add_library(frazil_core STATIC
   src/io/result_writer.cpp
   src/io/checkpoint.cpp
   src/run_driver.cpp
+  src/bench/cases.cpp
 )
 target_include_directories(frazil_core PUBLIC include PRIVATE src)
 target_link_libraries(frazil_core PUBLIC OpenMP::OpenMP_CXX nlohmann_json::nlohmann_json
@@ -53,11 +57,26 @@ target_compile_options(frazil_core PRIVATE -Wall -Wextra)
 
 add_executable(frazil-engine apps/frazil_engine.cpp apps/bench_command.cpp)
 target_link_libraries(frazil-engine PRIVATE frazil_core)
+enable_testing()
+if(FRAZIL_WITH_ZENOH)
+  add_subdirectory(transport)
+  # The worker: the core plus the transport; the core itself knows nothing of Zenoh.
+  add_library(frazil_worker STATIC
+    worker/job_envelope.cpp
+    worker/frame_publisher.cpp
+    worker/engine_worker.cpp
+  )
+  target_include_directories(frazil_worker PUBLIC worker)
+  target_link_libraries(frazil_worker PUBLIC frazil_core frazil::zenoh frazil::proto)
+  target_compile_options(frazil_worker PRIVATE -Wall -Wextra)
+  target_sources(frazil-engine PRIVATE apps/serve_command.cpp)
+  target_compile_definitions(frazil-engine PRIVATE FRAZIL_WITH_ZENOH=1)
+  target_link_libraries(frazil-engine PRIVATE frazil_worker)
+endif()
 if(TARGET CLI11::CLI11)
   target_link_libraries(frazil-engine PRIVATE CLI11::CLI11)
 endif()
 
-enable_testing()
 add_executable(frazil_tests
   tests/test_cor_table.cpp
   tests/test_restitution.cpp

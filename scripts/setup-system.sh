@@ -8,6 +8,7 @@ PACKAGES=(
   build-essential cmake ninja-build pkg-config
   libeigen3-dev libhdf5-dev hdf5-tools nlohmann-json3-dev libvalijson-dev
   libcli11-dev libgtest-dev
+  flatbuffers-compiler libflatbuffers-dev
   python3 python3-venv python3-dev
 )
 
@@ -15,13 +16,32 @@ missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
-if [ ${#missing[@]} -eq 0 ]; then
-  echo "setup: all ${#PACKAGES[@]} system packages present"
-  exit 0
-fi
 SUDO=""
 if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
-echo "setup: installing ${missing[*]}"
 export DEBIAN_FRONTEND=noninteractive
-$SUDO apt-get update -qq
-$SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "setup: all ${#PACKAGES[@]} system packages present"
+else
+  echo "setup: installing ${missing[*]}"
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+
+# The Zenoh transport is the official `zenoh` Rust crate (engine/transport): it needs
+# cargo/rustc 1.88 or newer. Debian 12's own cargo (1.63) is too old, so use rustup's.
+export PATH="$HOME/.cargo/bin:$PATH"
+rust_ok() {
+  command -v cargo >/dev/null 2>&1 || return 1
+  local v
+  v=$(cargo --version | awk '{print $2}')
+  [ "$(printf '%s\n1.88.0\n' "$v" | sort -V | head -1)" = "1.88.0" ]
+}
+if ! rust_ok; then
+  echo "setup: installing the Rust toolchain with rustup (cargo 1.88+ needed for zenoh)"
+  if ! command -v curl >/dev/null 2>&1; then
+    $SUDO apt-get install -y -qq --no-install-recommends curl ca-certificates
+  fi
+  curl -sSf https://sh.rustup.rs | sh -s -- -y --profile minimal --default-toolchain stable \
+    || { echo "setup: could not install Rust; install cargo 1.88+ (https://rustup.rs) and re-run" >&2; exit 1; }
+fi
+echo "setup: $(cargo --version)"

@@ -10,6 +10,9 @@
 #include <nlohmann/json.hpp>
 
 #include "bench_command.hpp"
+#ifdef FRAZIL_WITH_ZENOH
+#include "serve_command.hpp"
+#endif
 #include "frazil/build_info.hpp"
 #include "frazil/contact/cor_table.hpp"
 #include "frazil/impact.hpp"
@@ -97,6 +100,9 @@ int main(int argc, char** argv) {
   cor->add_option("--rule", rule, "cut | keep")->check(CLI::IsMember({"cut", "keep"}));
 
   CLI::App* bench = frazil::apps::add_bench_command(app);
+#ifdef FRAZIL_WITH_ZENOH
+  CLI::App* serve = frazil::apps::add_serve_command(app);
+#endif
 
   try {
     app.parse(argc, argv);
@@ -120,6 +126,13 @@ int main(int argc, char** argv) {
       return outcome == frazil::RunOutcome::finished ? 0 : kInterrupted;
     }
     if (*bench) return frazil::apps::run_bench_command();
+#ifdef FRAZIL_WITH_ZENOH
+    if (*serve) {
+      std::signal(SIGTERM, on_signal);
+      std::signal(SIGINT, on_signal);
+      return frazil::apps::run_serve_command(stop_requested);
+    }
+#endif
     if (*validate) {
       std::cout << frazil::parse_job_file(job_path).document.dump(2) << "\n";
       return 0;

@@ -1,0 +1,134 @@
+"""Cost of publishing over Zenoh, and what a Python subscriber receives.
+
+    .venv/bin/python bench/worker_publishing.py [--grid 75 75 24] [--duration 0.02] [--threads 2]
+
+Runs the same job three times on this machine, one after the other:
+  1. `frazil-engine run` (no transport at all);
+  2. `frazil-engine serve --once` at the default frame interval (0.01 s of simulated time),
+     with a Python eclipse-zenoh subscriber on loopback taking frames, stats and status;
+  3. the same with a frame every 100 steps, to see how much a subscriber can take.
+Prints the engine's wall time of each (result.h5 attribute wall_seconds), the slowdown of
+2 and 3 against 1, and the frames, MB and MB/s the subscriber received.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import h5py
+import zenoh
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "proto" / "python"))
+from frazil_proto import codec, keys  # noqa: E402
+
+ENGINE = ROOT / "build" / "bin" / "frazil-engine"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def job_doc(grid, duration):
+    return {"insertion": {"grid": grid}, "time": {"duration": duration},
+            "output": {"diagnostics_every": 200, "snapshot_interval": 0, "checkpoint_interval": 0}}
+
+
+def wall_seconds(result: pathlib.Path) -> float:
+    with h5py.File(result, "r") as f:
+        return float(f.attrs["wall_seconds"])
+
+
+def run_plain(tmp: pathlib.Path, job: dict, threads: int) -> float:
+    path = tmp / "job.json"
+    path.write_text(json.dumps(job))
+    subprocess.run([str(ENGINE), "run", str(path), "--out", str(tmp / "plain"), "--threads", str(threads), "--quiet"],
+                   check=True)
+    return wall_seconds(tmp / "plain" / "result.h5")
+
+
+def run_served(tmp: pathlib.Path, job: dict, threads: int, frame_interval: float | None, tag: str):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    session = zenoh.open(zenoh.Config.from_json5(json.dumps(
+        {"mode": "peer", "listen": {"endpoints": [endpoint]}, "scouting": {"multicast": {"enabled": False}}})))
+    got = {"frames": 0, "bytes": 0, "first": None, "last": None, "stats": 0}
+    done = threading.Event()
+
+    def on_frame(sample):
+        data = sample.payload.to_bytes()
+        codec.decode_frame(data)  # a real subscriber decodes what it takes
+        now = time.perf_counter()
+        got["frames"] += 1
+        got["bytes"] += len(data)
+        got["first"] = got["first"] or now
+        got["last"] = now
+
+    def on_stats(sample):
+        codec.decode_stats(sample.payload.to_bytes())
+        got["stats"] += 1
+
+    def on_status(sample):
+        if codec.decode_status(sample.payload.to_bytes()).state_name in ("finished", "failed", "cancelled"):
+            done.set()
+
+    job_id = f"bench-{tag}"
+    subs = [session.declare_subscriber(keys.job_frames(job_id), on_frame),
+            session.declare_subscriber(keys.job_stats(job_id), on_stats),
+            session.declare_subscriber(keys.job_status(job_id), on_status)]
+    cfg = tmp / f"zenoh-{tag}.json5"
+    cfg.write_text(json.dumps({"mode": "peer", "connect": {"endpoints": [endpoint]},
+                               "scouting": {"multicast": {"enabled": False}}}))
+    cmd = [str(ENGINE), "serve", "--zenoh", str(cfg), "--data", str(tmp / tag), "--engine-id", f"bench-{tag}",
+           "--threads", str(threads), "--poll-interval", "0.2", "--once"]
+    if frame_interval:
+        cmd += ["--frame-interval", str(frame_interval)]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.0)
+    session.put(keys.engine_jobs(f"bench-{tag}"), json.dumps({"schema_version": 1, "job_id": job_id, "job": job}).encode())
+    done.wait(timeout=1800)
+    proc.wait(timeout=60)
+    log = proc.stderr.read()
+    for s in subs:
+        s.undeclare()
+    session.close()
+    wall = wall_seconds(tmp / tag / "jobs" / job_id / "result.h5")
+    span = (got["last"] - got["first"]) if got["frames"] > 1 else 0.0
+    dropped = [line for line in log.splitlines() if "frames dropped" in line]
+    return wall, got, span, dropped
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--grid", type=int, nargs=3, default=[75, 75, 24])
+    ap.add_argument("--duration", type=float, default=0.02)
+    ap.add_argument("--threads", type=int, default=2)
+    a = ap.parse_args()
+    job = job_doc(a.grid, a.duration)
+    n = a.grid[0] * a.grid[1] * a.grid[2]
+    steps = round(a.duration / 5e-6)
+    with tempfile.TemporaryDirectory() as d:
+        tmp = pathlib.Path(d)
+        plain = run_plain(tmp, job, a.threads)
+        print(f"particles {n}  steps {steps}  threads {a.threads}")
+        print(f"no transport        : {plain:8.2f} s  {n * steps / plain / 1e6:6.2f} M particle-steps/s")
+        for tag, interval in (("default", None), ("fast", 100 * 5e-6)):
+            wall, got, span, dropped = run_served(tmp, job, a.threads, interval, tag)
+            rate = f"{got['frames'] / span:6.2f} frames/s  {got['bytes'] / span / 1e6:7.1f} MB/s" if span > 0 else "-"
+            label = "serve, 0.01 s frames" if tag == "default" else "serve, frame/100 st"
+            print(f"{label:20s}: {wall:8.2f} s  slowdown {100 * (wall / plain - 1):+5.1f} %  "
+                  f"received {got['frames']} frames, {got['bytes'] / 1e6:.1f} MB, {got['stats']} stats; {rate}; "
+                  f"{dropped[0].split(': ', 1)[-1] if dropped else ''}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,254 @@
+#include "engine_worker.hpp"
+
+#include <omp.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <deque>
+#include <filesystem>
+#include <mutex>
+#include <optional>
+#include <thread>
+
+#include <frazil/keys.hpp>
+#include <frazil/wire.hpp>
+#include <frazil/zenoh.hpp>
+
+#include "frame_publisher.hpp"
+#include "frazil/build_info.hpp"
+#include "frazil/io/h5_file.hpp"
+#include "frazil/job.hpp"
+#include "frazil/run_driver.hpp"
+#include "job_envelope.hpp"
+
+namespace frazil::worker {
+
+namespace fs = std::filesystem;
+namespace z = frazil::zenoh;
+using JobState = wire::v1::JobState;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+void log(const char* fmt, const std::string& a, const std::string& b = "") {
+  std::fprintf(stderr, "[frazil-worker] ");
+  std::fprintf(stderr, fmt, a.c_str(), b.c_str());
+  std::fprintf(stderr, "\n");
+}
+
+std::string host_name() {
+  char buf[256] = {0};
+  if (gethostname(buf, sizeof buf - 1) != 0) return "unknown";
+  return buf;
+}
+
+// What a job folder holds already: nothing, an unfinished run (resume it), or a result.
+enum class JobFolder { empty, resumable, finished };
+
+JobFolder inspect(const std::string& dir) {
+  const std::string ckpt = dir + "/checkpoint.h5";
+  if (!fs::exists(ckpt)) return JobFolder::empty;
+  try {
+    h5::Handle f = h5::open_file(ckpt);
+    if (h5::attr_int(f, "finished") == 1 && fs::exists(dir + "/result.h5")) return JobFolder::finished;
+  } catch (const std::exception&) {
+    // An unreadable checkpoint cannot happen (written by rename); let resume report it.
+  }
+  return JobFolder::resumable;
+}
+
+// One job from envelope to final status.
+class JobRun {
+ public:
+  JobRun(const z::Session& session, const WorkerOptions& opt, const std::atomic<bool>& stop)
+      : session_(session), opt_(opt), stop_(stop) {}
+
+  void run(const std::string& payload) {
+    JobEnvelope env;
+    try {
+      env = parse_envelope(payload);
+    } catch (const EnvelopeError& e) {
+      if (e.job_id.empty()) {
+        log("rejected a job envelope: %s%s", e.what());
+        return;
+      }
+      FramePublisher pub(session_, e.job_id);
+      pub.status({JobState::Failed, 0, -1, e.what()});
+      pub.flush();
+      log("job %s failed: %s", e.job_id, e.what());
+      return;
+    }
+    FramePublisher pub(session_, env.job_id);
+    try {
+      execute(env, pub);
+    } catch (const JobError& e) {
+      pub.status({JobState::Failed, 0, -1, e.what()});
+      log("job %s failed: %s", env.job_id, e.what());
+    } catch (const std::exception& e) {
+      pub.status({JobState::Failed, 0, -1, std::string("internal: ") + e.what()});
+      log("job %s failed: internal: %s", env.job_id, e.what());
+    }
+    pub.flush();
+  }
+
+ private:
+  void execute(const JobEnvelope& env, FramePublisher& pub) {
+    const JobConfig job = parse_job(env.job);  // JobError names the field
+    const std::string dir = opt_.data_dir + "/jobs/" + env.job_id;
+    const JobFolder folder = inspect(dir);
+    if (folder == JobFolder::finished) {
+      pub.status({JobState::Finished, 1, 0, "already finished"});
+      return;
+    }
+    std::atomic<bool> cancel{false}, send_radii{true}, job_stop{false};
+    z::Subscriber control = session_.declare_subscriber(keys::job_control(env.job_id), [&](const z::Sample& s) {
+      try {
+        const auto& c = wire::decode_control(s.payload);
+        if (c.command() == wire::v1::ControlCommand::Cancel) {
+          cancel = true;
+          job_stop = true;
+        } else if (c.command() == wire::v1::ControlCommand::SendRadii) {
+          send_radii = true;
+        }
+      } catch (const wire::WireError& e) {
+        log("job %s: ignored a control message: %s", env.job_id, e.what());
+      }
+    });
+
+    const std::int64_t frame_every = std::max<std::int64_t>(1, std::llround(opt_.frame_interval / job.sim.dt));
+    auto last_status = Clock::now() - std::chrono::seconds(10);
+    RunOptions ro;
+    ro.out_dir = dir;
+    ro.progress = false;
+    ro.stop = &job_stop;
+    ro.on_step = [&](const Simulation& sim, const ProgressMeter& meter) {
+      if (stop_.load()) job_stop = true;
+      const std::int64_t k = sim.step_index();
+      if (k % frame_every == 0) pub.frame(capture_frame(sim, send_radii.exchange(false)));
+      if (Clock::now() - last_status > std::chrono::seconds(1)) {
+        last_status = Clock::now();
+        pub.status({JobState::Running, meter.fraction(k), meter.eta_s(k), ""});
+      }
+    };
+    ro.on_diagnostics = [&](const Simulation& sim, const Diagnostics& d) {
+      OwnedStats s;
+      s.step = static_cast<std::uint64_t>(sim.step_index());
+      s.time = sim.time();
+      s.values = d.values;
+      pub.stats(std::move(s));
+      if (sim.step_index() == 0) pub.frame(capture_frame(sim, send_radii.exchange(false)));
+    };
+
+    pub.status({JobState::Running, 0, -1, folder == JobFolder::resumable ? "resuming from checkpoint" : ""});
+    log(folder == JobFolder::resumable ? "job %s: resuming in %s" : "job %s: running in %s", env.job_id, dir);
+    const RunOutcome outcome = folder == JobFolder::resumable ? resume_job(ro) : run_job(job, ro);
+    pub.flush();  // the last frames and statistics before the final status
+    if (outcome == RunOutcome::finished) {
+      pub.status({JobState::Finished, 1, 0, ""});
+      log("job %s: finished (%s frames dropped)", env.job_id, std::to_string(pub.frames_dropped()));
+    } else if (cancel) {
+      pub.status({JobState::Cancelled, 0, -1, "cancelled; checkpoint kept"});
+      log("job %s: cancelled%s", env.job_id);
+    } else {
+      pub.status({JobState::Queued, 0, -1, "interrupted: engine " + opt_.engine_id +
+                                               " stopped; resumes from checkpoint"});
+      log("job %s: interrupted, checkpoint written in %s", env.job_id, dir);
+    }
+  }
+
+  const z::Session& session_;
+  const WorkerOptions& opt_;
+  const std::atomic<bool>& stop_;
+};
+
+}  // namespace
+
+std::string default_engine_id() {
+  std::string h = host_name();
+  for (char& c : h)
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '-' && c != '_' && c != '.') c = '-';
+  return h + "-" + std::to_string(getpid());
+}
+
+int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
+  WorkerOptions opt = opt_in;
+  if (opt.engine_id.empty()) opt.engine_id = default_engine_id();
+  if (!keys::valid_id(opt.engine_id))
+    throw JobError("--engine-id", "'" + opt.engine_id + "' is not a valid id (letters, digits, '_', '.', '-')");
+  if (opt.threads > 0) omp_set_num_threads(opt.threads);
+  fs::create_directories(opt.data_dir + "/jobs");
+
+  z::Session session = z::Session::open(opt.zenoh_config);
+  const std::string engine_key = keys::engine(opt.engine_id);
+  z::LivelinessToken token = session.declare_liveliness_token(engine_key);
+  flatbuffers::FlatBufferBuilder ab;
+  wire::encode_announcement(ab, {.engine_id = opt.engine_id, .version = engine_version(),
+                                 .threads = static_cast<std::uint32_t>(omp_get_max_threads()), .host = host_name()});
+  const std::vector<std::uint8_t> announcement(wire::bytes_of(ab).begin(), wire::bytes_of(ab).end());
+  z::Queryable announce_q = session.declare_queryable(engine_key, [&](const z::Query& q) { q.reply(announcement); });
+  session.put(engine_key, announcement);
+
+  // Pushed jobs wait here; a worker runs one job at a time.
+  std::mutex inbox_mu;
+  std::deque<std::string> inbox;
+  std::atomic<bool> busy{false};
+  z::Subscriber push = session.declare_subscriber(keys::engine_jobs(opt.engine_id), [&](const z::Sample& s) {
+    std::string payload(reinterpret_cast<const char*>(s.payload.data()), s.payload.size());
+    if (busy) {
+      // Busy: say so on that job's status key (if it has a readable id) and forget it.
+      try {
+        const JobEnvelope env = parse_envelope(payload);
+        flatbuffers::FlatBufferBuilder b;
+        wire::encode_status(b, {.job_id = env.job_id, .state = JobState::Failed, .progress = 0, .eta_s = -1,
+                                .message = "engine busy: " + opt.engine_id + " runs another job"});
+        session.put(keys::job_status(env.job_id), wire::bytes_of(b));
+      } catch (const std::exception& e) {
+        log("rejected a pushed job while busy: %s%s", e.what());
+      }
+      return;
+    }
+    std::lock_guard lock(inbox_mu);
+    inbox.push_back(std::move(payload));
+  });
+  log("engine %s serving (data %s)", opt.engine_id, opt.data_dir);
+
+  const std::string selector = keys::work_request_selector(opt.engine_id);
+  auto next_poll = Clock::now();
+  while (!stop.load()) {
+    std::optional<std::string> job;
+    {
+      std::lock_guard lock(inbox_mu);
+      if (!inbox.empty()) {
+        job = std::move(inbox.front());
+        inbox.pop_front();
+      }
+    }
+    if (!job && Clock::now() >= next_poll) {
+      next_poll = Clock::now() + std::chrono::milliseconds(static_cast<long>(opt.poll_interval * 1000));
+      try {
+        for (const z::Reply& r : session.get(selector, std::chrono::milliseconds(1000))) {
+          if (!r.is_error && !r.payload.empty()) {
+            job = std::string(r.payload.begin(), r.payload.end());
+            break;
+          }
+        }
+      } catch (const std::exception& e) {
+        log("work request failed: %s%s", e.what());
+      }
+    }
+    if (!job) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      continue;
+    }
+    busy = true;
+    JobRun(session, opt, stop).run(*job);
+    busy = false;
+    if (opt.once) break;
+  }
+  log("engine %s stopping", opt.engine_id);
+  return 0;
+}
+
+}  // namespace frazil::worker

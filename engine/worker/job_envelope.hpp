@@ -1,0 +1,27 @@
+#pragma once
+// The job envelope (proto/keys.md): {"schema_version": 1, "job_id": "...", "job": {...}},
+// the one JSON document by which a job reaches a worker, pulled or pushed.
+#include <stdexcept>
+#include <string>
+#include <string_view>
+
+#include <nlohmann/json.hpp>
+
+namespace frazil::worker {
+
+struct JobEnvelope {
+  std::string job_id;
+  nlohmann::json job;  // a proto/job.schema.json document, not yet validated
+};
+
+// An envelope that cannot be used. job_id is set when it could be read, so the failure can
+// be reported on that job's status key; otherwise the error can only be logged.
+class EnvelopeError : public std::runtime_error {
+ public:
+  EnvelopeError(std::string job_id, const std::string& what) : std::runtime_error(what), job_id(std::move(job_id)) {}
+  std::string job_id;
+};
+
+JobEnvelope parse_envelope(std::string_view bytes);
+
+}  // namespace frazil::worker

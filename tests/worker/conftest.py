@@ -1,0 +1,178 @@
+"""Fixtures for the engine worker tests: a listening Zenoh peer playing the service side,
+and real `frazil-engine serve` processes connecting to it (no mocks)."""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import signal
+import socket
+import subprocess
+import threading
+import time
+
+import pytest
+import zenoh
+
+from frazil_proto import codec, keys
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+STATE = {0: "queued", 1: "running", 2: "finished", 3: "failed", 4: "cancelled"}
+
+
+def engine_bin() -> pathlib.Path:
+    p = pathlib.Path(os.environ.get("FRAZIL_ENGINE_BIN", ROOT / "build" / "bin" / "frazil-engine"))
+    assert p.is_file(), f"{p} is missing: run `make build` first (or set FRAZIL_ENGINE_BIN)"
+    return p
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(pred, timeout=60.0, what="condition"):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.02)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+class Hub:
+    """The service side of the wire: listens, records every job's frames, stats and status."""
+
+    def __init__(self):
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        conf = zenoh.Config.from_json5(json.dumps({
+            "mode": "peer",
+            "listen": {"endpoints": [self.endpoint]},
+            "scouting": {"multicast": {"enabled": False}},
+        }))
+        self.session = zenoh.open(conf)
+        self.lock = threading.Lock()
+        self.frames: dict[str, list] = {}
+        self.stats: dict[str, list] = {}
+        self.status: dict[str, list] = {}
+        self.work: list[bytes] = []  # envelopes handed out on work/request, oldest first
+        self.work_requests: list[str] = []
+
+        def keep(dst, decode):
+            def cb(sample):
+                job, _ = keys.parse_job_key(str(sample.key_expr))
+                msg = decode(sample.payload.to_bytes())
+                with self.lock:
+                    dst.setdefault(job, []).append(msg)
+            return cb
+
+        self.subs = [
+            self.session.declare_subscriber(keys.job_wildcard("frames"), keep(self.frames, codec.decode_frame)),
+            self.session.declare_subscriber(keys.job_wildcard("stats"), keep(self.stats, codec.decode_stats)),
+            self.session.declare_subscriber(keys.job_wildcard("status"), keep(self.status, codec.decode_status)),
+        ]
+
+        def on_work(query):
+            with self.lock:
+                self.work_requests.append(str(query.parameters))
+                payload = self.work.pop(0) if self.work else b""
+            query.reply(keys.WORK_REQUEST, payload)
+
+        self.queryable = self.session.declare_queryable(keys.WORK_REQUEST, on_work)
+
+    def config_file(self, tmp: pathlib.Path) -> pathlib.Path:
+        p = tmp / f"zenoh-{free_port()}.json5"
+        p.write_text(json.dumps({"mode": "peer", "connect": {"endpoints": [self.endpoint]},
+                                 "scouting": {"multicast": {"enabled": False}}}))
+        return p
+
+    def push(self, engine_id: str, envelope) -> None:
+        data = envelope if isinstance(envelope, bytes) else json.dumps(envelope).encode()
+        self.session.put(keys.engine_jobs(engine_id), data)
+
+    def states(self, job: str) -> list[str]:
+        with self.lock:
+            return [STATE[s.state] for s in self.status.get(job, [])]
+
+    def last_status(self, job: str):
+        with self.lock:
+            items = self.status.get(job, [])
+            return items[-1] if items else None
+
+    def wait_state(self, job: str, state: str, timeout=90.0):
+        def final():
+            s = self.last_status(job)
+            return s if s is not None and STATE[s.state] == state else None
+        return wait_for(final, timeout, f"job {job} to become {state} (states so far: {self.states(job)})")
+
+    def engine_alive(self, engine_id: str) -> bool:
+        replies = list(self.session.liveliness().get(keys.engine(engine_id), timeout=1.0))
+        return any(r.ok is not None for r in replies)
+
+    def close(self):
+        for s in self.subs:
+            s.undeclare()
+        self.queryable.undeclare()
+        self.session.close()
+
+
+class Worker:
+    def __init__(self, hub: Hub, tmp: pathlib.Path, data: pathlib.Path, engine_id: str, *extra: str):
+        self.engine_id = engine_id
+        self.log = open(tmp / f"{engine_id}-{free_port()}.log", "w+")
+        self.proc = subprocess.Popen(
+            [str(engine_bin()), "serve", "--zenoh", str(hub.config_file(tmp)), "--data", str(data),
+             "--engine-id", engine_id, "--threads", "1", "--poll-interval", "0.2", *extra],
+            stdout=self.log, stderr=subprocess.STDOUT)
+        wait_for(lambda: hub.engine_alive(engine_id) or self.proc.poll() is not None, 30, f"engine {engine_id}")
+        assert self.proc.poll() is None, self.output()
+
+    def output(self) -> str:
+        self.log.flush()
+        self.log.seek(0)
+        return self.log.read()
+
+    def terminate(self, timeout=60.0) -> int:
+        self.proc.send_signal(signal.SIGTERM)
+        return self.proc.wait(timeout=timeout)
+
+    def kill(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self.log.close()
+
+
+@pytest.fixture
+def hub():
+    h = Hub()
+    yield h
+    h.close()
+
+
+@pytest.fixture
+def workers(hub, tmp_path):
+    started: list[Worker] = []
+
+    def start(engine_id: str, data: pathlib.Path | None = None, *extra: str) -> Worker:
+        w = Worker(hub, tmp_path, data or tmp_path / "data", engine_id, *extra)
+        started.append(w)
+        return w
+
+    yield start
+    for w in started:
+        w.kill()
+
+
+def envelope(job_id: str, job: dict) -> dict:
+    return {"schema_version": 1, "job_id": job_id, "job": job}
+
+
+# A small settling job: 48 spheres dropped from low, in contact within the run.
+SMALL_JOB = {
+    "insertion": {"grid": [4, 4, 3], "base_height": 0.02},
+    "time": {"duration": 0.04},
+    "output": {"diagnostics_every": 100, "snapshot_interval": 0.01, "checkpoint_interval": 0.01},
+}

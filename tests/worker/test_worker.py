@@ -1,0 +1,133 @@
+"""The engine worker (`frazil-engine serve`) against real Zenoh sessions on loopback:
+push and pull, frames and statistics equal to result.h5, cancel, SIGTERM then resume
+(bitwise equal to an uninterrupted run), and malformed input."""
+from __future__ import annotations
+
+import copy
+import json
+import subprocess
+
+import h5py
+import numpy as np
+import pytest
+
+from frazil_proto import codec, keys
+
+from conftest import SMALL_JOB, engine_bin, envelope, wait_for
+
+
+def result_of(data, job_id):
+    return h5py.File(data / "jobs" / job_id / "result.h5", "r")
+
+
+def test_pushed_job_streams_frames_and_stats_equal_to_its_result(hub, workers, tmp_path):
+    w = workers("w-push")
+    hub.push(w.engine_id, envelope("job-push", SMALL_JOB))
+    hub.wait_state("job-push", "finished")
+    frames = wait_for(lambda: hub.frames.get("job-push"), 5, "frames")
+    stats = hub.stats["job-push"]
+    assert hub.states("job-push")[0] == "running"
+
+    with result_of(tmp_path / "data", "job-push") as f:
+        series = {k: f["series"][k][:] for k in f["series"]}
+        # Every statistic, every diagnostics row, same names, same values (float64 on the wire).
+        assert [s.step for s in stats] == list(series["step"].astype(int))
+        for s in stats:
+            row = int(np.searchsorted(series["step"], s.step))
+            assert set(s.values) == set(series), "statistics must carry every diagnostic of /series"
+            for name, value in s.values.items():
+                assert value == series[name][row], f"{name} at step {s.step}"
+        # Frames every 0.01 s of simulated time = the snapshots: equal to float32 precision.
+        assert [fr.step for fr in frames] == [0, 2000, 4000, 6000, 8000]
+        assert frames[0].radii is not None and all(fr.radii is None for fr in frames[1:])
+        for fr in frames:
+            snap = f["snapshots"][str(fr.step)]
+            assert fr.time == pytest.approx(snap.attrs["time"], abs=1e-15)
+            np.testing.assert_array_equal(fr.ids, np.arange(48))
+            np.testing.assert_array_equal(fr.positions, snap["positions"][:].astype(np.float32))
+            np.testing.assert_array_equal(fr.velocities, snap["velocities"][:].astype(np.float32))
+            np.testing.assert_array_equal(fr.angular_velocities, snap["angular_velocities"][:].astype(np.float32))
+        np.testing.assert_array_equal(frames[0].radii, f["snapshots/0/radii"][:].astype(np.float32))
+    # The engine says who it is.
+    ann = [codec.decode_announcement(r.ok.payload.to_bytes())
+           for r in hub.session.get(keys.engine(w.engine_id), timeout=5.0) if r.ok is not None]
+    assert ann and ann[0].engine_id == "w-push" and ann[0].threads == 1
+
+
+def test_idle_worker_pulls_work_and_each_job_runs_once(hub, workers, tmp_path):
+    job_a, job_b = copy.deepcopy(SMALL_JOB), copy.deepcopy(SMALL_JOB)
+    job_b["time"]["duration"] = 0.02
+    hub.work = [json.dumps(envelope("job-a", job_a)).encode(), json.dumps(envelope("job-b", job_b)).encode()]
+    workers("w-pull")
+    hub.wait_state("job-a", "finished")
+    hub.wait_state("job-b", "finished")
+    assert all("engine_id=w-pull" in p for p in hub.work_requests)
+    assert hub.states("job-a").count("finished") == 1
+    with result_of(tmp_path / "data", "job-b") as f:
+        assert f.attrs["steps"] == 4000
+
+
+def test_cancel_stops_the_job_and_latest_frame_serves_late_subscribers(hub, workers):
+    long_job = copy.deepcopy(SMALL_JOB)
+    long_job["time"]["duration"] = 5.0
+    w = workers("w-cancel")
+    hub.push(w.engine_id, envelope("job-long", long_job))
+    wait_for(lambda: len(hub.frames.get("job-long", [])) >= 2, 60, "two frames")
+    # A late subscriber asks for the newest frame: it always carries radii.
+    replies = [r for r in hub.session.get(keys.job_latest_frame("job-long"), timeout=5.0) if r.ok is not None]
+    latest = codec.decode_frame(replies[0].ok.payload.to_bytes())
+    assert latest.radii is not None and len(latest.ids) == 48 and latest.step > 0
+    hub.session.put(keys.job_control("job-long"), codec.encode_control("job-long", codec.control_command_from_name("cancel"), "test"))
+    status = hub.wait_state("job-long", "cancelled", timeout=30)
+    assert "cancelled" in status.message
+    # The worker serves on: the next job runs.
+    hub.push(w.engine_id, envelope("job-after-cancel", SMALL_JOB))
+    hub.wait_state("job-after-cancel", "finished")
+
+
+def test_sigterm_checkpoints_and_another_worker_resumes_bitwise(hub, workers, tmp_path):
+    job = copy.deepcopy(SMALL_JOB)
+    job["time"]["duration"] = 0.4
+    job["output"]["checkpoint_interval"] = 0.0  # only the SIGTERM checkpoint
+    data = tmp_path / "shared"
+    first = workers("w-first", data)
+    hub.push(first.engine_id, envelope("job-term", job))
+    wait_for(lambda: len(hub.frames.get("job-term", [])) >= 3, 60, "three frames")
+    assert first.terminate() == 0, first.output()
+    status = hub.wait_state("job-term", "queued", timeout=10)
+    assert status.message.startswith("interrupted:")
+    assert not (data / "jobs/job-term/result.h5").exists()
+
+    second = workers("w-second", data)
+    hub.push(second.engine_id, envelope("job-term", job))
+    hub.wait_state("job-term", "finished")
+    assert "resuming from checkpoint" in [s.message for s in hub.status["job-term"]]
+
+    # The same job run uninterrupted by the CLI.
+    job_file = tmp_path / "job.json"
+    job_file.write_text(json.dumps(job))
+    subprocess.run([str(engine_bin()), "run", str(job_file), "--out", str(tmp_path / "straight"),
+                    "--threads", "1", "--quiet"], check=True)
+    with result_of(data, "job-term") as a, h5py.File(tmp_path / "straight/result.h5", "r") as b:
+        for name in ("time", "kinetic_energy", "packing_fraction", "energy_residual", "dissipated_friction_slip"):
+            assert a["series"][name][:].tobytes() == b["series"][name][:].tobytes(), name
+        assert sorted(a["snapshots"]) == sorted(b["snapshots"])
+        last = sorted(a["snapshots"], key=int)[-1]
+        for ds in ("positions", "velocities", "angular_velocities"):
+            assert a[f"snapshots/{last}/{ds}"][:].tobytes() == b[f"snapshots/{last}/{ds}"][:].tobytes(), ds
+
+
+def test_malformed_input_fails_with_a_message_and_the_worker_serves_on(hub, workers):
+    w = workers("w-bad")
+    hub.push(w.engine_id, b"{not json")  # no id to answer on: logged, nothing else
+    hub.push(w.engine_id, {"schema_version": 1, "job_id": "job-badfield", "job": {"restitution": {"e": 1.5}}})
+    status = hub.wait_state("job-badfield", "failed", timeout=30)
+    assert "restitution.e" in status.message
+    hub.push(w.engine_id, {"schema_version": 2, "job_id": "job-badversion", "job": {}})
+    assert "schema_version" in hub.wait_state("job-badversion", "failed", timeout=30).message
+    hub.push(w.engine_id, {"schema_version": 1, "job_id": "job-unknown", "job": {"bogus": 1}})
+    assert "bogus" in hub.wait_state("job-unknown", "failed", timeout=30).message
+    hub.push(w.engine_id, envelope("job-good", SMALL_JOB))
+    hub.wait_state("job-good", "finished")
+    assert "not JSON" in w.output()
+    assert w.proc.poll() is None
