@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pathlib
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -112,22 +114,34 @@ def main() -> None:
     ap.add_argument("--grid", type=int, nargs=3, default=[75, 75, 24])
     ap.add_argument("--duration", type=float, default=0.02)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=3, help="interleaved repetitions; medians are printed")
     a = ap.parse_args()
     job = job_doc(a.grid, a.duration)
     n = a.grid[0] * a.grid[1] * a.grid[2]
     steps = round(a.duration / 5e-6)
+    walls = {"plain": [], "default": [], "fast": []}
+    last = {}
     with tempfile.TemporaryDirectory() as d:
-        tmp = pathlib.Path(d)
-        plain = run_plain(tmp, job, a.threads)
-        print(f"particles {n}  steps {steps}  threads {a.threads}")
-        print(f"no transport        : {plain:8.2f} s  {n * steps / plain / 1e6:6.2f} M particle-steps/s")
-        for tag, interval in (("default", None), ("fast", 100 * 5e-6)):
-            wall, got, span, dropped = run_served(tmp, job, a.threads, interval, tag)
-            rate = f"{got['frames'] / span:6.2f} frames/s  {got['bytes'] / span / 1e6:7.1f} MB/s" if span > 0 else "-"
-            label = "serve, 0.01 s frames" if tag == "default" else "serve, frame/100 st"
-            print(f"{label:20s}: {wall:8.2f} s  slowdown {100 * (wall / plain - 1):+5.1f} %  "
-                  f"received {got['frames']} frames, {got['bytes'] / 1e6:.1f} MB, {got['stats']} stats; {rate}; "
-                  f"{dropped[0].split(': ', 1)[-1] if dropped else ''}")
+        for r in range(a.repeat):
+            tmp = pathlib.Path(d) / f"r{r}"
+            tmp.mkdir()
+            walls["plain"].append(run_plain(tmp, job, a.threads))
+            for tag, interval in (("default", None), ("fast", 100 * 5e-6)):
+                wall, got, span, dropped = run_served(tmp, job, a.threads, interval, tag)
+                walls[tag].append(wall)
+                last[tag] = (got, span, dropped)
+    med = {k: statistics.median(v) for k, v in walls.items()}
+    print(f"particles {n}  steps {steps}  threads {a.threads}  repeats {a.repeat} (interleaved; medians)  "
+          f"load average before: {os.getloadavg()[0]:.2f}")
+    print(f"no transport        : {med['plain']:8.2f} s  {n * steps / med['plain'] / 1e6:6.2f} M particle-steps/s  "
+          f"(all: {', '.join(f'{w:.2f}' for w in walls['plain'])})")
+    for tag, label in (("default", "serve, 0.01 s frames"), ("fast", "serve, frame/100 st")):
+        got, span, dropped = last[tag]
+        rate = f"{got['frames'] / span:6.2f} frames/s  {got['bytes'] / span / 1e6:7.1f} MB/s" if span > 0 else "-"
+        print(f"{label:20s}: {med[tag]:8.2f} s  slowdown {100 * (med[tag] / med['plain'] - 1):+5.1f} %  "
+              f"(all: {', '.join(f'{w:.2f}' for w in walls[tag])}); last run received {got['frames']} frames, "
+              f"{got['bytes'] / 1e6:.1f} MB, {got['stats']} stats; {rate}; "
+              f"{dropped[0].split(': ', 1)[-1] if dropped else ''}")
 
 
 if __name__ == "__main__":

@@ -45,8 +45,8 @@ def wait_for(pred, timeout=60.0, what="condition"):
 class Hub:
     """The service side of the wire: listens, records every job's frames, stats and status."""
 
-    def __init__(self):
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+    def __init__(self, endpoint: str | None = None):
+        self.endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
         conf = zenoh.Config.from_json5(json.dumps({
             "mode": "peer",
             "listen": {"endpoints": [self.endpoint]},

@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import json
 import subprocess
+import time
 
 import h5py
 import numpy as np
@@ -131,3 +132,30 @@ def test_malformed_input_fails_with_a_message_and_the_worker_serves_on(hub, work
     hub.wait_state("job-good", "finished")
     assert "not JSON" in w.output()
     assert w.proc.poll() is None
+
+
+def test_worker_keeps_computing_without_the_network_and_reconnects(tmp_path):
+    from conftest import Hub, Worker
+    first = Hub()
+    endpoint = first.endpoint
+    job = copy.deepcopy(SMALL_JOB)
+    job["time"]["duration"] = 20.0
+    w = Worker(first, tmp_path, tmp_path / "data", "w-net")
+    try:
+        first.push(w.engine_id, envelope("job-net", job))
+        wait_for(lambda: len(first.frames.get("job-net", [])) >= 2, 60, "frames before the outage")
+        step_before = first.frames["job-net"][-1].step
+        first.close()  # the service side goes away
+        time.sleep(2.0)
+        second = Hub(endpoint=endpoint)  # and comes back on the same endpoint
+        try:
+            frame = wait_for(lambda: second.frames.get("job-net"), 60, "frames after reconnecting")[-1]
+            # It went on computing meanwhile: the first frame after the outage is well ahead.
+            assert frame.step > step_before + 2000
+            second.session.put(keys.job_control("job-net"),
+                               codec.encode_control("job-net", codec.control_command_from_name("cancel"), "test"))
+            second.wait_state("job-net", "cancelled", timeout=30)
+        finally:
+            second.close()
+    finally:
+        w.kill()
