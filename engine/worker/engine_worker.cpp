@@ -103,6 +103,7 @@ class JobRun {
       return;
     }
     std::atomic<bool> cancel{false}, send_radii{true}, job_stop{false};
+    std::atomic<double> progress{0.0};
     z::Subscriber control = session_.declare_subscriber(keys::job_control(env.job_id), [&](const z::Sample& s) {
       try {
         const auto& c = wire::decode_control(s.payload);
@@ -113,6 +114,9 @@ class JobRun {
           send_radii = true;
         }
       } catch (const wire::WireError& e) {
+        // Answered on the job's status key, so the sender learns why nothing happened;
+        // the job itself goes on.
+        pub.status({JobState::Running, progress.load(), -1, std::string("ignored a control message: ") + e.what()});
         log("job %s: ignored a control message: %s", env.job_id, e.what());
       }
     });
@@ -129,6 +133,7 @@ class JobRun {
       if (k % frame_every == 0) pub.frame(capture_frame(sim, send_radii.exchange(false)));
       if (Clock::now() - last_status > std::chrono::seconds(1)) {
         last_status = Clock::now();
+        progress = meter.fraction(k);
         pub.status({JobState::Running, meter.fraction(k), meter.eta_s(k), ""});
       }
     };

@@ -78,6 +78,11 @@ def test_cancel_stops_the_job_and_latest_frame_serves_late_subscribers(hub, work
     replies = [r for r in hub.session.get(keys.job_latest_frame("job-long"), timeout=5.0) if r.ok is not None]
     latest = codec.decode_frame(replies[0].ok.payload.to_bytes())
     assert latest.radii is not None and len(latest.ids) == 48 and latest.step > 0
+    # An unverifiable control buffer is answered on the status key and changes nothing.
+    hub.session.put(keys.job_control("job-long"), b"FZCT but not a FlatBuffer")
+    wait_for(lambda: any("ignored a control message" in s.message for s in hub.status["job-long"]), 30,
+             "the answer to a bad control buffer")
+    assert hub.last_status("job-long").state_name == "running"
     hub.session.put(keys.job_control("job-long"), codec.encode_control("job-long", codec.control_command_from_name("cancel"), "test"))
     status = hub.wait_state("job-long", "cancelled", timeout=30)
     assert "cancelled" in status.message
