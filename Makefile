@@ -6,7 +6,7 @@ JOBS ?= $(shell nproc)
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: setup setup-system venv build test test-engine test-python bench clean
+.PHONY: setup setup-system venv build test test-engine test-python bench demo clean
 
 setup: setup-system venv
 
@@ -37,6 +37,11 @@ test-python: build venv
 	$(PY) -m pytest -q tests
 
 test: test-engine test-python
+
+# The paper's study on the embedded stack (demo/run_demo.py); SIZE=tiny|reduced|paper.
+SIZE ?= reduced
+demo: build venv
+	$(PY) demo/run_demo.py --size $(SIZE) --out demo-output
 
 bench: build
 	$(BUILD_DIR)/bin/frazil-engine bench

@@ -1,0 +1,76 @@
+"""Pictures like the founding paper's Figure 2, from a job's result.h5: the final bed, and
+the particles of the central vertical slice (|y - y_mid| < R) at t = 0.2 s, coloured by
+speed (viridis, 0 to 1.5 m/s: free-fall impacts stay below that, physics.md section 6)."""
+from __future__ import annotations
+
+import json
+import pathlib
+
+import h5py
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+SPEED_MAX = 1.5  # m/s, top of the colour scale
+
+
+def snapshot_at(f: h5py.File, t: float) -> h5py.Group:
+    steps = sorted(f["snapshots"], key=int)
+    times = np.array([f["snapshots"][s].attrs["time"] for s in steps])
+    return f["snapshots"][steps[int(np.argmin(np.abs(times - t)))]]
+
+
+def footprint(f: h5py.File) -> tuple[float, float]:
+    job = json.loads(f.attrs["job"])
+    d = job.get("domain", {})
+    return float(d["size_x"]), float(d["size_y"])
+
+
+def draw_slice(ax, snap: h5py.Group, size_y: float, title: str):
+    x = snap["positions"][:]
+    v = np.linalg.norm(snap["velocities"][:], axis=1)
+    r = snap["radii"][:]
+    keep = np.abs(x[:, 1] - 0.5 * size_y) < r
+    # Marker area in points^2 from the radius in data units (axes of equal aspect).
+    ax.set_aspect("equal")
+    fig_w = ax.figure.get_size_inches()[0] * ax.get_position().width * 72
+    xr = ax.get_xlim()[1] - ax.get_xlim()[0]
+    s = (2 * r[keep] * fig_w / xr) ** 2
+    sc = ax.scatter(x[keep, 0], x[keep, 2], s=s, c=v[keep], cmap="viridis", vmin=0, vmax=SPEED_MAX,
+                    edgecolors="none")
+    ax.set(title=title, xlabel="x (m)", ylabel="z (m)")
+    return sc
+
+
+def figure2(result: pathlib.Path, out_dir: pathlib.Path, label: str) -> list[pathlib.Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    with h5py.File(result, "r") as f:
+        size_x, size_y = footprint(f)
+        last = f["snapshots"][sorted(f["snapshots"], key=int)[-1]]
+        zmax = float(np.max(f["snapshots"][sorted(f["snapshots"], key=int)[0]]["positions"][:, 2])) + 0.05
+        for name, snap, title in (("slice_t0.2", snapshot_at(f, 0.2), f"{label}: central slice, t = 0.2 s"),
+                                  ("final_bed", last, f"{label}: final bed, t = {last.attrs['time']:.2f} s, central slice")):
+            fig, ax = plt.subplots(figsize=(7, 5), constrained_layout=True)
+            ax.set_xlim(0, size_x)
+            ax.set_ylim(0, zmax if name.startswith("slice") else max(0.1, 1.3 * float(np.max(last["positions"][:, 2]))))
+            sc = draw_slice(ax, snap, size_y, title)
+            fig.colorbar(sc, ax=ax, label="speed (m/s), viridis 0-1.5", shrink=0.8)
+            p = out_dir / f"{name}.png"
+            fig.savefig(p, dpi=100)
+            plt.close(fig)
+            written.append(p)
+        # The final bed from above (all particles), coloured by height.
+        x = last["positions"][:]
+        fig, ax = plt.subplots(figsize=(6, 5.4), constrained_layout=True)
+        sc = ax.scatter(x[:, 0], x[:, 1], s=4, c=x[:, 2], cmap="cividis", edgecolors="none")
+        ax.set(aspect="equal", xlim=(0, size_x), ylim=(0, size_y), xlabel="x (m)", ylabel="y (m)",
+               title=f"{label}: final bed from above")
+        fig.colorbar(sc, ax=ax, label="height z (m)", shrink=0.8)
+        p = out_dir / "final_bed_top.png"
+        fig.savefig(p, dpi=100)
+        plt.close(fig)
+        written.append(p)
+    return written

@@ -1,0 +1,202 @@
+"""`make demo`: the founding paper's study on the embedded stack, end to end.
+
+Starts what a lab server runs, on this machine only: the service (SQLite, Zenoh listening
+on loopback, the recorder), and engine workers; submits the paper's study (preset `paper`
+at --size reduced by default); shows progress; then writes into --out:
+
+    figure1_<plot>.png        the paper's Figure 1: COR profile, kinetic energy, mean speed,
+                              packing fraction over time, every case on one plot
+    cases/<case>/*.png        Figure 2 pictures per case: the central slice at 0.2 s, the
+                              final bed (slice and top view)
+    cases/<case>/recording.rrd  the viewer recording (open with `rerun FILE`)
+    summary.md, summary.csv   final figures per case
+    data/                     the service's data dir (database, job folders, result.h5)
+
+and stops everything it started.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import os
+import pathlib
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import httpx
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "demo"))
+from figure2 import figure2  # noqa: E402
+
+VENV_BIN = pathlib.Path(sys.executable).parent
+ENGINE = ROOT / "build" / "bin" / "frazil-engine"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def say(msg: str) -> None:
+    print(f"[demo] {msg}", flush=True)
+
+
+def slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9.]+", "_", text).strip("_") or "case"
+
+
+def duration(s: float) -> str:
+    s = max(0, int(s))
+    return f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s"
+
+
+class Stack:
+    """The processes of the embedded stack; stopped in reverse order, always."""
+
+    def __init__(self, out: pathlib.Path):
+        self.out = out
+        self.procs: list[tuple[str, subprocess.Popen]] = []
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+
+    def start(self, name: str, cmd: list[str], env: dict | None = None) -> subprocess.Popen:
+        log = open(self.out / "logs" / f"{name}.log", "w")
+        p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, **(env or {})})
+        self.procs.append((name, p))
+        return p
+
+    def check(self) -> None:
+        for name, p in self.procs:
+            if p.poll() is not None:
+                raise SystemExit(f"[demo] {name} exited early (code {p.returncode}); see {self.out}/logs/{name}.log")
+
+    def stop(self) -> None:
+        for name, p in reversed(self.procs):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for name, p in reversed(self.procs):
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--size", default="reduced", choices=["tiny", "reduced", "paper"])
+    ap.add_argument("--out", type=pathlib.Path, default=ROOT / "demo-output")
+    ap.add_argument("--workers", type=int, default=1, help="engine workers (each uses --threads cores)")
+    ap.add_argument("--threads", type=int, default=os.cpu_count() or 2)
+    a = ap.parse_args()
+    if not ENGINE.is_file():
+        raise SystemExit(f"[demo] {ENGINE} is missing: run `make build` (make demo does it for you)")
+    out = a.out.resolve()
+    if (out / "data").exists():
+        shutil.rmtree(out / "data")  # a fresh study each time; the figures are overwritten
+    out.mkdir(parents=True, exist_ok=True)
+    data = out / "data"
+    http_port, zenoh_port = free_port(), free_port()
+    endpoint = f"tcp/127.0.0.1:{zenoh_port}"
+    stack = Stack(out)
+    t0 = time.monotonic()
+    try:
+        say(f"starting the service on http://127.0.0.1:{http_port} (Zenoh {endpoint}, SQLite in {data})")
+        stack.start("service", [str(VENV_BIN / "frazil-service"), "serve", "--host", "127.0.0.1",
+                                "--port", str(http_port), "--data", str(data)],
+                    env={"FRAZIL_ZENOH_LISTEN": endpoint, "FRAZIL_AUTH": "off", "FRAZIL_RECORD": "true",
+                         "PATH": f"{VENV_BIN}:{os.environ.get('PATH', '')}"})
+        api = httpx.Client(base_url=f"http://127.0.0.1:{http_port}", timeout=60)
+        for _ in range(300):
+            stack.check()
+            try:
+                if api.get("/healthz").status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            time.sleep(0.2)
+        else:
+            raise SystemExit("[demo] the service did not come up; see logs/service.log")
+        cfg = out / "logs" / "zenoh-worker.json5"
+        cfg.write_text(json.dumps({"mode": "peer", "connect": {"endpoints": [endpoint]},
+                                   "scouting": {"multicast": {"enabled": False}}}))
+        for k in range(a.workers):
+            stack.start(f"engine-{k}", [str(ENGINE), "serve", "--zenoh", str(cfg), "--data", str(data),
+                                        "--engine-id", f"demo-engine-{k}", "--threads", str(a.threads)])
+        say(f"started {a.workers} engine worker(s) with {a.threads} threads each")
+
+        r = api.post("/v1/studies", json={"preset": "paper", "size": a.size})
+        r.raise_for_status()
+        study = r.json()
+        sid = study["id"]
+        say(f"submitted study {sid}: the paper's {len(study['jobs'])} cases at size '{a.size}'")
+
+        last_line = ""
+        while True:
+            stack.check()
+            s = api.get(f"/v1/studies/{sid}").json()
+            jobs = s["jobs"]
+            done = [j for j in jobs if j["state"] in ("finished", "failed", "cancelled")]
+            running = [j for j in jobs if j["state"] == "running"]
+            frac = sum(1.0 if j in done else j.get("progress", 0.0) for j in jobs) / len(jobs)
+            el = time.monotonic() - t0
+            eta = f", ETA {duration(el / frac - el)}" if frac > 0.02 else ""
+            now = ", ".join(f"{j.get('label') or j['id']} {100 * j.get('progress', 0):.0f}%" for j in running)
+            line = f"{len(done)}/{len(jobs)} cases done, {100 * frac:.0f}% overall{eta}; running: {now or '-'}"
+            if line != last_line:
+                say(line)
+                last_line = line
+            if len(done) == len(jobs):
+                break
+            time.sleep(3)
+        failed = [j for j in jobs if j["state"] != "finished"]
+        if failed:
+            for j in failed:
+                say(f"case {j.get('label') or j['id']} ended {j['state']}: {api.get('/v1/jobs/' + j['id']).json().get('message', '')}")
+
+        say("writing the figures")
+        for name in ("cor_profile", "kinetic_energy", "mean_speed", "packing_fraction"):
+            r = api.get(f"/v1/studies/{sid}/plots/{name}.png")
+            r.raise_for_status()
+            (out / f"figure1_{name}.png").write_bytes(r.content)
+        summary_csv = api.get(f"/v1/studies/{sid}/summary", params={"format": "csv"})
+        summary_csv.raise_for_status()
+        (out / "summary.csv").write_text(summary_csv.text)
+        rows = list(csv.DictReader(io.StringIO(summary_csv.text)))
+        if rows:
+            cols = list(rows[0])
+            md = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+            md += ["| " + " | ".join(r[c] for c in cols) + " |" for r in rows]
+            (out / "summary.md").write_text(f"# The paper's study, size '{a.size}'\n\n" + "\n".join(md) + "\n")
+        for j in jobs:
+            if j["state"] != "finished":
+                continue
+            case = out / "cases" / slug(j.get("label") or j["id"])
+            figure2(data / "jobs" / j["id"] / "result.h5", case, j.get("label") or j["id"])
+            rrd = None
+            for _ in range(50):  # the recorder closes a job's file when the job ends
+                rrd = api.get(f"/v1/jobs/{j['id']}/recording.rrd")
+                if rrd.status_code == 200:
+                    break
+                time.sleep(0.2)
+            if rrd is not None and rrd.status_code == 200:
+                (case / "recording.rrd").write_bytes(rrd.content)
+            else:
+                say(f"no recording for {j['id']} (HTTP {rrd.status_code if rrd else '-'})")
+        if rows:
+            print((out / "summary.md").read_text())
+        say(f"done in {duration(time.monotonic() - t0)}; everything is in {out}")
+        return 1 if failed else 0
+    finally:
+        stack.stop()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
