@@ -11,6 +11,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.collections import EllipseCollection  # noqa: E402
 import numpy as np  # noqa: E402
 
 SPEED_MAX = 1.5  # m/s, top of the colour scale
@@ -28,20 +29,23 @@ def footprint(f: h5py.File) -> tuple[float, float]:
     return float(d["size_x"]), float(d["size_y"])
 
 
-def draw_slice(ax, snap: h5py.Group, size_y: float, title: str):
+def draw_slice(ax, snap: h5py.Group, size_y: float, title: str, colour: str = "speed"):
+    """The spheres cut by the plane y = y_mid, drawn to scale (circles of their radius)."""
     x = snap["positions"][:]
-    v = np.linalg.norm(snap["velocities"][:], axis=1)
     r = snap["radii"][:]
     keep = np.abs(x[:, 1] - 0.5 * size_y) < r
-    # Marker area in points^2 from the radius in data units (axes of equal aspect).
+    if colour == "speed":
+        c, cmap, vmin, vmax = np.linalg.norm(snap["velocities"][:], axis=1), "viridis", 0.0, SPEED_MAX
+    else:
+        c, cmap, vmin, vmax = x[:, 2], "cividis", 0.0, float(x[:, 2].max())
+    circles = EllipseCollection(2 * r[keep], 2 * r[keep], np.zeros(int(keep.sum())), units="xy",
+                                offsets=x[keep][:, [0, 2]], offset_transform=ax.transData, cmap=cmap)
+    circles.set_array(c[keep])
+    circles.set_clim(vmin, vmax)
+    ax.add_collection(circles)
     ax.set_aspect("equal")
-    fig_w = ax.figure.get_size_inches()[0] * ax.get_position().width * 72
-    xr = ax.get_xlim()[1] - ax.get_xlim()[0]
-    s = (2 * r[keep] * fig_w / xr) ** 2
-    sc = ax.scatter(x[keep, 0], x[keep, 2], s=s, c=v[keep], cmap="viridis", vmin=0, vmax=SPEED_MAX,
-                    edgecolors="none")
     ax.set(title=title, xlabel="x (m)", ylabel="z (m)")
-    return sc
+    return circles
 
 
 def figure2(result: pathlib.Path, out_dir: pathlib.Path, label: str) -> list[pathlib.Path]:
@@ -51,13 +55,15 @@ def figure2(result: pathlib.Path, out_dir: pathlib.Path, label: str) -> list[pat
         size_x, size_y = footprint(f)
         last = f["snapshots"][sorted(f["snapshots"], key=int)[-1]]
         zmax = float(np.max(f["snapshots"][sorted(f["snapshots"], key=int)[0]]["positions"][:, 2])) + 0.05
-        for name, snap, title in (("slice_t0.2", snapshot_at(f, 0.2), f"{label}: central slice, t = 0.2 s"),
-                                  ("final_bed", last, f"{label}: final bed, t = {last.attrs['time']:.2f} s, central slice")):
+        for name, snap, title, colour in (
+                ("slice_t0.2", snapshot_at(f, 0.2), f"{label}: central slice, t = 0.2 s", "speed"),
+                ("final_bed", last, f"{label}: final bed, t = {last.attrs['time']:.2f} s, central slice", "height")):
             fig, ax = plt.subplots(figsize=(7, 5), constrained_layout=True)
             ax.set_xlim(0, size_x)
             ax.set_ylim(0, zmax if name.startswith("slice") else max(0.1, 1.3 * float(np.max(last["positions"][:, 2]))))
-            sc = draw_slice(ax, snap, size_y, title)
-            fig.colorbar(sc, ax=ax, label="speed (m/s), viridis 0-1.5", shrink=0.8)
+            sc = draw_slice(ax, snap, size_y, title, colour)
+            fig.colorbar(sc, ax=ax, shrink=0.8,
+                         label="speed (m/s), viridis 0-1.5" if colour == "speed" else "height z (m)")
             p = out_dir / f"{name}.png"
             fig.savefig(p, dpi=100)
             plt.close(fig)

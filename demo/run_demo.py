@@ -35,6 +35,7 @@ import httpx
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "demo"))
 from figure2 import figure2  # noqa: E402
+from paper_study import conclusions  # noqa: E402
 
 VENV_BIN = pathlib.Path(sys.executable).parent
 ENGINE = ROOT / "build" / "bin" / "frazil-engine"
@@ -190,6 +191,10 @@ def main() -> int:
                 (case / "recording.rrd").write_bytes(rrd.content)
             else:
                 say(f"no recording for {j['id']} (HTTP {rrd.status_code if rrd else '-'})")
+        finished = [(j.get("label") or j["id"], data / "jobs" / j["id"] / "result.h5") for j in jobs
+                    if j["state"] == "finished"]
+        if finished:
+            (out / "conclusions.md").write_text(conclusions(finished))
         if rows:
             print((out / "summary.md").read_text())
         say(f"done in {duration(time.monotonic() - t0)}; everything is in {out}")
