@@ -47,6 +47,7 @@ add_library(frazil_core STATIC
   src/io/result_writer.cpp
   src/io/checkpoint.cpp
   src/run_driver.cpp
+  src/bench/cases.cpp
 )
 target_include_directories(frazil_core PUBLIC include PRIVATE src)
 target_link_libraries(frazil_core PUBLIC OpenMP::OpenMP_CXX nlohmann_json::nlohmann_json

@@ -49,6 +49,9 @@ Simulation::Simulation(const SimConfig& config) : config_(config) {
                              config_.particle_restitution);
   wall_params_ = make_params(config_, config_.particle_material, config_.wall_material,
                              config_.wall_restitution);
+  tangential_pairs_ = has_tangential(pair_params_);
+  tangential_walls_ = has_tangential(wall_params_);
+  torques_ = tangential_pairs_ || tangential_walls_ || config_.rolling == RollingModel::constant_torque;
 }
 
 Simulation::Simulation(const SimConfig& config, const ParticleInit& init) : Simulation(config) {
@@ -75,51 +78,51 @@ Simulation::Simulation(const SimConfig& config, const ParticleInit& init) : Simu
     state_.inv_inertia[i] = 1.0 / (0.4 * m * r * r);
   }
   build_lists(false);
-  compute_forces();
+  compute_forces(false);
   const Diagnostics d = diagnostics();
   initial_energy_ = d.get("total_energy");
   initial_potential_ = d.get("potential_energy");
 }
 
 void Simulation::build_lists(bool from_reference) {
-  r_max_ = state_.size() ? *std::max_element(state_.radius.begin(), state_.radius.end()) : 0.0;
+  ParticleState& s = state_;
+  r_max_ = s.size() ? *std::max_element(s.radius.begin(), s.radius.end()) : 0.0;
   skin_abs_ = config_.skin * r_max_;
   const double cutoff = 2 * r_max_ + skin_abs_;
-  const std::size_t n = state_.size();
-  std::vector<std::uint32_t> old_to_new(n);
+  const std::size_t n = s.size();
+  const Domain& dom = config_.domain;
+  old_to_new_.resize(n);
   if (!from_reference) {
-    const Domain& dom = config_.domain;
     if (dom.sides == Sides::periodic) {
 #pragma omp parallel for schedule(static)
       for (std::size_t i = 0; i < n; ++i) {
-        state_.x[i] -= dom.size_x * std::floor(state_.x[i] / dom.size_x);
-        state_.y[i] -= dom.size_y * std::floor(state_.y[i] / dom.size_y);
+        s.x[i] -= dom.size_x * std::floor(s.x[i] / dom.size_x);
+        s.y[i] -= dom.size_y * std::floor(s.y[i] / dom.size_y);
         // floor can round a value just below 0 up to size: keep [0, size).
-        if (state_.x[i] >= dom.size_x) state_.x[i] = 0;
-        if (state_.y[i] >= dom.size_y) state_.y[i] = 0;
+        if (s.x[i] >= dom.size_x) s.x[i] = 0;
+        if (s.y[i] >= dom.size_y) s.y[i] = 0;
       }
     }
-    const CellGrid grid = make_grid(dom, cutoff, state_.z);
-    const std::vector<std::uint32_t> order = cell_sort_order(grid, state_.x, state_.y, state_.z);
-    state_.permute(order);
-    for (std::size_t k = 0; k < n; ++k) old_to_new[order[k]] = static_cast<std::uint32_t>(k);
-    state_.x_ref = state_.x;
-    state_.y_ref = state_.y;
-    state_.z_ref = state_.z;
+    const CellGrid grid = make_grid(dom, cutoff, s.z);
+    SlabLayout layout = make_slabs(grid);
+    slab_sort_order(grid, layout, s.x, s.y, s.z, order_, keys_);
+    s.permute(order_, permute_buffer_);
+    for (std::size_t k = 0; k < n; ++k) old_to_new_[order_[k]] = static_cast<std::uint32_t>(k);
+    s.x_ref = s.x;
+    s.y_ref = s.y;
+    s.z_ref = s.z;
   } else {
-    for (std::size_t k = 0; k < n; ++k) old_to_new[k] = static_cast<std::uint32_t>(k);
+    for (std::size_t k = 0; k < n; ++k) old_to_new_[k] = static_cast<std::uint32_t>(k);
   }
-  // Lists are built from the reference positions, so a restored checkpoint rebuilds the
-  // very same lists.
-  const CellGrid grid = make_grid(config_.domain, cutoff, state_.z_ref);
-  PairList fresh = build_pairs(grid, config_.domain, skin_abs_, state_.x_ref, state_.y_ref,
-                               state_.z_ref, state_.radius);
-  transfer_history(pairs_, old_to_new, fresh);
-  pairs_ = std::move(fresh);
-  WallList fresh_walls = build_walls(config_.domain, skin_abs_, state_.x_ref, state_.y_ref,
-                                     state_.z_ref, state_.radius);
-  transfer_history(walls_, old_to_new, fresh_walls);
-  walls_ = std::move(fresh_walls);
+  // Lists are built from the reference positions (already in slab order), so a restored
+  // checkpoint rebuilds the very same lists.
+  const CellGrid grid = make_grid(dom, cutoff, s.z_ref);
+  SlabLayout layout = make_slabs(grid);
+  slab_sort_order(grid, layout, s.x_ref, s.y_ref, s.z_ref, order_, keys_);  // only the slab bounds are used
+  build_contact_list(grid, layout, dom, skin_abs_, s.x_ref, s.y_ref, s.z_ref, s.radius,
+                     tangential_pairs_ || tangential_walls_, spare_);
+  transfer_history(list_, old_to_new_, spare_);
+  std::swap(list_, spare_);
 }
 
 void Simulation::rebuild() {
@@ -127,107 +130,224 @@ void Simulation::rebuild() {
   ++rebuilds_;
 }
 
-void Simulation::compute_forces() {
+void Simulation::init_forces(int slab) {
+  ParticleState& s = state_;
+  const double g = config_.gravity;
+  const std::uint32_t a = list_.slabs.start[slab], b = list_.slabs.start[slab + 1];
+  double* fx = s.fx.data();
+  double* fy = s.fy.data();
+  double* fz = s.fz.data();
+  const double* im = s.inv_mass.data();
+  for (std::uint32_t i = a; i < b; ++i) {
+    fx[i] = 0;
+    fy[i] = 0;
+    fz[i] = -g / im[i];
+  }
+  if (torques_)
+    for (std::uint32_t i = a; i < b; ++i) {
+      s.tx[i] = 0;
+      s.ty[i] = 0;
+      s.tz[i] = 0;
+    }
+}
+
+void Simulation::kick_slab(int slab) {
+  ParticleState& s = state_;
+  const double h = 0.5 * config_.dt;
+  const std::uint32_t a = list_.slabs.start[slab], b = list_.slabs.start[slab + 1];
+  for (std::uint32_t i = a; i < b; ++i) {
+    const double im = s.inv_mass[i];
+    s.vx[i] += h * s.fx[i] * im;
+    s.vy[i] += h * s.fy[i] * im;
+    s.vz[i] += h * s.fz[i] * im;
+  }
+  if (torques_)
+    for (std::uint32_t i = a; i < b; ++i) {
+      const double ii = s.inv_inertia[i];
+      s.wx[i] += h * s.tx[i] * ii;
+      s.wy[i] += h * s.ty[i] * ii;
+      s.wz[i] += h * s.tz[i] * ii;
+    }
+}
+
+// The contacts owned by the particles of one slab: forces and torques go to the owner
+// and to its partner (in this slab or the next), dissipation to the owner.
+template <bool kT>
+void Simulation::slab_forces(int slab) {
   ParticleState& s = state_;
   const Domain& dom = config_.domain;
   const bool periodic = dom.sides == Sides::periodic;
   const double lx = dom.size_x, ly = dom.size_y, hx = 0.5 * lx, hy = 0.5 * ly;
   const double dt = config_.dt;
-  const std::size_t np = pairs_.size();
-  pair_out_.resize(np);
-#pragma omp parallel for schedule(static)
-  for (std::size_t p = 0; p < np; ++p) {
-    const std::uint32_t i = pairs_.first[p], j = pairs_.second[p];
-    ContactHistory& h = pairs_.history[p];
-    double dx = s.x[j] - s.x[i], dy = s.y[j] - s.y[i];
-    const double dz = s.z[j] - s.z[i];
-    if (periodic) {
-      if (dx > hx) dx -= lx; else if (dx < -hx) dx += lx;
-      if (dy > hy) dy -= ly; else if (dy < -hy) dy += ly;
+  const ContactParams& pp = pair_params_;
+  const ContactParams& wp = wall_params_;
+  const bool tw = tangential_walls_, torques = torques_;
+  const bool any_tangential = kT || tw, rolling = config_.rolling == RollingModel::constant_torque;
+  const double* __restrict x = s.x.data();
+  const double* __restrict y = s.y.data();
+  const double* __restrict z = s.z.data();
+  const double* __restrict vx = s.vx.data();
+  const double* __restrict vy = s.vy.data();
+  const double* __restrict vz = s.vz.data();
+  const double* __restrict wx = s.wx.data();
+  const double* __restrict wy = s.wy.data();
+  const double* __restrict wz = s.wz.data();
+  const double* __restrict rad = s.radius.data();
+  const double* __restrict im = s.inv_mass.data();
+  double* __restrict fx = s.fx.data();
+  double* __restrict fy = s.fy.data();
+  double* __restrict fz = s.fz.data();
+  double* __restrict tx = s.tx.data();
+  double* __restrict ty = s.ty.data();
+  double* __restrict tz = s.tz.data();
+  const std::uint32_t* __restrict row = list_.row.data();
+  const std::uint32_t* __restrict partner = list_.partner.data();
+  HistoryArrays& H = list_.history;
+  double* __restrict hd = H.damping.data();
+  double* __restrict ho = H.overlap.data();
+  double* __restrict hfx = H.fx.data();
+  double* __restrict hfy = H.fy.data();
+  double* __restrict hfz = H.fz.data();
+  double* __restrict hsx = H.sx.data();
+  double* __restrict hsy = H.sy.data();
+  double* __restrict hsz = H.sz.data();
+  const std::uint32_t a = list_.slabs.start[slab], b = list_.slabs.start[slab + 1];
+  for (std::uint32_t i = a; i < b; ++i) {
+    const double xi = x[i], yi = y[i], zi = z[i], ri = rad[i], imi = im[i];
+    const Vec3 vi{vx[i], vy[i], vz[i]}, wi{wx[i], wy[i], wz[i]};
+    Vec3 fi{}, ti{};
+    double dn = 0, dtg = 0, dsl = 0, dst = 0, drl = 0;
+    for (std::uint32_t c = row[i]; c < row[i + 1]; ++c) {
+      const std::uint32_t j = partner[c];
+      double dx = x[j] - xi, dy = y[j] - yi;
+      const double dz = z[j] - zi;
+      if (periodic) {
+        dx = dx > hx ? dx - lx : dx;
+        dx = dx < -hx ? dx + lx : dx;
+        dy = dy > hy ? dy - ly : dy;
+        dy = dy < -hy ? dy + ly : dy;
+      }
+      const double rj = rad[j], reach = ri + rj;
+      const double r2 = dx * dx + dy * dy + dz * dz;
+      const double ov_prev = ho[c];
+      if (r2 >= reach * reach && ov_prev <= 0) continue;  // apart, and was apart
+      const double r = fsqrt(r2);
+      ContactGeometry g;
+      g.n = {dx / r, dy / r, dz / r};
+      g.overlap = reach - r;
+      const Vec3 wj{wx[j], wy[j], wz[j]};
+      g.v_rel = Vec3{vx[j] - vi.x, vy[j] - vi.y, vz[j] - vi.z} - cross(rj * wj + ri * wi, g.n);
+      g.v_n = dot(g.v_rel, g.n);
+      g.w_rel = wi - wj;
+      g.r_star = ri * rj / reach;
+      g.m_star = 1.0 / (imi + im[j]);
+      ContactHistory h;
+      h.damping_coeff = hd[c];
+      h.overlap_prev = ov_prev;
+      h.force_prev = {hfx[c], hfy[c], hfz[c]};
+      if constexpr (kT) h.spring = {hsx[c], hsy[c], hsz[c]};
+      const ContactResult res = contact_force<kT>(pp, g, h, dt);
+      hd[c] = h.damping_coeff;
+      ho[c] = h.overlap_prev;
+      hfx[c] = h.force_prev.x;
+      hfy[c] = h.force_prev.y;
+      hfz[c] = h.force_prev.z;
+      if constexpr (kT) {
+        hsx[c] = h.spring.x;
+        hsy[c] = h.spring.y;
+        hsz[c] = h.spring.z;
+      }
+      fi = fi - res.force_on_j;
+      fx[j] += res.force_on_j.x;
+      fy[j] += res.force_on_j.y;
+      fz[j] += res.force_on_j.z;
+      if (kT || rolling) {
+        const Vec3 arm = cross(g.n, res.tangential);
+        ti = ti + (-ri * arm + res.rolling_on_i);
+        const Vec3 tj = -rj * arm - res.rolling_on_i;
+        tx[j] += tj.x;
+        ty[j] += tj.y;
+        tz[j] += tj.z;
+      }
+      dn += res.dissipated_normal;
+      dtg += res.dissipated_tangential;
+      dsl += res.dissipated_slip;
+      dst += res.dissipated_stiffness;
+      drl += res.dissipated_rolling;
     }
-    const double ri = s.radius[i], rj = s.radius[j], reach = ri + rj;
-    const double r2 = dx * dx + dy * dy + dz * dz;
-    PairForce& out = pair_out_[p];
-    if (r2 >= reach * reach && h.overlap_prev <= 0) {  // apart, and was apart
-      out = PairForce{};
-      continue;
+    // Walls: the wall is body j (R -> inf, m -> inf); the particle is body i.
+    for (std::uint32_t c = list_.wall_row[i]; c < list_.wall_row[i + 1]; ++c) {
+      HistoryArrays& W = list_.wall_history;
+      ContactGeometry g;
+      wall_normal(list_.wall[c], xi, yi, zi, ri, dom, g.n, g.overlap);
+      if (g.overlap <= 0 && W.overlap[c] <= 0) continue;  // apart, and was apart
+      g.v_rel = Vec3{-vi.x, -vi.y, -vi.z} - cross(ri * wi, g.n);
+      g.v_n = dot(g.v_rel, g.n);
+      g.w_rel = wi;
+      g.r_star = ri;
+      g.m_star = 1.0 / imi;
+      ContactHistory h = W.get(c);
+      const ContactResult res = tw ? contact_force<true>(wp, g, h, dt) : contact_force<false>(wp, g, h, dt);
+      W.set(c, h);
+      fi = fi - res.force_on_j;
+      ti = ti + (-ri * cross(g.n, res.tangential) + res.rolling_on_i);
+      dn += res.dissipated_normal;
+      dtg += res.dissipated_tangential;
+      dsl += res.dissipated_slip;
+      dst += res.dissipated_stiffness;
+      drl += res.dissipated_rolling;
     }
-    const double r = std::sqrt(r2);
-    ContactGeometry g;
-    g.n = {dx / r, dy / r, dz / r};
-    g.overlap = reach - r;
-    const Vec3 wi{s.wx[i], s.wy[i], s.wz[i]}, wj{s.wx[j], s.wy[j], s.wz[j]};
-    g.v_rel = Vec3{s.vx[j] - s.vx[i], s.vy[j] - s.vy[i], s.vz[j] - s.vz[i]} - cross(rj * wj + ri * wi, g.n);
-    g.v_n = dot(g.v_rel, g.n);
-    g.w_rel = wi - wj;
-    g.r_star = ri * rj / reach;
-    g.m_star = 1.0 / (s.inv_mass[i] + s.inv_mass[j]);
-    const ContactResult c = contact_force(pair_params_, g, h, dt);
-    const Vec3 arm = cross(g.n, c.tangential);
-    out.force_on_j = c.force_on_j;
-    out.torque_i = -ri * arm + c.rolling_on_i;
-    out.torque_j = -rj * arm - c.rolling_on_i;
-    out.dissipated = {c.dissipated_normal, c.dissipated_tangential, c.dissipated_slip,
-                      c.dissipated_stiffness, c.dissipated_rolling};
+    fx[i] += fi.x;
+    fy[i] += fi.y;
+    fz[i] += fi.z;
+    if (torques) {
+      tx[i] += ti.x;
+      ty[i] += ti.y;
+      tz[i] += ti.z;
+    }
+    s.diss_normal[i] += dn;
+    if (any_tangential) {
+      s.diss_tangential[i] += dtg;
+      s.diss_slip[i] += dsl;
+      s.diss_stiffness[i] += dst;
+    }
+    if (rolling) s.diss_rolling[i] += drl;
   }
-  const std::size_t nw = walls_.size();
-  wall_out_.resize(nw);
-#pragma omp parallel for schedule(static)
-  for (std::size_t p = 0; p < nw; ++p) {
-    const std::uint32_t i = walls_.particle[p];
-    ContactHistory& h = walls_.history[p];
-    const double ri = s.radius[i];
-    ContactGeometry g;
-    wall_normal(walls_.wall[p], s.x[i], s.y[i], s.z[i], ri, dom, g.n, g.overlap);
-    PairForce& out = wall_out_[p];
-    if (g.overlap <= 0 && h.overlap_prev <= 0) {  // apart, and was apart
-      out = PairForce{};
-      continue;
+}
+
+// Even slabs, then odd slabs: a slab writes only to itself and the next one, so the
+// slabs of one phase never share a particle. A particle's force is complete once its
+// own slab and the one before it are done; the closing half kick follows at once.
+template <bool kT>
+void Simulation::force_pass(bool kick) {
+  const SlabLayout& L = list_.slabs;
+  const int ns = L.count;
+#pragma omp parallel
+  {
+#pragma omp for schedule(static)
+    for (int k = 0; k < (ns + 1) / 2; ++k) {
+      const int sl = 2 * k, next = L.next(sl);
+      init_forces(sl);
+      if (next > 0) init_forces(next);
+      slab_forces<kT>(sl);
     }
-    const Vec3 wi{s.wx[i], s.wy[i], s.wz[i]};
-    g.v_rel = Vec3{-s.vx[i], -s.vy[i], -s.vz[i]} - cross(ri * wi, g.n);
-    g.v_n = dot(g.v_rel, g.n);
-    g.w_rel = wi;
-    g.r_star = ri;  // the wall: R -> inf, m -> inf
-    g.m_star = 1.0 / s.inv_mass[i];
-    const ContactResult c = contact_force(wall_params_, g, h, dt);
-    out.force_on_j = c.force_on_j;
-    out.torque_i = -ri * cross(g.n, c.tangential) + c.rolling_on_i;
-    out.dissipated = {c.dissipated_normal, c.dissipated_tangential, c.dissipated_slip,
-                      c.dissipated_stiffness, c.dissipated_rolling};
+#pragma omp for schedule(static)
+    for (int k = 0; k < ns / 2; ++k) {
+      const int sl = 2 * k + 1, next = L.next(sl);
+      slab_forces<kT>(sl);
+      if (kick) {
+        kick_slab(sl);
+        if (next >= 0) kick_slab(next);
+      }
+    }
   }
-  // Gather in a fixed order per particle: gravity, own pairs, pairs as second, walls.
-  const std::size_t n = s.size();
-  const double g = config_.gravity;
-#pragma omp parallel for schedule(static)
-  for (std::size_t i = 0; i < n; ++i) {
-    Vec3 f{0, 0, -g / s.inv_mass[i]}, t{};
-    std::array<double, 5> diss{};
-    for (std::uint32_t p = pairs_.row_start[i]; p < pairs_.row_start[i + 1]; ++p) {
-      const PairForce& o = pair_out_[p];
-      f = f - o.force_on_j;
-      t = t + o.torque_i;
-      for (int k = 0; k < 5; ++k) diss[k] += o.dissipated[k];
-    }
-    for (std::uint32_t q = pairs_.col_start[i]; q < pairs_.col_start[i + 1]; ++q) {
-      const PairForce& o = pair_out_[pairs_.col_pair[q]];
-      f = f + o.force_on_j;
-      t = t + o.torque_j;
-    }
-    for (std::uint32_t p = walls_.row_start[i]; p < walls_.row_start[i + 1]; ++p) {
-      const PairForce& o = wall_out_[p];
-      f = f - o.force_on_j;
-      t = t + o.torque_i;
-      for (int k = 0; k < 5; ++k) diss[k] += o.dissipated[k];
-    }
-    s.fx[i] = f.x; s.fy[i] = f.y; s.fz[i] = f.z;
-    s.tx[i] = t.x; s.ty[i] = t.y; s.tz[i] = t.z;
-    s.diss_normal[i] += diss[0];
-    s.diss_tangential[i] += diss[1];
-    s.diss_slip[i] += diss[2];
-    s.diss_stiffness[i] += diss[3];
-    s.diss_rolling[i] += diss[4];
-  }
+  // Without wrap-around slab 0 has no slab before it: it was complete after the first phase.
+  if (kick && !L.wraps) kick_slab(0);
+}
+
+void Simulation::compute_forces(bool kick) {
+  if (tangential_pairs_) force_pass<true>(kick);
+  else force_pass<false>(kick);
 }
 
 void Simulation::step() {
@@ -235,35 +355,45 @@ void Simulation::step() {
   const std::size_t n = s.size();
   const double dt = config_.dt, h = 0.5 * dt;
   double max_disp2 = 0;
+  double* __restrict x = s.x.data();
+  double* __restrict y = s.y.data();
+  double* __restrict z = s.z.data();
+  double* __restrict vx = s.vx.data();
+  double* __restrict vy = s.vy.data();
+  double* __restrict vz = s.vz.data();
+  const double* __restrict fx = s.fx.data();
+  const double* __restrict fy = s.fy.data();
+  const double* __restrict fz = s.fz.data();
+  const double* __restrict im = s.inv_mass.data();
+  const double* __restrict xr = s.x_ref.data();
+  const double* __restrict yr = s.y_ref.data();
+  const double* __restrict zr = s.z_ref.data();
   // Half kick and drift, fused; track the largest move since the last list build.
 #pragma omp parallel for schedule(static) reduction(max : max_disp2)
   for (std::size_t i = 0; i < n; ++i) {
-    const double im = s.inv_mass[i], ii = s.inv_inertia[i];
-    s.vx[i] += h * s.fx[i] * im;
-    s.vy[i] += h * s.fy[i] * im;
-    s.vz[i] += h * s.fz[i] * im;
-    s.wx[i] += h * s.tx[i] * ii;
-    s.wy[i] += h * s.ty[i] * ii;
-    s.wz[i] += h * s.tz[i] * ii;
-    s.x[i] += dt * s.vx[i];
-    s.y[i] += dt * s.vy[i];
-    s.z[i] += dt * s.vz[i];
-    const double dx = s.x[i] - s.x_ref[i], dy = s.y[i] - s.y_ref[i], dz = s.z[i] - s.z_ref[i];
-    max_disp2 = std::max(max_disp2, dx * dx + dy * dy + dz * dz);
+    const double m = im[i];
+    vx[i] += h * fx[i] * m;
+    vy[i] += h * fy[i] * m;
+    vz[i] += h * fz[i] * m;
+    x[i] += dt * vx[i];
+    y[i] += dt * vy[i];
+    z[i] += dt * vz[i];
+    const double dx = x[i] - xr[i], dy = y[i] - yr[i], dz = z[i] - zr[i];
+    const double d2 = dx * dx + dy * dy + dz * dz;
+    max_disp2 = max_disp2 > d2 ? max_disp2 : d2;
+  }
+  if (torques_) {
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) {
+      const double ii = s.inv_inertia[i];
+      s.wx[i] += h * s.tx[i] * ii;
+      s.wy[i] += h * s.ty[i] * ii;
+      s.wz[i] += h * s.tz[i] * ii;
+    }
   }
   const double half_skin = 0.5 * skin_abs_;
   if (max_disp2 > half_skin * half_skin) rebuild();
-  compute_forces();
-#pragma omp parallel for schedule(static)
-  for (std::size_t i = 0; i < n; ++i) {
-    const double im = s.inv_mass[i], ii = s.inv_inertia[i];
-    s.vx[i] += h * s.fx[i] * im;
-    s.vy[i] += h * s.fy[i] * im;
-    s.vz[i] += h * s.fz[i] * im;
-    s.wx[i] += h * s.tx[i] * ii;
-    s.wy[i] += h * s.ty[i] * ii;
-    s.wz[i] += h * s.tz[i] * ii;
-  }
+  compute_forces(true);
   ++step_;
 }
 
@@ -308,19 +438,28 @@ Diagnostics Simulation::diagnostics() const {
     return normal ? normal_elastic_energy(m, r_star, h.overlap_prev)
                   : tangential_elastic_energy(m, r_star, h.overlap_prev, h.spring);
   };
-  auto r_star_pair = [&](std::size_t p) {
-    const double ri = s.radius[pairs_.first[p]], rj = s.radius[pairs_.second[p]];
+  const ContactList& L = list_;
+  auto r_star_pair = [&](std::size_t i, std::size_t p) {
+    const double ri = s.radius[i], rj = s.radius[L.partner[p]];
     return ri * rj / (ri + rj);
   };
-  const std::size_t np = pairs_.size(), nw = walls_.size();
-  const double el_n = ordered_sum(np, [&](std::size_t p) { return elastic(pm, pairs_.history[p], r_star_pair(p), true); }) +
-                      ordered_sum(nw, [&](std::size_t p) { return elastic(wm, walls_.history[p], s.radius[walls_.particle[p]], true); });
-  const double el_t = ordered_sum(np, [&](std::size_t p) { return elastic(pm, pairs_.history[p], r_star_pair(p), false); }) +
-                      ordered_sum(nw, [&](std::size_t p) { return elastic(wm, walls_.history[p], s.radius[walls_.particle[p]], false); });
+  // Sums over each particle's own contacts, then over particles in a fixed order.
+  auto contact_sum = [&](bool normal) {
+    return ordered_sum(n, [&](std::size_t i) {
+      double e = 0;
+      for (std::uint32_t p = L.row[i]; p < L.row[i + 1]; ++p) e += elastic(pm, L.history.get(p), r_star_pair(i, p), normal);
+      for (std::uint32_t p = L.wall_row[i]; p < L.wall_row[i + 1]; ++p)
+        e += elastic(wm, L.wall_history.get(p), s.radius[i], normal);
+      return e;
+    });
+  };
+  const std::size_t np = L.size(), nw = L.wall.size();
+  const double el_n = contact_sum(true);
+  const double el_t = contact_sum(false);
   std::size_t contacts = 0, wall_contacts = 0;
   double max_overlap = 0;
   for (std::size_t p = 0; p < np; ++p) {
-    const double d = pairs_.history[p].overlap_prev;
+    const double d = L.history.overlap[p];
     if (d > 0) {
       ++contacts;
       max_overlap = std::max(max_overlap, d);
@@ -328,11 +467,11 @@ Diagnostics Simulation::diagnostics() const {
   }
   double ground_force = 0;
   for (std::size_t p = 0; p < nw; ++p) {
-    const double d = walls_.history[p].overlap_prev;
+    const double d = L.wall_history.overlap[p];
     if (d > 0) {
       ++wall_contacts;
       max_overlap = std::max(max_overlap, d);
-      if (walls_.wall[p] == 0 && p < wall_out_.size()) ground_force -= wall_out_[p].force_on_j.z;
+      if (L.wall[p] == 0) ground_force -= L.wall_history.fz[p];  // the last force on the wall
     }
   }
   const double d_n = ordered_sum(n, [&](std::size_t i) { return s.diss_normal[i]; });
@@ -385,6 +524,34 @@ Diagnostics Simulation::diagnostics() const {
   return out;
 }
 
+StepTraffic Simulation::traffic() const {
+  // Counted per pass; arrays a pass both reads and writes count twice. Partner data is
+  // gathered from the owner's slab or the next one, both in cache, so it is not counted.
+  const double n = static_cast<double>(state_.size()), np = static_cast<double>(list_.size()),
+               nw = static_cast<double>(list_.wall.size());
+  const bool t = torques_;
+  const double hist = tangential_pairs_ ? 8 : 5;  // history doubles per contact
+  StepTraffic tr;
+  // Half kick + drift: v, x read and written; f, inv_mass, x_ref read (+ w, t, inv_inertia).
+  tr.bytes += n * 8 * (6 + 6 + 3 + 1 + 3) + (t ? n * 8 * (6 + 3 + 1) : 0);
+  // Force pass: owner data read (x, v, w, radius, inv_mass), f (and t) written,
+  // dissipation read and written, list rows; per contact the partner index and the
+  // history read and written; walls likewise; closing kick in cache.
+  const double diss = tangential_pairs_ || tangential_walls_ ? 4 : 1;
+  tr.bytes += n * (8 * (3 + 3 + 3 + 2) + 8 * 3 + (t ? 8 * 3 : 0) + 16 * diss + 8);
+  tr.bytes += np * (4 + 16 * hist) + nw * (1 + 16 * hist);
+  return tr;
+}
+
+std::size_t Simulation::bytes_held() const {
+  std::size_t b = 0;
+  for (auto* a : const_cast<ParticleState&>(state_).double_arrays()) b += a->capacity() * sizeof(double);
+  b += state_.id.capacity() * 4;
+  b += list_.bytes() + spare_.bytes();
+  b += (order_.capacity() + old_to_new_.capacity()) * 4 + keys_.capacity() * 8 + permute_buffer_.capacity() * 8;
+  return b;
+}
+
 std::vector<double> Simulation::by_id(const std::vector<double>& a) const {
   std::vector<double> out(a.size());
   for (std::size_t i = 0; i < a.size(); ++i) out[state_.id[i]] = a[i];
@@ -392,7 +559,8 @@ std::vector<double> Simulation::by_id(const std::vector<double>& a) const {
 }
 
 Simulation::Snapshot Simulation::snapshot() const {
-  return Snapshot{step_, rebuilds_, initial_energy_, initial_potential_, state_, pairs_, walls_};
+  return Snapshot{step_, rebuilds_, initial_energy_, initial_potential_, state_, to_pair_list(list_),
+                  to_wall_list(list_)};
 }
 
 Simulation Simulation::restore(const SimConfig& config, Snapshot snap) {
@@ -402,11 +570,10 @@ Simulation Simulation::restore(const SimConfig& config, Snapshot snap) {
   sim.initial_energy_ = snap.initial_energy;
   sim.initial_potential_ = snap.initial_potential;
   sim.state_ = std::move(snap.state);
-  sim.pairs_ = std::move(snap.pairs);
-  sim.walls_ = std::move(snap.walls);
   // Same lists as when the checkpoint was taken: built from the reference positions,
   // in the stored order, with the stored history carried over.
   sim.build_lists(true);
+  transfer_history(snap.pairs, snap.walls, sim.list_);
   return sim;
 }
 

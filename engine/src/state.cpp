@@ -22,15 +22,23 @@ const std::vector<const char*>& ParticleState::double_array_names() {
 }
 
 void ParticleState::permute(const std::vector<std::uint32_t>& order) {
+  std::vector<double> scratch;
+  permute(order, scratch);
+}
+
+void ParticleState::permute(const std::vector<std::uint32_t>& order, std::vector<double>& tmp) {
   const std::size_t n = order.size();
-  std::vector<double> tmp(n);
+  tmp.resize(n);
+  const std::uint32_t* o = order.data();
   for (auto* a : double_arrays()) {
+    const double* src = a->data();
+    double* dst = tmp.data();
 #pragma omp parallel for schedule(static)
-    for (std::size_t k = 0; k < n; ++k) tmp[k] = (*a)[order[k]];
-    a->swap(tmp);
+    for (std::size_t k = 0; k < n; ++k) dst[k] = src[o[k]];
+    a->swap(tmp);  // the old array becomes the next scratch buffer
   }
   std::vector<std::uint32_t> ids(n);
-  for (std::size_t k = 0; k < n; ++k) ids[k] = id[order[k]];
+  for (std::size_t k = 0; k < n; ++k) ids[k] = id[o[k]];
   id.swap(ids);
 }
 

@@ -8,6 +8,7 @@
 #include <utility>
 #include <vector>
 
+#include "frazil/neighbor/contact_list.hpp"
 #include "frazil/neighbor/pair_list.hpp"
 #include "frazil/sim_config.hpp"
 #include "frazil/state.hpp"
@@ -20,11 +21,12 @@ struct Diagnostics {
   double get(const std::string& name) const;
 };
 
-// What the force pass leaves per contact for the gather: the force on the second body
-// (the first receives the opposite), both torques, and the energy dissipated this step.
-struct PairForce {
-  Vec3 force_on_j, torque_i, torque_j;
-  std::array<double, 5> dissipated{};  // normal, tangential damping, slip, stiffness, rolling
+// Bytes one step (without a list rebuild) moves between memory and the cores, counted
+// from the data layout: each array touched is counted once per pass that streams it
+// (read, and again if written). Particle data gathered at random (a pair's j) is
+// counted once per particle, as if the sorted order kept it in cache.
+struct StepTraffic {
+  double bytes = 0;
 };
 
 class Simulation {
@@ -34,12 +36,15 @@ class Simulation {
   void step();
   void run(std::int64_t steps) { for (std::int64_t k = 0; k < steps; ++k) step(); }
   Diagnostics diagnostics() const;
+  StepTraffic traffic() const;
 
   const SimConfig& config() const { return config_; }
   const ParticleState& state() const { return state_; }
   ParticleState& mutable_state() { return state_; }
-  const PairList& pairs() const { return pairs_; }
-  const WallList& walls() const { return walls_; }
+  // The contact lists (slab order, owner -> partner) and their history.
+  const ContactList& contacts() const { return list_; }
+  // Bytes held by the particle state and the lists (capacities).
+  std::size_t bytes_held() const;
   std::int64_t step_index() const { return step_; }
   double time() const { return static_cast<double>(step_) * config_.dt; }
   std::int64_t rebuilds() const { return rebuilds_; }
@@ -64,16 +69,26 @@ class Simulation {
 
  private:
   Simulation(const SimConfig& config);
-  void build_lists(bool sort_and_wrap);
-  void compute_forces();
+  void build_lists(bool from_reference);
+  // The force pass; with kick, each slab also gets its closing half kick once its
+  // forces are complete.
+  void compute_forces(bool kick);
+  template <bool kTangential>
+  void force_pass(bool kick);
+  template <bool kTangential>
+  void slab_forces(int slab);
+  void init_forces(int slab);
+  void kick_slab(int slab);
 
   SimConfig config_;
   ContactParams pair_params_, wall_params_;
-  Material wall_material_;
+  bool tangential_pairs_ = false, tangential_walls_ = false, torques_ = false;
   ParticleState state_;
-  PairList pairs_;
-  WallList walls_;
-  std::vector<PairForce> pair_out_, wall_out_;
+  ContactList list_, spare_;
+  // Rebuild buffers, kept between rebuilds.
+  std::vector<std::uint32_t> order_, old_to_new_;
+  std::vector<std::int64_t> keys_;
+  std::vector<double> permute_buffer_;
   double skin_abs_ = 0, r_max_ = 0;
   std::int64_t step_ = 0, rebuilds_ = 0;
   double initial_energy_ = 0, initial_potential_ = 0;

@@ -22,6 +22,8 @@ struct ParticleState {
   static const std::vector<const char*>& double_array_names();
   // new[k] = old[order[k]]
   void permute(const std::vector<std::uint32_t>& order);
+  // The same with a caller-kept scratch buffer (no allocation once it is large enough).
+  void permute(const std::vector<std::uint32_t>& order, std::vector<double>& scratch);
 };
 
 }  // namespace frazil

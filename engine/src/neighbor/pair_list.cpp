@@ -219,3 +219,296 @@ void transfer_history(const WallList& old_list, const std::vector<std::uint32_t>
 }
 
 }  // namespace frazil
+
+// ---------------------------------------------------------------------------------------
+// Slab-ordered contact lists (contact_list.hpp).
+
+#include "frazil/neighbor/contact_list.hpp"
+
+namespace frazil {
+
+namespace {
+
+struct CellIndex {
+  int cx, cy, cz;
+};
+
+inline CellIndex cell_index(const CellGrid& g, double x, double y, double z) {
+  auto index = [](double v, double v0, double w, int n, bool wrap) {
+    long k = static_cast<long>(std::floor((v - v0) / w));
+    if (wrap) {
+      k %= n;
+      if (k < 0) k += n;
+    } else {
+      k = std::clamp<long>(k, 0, n - 1);
+    }
+    return static_cast<int>(k);
+  };
+  return {index(x, g.x0, g.wx, g.nx, g.periodic), index(y, g.y0, g.wy, g.ny, g.periodic),
+          index(z, g.z0, g.wz, g.nz, false)};
+}
+
+inline std::int64_t key_of(const CellGrid& g, const CellIndex& c) {
+  return (std::int64_t(c.cx) * g.ny + c.cy) * g.nz + c.cz;
+}
+
+void fill_zero(std::vector<double>& v, std::size_t n) { v.assign(n, 0.0); }
+
+}  // namespace
+
+void HistoryArrays::resize(std::size_t n, bool tangential) {
+  for (auto* a : {&damping, &overlap, &fx, &fy, &fz}) fill_zero(*a, n);
+  for (auto* a : {&sx, &sy, &sz}) {
+    if (tangential) fill_zero(*a, n);
+    else a->clear();
+  }
+}
+
+std::size_t HistoryArrays::bytes() const {
+  std::size_t b = 0;
+  for (auto* a : {&damping, &overlap, &fx, &fy, &fz, &sx, &sy, &sz}) b += a->capacity() * sizeof(double);
+  return b;
+}
+
+std::size_t ContactList::bytes() const {
+  return (row.capacity() + partner.capacity() + wall_row.capacity() + slabs.start.capacity()) * 4 +
+         wall.capacity() + history.bytes() + wall_history.bytes();
+}
+
+SlabLayout make_slabs(const CellGrid& grid) {
+  SlabLayout s;
+  const int nx = grid.nx;
+  if (grid.periodic) {
+    // Periodic: an even number of slabs, at least 4, so that even slabs never share a
+    // neighbour (slab n-1 is next to slab 0); the last slab takes two columns when nx is odd.
+    if (nx >= 4) {
+      s.count = nx % 2 == 0 ? nx : nx - 1;
+      s.wraps = true;
+    }
+  } else if (nx >= 2) {
+    s.count = nx;
+  }
+  s.slab_of_column.resize(nx);
+  for (int cx = 0; cx < nx; ++cx) s.slab_of_column[cx] = s.count == 1 ? 0 : std::min(cx, s.count - 1);
+  s.start.assign(s.count + 1, 0);
+  return s;
+}
+
+std::int64_t slab_key(const CellGrid& grid, double x, double y, double z) {
+  return key_of(grid, cell_index(grid, x, y, z));
+}
+
+void slab_sort_order(const CellGrid& grid, SlabLayout& layout, const std::vector<double>& x,
+                     const std::vector<double>& y, const std::vector<double>& z,
+                     std::vector<std::uint32_t>& order, std::vector<std::int64_t>& key) {
+  const std::size_t n = x.size();
+  key.resize(n);
+#pragma omp parallel for schedule(static)
+  for (std::size_t i = 0; i < n; ++i) key[i] = slab_key(grid, x[i], y[i], z[i]);
+  std::vector<std::uint32_t> start(grid.count() + 1, 0);
+  for (std::size_t i = 0; i < n; ++i) ++start[key[i] + 1];
+  for (std::int64_t c = 0; c < grid.count(); ++c) start[c + 1] += start[c];
+  // Slab boundaries: a column's cells are keys [cx * ny * nz, (cx + 1) * ny * nz).
+  const std::int64_t per_column = std::int64_t(grid.ny) * grid.nz;
+  layout.start.assign(layout.count + 1, static_cast<std::uint32_t>(n));
+  for (int cx = grid.nx - 1; cx >= 0; --cx)
+    layout.start[layout.slab_of_column[cx]] = start[cx * per_column];
+  layout.start[0] = 0;
+  order.resize(n);
+  for (std::size_t i = 0; i < n; ++i) order[start[key[i]]++] = static_cast<std::uint32_t>(i);
+}
+
+void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Domain& domain, double skin,
+                        const std::vector<double>& x, const std::vector<double>& y,
+                        const std::vector<double>& z, const std::vector<double>& radius,
+                        bool tangential, ContactList& out) {
+  const std::size_t n = x.size();
+  out.slabs = layout;
+  // Particles are in key order already: each cell's members are one index range.
+  std::vector<std::int64_t> cell(n);
+  std::vector<std::uint32_t> cell_start(grid.count() + 1, 0);
+#pragma omp parallel for schedule(static)
+  for (std::size_t i = 0; i < n; ++i) cell[i] = slab_key(grid, x[i], y[i], z[i]);
+  for (std::size_t i = 0; i < n; ++i) ++cell_start[cell[i] + 1];
+  for (std::int64_t c = 0; c < grid.count(); ++c) cell_start[c + 1] += cell_start[c];
+  const bool periodic = domain.sides == Sides::periodic;
+  const double lx = domain.size_x, ly = domain.size_y, hx = 0.5 * lx, hy = 0.5 * ly;
+  const std::int64_t per_column = std::int64_t(grid.ny) * grid.nz;
+
+  auto visit = [&](std::size_t i, auto&& emit) {
+    const std::int64_t c = cell[i];
+    const int cx = static_cast<int>(c / per_column), cy = static_cast<int>((c / grid.nz) % grid.ny),
+              cz = static_cast<int>(c % grid.nz);
+    const int slab = layout.slab_of_column[cx], next = layout.next(slab);
+    std::int64_t nb[27];
+    int cols[27];
+    int count = 0;
+    for (int ddx = -1; ddx <= 1; ++ddx) {
+      int xx = cx + ddx;
+      if (grid.periodic) xx = (xx + grid.nx) % grid.nx;
+      else if (xx < 0 || xx >= grid.nx) continue;
+      const int t = layout.slab_of_column[xx];
+      if (t != slab && t != next) continue;  // the lower slab owns those pairs
+      for (int ddy = -1; ddy <= 1; ++ddy) {
+        int yy = cy + ddy;
+        if (grid.periodic) yy = (yy + grid.ny) % grid.ny;
+        else if (yy < 0 || yy >= grid.ny) continue;
+        for (int ddz = -1; ddz <= 1; ++ddz) {
+          const int zz = cz + ddz;
+          if (zz < 0 || zz >= grid.nz) continue;
+          const std::int64_t k = (std::int64_t(xx) * grid.ny + yy) * grid.nz + zz;
+          if (std::find(nb, nb + count, k) == nb + count) {
+            cols[count] = t;
+            nb[count++] = k;
+          }
+        }
+      }
+    }
+    const double xi = x[i], yi = y[i], zi = z[i], ri = radius[i] + skin;
+    for (int k = 0; k < count; ++k) {
+      const bool same = cols[k] == slab;
+      for (std::uint32_t j = cell_start[nb[k]]; j < cell_start[nb[k] + 1]; ++j) {
+        if (same && j <= i) continue;
+        double dx = x[j] - xi, dy = y[j] - yi;
+        const double dz = z[j] - zi;
+        if (periodic) {
+          if (dx > hx) dx -= lx; else if (dx < -hx) dx += lx;
+          if (dy > hy) dy -= ly; else if (dy < -hy) dy += ly;
+        }
+        const double reach = ri + radius[j];
+        if (dx * dx + dy * dy + dz * dz < reach * reach) emit(j);
+      }
+    }
+  };
+  out.row.assign(n + 1, 0);
+#pragma omp parallel for schedule(dynamic, 512)
+  for (std::size_t i = 0; i < n; ++i) {
+    std::uint32_t count = 0;
+    visit(i, [&](std::uint32_t) { ++count; });
+    out.row[i + 1] = count;
+  }
+  for (std::size_t i = 0; i < n; ++i) out.row[i + 1] += out.row[i];
+  const std::size_t np = out.row[n];
+  out.partner.resize(np);
+  out.history.resize(np, tangential);
+#pragma omp parallel for schedule(dynamic, 512)
+  for (std::size_t i = 0; i < n; ++i) {
+    std::uint32_t at = out.row[i];
+    visit(i, [&](std::uint32_t j) { out.partner[at++] = j; });
+  }
+  // Walls.
+  out.wall_row.assign(n + 1, 0);
+  out.wall.clear();
+  const bool sides = domain.sides == Sides::walls;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double reach = radius[i] + skin;
+    if (domain.ground && z[i] < reach) out.wall.push_back(0);
+    if (sides) {
+      if (x[i] < reach) out.wall.push_back(1);
+      if (domain.size_x - x[i] < reach) out.wall.push_back(2);
+      if (y[i] < reach) out.wall.push_back(3);
+      if (domain.size_y - y[i] < reach) out.wall.push_back(4);
+    }
+    out.wall_row[i + 1] = static_cast<std::uint32_t>(out.wall.size());
+  }
+  out.wall_history.resize(out.wall.size(), tangential);
+}
+
+namespace {
+
+// The contact of a and b in `list`: its index, and whether b owns it (orientation flipped).
+inline bool find_contact(const ContactList& list, std::uint32_t a, std::uint32_t b, std::uint32_t& at, bool& flipped) {
+  for (std::uint32_t q = list.row[a]; q < list.row[a + 1]; ++q)
+    if (list.partner[q] == b) {
+      at = q;
+      flipped = false;
+      return true;
+    }
+  for (std::uint32_t q = list.row[b]; q < list.row[b + 1]; ++q)
+    if (list.partner[q] == a) {
+      at = q;
+      flipped = true;
+      return true;
+    }
+  return false;
+}
+
+inline ContactHistory flip(ContactHistory h) {
+  h.spring = -1.0 * h.spring;
+  h.force_prev = -1.0 * h.force_prev;
+  return h;
+}
+
+inline void carry_wall(const ContactList& fresh_const, ContactList& fresh, std::uint32_t a, std::uint8_t wall,
+                       const ContactHistory& h) {
+  for (std::uint32_t q = fresh_const.wall_row[a]; q < fresh_const.wall_row[a + 1]; ++q)
+    if (fresh_const.wall[q] == wall) {
+      fresh.wall_history.set(q, h);
+      return;
+    }
+}
+
+}  // namespace
+
+void transfer_history(const ContactList& old_list, const std::vector<std::uint32_t>& old_to_new,
+                      ContactList& fresh) {
+  const std::size_t n = old_list.row.empty() ? 0 : old_list.row.size() - 1;
+#pragma omp parallel for schedule(static)
+  for (std::size_t i = 0; i < n; ++i) {
+    for (std::uint32_t p = old_list.row[i]; p < old_list.row[i + 1]; ++p) {
+      if (!(old_list.history.overlap[p] > 0)) continue;
+      std::uint32_t at;
+      bool flipped;
+      if (!find_contact(fresh, old_to_new[i], old_to_new[old_list.partner[p]], at, flipped)) continue;
+      const ContactHistory h = old_list.history.get(p);
+      fresh.history.set(at, flipped ? flip(h) : h);
+    }
+    for (std::uint32_t p = old_list.wall_row[i]; p < old_list.wall_row[i + 1]; ++p)
+      if (old_list.wall_history.overlap[p] > 0)
+        carry_wall(fresh, fresh, old_to_new[i], old_list.wall[p], old_list.wall_history.get(p));
+  }
+}
+
+void transfer_history(const PairList& pairs, const WallList& walls, ContactList& fresh) {
+  for (std::size_t p = 0; p < pairs.size(); ++p) {
+    const ContactHistory& h = pairs.history[p];
+    if (!(h.overlap_prev > 0)) continue;
+    std::uint32_t at;
+    bool flipped;
+    if (find_contact(fresh, pairs.first[p], pairs.second[p], at, flipped)) fresh.history.set(at, flipped ? flip(h) : h);
+  }
+  for (std::size_t p = 0; p < walls.size(); ++p)
+    if (walls.history[p].overlap_prev > 0) carry_wall(fresh, fresh, walls.particle[p], walls.wall[p], walls.history[p]);
+}
+
+PairList to_pair_list(const ContactList& list) {
+  PairList out;
+  const std::size_t n = list.row.empty() ? 0 : list.row.size() - 1;
+  out.first.reserve(list.size());
+  out.second.reserve(list.size());
+  out.history.reserve(list.size());
+  for (std::size_t i = 0; i < n; ++i)
+    for (std::uint32_t p = list.row[i]; p < list.row[i + 1]; ++p) {
+      const std::uint32_t a = static_cast<std::uint32_t>(i), b = list.partner[p];
+      const ContactHistory h = list.history.get(p);
+      out.first.push_back(std::min(a, b));
+      out.second.push_back(std::max(a, b));
+      out.history.push_back(a < b ? h : flip(h));
+    }
+  return out;
+}
+
+WallList to_wall_list(const ContactList& list) {
+  WallList out;
+  const std::size_t n = list.wall_row.empty() ? 0 : list.wall_row.size() - 1;
+  out.row_start = list.wall_row;
+  for (std::size_t i = 0; i < n; ++i)
+    for (std::uint32_t p = list.wall_row[i]; p < list.wall_row[i + 1]; ++p) {
+      out.particle.push_back(static_cast<std::uint32_t>(i));
+      out.wall.push_back(list.wall[p]);
+      out.history.push_back(list.wall_history.get(p));
+    }
+  return out;
+}
+
+}  // namespace frazil

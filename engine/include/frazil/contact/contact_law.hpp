@@ -59,7 +59,7 @@ inline double tangential_elastic_energy(const PairMaterial& m, double r_star, do
 // the trapezoidal work 1/2 (F_prev + F_now) . v_half dt (up to a telescoping dt^2 F^2 / 8m
 // term), so each contact books dissipated = -(that work) - (change of its stored energy).
 // A right-endpoint estimate such as F_damp . v dt is off by O(dt / t_c), about 2 % here.
-inline void book_work(const ContactGeometry& g, const ContactHistory& h, Vec3 force_now,
+[[gnu::always_inline]] inline void book_work(const ContactGeometry& g, const ContactHistory& h, Vec3 force_now,
                       double f_n_now, double stored_n_change, double stored_t_change, double dt,
                       bool tangential, ContactResult& r) {
   const Vec3 f_mean = 0.5 * (h.force_prev + force_now);
@@ -78,53 +78,68 @@ inline void book_work(const ContactGeometry& g, const ContactHistory& h, Vec3 fo
 
 // A listed contact whose overlap has just ended: the force of the last step did its last
 // half-step of work, and whatever energy was stored is released (the spring's is lost).
-inline ContactResult contact_release(const ContactParams& p, const ContactGeometry& g,
-                                     ContactHistory& h, double dt) {
+template <bool kTangential>
+[[gnu::always_inline]] inline ContactResult contact_release(const ContactParams& p, const ContactGeometry& g,
+                                                            ContactHistory& h, double dt) {
   ContactResult r;
   const double e_n = normal_elastic_energy(p.material, g.r_star, h.overlap_prev);
-  const double e_t = tangential_elastic_energy(p.material, g.r_star, h.overlap_prev, h.spring);
+  const double e_t = kTangential ? tangential_elastic_energy(p.material, g.r_star, h.overlap_prev, h.spring) : 0.0;
   r.dissipated_stiffness = e_t;
-  const bool tangential = p.tangential == TangentialModel::mindlin && p.material.friction > 0;
-  book_work(g, h, Vec3{}, 0.0, -e_n, -e_t, dt, tangential, r);
+  book_work(g, h, Vec3{}, 0.0, -e_n, -e_t, dt, kTangential, r);
   h = ContactHistory{};
   return r;
 }
 
-inline ContactResult contact_force(const ContactParams& p, const ContactGeometry& g,
-                                   ContactHistory& h, double dt) {
-  if (g.overlap <= 0) return contact_release(p, g, h, dt);
+// Whether contacts of this type carry a tangential force (the caller picks the
+// instantiation of contact_force below from it).
+inline bool has_tangential(const ContactParams& p) {
+  return p.tangential == TangentialModel::mindlin && p.material.friction > 0;
+}
+
+// One contact for one step. kTangential must equal has_tangential(p). The square roots
+// of the overlap are taken once each (sqrt(R* d), sqrt(R* d_prev)) and shared by the
+// Hertz force, the Mindlin stiffness and the stored energies.
+template <bool kTangential>
+[[gnu::always_inline]] inline ContactResult contact_force(const ContactParams& p, const ContactGeometry& g,
+                                                          ContactHistory& h, double dt) {
+  if (g.overlap <= 0) return contact_release<kTangential>(p, g, h, dt);
   ContactResult r;
+  const PairMaterial& m = p.material;
   const double d = g.overlap;
-  const double sqrt_rd = std::sqrt(g.r_star * d);
-  const bool first_touch = h.overlap_prev <= 0;
+  const double sqrt_rd = fsqrt(g.r_star * d);
+  const double d_prev = h.overlap_prev;
+  const bool first_touch = d_prev <= 0;
+  // sqrt(R* d_prev): the Hertz energy and the Mindlin stiffness of the previous step.
+  const double sqrt_rd_prev = first_touch ? 0.0 : fsqrt(g.r_star * d_prev);
   if (first_touch) {
     h.damping_coeff = first_touch_damping(p, g);
     h.spring = {};
     h.force_prev = {};
   }
-  const double e_n_before = normal_elastic_energy(p.material, g.r_star, h.overlap_prev);
-  const double e_t_before = tangential_elastic_energy(p.material, g.r_star, h.overlap_prev, h.spring);
+  const double e_n_before = first_touch ? 0.0 : 0.4 * hertz_normal(m, sqrt_rd_prev, d_prev) * d_prev;
   const double approach = -g.v_n;  // d'
-  const double f_el = hertz_normal(p.material, sqrt_rd, d);
-  const double damping = h.damping_coeff * p.damping.overlap_power(d);  // C(d)
+  const double f_el = hertz_normal(m, sqrt_rd, d);
+  const double damping = h.damping_coeff *
+                         (p.damping.is_tsuji() ? fsqrt(fsqrt(d)) : p.damping.overlap_power(d));  // C(d)
   double f_n = f_el + damping * approach;
   if (p.rule == ForceRule::cut && f_n < 0) f_n = 0;
   r.force_on_j = f_n * g.n;
 
-  const bool tangential = p.tangential == TangentialModel::mindlin && p.material.friction > 0;
-  if (tangential) {
+  double e_t_before = 0, e_t_after = 0;
+  if constexpr (kTangential) {
     const Vec3 v_t = g.v_rel - g.v_n * g.n;
-    const double k_t = mindlin_stiffness(p.material, sqrt_rd);
+    const double k_t = mindlin_stiffness(m, sqrt_rd);
     // Rotate the stored spring into the current tangent plane, keeping its magnitude.
     Vec3 s = h.spring;
     const double s2_old = dot(s, s);
+    if (!first_touch) e_t_before = s2_old / (2 * mindlin_stiffness(m, sqrt_rd_prev));
     s = s - dot(s, g.n) * g.n;
     const double s2_proj = dot(s, s);
-    if (s2_proj > 0) s = std::sqrt(s2_old / s2_proj) * s;
+    if (s2_proj > 0) s = fsqrt(s2_old / s2_proj) * s;
     // Unloading: scale the spring force with the stiffness so that no energy is created
     // (the "mindlin_rescale" idea; stored energy |s|^2 / 2 k_t then only decreases).
-    if (!first_touch && d < h.overlap_prev) {
-      const double k_t_prev = mindlin_stiffness(p.material, std::sqrt(g.r_star * h.overlap_prev));
+    if (!first_touch && d < d_prev) {
+      const double k_t_prev = mindlin_stiffness(m, sqrt_rd_prev);
       s = (k_t / k_t_prev) * s;
       r.dissipated_stiffness = e_t_before - dot(s, s) / (2 * k_t);
     }
@@ -132,34 +147,34 @@ inline ContactResult contact_force(const ContactParams& p, const ContactGeometry
     s = s - (k_t * dt) * v_t;
     const double gamma_t = p.tangential_damping_ratio * damping;
     Vec3 f_t = s - gamma_t * v_t;
-    const double cap = p.material.friction * f_n;
+    const double cap = m.friction * f_n;
     const double f_t2 = dot(f_t, f_t);
     if (f_t2 > cap * cap) {
-      f_t = (cap / std::sqrt(f_t2)) * f_t;
+      f_t = (cap / fsqrt(f_t2)) * f_t;
       s = f_t + gamma_t * v_t;  // the spring that gives the capped force
     }
     r.dissipated_tangential = gamma_t * dot(v_t, v_t) * dt;
     h.spring = s;
     r.tangential = f_t;
     r.force_on_j = r.force_on_j + f_t;
+    e_t_after = dot(s, s) / (2 * k_t);
   } else {
     h.spring = {};
   }
-  if (p.rolling == RollingModel::constant_torque && p.material.rolling_friction > 0) {
+  if (p.rolling == RollingModel::constant_torque && m.rolling_friction > 0) {
     // Constant-torque rolling resistance (Ai et al. 2011, Powder Technol. 206, model A):
     // |M_r| = mu_r R* F_n against the relative rolling angular velocity. Its work is
     // booked from its power (right endpoint), not exactly; it is off by default.
     const Vec3 w_roll = g.w_rel - dot(g.w_rel, g.n) * g.n;
     const double w2 = dot(w_roll, w_roll);
     if (w2 > 0) {
-      const double m_r = p.material.rolling_friction * g.r_star * f_n;
-      r.rolling_on_i = (-m_r / std::sqrt(w2)) * w_roll;
-      r.dissipated_rolling = m_r * std::sqrt(w2) * dt;
+      const double m_r = m.rolling_friction * g.r_star * f_n;
+      r.rolling_on_i = (-m_r / fsqrt(w2)) * w_roll;
+      r.dissipated_rolling = m_r * fsqrt(w2) * dt;
     }
   }
   const double e_n_after = 0.4 * f_el * d;
-  const double e_t_after = tangential_elastic_energy(p.material, g.r_star, d, h.spring);
-  book_work(g, h, r.force_on_j, f_n, e_n_after - e_n_before, e_t_after - e_t_before, dt, tangential, r);
+  book_work(g, h, r.force_on_j, f_n, e_n_after - e_n_before, e_t_after - e_t_before, dt, kTangential, r);
   h.overlap_prev = d;
   h.force_prev = r.force_on_j;
   return r;

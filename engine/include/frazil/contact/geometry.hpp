@@ -1,8 +1,23 @@
 #pragma once
 // Kinematics of one contact, computed once per contact and step and passed by const
 // reference to every sub-model (normal, damping, tangential, rolling).
+#include <cmath>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 namespace frazil {
+
+// The correctly rounded IEEE square root (the same bits as std::sqrt for x >= 0) without
+// the errno bookkeeping std::sqrt needs when -fmath-errno is on (a compare and a branch
+// per call in the hot loops).
+inline double fsqrt(double x) {
+#if defined(__SSE2__)
+  return _mm_cvtsd_f64(_mm_sqrt_sd(_mm_setzero_pd(), _mm_set_sd(x)));
+#else
+  return std::sqrt(x);
+#endif
+}
 
 struct Vec3 {
   double x = 0, y = 0, z = 0;
