@@ -90,7 +90,12 @@ class Stack:
                 p.kill()
 
 
+def on_sigterm(signum, frame):
+    raise KeyboardInterrupt  # so that the stack is stopped on the way out
+
+
 def main() -> int:
+    signal.signal(signal.SIGTERM, on_sigterm)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--size", default="reduced", choices=["tiny", "reduced", "paper"])
     ap.add_argument("--out", type=pathlib.Path, default=ROOT / "demo-output")
@@ -137,13 +142,13 @@ def main() -> int:
         r.raise_for_status()
         study = r.json()
         sid = study["id"]
-        say(f"submitted study {sid}: the paper's {len(study['jobs'])} cases at size '{a.size}'")
+        say(f"submitted study {sid}: the paper's {study['jobs']} cases at size '{a.size}'")
 
-        last_line = ""
+        last_done, last_print = -1, 0.0
         while True:
             stack.check()
             s = api.get(f"/v1/studies/{sid}").json()
-            jobs = s["jobs"]
+            jobs = s["members"]
             done = [j for j in jobs if j["state"] in ("finished", "failed", "cancelled")]
             running = [j for j in jobs if j["state"] == "running"]
             frac = sum(1.0 if j in done else j.get("progress", 0.0) for j in jobs) / len(jobs)
@@ -151,16 +156,17 @@ def main() -> int:
             eta = f", ETA {duration(el / frac - el)}" if frac > 0.02 else ""
             now = ", ".join(f"{j.get('label') or j['id']} {100 * j.get('progress', 0):.0f}%" for j in running)
             line = f"{len(done)}/{len(jobs)} cases done, {100 * frac:.0f}% overall{eta}; running: {now or '-'}"
-            if line != last_line:
+            # A line when a case ends, else every 15 s.
+            if len(done) != last_done or time.monotonic() - last_print > 15:
                 say(line)
-                last_line = line
+                last_done, last_print = len(done), time.monotonic()
             if len(done) == len(jobs):
                 break
             time.sleep(3)
         failed = [j for j in jobs if j["state"] != "finished"]
         if failed:
             for j in failed:
-                say(f"case {j.get('label') or j['id']} ended {j['state']}: {api.get('/v1/jobs/' + j['id']).json().get('message', '')}")
+                say(f"case {j.get('label') or j['id']} ended {j['state']}: {api.get('/v1/jobs/' + j['id']).json().get('message') or ''}")
 
         say("writing the figures")
         for name in ("cor_profile", "kinetic_energy", "mean_speed", "packing_fraction"):
@@ -176,21 +182,24 @@ def main() -> int:
             md = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
             md += ["| " + " | ".join(r[c] for c in cols) + " |" for r in rows]
             (out / "summary.md").write_text(f"# The paper's study, size '{a.size}'\n\n" + "\n".join(md) + "\n")
+        recordings_seen = None
         for j in jobs:
             if j["state"] != "finished":
                 continue
             case = out / "cases" / slug(j.get("label") or j["id"])
             figure2(data / "jobs" / j["id"] / "result.h5", case, j.get("label") or j["id"])
             rrd = None
-            for _ in range(50):  # the recorder closes a job's file when the job ends
+            # The recorder closes a job's file when the job ends: give it a moment, once.
+            for _ in range(50 if recordings_seen is None else 1):
                 rrd = api.get(f"/v1/jobs/{j['id']}/recording.rrd")
                 if rrd.status_code == 200:
                     break
                 time.sleep(0.2)
-            if rrd is not None and rrd.status_code == 200:
+            recordings_seen = rrd is not None and rrd.status_code == 200
+            if recordings_seen:
                 (case / "recording.rrd").write_bytes(rrd.content)
             else:
-                say(f"no recording for {j['id']} (HTTP {rrd.status_code if rrd else '-'})")
+                say(f"no recording for {j['id']} (HTTP {rrd.status_code if rrd else '-'}); see logs/service.log")
         finished = [(j.get("label") or j["id"], data / "jobs" / j["id"] / "result.h5") for j in jobs
                     if j["state"] == "finished"]
         if finished:
