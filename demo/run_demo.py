@@ -55,6 +55,15 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9.]+", "_", text).strip("_") or "case"
 
 
+def cell(text: str) -> str:
+    """A table cell: numbers to 4 significant digits, the rest as it is."""
+    try:
+        v = float(text)
+    except ValueError:
+        return text
+    return str(int(v)) if v.is_integer() and abs(v) < 1e15 else f"{v:.4g}"
+
+
 def duration(s: float) -> str:
     s = max(0, int(s))
     return f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s"
@@ -180,7 +189,7 @@ def main() -> int:
         if rows:
             cols = list(rows[0])
             md = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-            md += ["| " + " | ".join(r[c] for c in cols) + " |" for r in rows]
+            md += ["| " + " | ".join(cell(r[c]) for c in cols) + " |" for r in rows]
             (out / "summary.md").write_text(f"# The paper's study, size '{a.size}'\n\n" + "\n".join(md) + "\n")
         recordings_seen = None
         for j in jobs:
