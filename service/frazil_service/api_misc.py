@@ -1,0 +1,63 @@
+"""/v1/engines, /v1/me, /healthz, /metrics."""
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Response
+from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+from sqlalchemy import select, text
+
+from . import __version__
+from . import queue as q
+from .api_jobs import active_load
+from .db import Job
+from .deps import UserDep, get_ctx
+from .schemas import EngineOut, Health, Me, ts
+
+router = APIRouter()
+
+
+@router.get("/v1/engines", response_model=list[EngineOut], tags=["engines"],
+            summary="Engine workers alive (liveliness) and the job each runs")
+def engines(user: UserDep, ctx=Depends(get_ctx)):
+    if ctx.dispatcher is None:
+        return []
+    alive = ctx.dispatcher.alive_engines()
+    with ctx.db.read() as s:
+        running = dict(s.execute(select(Job.engine_id, Job.id).where(Job.state == q.RUNNING)).all())
+    return [EngineOut(engine_id=e.engine_id, alive_since=ts(e.alive_since), host=e.host, version=e.version,
+                      threads=e.threads, job_id=running.get(e.engine_id), last_request=ts(e.last_request),
+                      jobs_run=e.jobs_run)
+            for e in sorted(alive, key=lambda e: e.engine_id)]
+
+
+@router.get("/v1/me", response_model=Me, tags=["users"], summary="Who the token belongs to, and quota use")
+def me(user: UserDep, ctx=Depends(get_ctx)):
+    with ctx.db.read() as s:
+        n, cost = active_load(s, user.id)
+    quota = not user.is_admin
+    return Me(name=user.name, is_admin=user.is_admin, auth="open" if ctx.auth.open_mode() else "token",
+              queued_or_running=n, particle_steps_active=cost,
+              quota_jobs=ctx.settings.max_queued_jobs if quota else None,
+              quota_particle_steps=ctx.settings.max_particle_steps if quota else None)
+
+
+@router.get("/healthz", response_model=Health, tags=["service"], summary="Liveness: database and Zenoh")
+def healthz(ctx=Depends(get_ctx)):
+    try:
+        with ctx.db.read() as s:
+            s.execute(text("SELECT 1"))
+        db = "ok"
+    except Exception as e:  # noqa: BLE001
+        db = f"error: {type(e).__name__}"
+    d = ctx.dispatcher
+    z = "off" if d is None else ("ok" if d.session is not None else "closed")
+    status = "ok" if db == "ok" and z != "closed" else "degraded"
+    body = Health(status=status, database=db, zenoh=z, engines=len(d.alive_engines()) if d else 0, version=__version__)
+    if status != "ok":
+        return Response(body.model_dump_json(), status_code=503, media_type="application/json")
+    return body
+
+
+@router.get("/metrics", tags=["service"], summary="Prometheus metrics", response_class=Response,
+            responses={200: {"content": {"text/plain": {}}}})
+def metrics(ctx=Depends(get_ctx)):
+    return Response(generate_latest(ctx.metrics.registry), media_type=CONTENT_TYPE_LATEST)

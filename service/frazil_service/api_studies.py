@@ -1,0 +1,224 @@
+"""/v1/studies: parameter studies (base job x sweep axes), presets, status, comparison
+plots and the summary table."""
+from __future__ import annotations
+
+import time
+from collections import Counter
+from typing import Optional
+
+from fastapi import APIRouter, Depends, HTTPException, Query, Response
+from fastapi.exceptions import RequestValidationError
+from sqlalchemy import func, select
+from typing_extensions import Annotated
+
+from . import plots
+from . import queue as q
+from . import studies as st
+from .api_jobs import _cached_png, check_quota, delete_files, new_job
+from .db import Job, Study, User
+from .deps import UserDep, analyse_or_422, get_ctx, owner_names, visible_study
+from .jobdoc import restitution_with_defaults
+from .results import NoResult, read_series, series_file
+from .schemas import (PlotName, Preset, SeriesFormat, StudyCreate, StudyDetail, StudyMember, StudyPage,
+                      StudyPublic, StudySummary, SummaryRow, ts)
+
+router = APIRouter(prefix="/v1/studies", tags=["studies"])
+PNG = {"content": {"image/png": {}}, "description": "PNG image"}
+
+
+def study_links(study_id: str) -> dict[str, str]:
+    base = f"/v1/studies/{study_id}"
+    return {"self": base, "summary": f"{base}/summary", "summary_csv": f"{base}/summary?format=csv",
+            "jobs": f"/v1/jobs?study={study_id}",
+            **{f"plot_{p.value}": f"{base}/plots/{p.value}.png" for p in PlotName}}
+
+
+def _study_out(study: Study, owner: str, members: list[Job], detail: bool = False):
+    counts = Counter(j.state for j in members)
+    progress = sum(1.0 if j.state == q.FINISHED else (j.progress or 0.0) for j in members) / max(len(members), 1)
+    data = dict(id=study.id, name=study.name, owner=owner, preset=study.preset, size=study.size,
+                state=st.study_state(dict(counts)), progress=progress, counts={k: counts.get(k, 0) for k in q.STATES},
+                jobs=len(members), created_at=ts(study.created_at), links=study_links(study.id))
+    if detail:
+        return StudyDetail(spec=study.spec, members=[StudyMember(id=j.id, label=j.label, state=j.state,
+                                                                 progress=j.progress, engine_id=j.engine_id)
+                                                     for j in members], **data)
+    return StudyPublic(**data)
+
+
+def _members(s, study_id: str) -> list[Job]:
+    return list(s.execute(select(Job).where(Job.study_id == study_id).order_by(Job.study_index, Job.id)).scalars())
+
+
+@router.get("/presets", response_model=list[Preset], summary="Named studies (the founding paper's) and their sizes")
+def presets(user: UserDep):
+    return [Preset(name=name, jobs=len(st.PAPER_RESTITUTION) * len(st.PAPER_FRICTION), **p)
+            for name, p in st.PRESETS.items()]
+
+
+@router.post("", status_code=201, response_model=StudyDetail, summary="Create a study: expand base x axes into jobs",
+             responses={422: {"description": "Invalid spec or member document (detail names member and field)"},
+                        429: {"description": "Quota exceeded"}})
+def create_study(body: StudyCreate, user: UserDep, ctx=Depends(get_ctx)):
+    try:
+        if body.preset is not None:
+            if body.base is not None or body.axes:
+                raise st.StudyError(["body", "preset"], "a preset study takes no base or axes")
+            size = body.size or st.PRESETS.get(body.preset, {}).get("default_size", "reduced")
+            spec = st.preset_spec(body.preset, size)
+            name = body.name or spec["base"]["name"]
+        else:
+            if body.size is not None:
+                raise st.StudyError(["body", "size"], "size applies to a preset")
+            size = None
+            spec = {"base": body.base or {}, "axes": [a.model_dump(exclude_none=True) for a in body.axes]}
+            name = body.name or str(spec["base"].get("name", "study"))
+        n = 1
+        for ax in spec["axes"]:
+            n *= len(ax["values"])
+            if n > ctx.settings.max_study_jobs:
+                raise st.StudyError(["body", "axes"], f"more than max_study_jobs = {ctx.settings.max_study_jobs} jobs")
+        members = st.expand(spec["base"], spec["axes"])
+    except st.StudyError as e:
+        raise RequestValidationError([{"type": "study", "loc": tuple(e.loc), "msg": e.msg, "input": None}]) from None
+    facts = [analyse_or_422(m.document, ctx.settings, ("body", "members", m.index)) for m in members]
+    now = time.time()
+    study_id = q.new_study_id()
+    with ctx.db.write() as s:
+        check_quota(s, user, ctx.settings, facts)
+        study = Study(id=study_id, owner_id=user.id, name=name[:200], preset=body.preset, size=size, spec=spec,
+                      created_at=now)
+        s.add(study)
+        s.flush()
+        jobs = []
+        for m, f in zip(members, facts):
+            # Tiny creation-time offsets keep the members in index order in the FIFO.
+            job = new_job(user, f, body.priority, now + m.index * 1e-6,
+                          job_id=st.member_id(study_id, m.index, len(members)), study_id=study_id, index=m.index,
+                          label=m.label, name=st.job_name(name, m.label))
+            s.add(job)
+            jobs.append(job)
+    ctx.metrics.jobs_submitted.inc(len(jobs))
+    return _study_out(study, user.name, jobs, detail=True)
+
+
+@router.get("", response_model=StudyPage, summary="List studies (yours; an admin sees all)")
+def list_studies(user: UserDep, ctx=Depends(get_ctx),
+                 limit: Annotated[int, Query(ge=1, le=500)] = 50,
+                 offset: Annotated[int, Query(ge=0, le=10 ** 9)] = 0):
+    with ctx.db.read() as s:
+        cond = [] if user.is_admin else [Study.owner_id == user.id]
+        total = s.execute(select(func.count()).select_from(Study).where(*cond)).scalar_one()
+        rows = s.execute(select(Study).where(*cond).order_by(Study.created_at.desc(), Study.id)
+                         .limit(limit).offset(offset)).scalars().all()
+        names = owner_names(s, [r.owner_id for r in rows])
+        items = [_study_out(r, names.get(r.owner_id, "?"), _members(s, r.id)) for r in rows]
+    return StudyPage(total=total, limit=limit, offset=offset, items=items)
+
+
+@router.get("/{study_id}", response_model=StudyDetail, summary="Study status and its member jobs")
+def get_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
+    with ctx.db.read() as s:
+        study = visible_study(s, study_id, user)
+        return _study_out(study, owner_names(s, [study.owner_id]).get(study.owner_id, "?"), _members(s, study_id),
+                          detail=True)
+
+
+@router.post("/{study_id}/cancel", response_model=StudyDetail, summary="Cancel every queued or running member")
+def cancel_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
+    tell = []
+    with ctx.db.write() as s:
+        study = visible_study(s, study_id, user)
+        members = _members(s, study_id)
+        for job in members:
+            if job.state in q.ACTIVE:
+                if job.state == q.RUNNING:
+                    tell.append(job.id)
+                q.transition(job, q.CANCELLED, message=f"study cancelled by {user.name}")
+        out = _study_out(study, owner_names(s, [study.owner_id]).get(study.owner_id, "?"), members, detail=True)
+    if ctx.dispatcher is not None:
+        for job_id in tell:
+            ctx.dispatcher.cancel(job_id, f"study cancelled by {user.name}")
+    return out
+
+
+@router.delete("/{study_id}", status_code=204, summary="Delete a study, its jobs and their files")
+def delete_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
+    with ctx.db.write() as s:
+        study = visible_study(s, study_id, user)
+        members = _members(s, study_id)
+        tell = [j.id for j in members if j.state == q.RUNNING]
+        ids = [j.id for j in members]
+        for j in members:
+            s.delete(j)
+        s.flush()
+        s.delete(study)
+    if ctx.dispatcher is not None:
+        for job_id in tell:
+            ctx.dispatcher.cancel(job_id, f"deleted by {user.name}")
+    for job_id in ids:
+        delete_files(ctx, job_id)
+    import shutil
+    shutil.rmtree(ctx.settings.data_dir / "studies" / study_id, ignore_errors=True)
+    return Response(status_code=204)
+
+
+@router.get("/{study_id}/summary", response_model=StudySummary,
+            summary="Per job: final kinetic energy, mean speed, packing fraction, coordination, wall time",
+            responses={200: {"content": {"text/csv": {}}}})
+def study_summary(study_id: str, user: UserDep, ctx=Depends(get_ctx), format: SeriesFormat = SeriesFormat.json):
+    with ctx.db.read() as s:
+        study = visible_study(s, study_id, user)
+        rows = [st.summary_row(j) for j in _members(s, study_id)]
+        name = study.name
+    if format == SeriesFormat.csv:
+        import csv
+        import io
+        buf = io.StringIO()
+        cols = list(SummaryRow.model_fields)
+        w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in cols})
+        return Response(buf.getvalue(), media_type="text/csv",
+                        headers={"Content-Disposition": f'attachment; filename="{study_id}-summary.csv"'})
+    return StudySummary(study_id=study_id, name=name, rows=[SummaryRow(**r) for r in rows])
+
+
+@router.get("/{study_id}/plots/{name}.png", response_class=Response, responses={200: PNG},
+            summary="Comparison plot overlaying every member (the paper's Figure 1 panels)")
+def study_plot(study_id: str, name: PlotName, user: UserDep, ctx=Depends(get_ctx)):
+    with ctx.db.read() as s:
+        study = visible_study(s, study_id, user)
+        members = _members(s, study_id)
+        for j in members:
+            s.expunge(j)
+        title = f"{study.name}: {plots.TITLES[name.value][0]}"
+    schema = str(ctx.settings.job_schema)
+    if name == PlotName.cor_profile:
+        entries = []
+        for j in members:
+            model = restitution_with_defaults(j.document.get("restitution", {"model": "constant", "e": 0.5}), schema)
+            wall = j.document.get("wall", {}).get("restitution")
+            label = st.value_label("restitution", model)
+            entries.append((label, model, restitution_with_defaults(wall, schema) if wall else None))
+        return Response(plots.cor_plot(entries, title=title), media_type="image/png")
+    sources = []
+    for j in members:
+        p = series_file(ctx.settings.job_dir(j.id), j.state == q.FINISHED)
+        if p is not None:
+            sources.append((j, p))
+    done = bool(members) and all(j.state in q.TERMINAL for j in members)
+    cache = ctx.settings.data_dir / "studies" / study_id / f"{name.value}.png" if done else None
+    mtime = max((p.stat().st_mtime for _, p in sources), default=0.0) if done else None
+
+    def render():
+        data = []
+        for j, p in sources:
+            try:
+                data.append((j.label or j.id, read_series(p, ["kinetic_energy", "mean_speed", "packing_fraction"])))
+            except NoResult:
+                continue
+        return plots.series_plot(name.value, data, title=title)
+
+    return Response(_cached_png(cache, mtime, render), media_type="image/png")

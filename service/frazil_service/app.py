@@ -1,0 +1,170 @@
+"""The FastAPI application: create_app(settings) wires the database, auth, the Zenoh
+dispatcher, the recorder and the routers (api_jobs, api_studies, api_misc)."""
+from __future__ import annotations
+
+import contextlib
+import logging
+import shutil
+import subprocess
+import time
+from dataclasses import dataclass, field
+from typing import Optional
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.encoders import jsonable_encoder
+
+from . import __version__
+from .auth import Authenticator
+from .db import Database
+from .dispatch import Dispatcher
+from .metrics import Metrics
+from .settings import Settings
+
+log = logging.getLogger("frazil.service")
+
+
+@dataclass
+class Context:
+    settings: Settings
+    db: Database
+    auth: Authenticator
+    metrics: Metrics
+    dispatcher: Optional[Dispatcher] = None
+    recorder: Optional[subprocess.Popen] = None
+    started: float = field(default_factory=time.time)
+
+
+class BodyTooLarge(Exception):
+    pass
+
+
+class LimitsAndMetrics:
+    """ASGI middleware: request body limit (413) and per-route request metrics."""
+
+    def __init__(self, app, max_bytes: int, metrics: Metrics):
+        self.app, self.max_bytes, self.metrics = app, max_bytes, metrics
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        for name, value in scope.get("headers", ()):
+            if name == b"content-length":
+                try:
+                    too_big = int(value) > self.max_bytes
+                except ValueError:
+                    too_big = False
+                if too_big:
+                    return await self._reject(send)
+        seen = 0
+
+        async def limited():
+            nonlocal seen
+            msg = await receive()
+            if msg["type"] == "http.request":
+                seen += len(msg.get("body", b""))
+                if seen > self.max_bytes:
+                    raise BodyTooLarge()
+            return msg
+
+        status = {"code": 500}
+        started = False
+
+        async def tracked(msg):
+            nonlocal started
+            if msg["type"] == "http.response.start":
+                status["code"] = msg["status"]
+                started = True
+            await send(msg)
+
+        t0 = time.perf_counter()
+        try:
+            await self.app(scope, limited, tracked)
+        except BodyTooLarge:
+            if not started:
+                await self._reject(send)
+            status["code"] = 413
+        finally:
+            route = scope.get("route")
+            path = getattr(route, "path", "unmatched")
+            self.metrics.requests.labels(scope["method"], path, str(status["code"])).inc()
+            self.metrics.latency.labels(scope["method"], path).observe(time.perf_counter() - t0)
+
+    async def _reject(self, send):
+        body = b'{"detail":"request body too large (max_request_bytes = %d)"}' % self.max_bytes
+        await send({"type": "http.response.start", "status": 413,
+                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+        await send({"type": "http.response.body", "body": body})
+
+
+def start_recorder(settings: Settings, dispatcher: Dispatcher) -> Optional[subprocess.Popen]:
+    cmd = shutil.which(settings.record_command)
+    if cmd is None:
+        log.warning("recording is on but '%s' is not installed: no .rrd recordings (install the viewer package, "
+                    "or set FRAZIL_RECORD=false)", settings.record_command)
+        return None
+    cfg = dispatcher.client_config_path()
+    argv = [cmd, "--zenoh", str(cfg), "--all", "--data", str(settings.data_dir.resolve())]
+    log.info("recorder: %s", " ".join(argv))
+    try:
+        return subprocess.Popen(argv, stdin=subprocess.DEVNULL)
+    except OSError as e:
+        log.warning("cannot start the recorder %s: %s", cmd, e)
+        return None
+
+
+def create_app(settings: Optional[Settings] = None) -> FastAPI:
+    settings = settings or Settings()
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    settings.jobs_dir.mkdir(parents=True, exist_ok=True)
+    db = Database(settings.db_url)
+    db.migrate()
+    auth = Authenticator(db, settings.auth)
+    auth.start()
+    metrics = Metrics(db)
+    ctx = Context(settings=settings, db=db, auth=auth, metrics=metrics)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI):
+        if settings.zenoh:
+            ctx.dispatcher = Dispatcher(settings, db, metrics)
+            ctx.dispatcher.start()
+            ctx.dispatcher.client_config_path()
+            if settings.record:
+                ctx.recorder = start_recorder(settings, ctx.dispatcher)
+        try:
+            yield
+        finally:
+            if ctx.recorder is not None and ctx.recorder.poll() is None:
+                ctx.recorder.terminate()
+                try:
+                    ctx.recorder.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    ctx.recorder.kill()
+            if ctx.dispatcher is not None:
+                ctx.dispatcher.stop()
+            db.dispose()
+
+    app = FastAPI(
+        title="Frazil job service",
+        version=__version__,
+        description=("Jobs, parameter studies, results and plots of the Frazil DEM engine for a shared lab server. "
+                     "Every /v1 route needs `Authorization: Bearer <token>` once users exist "
+                     "(`frazil-service users add NAME`). See docs/service.md."),
+        lifespan=lifespan,
+    )
+    app.state.ctx = ctx
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError):
+        return JSONResponse(status_code=422, content=jsonable_encoder({"detail": exc.errors()}))
+
+    from .api_jobs import router as jobs_router
+    from .api_misc import router as misc_router
+    from .api_studies import router as studies_router
+    app.include_router(jobs_router)
+    app.include_router(studies_router)
+    app.include_router(misc_router)
+    app.add_middleware(LimitsAndMetrics, max_bytes=settings.max_request_bytes, metrics=metrics)
+    return app

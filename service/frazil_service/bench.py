@@ -1,0 +1,287 @@
+"""frazil-service bench: the figures of docs/service.md, measured on this machine.
+
+1. jobs/s the queue accepts: concurrent POST /v1/jobs (tiny jobs, no worker running).
+2. submit -> first frame with an idle worker: a Zenoh subscriber on every job's frames
+   and status; time from the POST to the job's first Running status and first frame.
+3. simultaneous clients polling status: N clients each GET /v1/jobs/{id} once a second
+   (open loop, staggered) for a while; achieved rate, p50/p99 latency, errors; and the
+   closed-loop maximum request rate.
+
+Each part starts its own service (subprocess, fresh data dir, free ports). Prints figures;
+asserts nothing. The load generator runs on the same machine and shares its cores.
+"""
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import pathlib
+import shutil
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from typing import Optional
+
+TINY = {"name": "bench", "insertion": {"grid": [4, 4, 3], "base_height": 0.03}, "time": {"duration": 0.02}}
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--jobs", type=int, default=1000, help="jobs to submit for the accept rate")
+    p.add_argument("--concurrency", type=int, default=16, help="concurrent submitters")
+    p.add_argument("--latency-runs", type=int, default=5)
+    p.add_argument("--clients", default="100,250,500,1000,1500", help="polling client counts to try")
+    p.add_argument("--poll-seconds", type=float, default=10.0, help="duration of each polling step")
+    p.add_argument("--engine", default=None, help="frazil-engine binary (default build/bin/frazil-engine)")
+    p.add_argument("--worker-poll-interval", type=float, default=1.0, help="the worker's --poll-interval")
+    p.add_argument("--skip", default="", help="comma list of parts to skip: accept,latency,polling")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _Service:
+    def __init__(self, root: pathlib.Path):
+        self.data = root / f"data-{_free_port()}"
+        self.port, self.zport = _free_port(), _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.endpoint = f"tcp/127.0.0.1:{self.zport}"
+        env = {**os.environ, "FRAZIL_RECORD": "false"}
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "frazil_service", "serve", "--host", "127.0.0.1", "--port", str(self.port),
+             "--data", str(self.data), "--zenoh-listen", self.endpoint, "--log-level", "warning"],
+            env=env, stdout=subprocess.DEVNULL, stderr=open(root / f"service-{self.port}.log", "w"))
+        import httpx
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            try:
+                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                time.sleep(0.1)
+        raise RuntimeError("service did not start")
+
+    def worker_config(self) -> pathlib.Path:
+        p = self.data / "bench-worker.json5"
+        p.write_text(json.dumps({"mode": "peer", "connect": {"endpoints": [self.endpoint]},
+                                 "scouting": {"multicast": {"enabled": False}}}))
+        return p
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+
+
+def _pct(xs, q):
+    if not xs:
+        return float("nan")
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(round(q * (len(xs) - 1))))]
+
+
+# ----------------------------------------------------------------------------- 1. accept rate
+
+async def _accept(url: str, n: int, conc: int) -> tuple[float, int]:
+    import httpx
+    done, errors = 0, 0
+    lim = httpx.Limits(max_connections=conc, max_keepalive_connections=conc)
+    async with httpx.AsyncClient(base_url=url, limits=lim, timeout=30) as c:
+        async def one():
+            nonlocal done, errors
+            while True:
+                if done + errors >= n:
+                    return
+                done += 1
+                r = await c.post("/v1/jobs", json={"job": TINY})
+                if r.status_code != 201:
+                    errors += 1
+                    done -= 1
+        # warm-up
+        await c.post("/v1/jobs", json={"job": TINY})
+        t0 = time.perf_counter()
+        await asyncio.gather(*[one() for _ in range(conc)])
+        return done / (time.perf_counter() - t0), errors
+
+
+# ----------------------------------------------------------------------------- 2. first frame
+
+def _latency(svc: _Service, engine: str, runs: int, poll_interval: float) -> dict:
+    import httpx
+    import zenoh
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "proto" / "python"))
+    from frazil_proto import codec, keys
+    has_serve = subprocess.run([engine, "serve", "--help"], capture_output=True).returncode == 0
+    if not has_serve:
+        return {"note": f"{engine} has no 'serve' subcommand yet: no worker to measure"}
+    first_frame: dict[str, float] = {}
+    first_running: dict[str, float] = {}
+    lock = threading.Lock()
+    conf = zenoh.Config.from_json5(json.dumps({"mode": "peer", "connect": {"endpoints": [svc.endpoint]},
+                                               "scouting": {"multicast": {"enabled": False}}}))
+    z = zenoh.open(conf)
+
+    def on_frame(s):
+        jid = keys.parse_job_key(str(s.key_expr))[0]
+        with lock:
+            first_frame.setdefault(jid, time.perf_counter())
+
+    def on_status(s):
+        st = codec.decode_status(s.payload.to_bytes())
+        if st.state == codec.JobState.Running:
+            with lock:
+                first_running.setdefault(st.job_id, time.perf_counter())
+
+    subs = [z.declare_subscriber(keys.job_wildcard("frames"), on_frame),
+            z.declare_subscriber(keys.job_wildcard("status"), on_status)]
+    w = subprocess.Popen([engine, "serve", "--zenoh", str(svc.worker_config()), "--data", str(svc.data),
+                          "--engine-id", "bench-w1", "--threads", "1", "--poll-interval", str(poll_interval)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    frames, running = [], []
+    try:
+        c = httpx.Client(base_url=svc.url, timeout=30)
+        end = time.monotonic() + 30
+        while time.monotonic() < end and not c.get("/v1/engines").json():
+            time.sleep(0.1)
+        for _ in range(runs):
+            time.sleep(poll_interval * 1.5)  # the worker is idle and polling
+            t0 = time.perf_counter()
+            jid = c.post("/v1/jobs", json={"job": TINY}).json()["id"]
+            end = time.monotonic() + 60
+            while time.monotonic() < end:
+                st = c.get(f"/v1/jobs/{jid}").json()["state"]
+                with lock:
+                    got = jid in first_frame
+                if got and st in ("finished", "failed", "cancelled"):
+                    break
+                time.sleep(0.05)
+            with lock:
+                if jid in first_frame:
+                    frames.append(first_frame[jid] - t0)
+                if jid in first_running:
+                    running.append(first_running[jid] - t0)
+    finally:
+        w.send_signal(signal.SIGTERM)
+        try:
+            w.wait(10)
+        except subprocess.TimeoutExpired:
+            w.kill()
+        for s in subs:
+            s.undeclare()
+        z.close()
+    return {"first_frame_s": frames, "first_running_s": running, "poll_interval_s": poll_interval}
+
+
+# ----------------------------------------------------------------------------- 3. polling clients
+
+async def _poll(url: str, job_id: str, n: int, seconds: float) -> dict:
+    import httpx
+    lat: list[float] = []
+    errors = 0
+    lim = httpx.Limits(max_connections=n + 10, max_keepalive_connections=n + 10)
+    async with httpx.AsyncClient(base_url=url, limits=lim, timeout=10) as c:
+        t_end = time.perf_counter() + seconds
+
+        async def client(k):
+            nonlocal errors
+            await asyncio.sleep(k / n)  # staggered over the first second
+            nxt = time.perf_counter()
+            while True:
+                if nxt > t_end:
+                    return
+                t0 = time.perf_counter()
+                try:
+                    r = await c.get(f"/v1/jobs/{job_id}")
+                    if r.status_code != 200:
+                        errors += 1
+                except httpx.HTTPError:
+                    errors += 1
+                lat.append(time.perf_counter() - t0)
+                nxt += 1.0
+                await asyncio.sleep(max(0.0, nxt - time.perf_counter()))
+
+        t0 = time.perf_counter()
+        await asyncio.gather(*[client(k) for k in range(n)])
+        wall = time.perf_counter() - t0
+    return {"clients": n, "rate": len(lat) / wall, "p50": _pct(lat, 0.5), "p99": _pct(lat, 0.99), "errors": errors,
+            "requests": len(lat)}
+
+
+async def _closed_loop(url: str, job_id: str, conc: int, seconds: float) -> float:
+    import httpx
+    count = 0
+    async with httpx.AsyncClient(base_url=url, timeout=10,
+                                 limits=httpx.Limits(max_connections=conc, max_keepalive_connections=conc)) as c:
+        t_end = time.perf_counter() + seconds
+
+        async def one():
+            nonlocal count
+            while time.perf_counter() < t_end:
+                await c.get(f"/v1/jobs/{job_id}")
+                count += 1
+        t0 = time.perf_counter()
+        await asyncio.gather(*[one() for _ in range(conc)])
+        return count / (time.perf_counter() - t0)
+
+
+def main(args) -> int:
+    root = pathlib.Path(tempfile.mkdtemp(prefix="frazil-bench-"))
+    skip = set(filter(None, args.skip.split(",")))
+    engine = args.engine or str(pathlib.Path(__file__).resolve().parents[2] / "build" / "bin" / "frazil-engine")
+    print(f"frazil-service bench on {os.cpu_count()} cores ({root})")
+    try:
+        if "accept" not in skip:
+            svc = _Service(root)
+            try:
+                rate, errors = asyncio.run(_accept(svc.url, args.jobs, args.concurrency))
+                print(f"accept: {rate:.0f} jobs/s ({args.jobs} POST /v1/jobs, {args.concurrency} concurrent, "
+                      f"SQLite WAL, {errors} errors)")
+            finally:
+                svc.stop()
+        if "latency" not in skip:
+            svc = _Service(root)
+            try:
+                res = _latency(svc, engine, args.latency_runs, args.worker_poll_interval)
+                if "note" in res:
+                    print(f"submit -> first frame: {res['note']}")
+                else:
+                    fr, ru = res["first_frame_s"], res["first_running_s"]
+                    print(f"submit -> first frame (idle worker, poll interval {res['poll_interval_s']} s): "
+                          f"median {statistics.median(fr) * 1e3:.0f} ms, min {min(fr) * 1e3:.0f}, max "
+                          f"{max(fr) * 1e3:.0f} ({len(fr)} runs)" if fr else "submit -> first frame: no frames seen")
+                    if ru:
+                        print(f"submit -> status running: median {statistics.median(ru) * 1e3:.0f} ms")
+            finally:
+                svc.stop()
+        if "polling" not in skip:
+            svc = _Service(root)
+            try:
+                import httpx
+                jid = httpx.post(svc.url + "/v1/jobs", json={"job": TINY}).json()["id"]
+                peak = asyncio.run(_closed_loop(svc.url, jid, 32, 5.0))
+                print(f"status polling, closed loop (32 clients back to back): {peak:.0f} requests/s")
+                held = 0
+                for n in [int(x) for x in args.clients.split(",") if x.strip()]:
+                    r = asyncio.run(_poll(svc.url, jid, n, args.poll_seconds))
+                    ok = r["errors"] == 0 and r["p99"] < 1.0 and r["rate"] >= 0.9 * n
+                    held = n if ok else held
+                    print(f"  {n:5d} clients at 1 Hz: {r['rate']:7.0f} req/s, p50 {r['p50'] * 1e3:6.1f} ms, "
+                          f"p99 {r['p99'] * 1e3:7.1f} ms, errors {r['errors']}  {'held' if ok else 'NOT held'}")
+                    if not ok:
+                        break
+                print(f"status polling: holds {held} clients polling once a second (p99 < 1 s, no errors)")
+            finally:
+                svc.stop()
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    return 0

@@ -1,0 +1,39 @@
+"""Prometheus metrics (one registry per app, so tests can build several apps)."""
+from __future__ import annotations
+
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
+from prometheus_client.core import GaugeMetricFamily
+from sqlalchemy import func, select
+
+from .db import Database, Job
+from .queue import STATES
+
+
+class _JobStates:
+    def __init__(self, db: Database):
+        self.db = db
+
+    def collect(self):
+        g = GaugeMetricFamily("frazil_jobs", "Jobs by state", labels=["state"])
+        try:
+            with self.db.read() as s:
+                counts = dict(s.execute(select(Job.state, func.count()).group_by(Job.state)).all())
+        except Exception:  # noqa: BLE001 - a scrape must not fail on a busy database
+            counts = {}
+        for st in STATES:
+            g.add_metric([st], counts.get(st, 0))
+        yield g
+
+
+class Metrics:
+    def __init__(self, db: Database):
+        self.registry = CollectorRegistry()
+        r = self.registry
+        self.requests = Counter("frazil_http_requests", "HTTP requests", ["method", "route", "status"], registry=r)
+        self.latency = Histogram("frazil_http_request_seconds", "HTTP request latency", ["method", "route"],
+                                 buckets=(0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5),
+                                 registry=r)
+        self.jobs_submitted = Counter("frazil_jobs_submitted", "Jobs accepted", registry=r)
+        self.dispatch_events = Counter("frazil_dispatch_events", "Dispatcher events", ["event"], registry=r)
+        self.engines_alive = Gauge("frazil_engines_alive", "Engine workers with a liveliness token", registry=r)
+        r.register(_JobStates(db))

@@ -1,0 +1,108 @@
+"""PNG plots with matplotlib (Agg, no pyplot: each figure is its own object, thread-safe).
+
+Per job: kinetic energy (log y), mean speed, packing fraction (max and p99 heights) over
+time, and the restitution profile e(v0) the job used. Per study the same four with every
+member overlaid: the founding paper's Figure 1 in one request.
+"""
+from __future__ import annotations
+
+import io
+import threading
+from typing import Iterable, Optional
+
+import matplotlib
+
+matplotlib.use("Agg")
+import numpy as np  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from .jobdoc import cor_profile, restitution_label  # noqa: E402
+
+PLOTS = ("kinetic_energy", "mean_speed", "packing_fraction", "cor_profile")
+TITLES = {
+    "kinetic_energy": ("kinetic energy", "J"),
+    "mean_speed": ("mean speed", "m/s"),
+    "packing_fraction": ("packing fraction", "1"),
+    "cor_profile": ("coefficient of restitution e(v0)", "1"),
+}
+_lock = threading.Lock()  # font cache and mathtext are shared state
+
+
+def _png(fig: Figure) -> bytes:
+    buf = io.BytesIO()
+    FigureCanvasAgg(fig)
+    fig.savefig(buf, format="png", dpi=100)
+    return buf.getvalue()
+
+
+def _new(title: str) -> tuple[Figure, object]:
+    fig = Figure(figsize=(7.0, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    return fig, ax
+
+
+def _positive(y: np.ndarray) -> np.ndarray:
+    y = np.asarray(y, float).copy()
+    y[~(y > 0)] = np.nan
+    return y
+
+
+def series_plot(name: str, members: Iterable[tuple[str, dict]], title: Optional[str] = None) -> bytes:
+    """members: (label, series dict) pairs; one line per member (two for packing fraction
+    of a single job: max height and p99)."""
+    members = list(members)
+    what, unit = TITLES[name]
+    with _lock:
+        fig, ax = _new(title or what)
+        single = len(members) == 1
+        drawn = 0
+        for label, s in members:
+            t = s.get("time")
+            if t is None or len(t) == 0:
+                continue
+            if name == "kinetic_energy":
+                ax.plot(t, _positive(s.get("kinetic_energy", np.full_like(t, np.nan))), label=label)
+            elif name == "mean_speed":
+                ax.plot(t, s.get("mean_speed", np.full_like(t, np.nan)), label=label)
+            elif name == "packing_fraction":
+                line, = ax.plot(t, s.get("packing_fraction", np.full_like(t, np.nan)),
+                                label=f"{label}: max height" if single else label)
+                if "packing_fraction_p99" in s:
+                    ax.plot(t, s["packing_fraction_p99"], linestyle="--", color=line.get_color(),
+                            label=f"{label}: p99 height" if single else None)
+            drawn += 1
+        if name == "kinetic_energy":
+            ax.set_yscale("log")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel(f"{what} ({unit})")
+        if not drawn:
+            ax.text(0.5, 0.5, "no series yet", transform=ax.transAxes, ha="center", va="center")
+        elif len(members) <= 16:
+            ax.legend(fontsize="small")
+        return _png(fig)
+
+
+def cor_plot(members: Iterable[tuple[str, dict, Optional[dict]]], title: Optional[str] = None) -> bytes:
+    """members: (label, particle restitution model, wall model or None if the same)."""
+    v = np.logspace(-2, 1, 400)
+    with _lock:
+        fig, ax = _new(title or TITLES["cor_profile"][0])
+        seen = set()
+        for label, model, wall in members:
+            key = repr(model)
+            if key in seen and wall is None:
+                continue  # study members differing only in friction share one profile
+            seen.add(key)
+            line, = ax.plot(v, cor_profile(model, v), label=f"{label}" if label else restitution_label(model))
+            if wall is not None and wall != model:
+                ax.plot(v, cor_profile(wall, v), linestyle="--", color=line.get_color(),
+                        label=f"{label} (wall)" if label else "wall")
+        ax.set_xscale("log")
+        ax.set_ylim(0, 1.02)
+        ax.set_xlabel("normal impact speed v0 (m/s)")
+        ax.set_ylabel("e")
+        ax.legend(fontsize="small")
+        return _png(fig)

@@ -1,0 +1,114 @@
+"""The job state machine and the persistent queue.
+
+    queued --dispatch--> running --Finished--> finished
+      |  ^                 |  |--Failed / attempts exhausted--> failed
+      |  +--requeue--------+  |
+      +------cancel-----------+--cancel--> cancelled
+
+requeue: the engine stopped on SIGTERM (status Queued: not counted), its liveliness token
+vanished (counted: `lost` + 1, failed once `lost` reaches max_attempts), or it was gone
+after a service restart. Terminal states (finished, failed, cancelled) are final.
+
+Fair order (`pick_next`): among the users with queued jobs, the one with the fewest
+running jobs, then the one served longest ago; within that user's queue, the highest
+priority, then the oldest job. Each job is handed out once: the pick and the
+queued -> running update are one write transaction, and the update is conditional on
+the job still being queued.
+"""
+from __future__ import annotations
+
+import secrets
+import time
+from typing import Optional
+
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session
+
+from .db import Job, User
+
+QUEUED, RUNNING, FINISHED, FAILED, CANCELLED = "queued", "running", "finished", "failed", "cancelled"
+STATES = (QUEUED, RUNNING, FINISHED, FAILED, CANCELLED)
+ACTIVE = (QUEUED, RUNNING)
+TERMINAL = (FINISHED, FAILED, CANCELLED)
+
+ALLOWED = {
+    QUEUED: {RUNNING, CANCELLED},
+    RUNNING: {QUEUED, FINISHED, FAILED, CANCELLED, RUNNING},
+    FINISHED: set(),
+    FAILED: set(),
+    CANCELLED: set(),
+}
+
+
+class TransitionError(RuntimeError):
+    pass
+
+
+def transition(job: Job, new: str, now: Optional[float] = None, **fields) -> None:
+    if new not in ALLOWED[job.state]:
+        raise TransitionError(f"job {job.id}: {job.state} -> {new} is not allowed")
+    now = time.time() if now is None else now
+    old = job.state
+    job.state = new
+    job.updated_at = now
+    if new == QUEUED:
+        job.engine_id = None
+        job.progress = job.progress if old == RUNNING else 0.0
+        job.eta_s = -1.0
+        job.requeues += 1
+    elif new == RUNNING and old == QUEUED:
+        job.started_at = now
+    if new in TERMINAL:
+        job.finished_at = now
+        job.eta_s = -1.0 if new != FINISHED else 0.0
+        if new == FINISHED:
+            job.progress = 1.0
+    for k, v in fields.items():
+        setattr(job, k, v)
+
+
+def new_job_id() -> str:
+    return f"job-{secrets.token_hex(6)}"
+
+
+def new_study_id() -> str:
+    return f"st-{secrets.token_hex(6)}"
+
+
+def pick_next(s: Session, engine_id: str, now: Optional[float] = None) -> Optional[Job]:
+    """Takes the next job for engine_id (queued -> running) or returns None. Call inside a
+    write transaction."""
+    now = time.time() if now is None else now
+    owners = s.execute(select(Job.owner_id).where(Job.state == QUEUED).distinct()).scalars().all()
+    if not owners:
+        return None
+    running = dict(s.execute(select(Job.owner_id, func.count()).where(Job.state == RUNNING)
+                             .group_by(Job.owner_id)).all())
+    served = dict(s.execute(select(User.id, User.last_served_at).where(User.id.in_(owners))).all())
+    for owner in sorted(owners, key=lambda o: (running.get(o, 0), served.get(o, 0.0), o)):
+        candidates = s.execute(select(Job.id).where(Job.state == QUEUED, Job.owner_id == owner)
+                               .order_by(Job.priority.desc(), Job.created_at, Job.id).limit(4)).scalars().all()
+        for job_id in candidates:
+            # Conditional: a concurrent dispatcher (another service process on PostgreSQL)
+            # that took it first leaves rowcount 0 here.
+            res = s.execute(update(Job).where(Job.id == job_id, Job.state == QUEUED)
+                            .values(state=RUNNING, engine_id=engine_id, started_at=now, updated_at=now,
+                                    attempt=Job.lost + 1, eta_s=-1.0, message=""))
+            if res.rowcount == 1:
+                s.execute(update(User).where(User.id == owner).values(last_served_at=now))
+                job = s.get(Job, job_id, populate_existing=True)
+                return job
+    return None
+
+
+def requeue(job: Job, counted: bool, reason: str, max_attempts: int, now: Optional[float] = None) -> str:
+    """Running job back to the queue (or failed when a counted loss exhausts the attempts).
+    Returns the new state."""
+    if counted:
+        job.lost += 1
+        if job.lost >= max_attempts:
+            transition(job, FAILED, now, message=f"{reason}; gave up after {job.lost} attempts "
+                       f"(max_attempts = {max_attempts})")
+            return FAILED
+    transition(job, QUEUED, now, message=reason)
+    return QUEUED

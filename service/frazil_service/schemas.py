@@ -1,0 +1,222 @@
+"""Request and response models of the REST API (pydantic v2)."""
+from __future__ import annotations
+
+import datetime as dt
+import enum
+import os
+import pathlib
+from typing import Any, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
+from typing_extensions import Annotated
+
+from .jobdoc import openapi_schema
+from .settings import REPO_ROOT
+
+_SCHEMA_PATH = os.environ.get("FRAZIL_JOB_SCHEMA", str(REPO_ROOT / "proto" / "job.schema.json"))
+try:
+    _JOB_SCHEMA = openapi_schema(_SCHEMA_PATH)
+except OSError:  # pragma: no cover - the schema is part of the repository
+    _JOB_SCHEMA = {"type": "object"}
+
+# A job document (proto/job.schema.json). The endpoint validates it against that schema
+# and the engine's checks (jobdoc.analyse); OpenAPI shows the schema itself.
+JobDocument = Annotated[dict[str, Any], WithJsonSchema(_JOB_SCHEMA)]
+
+MAX_PRIORITY = 10
+
+
+class State(str, enum.Enum):
+    queued = "queued"
+    running = "running"
+    finished = "finished"
+    failed = "failed"
+    cancelled = "cancelled"
+
+
+class PlotName(str, enum.Enum):
+    kinetic_energy = "kinetic_energy"
+    mean_speed = "mean_speed"
+    packing_fraction = "packing_fraction"
+    cor_profile = "cor_profile"
+
+
+class SeriesFormat(str, enum.Enum):
+    json = "json"
+    csv = "csv"
+
+
+class JobCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"job": {"restitution": {"model": "higa", "e_max": 0.89, "v_c": 0.5},
+                              "material": {"friction": 0.0}, "insertion": {"grid": [20, 20, 20]},
+                              "time": {"duration": 0.5}}, "priority": 0}]})
+    job: JobDocument = Field(description="The job document (proto/job.schema.json, docs/job-reference.md).")
+    priority: int = Field(0, ge=-MAX_PRIORITY, le=MAX_PRIORITY,
+                          description="Orders this user's own queued jobs (higher first); users share workers fairly.")
+
+
+class JobPublic(BaseModel):
+    id: str
+    name: str
+    owner: str
+    study_id: Optional[str] = None
+    label: Optional[str] = None
+    state: State
+    priority: int
+    progress: float = Field(description="0..1")
+    eta_s: Optional[float] = Field(None, description="Seconds left (engine estimate); null if unknown.")
+    engine_id: Optional[str] = None
+    attempt: int = Field(description="Current attempt (1 = first run); engine losses so far: lost.")
+    lost: int
+    message: str
+    particles: int
+    steps: int
+    created_at: dt.datetime
+    started_at: Optional[dt.datetime] = None
+    finished_at: Optional[dt.datetime] = None
+    summary: Optional[dict[str, Optional[float]]] = Field(
+        None, description="The latest statistics row (kinetic_energy, mean_speed, packing_fraction, ...).")
+    wall_seconds: Optional[float] = None
+    links: dict[str, str] = Field(default_factory=dict)
+
+
+class JobDetail(JobPublic):
+    job: dict[str, Any] = Field(description="The job document as submitted.")
+
+
+class Page(BaseModel):
+    total: int
+    limit: int
+    offset: int
+
+
+class JobPage(Page):
+    items: list[JobPublic]
+
+
+class Axis(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    field: Annotated[str, Field(min_length=1, max_length=200, pattern=r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$",
+                                description="Dotted path in the job document, e.g. material.friction or restitution.")]
+    values: list[Any] = Field(min_length=1, max_length=1000)
+    labels: Optional[list[Annotated[str, Field(max_length=100)]]] = Field(None, description="Legend text per value.")
+
+
+class StudyCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"preset": "paper", "size": "reduced"},
+                     {"name": "friction sweep", "base": {"insertion": {"grid": [10, 10, 10]}},
+                      "axes": [{"field": "material.friction", "values": [0, 0.1, 0.3]}]}]})
+    name: Optional[Annotated[str, Field(max_length=200)]] = None
+    preset: Optional[str] = Field(None, description="A named study (GET /v1/studies/presets); excludes base and axes.")
+    size: Optional[str] = Field(None, description="Preset size: paper, reduced or tiny.")
+    base: Optional[JobDocument] = Field(None, description="The job every member starts from (default {}).")
+    axes: list[Axis] = Field(default_factory=list, max_length=8)
+    priority: int = Field(0, ge=-MAX_PRIORITY, le=MAX_PRIORITY)
+
+
+class StudyMember(BaseModel):
+    id: str
+    label: Optional[str]
+    state: State
+    progress: float
+    engine_id: Optional[str] = None
+
+
+class StudyPublic(BaseModel):
+    id: str
+    name: str
+    owner: str
+    preset: Optional[str] = None
+    size: Optional[str] = None
+    state: str = Field(description="queued, running, finished, failed, cancelled, finished_partly or empty")
+    progress: float
+    counts: dict[str, int]
+    jobs: int
+    created_at: dt.datetime
+    links: dict[str, str] = Field(default_factory=dict)
+
+
+class StudyDetail(StudyPublic):
+    spec: dict[str, Any]
+    members: list[StudyMember]
+
+
+class StudyPage(Page):
+    items: list[StudyPublic]
+
+
+class Preset(BaseModel):
+    name: str
+    description: str
+    sizes: list[str]
+    default_size: str
+    jobs: int
+
+
+class SummaryRow(BaseModel):
+    job_id: str
+    label: Optional[str]
+    state: State
+    particles: int
+    steps: int
+    time: Optional[float] = None
+    kinetic_energy: Optional[float] = None
+    mean_speed: Optional[float] = None
+    packing_fraction: Optional[float] = None
+    packing_fraction_p99: Optional[float] = None
+    coordination_number: Optional[float] = None
+    wall_seconds: Optional[float] = None
+
+
+class StudySummary(BaseModel):
+    study_id: str
+    name: str
+    rows: list[SummaryRow]
+
+
+class SeriesOut(BaseModel):
+    job_id: str
+    source: str = Field(description="result (finished run) or checkpoint (the run so far)")
+    rows: int
+    series: dict[str, list[Optional[float]]]
+
+
+class EngineOut(BaseModel):
+    engine_id: str
+    alive_since: dt.datetime
+    host: str
+    version: str
+    threads: int
+    job_id: Optional[str] = Field(None, description="The job it runs now; null when idle.")
+    last_request: Optional[dt.datetime] = None
+    jobs_run: int
+
+
+class Me(BaseModel):
+    name: str
+    is_admin: bool
+    auth: str = Field(description="open (no token needed) or token")
+    queued_or_running: int
+    particle_steps_active: float
+    quota_jobs: Optional[int]
+    quota_particle_steps: Optional[float]
+
+
+class Health(BaseModel):
+    status: str
+    database: str
+    zenoh: str
+    engines: int
+    version: str
+
+
+def ts(value: Optional[float]) -> Optional[dt.datetime]:
+    if value is None:
+        return None
+    return dt.datetime.fromtimestamp(value, dt.timezone.utc)
+
+
+def schema_path() -> pathlib.Path:
+    return pathlib.Path(_SCHEMA_PATH)

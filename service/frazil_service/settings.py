@@ -1,0 +1,112 @@
+"""Configuration: environment variables FRAZIL_*, or keyword arguments in tests.
+
+Every setting has a default that needs no set-up on a laptop: SQLite under ./frazil-data,
+Zenoh listening on tcp/127.0.0.1:7447, authentication on only once a user exists.
+"""
+from __future__ import annotations
+
+import os
+import pathlib
+from typing import Literal, Optional
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+from typing_extensions import Annotated
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def _physical_memory_bytes() -> int:
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return 16 << 30
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="FRAZIL_", extra="ignore")
+
+    # --- storage
+    data_dir: pathlib.Path = Field(default=pathlib.Path("frazil-data"),
+                                   description="Data dir shared with the engine workers: frazil.db, jobs/{id}/.")
+    database_url: Optional[str] = Field(default=None, description="SQLAlchemy URL; default sqlite:///DATA/frazil.db. "
+                                        "PostgreSQL: postgresql+psycopg://user:pass@host/db")
+
+    # --- HTTP
+    host: str = "127.0.0.1"
+    port: int = 8000
+    max_request_bytes: int = Field(default=1 << 20, description="Largest accepted request body (413 above).")
+
+    # --- auth: auto = open (local admin) while no user with a token exists
+    auth: Literal["auto", "on", "off"] = "auto"
+
+    # --- Zenoh
+    zenoh: bool = Field(default=True, description="Open the Zenoh session (off: REST only, nothing is dispatched).")
+    zenoh_listen: Annotated[list[str], NoDecode] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    zenoh_connect: Annotated[list[str], NoDecode] = Field(default_factory=list,
+                                                          description="Router endpoints; when set, the service "
+                                                          "connects to them instead of listening.")
+    zenoh_mode: Literal["peer", "client"] = "peer"
+    zenoh_config: Optional[pathlib.Path] = Field(default=None, description="A full Zenoh JSON5 config; overrides the above.")
+
+    # --- dispatch
+    max_attempts: int = Field(default=3, ge=1, description="Engine losses a job survives before it fails.")
+    reattach_grace_s: float = Field(default=15.0, ge=0,
+                                    description="After start-up, how long a running job's engine may take to "
+                                    "reappear before the job is re-queued.")
+    stats_flush_s: float = Field(default=0.5, gt=0, description="Progress and statistics are written at most this often.")
+
+    # --- recording (viewer package)
+    record: bool = True
+    record_command: str = "frazil-record"
+
+    # --- quotas (non-admin users) and limits
+    max_queued_jobs: int = Field(default=1000, ge=1, description="Queued + running jobs per user.")
+    max_particle_steps: float = Field(default=2e11, gt=0,
+                                      description="Particles x steps summed over a user's queued + running jobs.")
+    max_study_jobs: int = Field(default=500, ge=1)
+    max_priority: int = 10
+    worker_memory_bytes: int = Field(default_factory=_physical_memory_bytes,
+                                     description="Memory of one worker machine: jobs needing more than 80% are rejected.")
+
+    job_schema: pathlib.Path = Field(default=REPO_ROOT / "proto" / "job.schema.json")
+
+    @field_validator("zenoh_listen", "zenoh_connect", mode="before")
+    @classmethod
+    def _split(cls, v):
+        if isinstance(v, str):
+            v = v.strip()
+            if v.startswith("["):
+                import json
+                return json.loads(v)
+            return [e.strip() for e in v.split(",") if e.strip()]
+        return v
+
+    @property
+    def db_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'frazil.db').resolve()}"
+
+    @property
+    def jobs_dir(self) -> pathlib.Path:
+        return self.data_dir / "jobs"
+
+    def job_dir(self, job_id: str) -> pathlib.Path:
+        return self.jobs_dir / job_id
+
+    def zenoh_config_dict(self) -> dict:
+        """The service's own session: listening peer (embedded) or connected to a router."""
+        conf: dict = {"mode": self.zenoh_mode, "scouting": {"multicast": {"enabled": False}}}
+        if self.zenoh_connect:
+            conf["connect"] = {"endpoints": list(self.zenoh_connect)}
+        else:
+            conf["listen"] = {"endpoints": list(self.zenoh_listen)}
+        return conf
+
+    def client_zenoh_config_dict(self) -> dict:
+        """What a worker, the recorder or a viewer uses to reach this service's Zenoh network."""
+        endpoints = list(self.zenoh_connect) or [e.replace("0.0.0.0", "127.0.0.1") for e in self.zenoh_listen]
+        return {"mode": "peer" if not self.zenoh_connect else "client",
+                "connect": {"endpoints": endpoints},
+                "scouting": {"multicast": {"enabled": False}}}
