@@ -47,7 +47,8 @@ def conclusions(cases: list[tuple[str, pathlib.Path]]) -> str:
         out.append(f"### {kind.capitalize()}")
         out.append("")
         # 1. Fixed e: large scatter of kinetic energy.
-        ts = [0.25, 0.3, 0.35, 0.4, float(group[0]["s"]["time"][-1])]
+        end = float(group[0]["s"]["time"][-1])
+        ts = [t for t in (0.25, 0.3, 0.35, 0.4) if t < end] + [end]
         out.append("| case | " + " | ".join(f"KE at {t:.2f} s (J)" for t in ts) + " | dissipated, normal damping (J) | dissipated, friction (J) |")
         out.append("|---|" + "---|" * (len(ts) + 2))
         for r in group:
@@ -56,11 +57,12 @@ def conclusions(cases: list[tuple[str, pathlib.Path]]) -> str:
                        + f" | {s['dissipated_normal_damping'][-1]:.1f} | {s['dissipated_friction_slip'][-1]:.1f} |")
         out.append("")
         if len(fixed) >= 2:
-            t = 0.35
+            t = min(0.35, end)
             kes = [at(r["s"], "kinetic_energy", t) for r in fixed]
+            factor = max(kes) / max(min(kes), 1e-30)
             out.append(f"- *Fixed e yields a large scatter of kinetic energy*: at t = {t} s the fixed-e cases span "
-                       f"{min(kes):.3g} to {max(kes):.3g} J, a factor {max(kes) / max(min(kes), 1e-30):.0f}. "
-                       f"**Supported.**")
+                       f"{min(kes):.3g} to {max(kes):.3g} J, a factor {factor:.1f}. "
+                       f"{'**Supported.**' if factor >= 3 else '**Not supported** (a factor below 3).'}")
         # 2. Velocity dependence shows after rebounds: Higa vs the fixed e closest to e_max.
         if higa and fixed:
             h = higa[0]["s"]
