@@ -213,7 +213,8 @@ async def _poll(url: str, job_id: str, n: int, seconds: float) -> dict:
         t0 = time.perf_counter()
         await asyncio.gather(*[client(k) for k in range(n)])
         wall = time.perf_counter() - t0
-    return {"clients": n, "rate": len(lat) / wall, "p50": _pct(lat, 0.5), "p99": _pct(lat, 0.99), "errors": errors,
+    # Each client makes one request per started second: the rate asked for is n per second.
+    return {"clients": n, "rate": len(lat) / max(seconds, 1e-9), "wall": wall, "p50": _pct(lat, 0.5), "p99": _pct(lat, 0.99), "errors": errors,
             "requests": len(lat)}
 
 

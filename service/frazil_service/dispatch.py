@@ -142,7 +142,13 @@ class Dispatcher:
             with self._lock:
                 self.engines.pop(eid, None)
             log.warning("engine %s gone", eid)
-            self._engine_lost(eid, f"engine {eid} vanished (liveliness token lost)")
+            # A worker stopping on SIGTERM publishes status Queued ("interrupted") and then
+            # closes its session; its publisher thread may deliver that status just after
+            # the token goes. A short grace lets it arrive, so the stop is not counted.
+            t = threading.Timer(self.settings.lost_grace_s, self._engine_lost_if_gone,
+                                args=(eid, f"engine {eid} vanished (liveliness token lost)"))
+            t.daemon = True
+            t.start()
         self._gauge()
 
     def _fetch_announcement(self, eid: str) -> None:
@@ -162,6 +168,14 @@ class Dispatcher:
                 return
         except Exception as e:  # noqa: BLE001 - the session may be closing
             log.debug("announcement of %s: %s", eid, e)
+
+    def _engine_lost_if_gone(self, eid: str, reason: str) -> None:
+        if self._stop.is_set() or self.is_alive(eid):
+            return
+        try:
+            self._engine_lost(eid, reason)
+        except Exception:  # noqa: BLE001
+            log.exception("engine %s lost", eid)
 
     def _engine_lost(self, eid: str, reason: str) -> None:
         with self.db.write() as s:

@@ -54,6 +54,9 @@ class Settings(BaseSettings):
     reattach_grace_s: float = Field(default=15.0, ge=0,
                                     description="After start-up, how long a running job's engine may take to "
                                     "reappear before the job is re-queued.")
+    lost_grace_s: float = Field(default=1.0, ge=0,
+                                description="After an engine's token vanishes, how long a last status may take to "
+                                "arrive before its running job is re-queued as lost.")
     stats_flush_s: float = Field(default=0.5, gt=0, description="Progress and statistics are written at most this often.")
 
     # --- recording (viewer package)
