@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import shutil
 import subprocess
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Optional
@@ -98,8 +100,19 @@ class LimitsAndMetrics:
         await send({"type": "http.response.body", "body": body})
 
 
+def _die_with_parent() -> None:
+    """The recorder must not outlive a killed service (a restart would start a second one)."""
+    try:
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, 15)  # PR_SET_PDEATHSIG, SIGTERM
+    except (OSError, AttributeError):  # not Linux
+        pass
+
+
 def start_recorder(settings: Settings, dispatcher: Dispatcher) -> Optional[subprocess.Popen]:
-    cmd = shutil.which(settings.record_command)
+    # On PATH, or beside this interpreter (the venv's bin, when run as .venv/bin/frazil-service).
+    cmd = shutil.which(settings.record_command) or shutil.which(settings.record_command,
+                                                                path=os.path.dirname(sys.executable))
     if cmd is None:
         log.warning("recording is on but '%s' is not installed: no .rrd recordings (install the viewer package, "
                     "or set FRAZIL_RECORD=false)", settings.record_command)
@@ -108,7 +121,7 @@ def start_recorder(settings: Settings, dispatcher: Dispatcher) -> Optional[subpr
     argv = [cmd, "--zenoh", str(cfg), "--all", "--data", str(settings.data_dir.resolve())]
     log.info("recorder: %s", " ".join(argv))
     try:
-        return subprocess.Popen(argv, stdin=subprocess.DEVNULL)
+        return subprocess.Popen(argv, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
     except OSError as e:
         log.warning("cannot start the recorder %s: %s", cmd, e)
         return None

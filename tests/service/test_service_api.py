@@ -8,7 +8,7 @@ import time
 import pytest
 from sqlalchemy import select
 
-from conftest import TINY_JOB, service_argv
+from svc_harness import TINY_JOB, service_argv
 
 
 def submit(client, job=None, **kw):

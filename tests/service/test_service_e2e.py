@@ -3,6 +3,7 @@ the real engine binary (see conftest.py for which worker front-end runs it)."""
 from __future__ import annotations
 
 import io
+import pathlib
 import signal
 import time
 
@@ -10,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import ENGINE, TINY_JOB, engine_has_serve, wait_for
+from svc_harness import ENGINE, TINY_JOB, engine_has_serve, wait_for
 
 # Long enough (about 5 s on one core) to be interrupted mid-run, with frequent checkpoints.
 MID_JOB = {"name": "mid", "insertion": {"grid": [10, 10, 8], "base_height": 0.03}, "time": {"duration": 0.3},
@@ -197,3 +198,30 @@ def test_users_see_only_their_own_jobs(cluster):
     assert b.get("/v1/jobs").json()["total"] == 0
     assert anon.get(f"/v1/jobs/{ja}").status_code == 401
     assert anon.get("/v1/engines").status_code == 401
+
+
+def test_recording_is_served(tmp_path, real_worker):
+    """With recording on, the service starts frazil-record (viewer package) and serves
+    DATA/jobs/{id}/recording.rrd."""
+    import shutil
+    import sys as _sys
+    from svc_harness import Cluster
+    if not ENGINE.is_file():
+        pytest.skip("engine not built")
+    if not (shutil.which("frazil-record") or shutil.which("frazil-record", path=str(pathlib.Path(_sys.executable).parent))):
+        pytest.skip("frazil-record (viewer package) is not installed")
+    cl = Cluster(tmp_path, real_worker, env={"FRAZIL_RECORD": "true"})
+    cl.service.record = True
+    try:
+        cl.start()
+        cl.add_worker("w1")
+        c = cl.client()
+        time.sleep(2.0)  # the recorder subscribes before the job starts
+        job_id = submit(c, TINY_JOB)
+        cl.wait_state(c, job_id)
+        rrd = cl.data / "jobs" / job_id / "recording.rrd"
+        assert wait_for(lambda: rrd.is_file() and rrd.stat().st_size > 0, 30), cl.logs()
+        r = c.get(f"/v1/jobs/{job_id}/recording.rrd")
+        assert r.status_code == 200 and len(r.content) > 0
+    finally:
+        cl.close()

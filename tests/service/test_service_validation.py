@@ -52,7 +52,7 @@ def test_invalid_examples_are_rejected_as_study_base(shared_client, path):
 
 def test_the_examples_match_the_engine(shared_client):
     """The service's field and the engine's (frazil-engine validate / run) agree."""
-    from conftest import ENGINE
+    from svc_harness import ENGINE
     import subprocess
     if not ENGINE.is_file():
         pytest.skip("engine not built")

@@ -1,0 +1,211 @@
+"""Harness of the service tests (imported by conftest.py and the tests; a unique module
+name, so it cannot clash with another suite's conftest).
+
+Fixtures in conftest.py:
+
+- `app_client`: the app in-process (TestClient) with a tmp SQLite file and no Zenoh, for
+  the REST, auth, validation and study tests (no engine needed).
+- `cluster`: the real thing as subprocesses: `frazil-service serve` on free ports with a
+  tmp data dir, Zenoh on loopback, and engine workers sharing the data dir. The workers
+  are `build/bin/frazil-engine serve` when the engine has that subcommand; until then the
+  stand-in `standin_worker.py`, which drives the same engine binary's `run`/`resume`
+  (each test run reports which, see test_e2e.py::test_worker_kind). Everything is killed
+  at teardown.
+"""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import signal
+import socket
+import subprocess
+import sys
+import time
+from typing import Optional
+
+import httpx
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "proto" / "python"))
+sys.path.insert(0, str(ROOT / "service"))
+
+BUILD = ROOT / os.environ.get("FRAZIL_BUILD_DIR", "build")
+ENGINE = BUILD / "bin" / "frazil-engine"
+STANDIN = pathlib.Path(__file__).with_name("standin_worker.py")
+
+# Small jobs so that each end-to-end test takes seconds.
+TINY_JOB = {"name": "tiny", "insertion": {"grid": [4, 4, 3], "base_height": 0.03},
+            "time": {"duration": 0.03},
+            "output": {"diagnostics_every": 100, "snapshot_interval": 0.01, "checkpoint_interval": 0.01}}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(pred, timeout=30.0, interval=0.05):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(interval)
+    return pred()
+
+
+def engine_has_serve() -> bool:
+    if not ENGINE.is_file():
+        return False
+    try:
+        r = subprocess.run([str(ENGINE), "serve", "--help"], capture_output=True, text=True, timeout=20)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return r.returncode == 0 and "zenoh" in (r.stdout + r.stderr).lower()
+
+
+def service_argv() -> list[str]:
+    exe = ROOT / ".venv" / "bin" / "frazil-service"
+    if exe.is_file():
+        return [str(exe)]
+    return [sys.executable, "-m", "frazil_service"]
+
+
+class ServiceProc:
+    def __init__(self, data: pathlib.Path, env: Optional[dict] = None):
+        self.data = data
+        self.http_port = free_port()
+        self.zenoh_port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.zenoh_port}"
+        self.env = {**os.environ, "FRAZIL_RECORD": "false", "FRAZIL_REATTACH_GRACE_S": "8",
+                    "FRAZIL_STATS_FLUSH_S": "0.2", "PYTHONUNBUFFERED": "1", **(env or {})}
+        self.proc: Optional[subprocess.Popen] = None
+        self.url = f"http://127.0.0.1:{self.http_port}"
+        self.log = data / f"service-{self.http_port}.log"
+        self.starts = 0
+        self.record = False
+
+    def start(self, timeout=30.0):
+        self.starts += 1
+        logf = open(self.log, "a")
+        self.proc = subprocess.Popen(
+            [*service_argv(), "serve", "--host", "127.0.0.1", "--port", str(self.http_port), "--data", str(self.data),
+             "--zenoh-listen", self.endpoint, *([] if self.record else ["--no-record"])],
+            env=self.env, stdout=logf, stderr=subprocess.STDOUT)
+
+        def up():
+            if self.proc.poll() is not None:
+                raise AssertionError(f"service exited rc={self.proc.returncode}:\n{self.log.read_text()[-3000:]}")
+            try:
+                return httpx.get(self.url + "/healthz", timeout=1).status_code == 200
+            except httpx.HTTPError:
+                return False
+
+        assert wait_for(up, timeout), f"service did not come up:\n{self.log.read_text()[-3000:]}"
+
+    def kill(self, sig=signal.SIGKILL):
+        if self.proc and self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+    def client_config(self) -> pathlib.Path:
+        path = self.data / f"zenoh-worker-{self.zenoh_port}.json5"
+        path.write_text(json.dumps({
+            "mode": "peer",
+            "connect": {"endpoints": [self.endpoint],
+                        "retry": {"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 1.5}},
+            "scouting": {"multicast": {"enabled": False}},
+        }))
+        return path
+
+
+class WorkerProc:
+    def __init__(self, service: ServiceProc, engine_id: str, real: bool):
+        self.engine_id = engine_id
+        self.log = service.data / f"worker-{engine_id}.log"
+        cfg = service.client_config()
+        if real:
+            argv = [str(ENGINE), "serve", "--zenoh", str(cfg), "--data", str(service.data), "--engine-id", engine_id,
+                    "--threads", "1", "--poll-interval", "0.2"]
+        else:
+            argv = [sys.executable, str(STANDIN), "--zenoh", str(cfg), "--data", str(service.data),
+                    "--engine-id", engine_id, "--threads", "1", "--engine-bin", str(ENGINE), "--poll-interval", "0.2"]
+        self.proc = subprocess.Popen(argv, stdout=open(self.log, "a"), stderr=subprocess.STDOUT,
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+    def kill(self, sig=signal.SIGKILL):
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+class Cluster:
+    def __init__(self, tmp: pathlib.Path, real_worker: bool, env: Optional[dict] = None):
+        self.data = tmp / "data"
+        self.data.mkdir()
+        self.real_worker = real_worker
+        self.service = ServiceProc(self.data, env)
+        self.workers: dict[str, WorkerProc] = {}
+        self._clients: list[httpx.Client] = []
+
+    def start(self):
+        self.service.start()
+        return self
+
+    def add_worker(self, engine_id: str, wait=True, client: Optional[httpx.Client] = None) -> WorkerProc:
+        w = WorkerProc(self.service, engine_id, self.real_worker)
+        self.workers[engine_id] = w
+        if wait:
+            c = client or self.client()
+            assert wait_for(lambda: engine_id in [e["engine_id"] for e in c.get("/v1/engines").json()], 30), \
+                f"worker {engine_id} not seen:\n{w.log.read_text()[-2000:] if w.log.exists() else ''}"
+        return w
+
+    def client(self, token: Optional[str] = None) -> httpx.Client:
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        c = httpx.Client(base_url=self.service.url, headers=headers, timeout=30)
+        self._clients.append(c)
+        return c
+
+    def add_user(self, name: str, admin=False) -> str:
+        r = subprocess.run([*service_argv(), "users", "add", name, *(["--admin"] if admin else []),
+                            "--data", str(self.data)], capture_output=True, text=True, env=self.service.env, timeout=60)
+        assert r.returncode == 0, r.stderr
+        return r.stdout.strip().splitlines()[0]
+
+    def wait_state(self, client: httpx.Client, job_id: str, states=("finished",), timeout=60.0) -> dict:
+        last = {}
+
+        def done():
+            nonlocal last
+            last = client.get(f"/v1/jobs/{job_id}").json()
+            return last.get("state") in states
+
+        ok = wait_for(done, timeout, 0.1)
+        assert ok, f"job {job_id} stuck: {last}\n{self.logs()}"
+        return last
+
+    def logs(self) -> str:
+        out = [f"--- service\n{self.service.log.read_text()[-4000:] if self.service.log.exists() else ''}"]
+        for w in self.workers.values():
+            out.append(f"--- {w.engine_id}\n{w.log.read_text()[-2000:] if w.log.exists() else ''}")
+        return "\n".join(out)
+
+    def close(self):
+        for c in self._clients:
+            c.close()
+        for w in self.workers.values():
+            w.kill(signal.SIGTERM)
+        self.service.kill(signal.SIGTERM)
+
+
