@@ -1,0 +1,95 @@
+"""The same database code on PostgreSQL: a throwaway cluster (initdb + pg_ctl, as the
+`postgres` user when run as root) on a free loopback port. Skipped, with the reason,
+where PostgreSQL's server binaries are not installed."""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import shutil
+import subprocess
+import tempfile
+import threading
+
+import pytest
+
+from svc_harness import TINY_JOB, free_port, wait_for
+
+
+def _bin(name):
+    p = shutil.which(name)
+    if p:
+        return p
+    for d in sorted(pathlib.Path("/usr/lib/postgresql").glob("*/bin"), reverse=True):
+        if (d / name).is_file():
+            return str(d / name)
+    return None
+
+
+@pytest.fixture(scope="module")
+def pg_url():
+    initdb, pg_ctl = _bin("initdb"), _bin("pg_ctl")
+    if not (initdb and pg_ctl):
+        pytest.skip("PostgreSQL server binaries (initdb, pg_ctl) not installed")
+    as_user: list[str] = []
+    root = pathlib.Path(tempfile.mkdtemp(prefix="frazil-pg-"))
+    if os.geteuid() == 0:
+        try:
+            import pwd
+            pw = pwd.getpwnam("postgres")
+        except KeyError:
+            pytest.skip("running as root and there is no 'postgres' user for initdb")
+        os.chown(root, pw.pw_uid, pw.pw_gid)
+        as_user = ["runuser", "-u", "postgres", "--"]
+    data = root / "db"
+    port = free_port()
+    subprocess.run([*as_user, initdb, "-D", str(data), "-A", "trust", "-U", "postgres", "--no-sync"],
+                   check=True, capture_output=True)
+    opts = f"-p {port} -k {root} -c listen_addresses=127.0.0.1 -c fsync=off"
+    subprocess.run([*as_user, pg_ctl, "-D", str(data), "-o", opts, "-l", str(root / "log"), "-w", "start"],
+                   check=True, capture_output=True)
+    try:
+        yield f"postgresql+psycopg://postgres@127.0.0.1:{port}/postgres"
+    finally:
+        subprocess.run([*as_user, pg_ctl, "-D", str(data), "-m", "immediate", "stop"], capture_output=True)
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def test_postgres_queue_auth_and_restart(app_factory, pg_url, tmp_path):
+    from frazil_service.auth import add_user
+    from frazil_service.dispatch import Dispatcher
+    from frazil_service.migrations import current
+
+    client, settings = app_factory(database_url=pg_url, data_dir=tmp_path / "pg1")
+    ctx = client.app.state.ctx
+    assert current(ctx.db.engine) == "0001"
+    H = {"Authorization": f"Bearer {add_user(ctx.db, 'pgalice')}"}
+    ids = [client.post("/v1/jobs", json={"job": TINY_JOB}, headers=H).json()["id"] for _ in range(12)]
+    study = client.post("/v1/studies", json={"preset": "paper", "size": "tiny"}, headers=H).json()
+    assert study["jobs"] == 10
+    d = Dispatcher(ctx.settings, ctx.db)
+    got, lock = [], threading.Lock()
+
+    def worker(k):
+        while True:
+            env = d.hand_out(f"pg-w{k}")
+            if not env:
+                return
+            job_id = json.loads(env)["job_id"]
+            with lock:
+                got.append(job_id)
+            d.apply_status(job_id, "finished", 1.0, 0.0, "")
+
+    threads = [threading.Thread(target=worker, args=(k,)) for k in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(got) == 22 and len(set(got)) == 22 and set(ids) <= set(got)
+    listing = client.get("/v1/jobs", params={"state": "finished", "limit": 100}, headers=H).json()
+    assert listing["total"] == 22
+    client.__exit__(None, None, None)
+    # a second service on the same database sees it all
+    c2, _ = app_factory(database_url=pg_url, data_dir=tmp_path / "pg2")
+    assert c2.get(f"/v1/studies/{study['id']}", headers=H).json()["state"] == "finished"
+    assert c2.get("/v1/jobs").status_code == 401
