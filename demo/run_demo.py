@@ -38,7 +38,7 @@ from figure2 import figure2  # noqa: E402
 from paper_study import conclusions  # noqa: E402
 
 VENV_BIN = pathlib.Path(sys.executable).parent
-ENGINE = ROOT / "build" / "bin" / "frazil-engine"
+ENGINE = pathlib.Path(os.environ.get("FRAZIL_ENGINE_BIN", ROOT / "build" / "bin" / "frazil-engine"))
 
 
 def free_port() -> int:
