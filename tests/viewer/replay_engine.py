@@ -1,0 +1,158 @@
+"""A stand-in engine worker for the recorder tests: replays a real result.h5 over Zenoh.
+
+It speaks the v1 contract of proto/keys.md for one job: publishes frames (radii in the first
+frame and after a SendRadii control), statistics (every /series row), status (Running with
+progress, then Finished), serves `latest_frame` (always with radii; an error reply before
+the first frame), writes DATA/jobs/{id}/job.json as the engine does, and records the control
+messages it receives. Frames are the result's snapshots, float32 as on the wire.
+
+Used where no `frazil-engine serve` binary is built; with one, tests/viewer/test_live.py
+also records the real worker.
+"""
+from __future__ import annotations
+
+import json
+import pathlib
+import threading
+import time
+from typing import Optional
+
+import h5py
+import numpy as np
+import zenoh
+
+from frazil_proto import codec, keys
+
+
+def peer_config(listen: Optional[str] = None, connect: Optional[str] = None) -> zenoh.Config:
+    conf = {"mode": "peer", "scouting": {"multicast": {"enabled": False}}}
+    if listen:
+        conf["listen"] = {"endpoints": [listen]}
+    if connect:
+        conf["connect"] = {"endpoints": [connect]}
+    return zenoh.Config.from_json5(json.dumps(conf))
+
+
+def config_json5(connect: str) -> str:
+    return json.dumps({"mode": "peer", "connect": {"endpoints": [connect]},
+                       "scouting": {"multicast": {"enabled": False}}})
+
+
+class Result:
+    """The messages one result.h5 makes, in step order."""
+
+    def __init__(self, path: pathlib.Path):
+        with h5py.File(path, "r") as f:
+            self.job = json.loads(f.attrs["job"])
+            self.series = {n: f["series"][n][:] for n in f["series"]}
+            self.snapshots = []
+            for key in sorted(f["snapshots"], key=int):
+                s = f["snapshots"][key]
+                self.snapshots.append(dict(step=int(s.attrs["step"]), time=float(s.attrs["time"]),
+                                           positions=s["positions"][:].astype(np.float32),
+                                           velocities=s["velocities"][:].astype(np.float32),
+                                           radii=s["radii"][:].astype(np.float32)))
+
+    def events(self):
+        """('stats', step, time, values) and ('frame', snapshot) in step order, stats first."""
+        names = [n for n in self.series if n not in ("time", "step")]
+        steps = self.series["step"].astype(np.int64)
+        rows = [("stats", int(steps[i]), float(self.series["time"][i]),
+                 {n: float(self.series[n][i]) for n in names}) for i in range(len(steps))]
+        frames = [("frame", s) for s in self.snapshots]
+        out, i = [], 0
+        for fr in frames:
+            while i < len(rows) and rows[i][1] <= fr[1]["step"]:
+                out.append(rows[i])
+                i += 1
+            out.append(fr)
+        out.extend(rows[i:])
+        return out
+
+
+class ReplayEngine:
+    def __init__(self, session: zenoh.Session, job_id: str, result: Result, data_dir: pathlib.Path,
+                 serve_latest: bool = True, radii_in_first_frame: bool = True):
+        self.session, self.job_id, self.result = session, job_id, result
+        self.data_dir = pathlib.Path(data_dir)
+        self.serve_latest = serve_latest
+        self.radii_in_first_frame = radii_in_first_frame
+        self.pub_frames = session.declare_publisher(keys.job_frames(job_id))
+        self.pub_stats = session.declare_publisher(keys.job_stats(job_id))
+        self.pub_status = session.declare_publisher(keys.job_status(job_id))
+        self.controls: list = []
+        self._send_radii = False
+        self._latest: Optional[dict] = None
+        self._lock = threading.Lock()
+        self.frames_sent = 0
+        self.control_sub = session.declare_subscriber(keys.job_control(job_id), self._on_control)
+        self.queryable = session.declare_queryable(keys.job_latest_frame(job_id), self._on_latest)
+
+    def _on_control(self, sample):
+        c = codec.decode_control(sample.payload.to_bytes())
+        with self._lock:
+            self.controls.append(c)
+            if c.command == codec.ControlCommand.SendRadii:
+                self._send_radii = True
+
+    def _on_latest(self, query):
+        with self._lock:
+            latest = self._latest
+        if latest is None or not self.serve_latest:
+            query.reply_err(b"no frame yet")
+            return
+        query.reply(keys.job_latest_frame(self.job_id), self._encode(latest, radii=True))
+
+    def _encode(self, snap: dict, radii: bool) -> bytes:
+        n = snap["positions"].shape[0]
+        return codec.encode_frame(self.job_id, snap["step"], snap["time"], np.arange(n, dtype=np.uint32),
+                                  snap["positions"], snap["velocities"], radii=snap["radii"] if radii else None)
+
+    def wait_for_subscribers(self, timeout: float = 10.0) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if all(p.matching_status.matching for p in (self.pub_frames, self.pub_stats, self.pub_status)):
+                return True
+            time.sleep(0.02)
+        return False
+
+    def write_job_json(self) -> None:
+        d = self.data_dir / "jobs" / self.job_id
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "job.json").write_text(json.dumps(self.result.job, indent=2))
+
+    def status(self, state, progress: float = 0.0, message: str = "") -> None:
+        self.pub_status.put(codec.encode_status(self.job_id, state, progress, -1.0, message))
+
+    def play(self, start: int = 0, stop: Optional[int] = None, pause_s: float = 0.005) -> int:
+        """Publishes events[start:stop]; returns the index after the last one."""
+        events = self.result.events()
+        stop = len(events) if stop is None else stop
+        for k in range(start, stop):
+            ev = events[k]
+            if ev[0] == "stats":
+                self.pub_stats.put(codec.encode_stats(self.job_id, ev[1], ev[2], ev[3]))
+            else:
+                snap = ev[1]
+                with self._lock:
+                    radii = self._send_radii or (self.frames_sent == 0 and self.radii_in_first_frame)
+                    self._send_radii = False
+                    self._latest = snap
+                self.pub_frames.put(self._encode(snap, radii))
+                self.frames_sent += 1
+                self.status(codec.JobState.Running, progress=(k + 1) / len(events))
+                time.sleep(pause_s)
+        return stop
+
+    def run_all(self, pause_s: float = 0.005) -> None:
+        self.write_job_json()
+        self.status(codec.JobState.Running)
+        self.play(pause_s=pause_s)
+        self.status(codec.JobState.Finished, 1.0)
+
+    def close(self) -> None:
+        for d in (self.pub_frames, self.pub_stats, self.pub_status, self.control_sub, self.queryable):
+            try:
+                d.undeclare()
+            except Exception:
+                pass

@@ -1,0 +1,159 @@
+"""The recorder's processing path in-process (LiveRecorder.handle), without a network."""
+from __future__ import annotations
+
+import json
+import logging
+import warnings
+
+import numpy as np
+import pytest
+
+from frazil_proto import codec, keys
+from frazil_viewer import layout, readback
+from frazil_viewer.live import LiveRecorder, Scope, rotate
+from frazil_viewer.recording import JobRecording
+
+N = 6
+
+
+def frame(job, step, t, radii=True, ids=None):
+    ids = np.arange(N, dtype=np.uint32) if ids is None else np.asarray(ids, np.uint32)
+    pos = np.c_[ids * 0.03, np.full(len(ids), 0.05), np.full(len(ids), 0.1)].astype(np.float32)
+    vel = np.zeros((len(ids), 3), np.float32)
+    r = np.full(len(ids), 0.015, np.float32) + ids * 1e-4 if radii else None
+    return codec.encode_frame(job, step, t, ids, pos, vel, radii=r)
+
+
+class Fake(LiveRecorder):
+    """No Zenoh session: latest_frame finds nothing; SendRadii requests are counted."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.sent = []
+
+    def send_radii_request(self, job_id):
+        self.sent.append(job_id)
+
+
+def feed(r, job, topic, data, now):
+    r.handle(topic, keys.job(job, topic), data, now=now)
+
+
+def test_missing_radii_are_requested_at_most_once_a_second(tmp_path):
+    r = Fake(Scope("job", "j1"), tmp_path)
+    feed(r, "j1", "frames", frame("j1", 10, 0.01, radii=False), now=100.0)
+    feed(r, "j1", "frames", frame("j1", 20, 0.02, radii=False), now=100.5)
+    assert r.sent == ["j1"]
+    feed(r, "j1", "frames", frame("j1", 30, 0.03, radii=False), now=101.2)
+    assert r.sent == ["j1", "j1"]
+    feed(r, "j1", "frames", frame("j1", 40, 0.04, radii=True), now=101.3)
+    feed(r, "j1", "frames", frame("j1", 50, 0.05, radii=False), now=103.0)   # known now: no request
+    assert r.sent == ["j1", "j1"]
+    r.close()
+    s = readback.summarize(tmp_path / "jobs" / "j1" / "recording.rrd")
+    assert list(s.frame_steps) == [10, 20, 30, 40, 50]
+
+
+def test_radii_follow_particle_ids(tmp_path):
+    rec = JobRecording("j2", tmp_path / "r.rrd")
+    first = codec.decode_frame(frame("j2", 1, 0.0))
+    assert rec.log_frame(first)
+    # Same particles in another order, no radii: each keeps its own radius.
+    order = [5, 3, 1, 0, 2, 4]
+    assert rec.log_frame(codec.decode_frame(frame("j2", 2, 0.01, radii=False, ids=order)))
+    # An unknown particle: radii not all known.
+    assert not rec.log_frame(codec.decode_frame(frame("j2", 3, 0.02, radii=False, ids=[0, 1, 9])))
+    # The same step twice (latest_frame reply and subscription) is logged once.
+    assert rec.log_frame(codec.decode_frame(frame("j2", 2, 0.01, radii=False, ids=order)))
+    rec.close()
+    table = readback.load(tmp_path / "r.rrd").view(
+        index=layout.TIMELINE_TIME, contents={f"/{layout.PARTICLES}": ["Radius"]}).select().read_all()
+    radii = [c.as_py() for c in table.column(f"/{layout.PARTICLES}:Radius") if c.is_valid]
+    np.testing.assert_allclose(radii[0], 0.015 + np.arange(N) * 1e-4, rtol=1e-6)
+    np.testing.assert_allclose(radii[1], 0.015 + np.array(order) * 1e-4, rtol=1e-6)
+    assert len(readback.read_frames(tmp_path / "r.rrd")) == 3
+
+
+def test_bad_messages_are_skipped_and_counted(tmp_path, caplog):
+    r = Fake(Scope("job", "j3"), tmp_path)
+    caplog.set_level(logging.WARNING, logger="frazil_viewer")
+    r.handle("frames", "frazil/v1/jobs/j3/frames", b"\x00" * 3, now=1.0)           # too short
+    r.handle("stats", "frazil/v1/jobs/j3/stats", frame("j3", 1, 0.0), now=1.0)     # a frame on stats
+    r.handle("frames", "frazil/v1/jobs/j3/nonsense", frame("j3", 1, 0.0), now=1.0)  # unknown topic
+    r.handle("frames", "frazil/v1/jobs/other/frames", frame("other", 1, 0.0), now=1.0)  # out of scope
+    r.handle("status", "not/a/frazil/key", b"", now=1.0)
+    assert r.counters.skipped == 5
+    assert len([m for m in caplog.messages if m.startswith("skipped a message")]) == 5
+    assert r.jobs == {}
+    feed(r, "j3", "frames", frame("j3", 1, 0.0), now=2.0)                          # still recording
+    assert "j3" in r.jobs
+    r.close()
+
+
+def test_terminal_status_closes_after_linger_and_late_messages_are_skipped(tmp_path):
+    r = Fake(Scope("all"), tmp_path, linger_s=1.0)
+    feed(r, "j4", "frames", frame("j4", 1, 0.0), now=10.0)
+    feed(r, "j4", "status", codec.encode_status("j4", "finished", 1.0), now=10.1)
+    feed(r, "j4", "frames", frame("j4", 2, 0.01), now=10.5)        # a frame after the status: kept
+    r.housekeeping(now=11.0)
+    assert "j4" in r.jobs
+    r.housekeeping(now=11.6)
+    assert "j4" not in r.jobs and "j4" in r.closed
+    feed(r, "j4", "frames", frame("j4", 3, 0.02), now=12.0)
+    feed(r, "j4", "stats", codec.encode_stats("j4", 3, 0.02, {"a": 1.0}), now=12.0)
+    assert r.counters.late["j4"] == 2 and "j4" not in r.jobs
+    rrd = tmp_path / "jobs" / "j4" / "recording.rrd"
+    assert list(readback.summarize(rrd).frame_steps) == [1, 2]
+    # Running again (re-queued and resumed): a new recording; the old one is kept aside.
+    feed(r, "j4", "status", codec.encode_status("j4", "running", 0.5), now=13.0)
+    assert "j4" in r.jobs and (tmp_path / "jobs" / "j4" / "recording.1.rrd").is_file()
+    r.close()
+
+
+def test_a_finished_job_seen_again_keeps_its_recording(tmp_path):
+    d = tmp_path / "jobs" / "j5"
+    d.mkdir(parents=True)
+    (d / "recording.rrd").write_bytes(b"complete recording")
+    r = Fake(Scope("all"), tmp_path)
+    feed(r, "j5", "status", codec.encode_status("j5", "finished", 1.0), now=1.0)
+    assert r.jobs == {} and (d / "recording.rrd").read_bytes() == b"complete recording"
+    r.close()
+
+
+def test_rotate(tmp_path):
+    p = tmp_path / "recording.rrd"
+    assert rotate(p) is None
+    p.write_text("a")
+    assert rotate(p).name == "recording.1.rrd"
+    p.write_text("b")
+    assert rotate(p).name == "recording.2.rrd" and not p.exists()
+
+
+def test_job_document_read_when_it_appears(tmp_path):
+    r = Fake(Scope("job", "j6"), tmp_path, job_json_poll_s=0.5)
+    feed(r, "j6", "frames", frame("j6", 1, 0.0), now=1.0)
+    assert not r.jobs["j6"].doc_loaded
+    job = {"name": "later", "domain": {"size_x": 0.2, "size_y": 0.1},
+           "restitution": {"model": "higa", "e_max": 0.89, "v_c": 0.5},
+           "insertion": {"grid": [2, 2, 2], "radius": 0.015, "base_height": 0.14, "spacing": 0.036}}
+    (tmp_path / "jobs" / "j6" / "job.json").write_text(json.dumps(job))
+    r.housekeeping(now=1.2)
+    assert not r.jobs["j6"].doc_loaded          # polled every 0.5 s
+    r.housekeeping(now=1.6)
+    assert r.jobs["j6"].doc_loaded
+    r.close()
+    s = readback.summarize(tmp_path / "jobs" / "j6" / "recording.rrd")
+    assert {layout.JOB, layout.COR_PROFILE, layout.DOMAIN, layout.SLICE_PLANE} <= s.static_entities
+
+
+@pytest.mark.parametrize("job_id,member", [("st-1.01", True), ("st-1.x", True), ("st-10.01", False),
+                                           ("st-1", False), ("st-1.", False)])
+def test_study_scope(job_id, member):
+    assert Scope("study", "st-1").matches(job_id) is member
+    assert Scope("study", "st-1").key("frames") == "frazil/v1/jobs/st-1.$*/frames"
+
+
+def test_blueprint_builds_without_warnings():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        layout.default_blueprint(1.5)

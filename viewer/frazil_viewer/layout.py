@@ -1,0 +1,119 @@
+"""Entity paths, timelines, series labels and the default blueprint of a Frazil recording.
+
+Live recording and `frazil-record convert` write the same paths (docs/viewer.md):
+
+| path | archetype | when |
+|---|---|---|
+| `particles` | Points3D: positions, colours (speed), radii (logged when they change) | every frame |
+| `slice` | Points3D of the particles cut by the plane y = y_mid: abs(y - y_mid) < R | every frame |
+| `series/<name>` | Scalars, one entity per statistic name (e.g. `series/kinetic_energy`) | every statistics message |
+| `status` | TextLog of the job's state changes | on change |
+| `job` | TextDocument (markdown: colour scale, slice plane, the job JSON) | static |
+| `cor_profile` | LineStrips2D of e(v0), particle-particle (+ `cor_profile/wall`) | static |
+| `colorbar` | Image of the speed colour scale | static |
+| `domain` | LineStrips3D outline of the ground footprint | static |
+| `domain/slice_plane` | LineStrips3D outline of the plane y = y_mid, ground to cloud top | static |
+
+Timelines: `sim_time` (a duration, the message's simulated time in s) and `step`.
+"""
+from __future__ import annotations
+
+import re
+
+import rerun.blueprint as rrb
+
+APPLICATION_ID = "frazil"
+TIMELINE_TIME = "sim_time"
+TIMELINE_STEP = "step"
+
+PARTICLES = "particles"
+SLICE = "slice"
+SERIES = "series"
+STATUS = "status"
+JOB = "job"
+COR_PROFILE = "cor_profile"
+COLORBAR = "colorbar"
+DOMAIN = "domain"
+SLICE_PLANE = "domain/slice_plane"
+
+# Statistics that are the timelines themselves, not series.
+INDEX_NAMES = ("time", "step")
+
+# Units of the engine's diagnostics (docs/engine.md, /series of result.h5), for labels.
+UNITS = {
+    "kinetic_energy_translational": "J", "kinetic_energy_rotational": "J", "kinetic_energy": "J",
+    "potential_energy": "J", "elastic_energy_normal": "J", "elastic_energy_tangential": "J",
+    "total_energy": "J", "mean_speed": "m/s", "max_speed": "m/s", "bed_height_max": "m",
+    "bed_height_p99": "m", "packing_fraction": "1", "packing_fraction_p99": "1", "contacts": "1",
+    "wall_contacts": "1", "coordination_number": "1", "max_overlap": "m", "max_overlap_relative": "1",
+    "ground_force": "N", "weight": "N", "work_gravity": "J", "dissipated_normal_damping": "J",
+    "dissipated_tangential_damping": "J", "dissipated_friction_slip": "J",
+    "dissipated_tangential_stiffness": "J", "dissipated_rolling": "J", "energy_residual": "J",
+    "energy_residual_relative": "1", "neighbor_rebuilds": "1", "pairs_listed": "1",
+}
+
+# The time-series panels of the default blueprint: title, series shown.
+PANELS = (
+    ("Kinetic energy [J]", ("kinetic_energy", "kinetic_energy_translational", "kinetic_energy_rotational")),
+    ("Mean speed [m/s]", ("mean_speed",)),
+    ("Packing fraction [1]", ("packing_fraction", "packing_fraction_p99")),
+    ("Coordination number [1]", ("coordination_number",)),
+    ("Energy ledger [J]: work of gravity = kinetic + elastic + dissipated + residual",
+     ("work_gravity", "kinetic_energy", "elastic_energy_normal", "elastic_energy_tangential",
+      "dissipated_normal_damping", "dissipated_tangential_damping", "dissipated_friction_slip",
+      "dissipated_tangential_stiffness", "dissipated_rolling", "energy_residual")),
+)
+
+_BAD = re.compile(r"[^A-Za-z0-9_\-.]")
+
+
+def series_path(name: str) -> str:
+    """The entity path of one statistic; characters rerun treats specially become '_'."""
+    return f"{SERIES}/{_BAD.sub('_', name) or '_'}"
+
+
+def series_label(name: str) -> str:
+    unit = UNITS.get(name)
+    return f"{name} [{unit}]" if unit else name
+
+
+def view_titles(speed_max: float) -> dict:
+    return {
+        "particles": f"Particles, colour = speed (viridis, 0 to {speed_max:g} m/s)",
+        "slice": "Central slice: particles with |y - y_mid| < R",
+        "colorbar": f"Speed colour scale: 0 m/s (left) to {speed_max:g} m/s (right, and faster)",
+    }
+
+
+def default_blueprint(speed_max: float) -> rrb.Blueprint:
+    """The 3D view and the central slice side by side over the speed colour bar; below them
+    the status log (tabbed with the job document and all series) and the COR profile; on
+    the right the time-series panels of PANELS."""
+    titles = view_titles(speed_max)
+    particles = rrb.Spatial3DView(name=titles["particles"], origin="/",
+                                  contents=[f"+ /{PARTICLES}", f"+ /{DOMAIN}/**"])
+    slice_view = rrb.Spatial3DView(name=titles["slice"], origin="/", contents=[f"+ /{SLICE}", f"+ /{SLICE_PLANE}"])
+    colorbar = rrb.Spatial2DView(name=titles["colorbar"], origin=f"/{COLORBAR}",
+                                 visual_bounds=rrb.VisualBounds2D(x_range=[-24.0, 280.0], y_range=[-3.0, 30.0]))
+    cor = rrb.Spatial2DView(name="COR profile e(v0), v0 in m/s", origin="/",
+                            contents=[f"+ /{COR_PROFILE}/**"],
+                            visual_bounds=rrb.VisualBounds2D(x_range=[-0.45, 3.35], y_range=[-1.12, 0.14]))
+    legend = rrb.PlotLegend(corner=rrb.Corner2D.LeftTop)
+    panels = [rrb.TimeSeriesView(name=title, origin=f"/{SERIES}", plot_legend=legend,
+                                 contents=[f"+ /{series_path(n)}" for n in names])
+              for title, names in PANELS]
+    tabs = rrb.Tabs(
+        rrb.TextLogView(name="Status", origin=f"/{STATUS}"),
+        rrb.TextDocumentView(name="Job", origin=f"/{JOB}"),
+        rrb.TimeSeriesView(name="All series", origin=f"/{SERIES}", plot_legend=legend),
+    )
+    left = rrb.Vertical(rrb.Horizontal(particles, slice_view, column_shares=[1.1, 1.0]), colorbar,
+                        rrb.Horizontal(tabs, cor, column_shares=[1.4, 1.0]),
+                        row_shares=[5.0, 0.8, 2.6])
+    right = rrb.Vertical(*panels, row_shares=[1.0] * (len(panels) - 1) + [1.9])
+    return rrb.Blueprint(
+        rrb.Horizontal(left, right, column_shares=[3.0, 2.0]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed"),
+    )
