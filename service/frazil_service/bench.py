@@ -83,6 +83,48 @@ class _Service:
                 self.proc.kill()
 
 
+class _Conn:
+    """A minimal HTTP/1.1 keep-alive client on asyncio streams. httpx's async client costs
+    several times the service's own CPU per request; on a 2-core machine shared by the
+    load generator and the service it, not the service, would set the figures."""
+
+    def __init__(self, host: str, port: int):
+        self.host, self.port = host, port
+        self.r = self.w = None
+
+    async def request(self, method: str, path: str, body: bytes = b"") -> tuple[int, bytes]:
+        if self.w is None:
+            self.r, self.w = await asyncio.open_connection(self.host, self.port)
+        head = (f"{method} {path} HTTP/1.1\r\nHost: {self.host}\r\nContent-Length: {len(body)}\r\n"
+                + ("Content-Type: application/json\r\n" if body else "") + "\r\n").encode()
+        self.w.write(head + body)
+        await self.w.drain()
+        status_line = await self.r.readline()
+        if not status_line:
+            raise ConnectionError("closed")
+        status = int(status_line.split()[1])
+        length = 0
+        while True:
+            line = await self.r.readline()
+            if line in (b"\r\n", b""):
+                break
+            k, _, v = line.partition(b":")
+            if k.strip().lower() == b"content-length":
+                length = int(v.strip())
+        data = await self.r.readexactly(length) if length else b""
+        return status, data
+
+    def close(self):
+        if self.w is not None:
+            self.w.close()
+
+
+def _hostport(url: str) -> tuple[str, int]:
+    hp = url.split("//", 1)[1].split("/", 1)[0]
+    h, p = hp.rsplit(":", 1)
+    return h, int(p)
+
+
 def _pct(xs, q):
     if not xs:
         return float("nan")
@@ -93,25 +135,25 @@ def _pct(xs, q):
 # ----------------------------------------------------------------------------- 1. accept rate
 
 async def _accept(url: str, n: int, conc: int) -> tuple[float, int]:
-    import httpx
-    done, errors = 0, 0
-    lim = httpx.Limits(max_connections=conc, max_keepalive_connections=conc)
-    async with httpx.AsyncClient(base_url=url, limits=lim, timeout=30) as c:
-        async def one():
-            nonlocal done, errors
-            while True:
-                if done + errors >= n:
-                    return
-                done += 1
-                r = await c.post("/v1/jobs", json={"job": TINY})
-                if r.status_code != 201:
-                    errors += 1
-                    done -= 1
-        # warm-up
-        await c.post("/v1/jobs", json={"job": TINY})
-        t0 = time.perf_counter()
-        await asyncio.gather(*[one() for _ in range(conc)])
-        return done / (time.perf_counter() - t0), errors
+    host, port = _hostport(url)
+    body = json.dumps({"job": TINY}).encode()
+    left, errors = n, 0
+    conns = [_Conn(host, port) for _ in range(conc)]
+    await conns[0].request("POST", "/v1/jobs", body)  # warm-up
+
+    async def one(c):
+        nonlocal left, errors
+        while left > 0:
+            left -= 1
+            status, _ = await c.request("POST", "/v1/jobs", body)
+            if status != 201:
+                errors += 1
+    t0 = time.perf_counter()
+    await asyncio.gather(*[one(c) for c in conns])
+    dt = time.perf_counter() - t0
+    for c in conns:
+        c.close()
+    return (n - errors) / dt, errors
 
 
 # ----------------------------------------------------------------------------- 2. first frame
@@ -185,57 +227,69 @@ def _latency(svc: _Service, engine: str, runs: int, poll_interval: float) -> dic
 # ----------------------------------------------------------------------------- 3. polling clients
 
 async def _poll(url: str, job_id: str, n: int, seconds: float) -> dict:
-    import httpx
+    host, port = _hostport(url)
     lat: list[float] = []
     errors = 0
-    lim = httpx.Limits(max_connections=n + 10, max_keepalive_connections=n + 10)
-    async with httpx.AsyncClient(base_url=url, limits=lim, timeout=10) as c:
-        t_end = time.perf_counter() + seconds
+    path = f"/v1/jobs/{job_id}"
+    t_end = time.perf_counter() + seconds
 
-        async def client(k):
-            nonlocal errors
-            await asyncio.sleep(k / n)  # staggered over the first second
-            nxt = time.perf_counter()
-            while True:
-                if nxt > t_end:
-                    return
+    async def client(k):
+        nonlocal errors
+        c = _Conn(host, port)
+        await asyncio.sleep(k / n)  # staggered over the first second
+        nxt = time.perf_counter()
+        try:
+            while nxt <= t_end:
                 t0 = time.perf_counter()
                 try:
-                    r = await c.get(f"/v1/jobs/{job_id}")
-                    if r.status_code != 200:
+                    status, _ = await asyncio.wait_for(c.request("GET", path), 10)
+                    if status != 200:
                         errors += 1
-                except httpx.HTTPError:
+                except (OSError, ConnectionError, asyncio.TimeoutError, asyncio.IncompleteReadError):
                     errors += 1
+                    c.close()
+                    c = _Conn(host, port)
                 lat.append(time.perf_counter() - t0)
                 nxt += 1.0
                 await asyncio.sleep(max(0.0, nxt - time.perf_counter()))
+        finally:
+            c.close()
 
-        t0 = time.perf_counter()
-        await asyncio.gather(*[client(k) for k in range(n)])
-        wall = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    await asyncio.gather(*[client(k) for k in range(n)])
+    wall = time.perf_counter() - t0
     # Each client makes one request per started second: the rate asked for is n per second.
-    return {"clients": n, "rate": len(lat) / max(seconds, 1e-9), "wall": wall, "p50": _pct(lat, 0.5), "p99": _pct(lat, 0.99), "errors": errors,
-            "requests": len(lat)}
+    return {"clients": n, "rate": len(lat) / max(seconds, 1e-9), "wall": wall, "p50": _pct(lat, 0.5),
+            "p99": _pct(lat, 0.99), "errors": errors, "requests": len(lat)}
 
 
-async def _closed_loop(url: str, job_id: str, conc: int, seconds: float) -> float:
-    import httpx
-    count = 0
-    async with httpx.AsyncClient(base_url=url, timeout=10,
-                                 limits=httpx.Limits(max_connections=conc, max_keepalive_connections=conc)) as c:
-        t_end = time.perf_counter() + seconds
+async def _closed_loop(url: str, job_id: str, conc: int, seconds: float) -> tuple[float, float, float]:
+    host, port = _hostport(url)
+    lat: list[float] = []
+    path = f"/v1/jobs/{job_id}"
+    t_end = time.perf_counter() + seconds
 
-        async def one():
-            nonlocal count
+    async def one():
+        c = _Conn(host, port)
+        try:
             while time.perf_counter() < t_end:
-                await c.get(f"/v1/jobs/{job_id}")
-                count += 1
-        t0 = time.perf_counter()
-        await asyncio.gather(*[one() for _ in range(conc)])
-        return count / (time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                await c.request("GET", path)
+                lat.append(time.perf_counter() - t0)
+        finally:
+            c.close()
+    t0 = time.perf_counter()
+    await asyncio.gather(*[one() for _ in range(conc)])
+    return len(lat) / (time.perf_counter() - t0), _pct(lat, 0.5), _pct(lat, 0.99)
 
 
 def main(args) -> int:
+    try:  # many sockets, here and in the service (inherits the limit)
+        import resource
+        soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+        resource.setrlimit(resource.RLIMIT_NOFILE, (min(hard, 65536), hard))
+    except (ImportError, ValueError, OSError):
+        pass
     root = pathlib.Path(tempfile.mkdtemp(prefix="frazil-bench-"))
     skip = set(filter(None, args.skip.split(",")))
     engine = args.engine or str(pathlib.Path(__file__).resolve().parents[2] / "build" / "bin" / "frazil-engine")
@@ -269,8 +323,9 @@ def main(args) -> int:
             try:
                 import httpx
                 jid = httpx.post(svc.url + "/v1/jobs", json={"job": TINY}).json()["id"]
-                peak = asyncio.run(_closed_loop(svc.url, jid, 32, 5.0))
-                print(f"status polling, closed loop (32 clients back to back): {peak:.0f} requests/s")
+                peak, p50, p99 = asyncio.run(_closed_loop(svc.url, jid, 32, 5.0))
+                print(f"status polling, closed loop (32 clients back to back): {peak:.0f} requests/s, "
+                      f"p50 {p50 * 1e3:.1f} ms, p99 {p99 * 1e3:.1f} ms")
                 held = 0
                 for n in [int(x) for x in args.clients.split(",") if x.strip()]:
                     r = asyncio.run(_poll(svc.url, jid, n, args.poll_seconds))
