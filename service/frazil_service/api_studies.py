@@ -50,6 +50,23 @@ def _members(s, study_id: str) -> list[Job]:
     return list(s.execute(select(Job).where(Job.study_id == study_id).order_by(Job.study_index, Job.id)).scalars())
 
 
+def member_styles(spec: dict, members: list[Job]) -> dict[str, dict]:
+    """Two axes (the paper's case): colour by the first axis' value, line style by the
+    second (dashed for its first value, e.g. frictionless); otherwise the default cycle."""
+    axes = spec.get("axes") or []
+    if len(axes) != 2:
+        return {}
+    n2 = len(axes[1]["values"])
+    styles = ["--", "-", ":", "-."]
+    out = {}
+    for j in members:
+        if j.study_index is None:
+            continue
+        i1, i2 = divmod(j.study_index, n2)
+        out[j.id] = {"color": f"C{i1 % 10}", "linestyle": styles[i2 % len(styles)]}
+    return out
+
+
 @router.get("/presets", response_model=list[Preset], summary="Named studies (the founding paper's) and their sizes")
 def presets(user: UserDep):
     return [Preset(name=name, jobs=len(st.PAPER_RESTITUTION) * len(st.PAPER_FRICTION), **p)
@@ -212,11 +229,14 @@ def study_plot(study_id: str, name: PlotName, user: UserDep, ctx=Depends(get_ctx
     cache = ctx.settings.data_dir / "studies" / study_id / f"{name.value}.png" if done else None
     mtime = max((p.stat().st_mtime for _, p in sources), default=0.0) if done else None
 
+    styles = member_styles(study.spec, members)
+
     def render():
         data = []
         for j, p in sources:
             try:
-                data.append((j.label or j.id, read_series(p, ["kinetic_energy", "mean_speed", "packing_fraction"])))
+                data.append((j.label or j.id, read_series(p, ["kinetic_energy", "mean_speed", "packing_fraction"]),
+                             styles.get(j.id, {})))
             except NoResult:
                 continue
         return plots.series_plot(name.value, data, title=title)

@@ -51,25 +51,25 @@ def _positive(y: np.ndarray) -> np.ndarray:
 
 
 def series_plot(name: str, members: Iterable[tuple[str, dict]], title: Optional[str] = None) -> bytes:
-    """members: (label, series dict) pairs; one line per member (two for packing fraction
-    of a single job: max height and p99)."""
-    members = list(members)
+    """members: (label, series dict) or (label, series dict, line style kwargs) tuples; one
+    line per member (two for packing fraction of a single job: max height and p99)."""
+    members = [(m[0], m[1], m[2] if len(m) > 2 else {}) for m in members]
     what, unit = TITLES[name]
     with _lock:
         fig, ax = _new(title or what)
         single = len(members) == 1
         drawn = 0
-        for label, s in members:
+        for label, s, style in members:
             t = s.get("time")
             if t is None or len(t) == 0:
                 continue
             if name == "kinetic_energy":
-                ax.plot(t, _positive(s.get("kinetic_energy", np.full_like(t, np.nan))), label=label)
+                ax.plot(t, _positive(s.get("kinetic_energy", np.full_like(t, np.nan))), label=label, **style)
             elif name == "mean_speed":
-                ax.plot(t, s.get("mean_speed", np.full_like(t, np.nan)), label=label)
+                ax.plot(t, s.get("mean_speed", np.full_like(t, np.nan)), label=label, **style)
             elif name == "packing_fraction":
                 line, = ax.plot(t, s.get("packing_fraction", np.full_like(t, np.nan)),
-                                label=f"{label}: max height" if single else label)
+                                label=f"{label}: max height" if single else label, **style)
                 if "packing_fraction_p99" in s:
                     ax.plot(t, s["packing_fraction_p99"], linestyle="--", color=line.get_color(),
                             label=f"{label}: p99 height" if single else None)

@@ -27,8 +27,8 @@ SIZES = {
     "paper": {"insertion": {"grid": [75, 75, 24]}, "time": {"duration": 0.5}},
     # About 8,000 spheres per case: 20 x 20 x 20, 0.5 s (about a minute each on 2 cores).
     "reduced": {"insertion": {"grid": [20, 20, 20]}, "time": {"duration": 0.5}},
-    # For tests: 144 spheres dropped from 3 cm, 0.08 s; a whole study takes seconds.
-    "tiny": {"insertion": {"grid": [6, 6, 4], "base_height": 0.03}, "time": {"duration": 0.08},
+    # For tests: 144 spheres dropped from 3 cm, 0.15 s (the bed lands); a study takes seconds.
+    "tiny": {"insertion": {"grid": [6, 6, 4], "base_height": 0.03}, "time": {"duration": 0.15},
              "output": {"diagnostics_every": 100, "snapshot_interval": 0.02, "checkpoint_interval": 0.02}},
 }
 

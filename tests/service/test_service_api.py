@@ -115,7 +115,7 @@ def test_auth_isolation_and_401(app_factory):
     assert client.get("/healthz").status_code == 200 and client.get("/metrics").status_code == 200
     assert client.get("/v1/me", headers=A).json() == {
         "name": "alice", "is_admin": False, "auth": "token", "queued_or_running": 10,
-        "particle_steps_active": pytest.approx(10 * 144 * 16000), "quota_jobs": settings.max_queued_jobs,
+        "particle_steps_active": pytest.approx(10 * 144 * 30000), "quota_jobs": settings.max_queued_jobs,
         "quota_particle_steps": settings.max_particle_steps}
 
 
