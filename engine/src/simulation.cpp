@@ -1,8 +1,13 @@
 #include "frazil/simulation.hpp"
 
+#include <immintrin.h>
+#include <omp.h>
+
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
+#include <memory>
 #include <stdexcept>
 
 namespace frazil {
@@ -44,6 +49,108 @@ inline void wall_normal(int k, double x, double y, double z, double r, const Dom
 
 }  // namespace
 
+// ---------------------------------------------------------------------------------------
+// Lanes of particle-particle contacts: gathered per group of owners into a small buffer
+// (in cache), computed by pair_lanes (8 at a time with AVX-512 where the CPU has it), then
+// scattered to the particles in list order.
+
+namespace lanes {
+
+constexpr int kCap = 320;  // contacts per group (a multiple of 8)
+
+struct alignas(64) LaneBuffer {
+  alignas(64) double dx[kCap], dy[kCap], dz[kCap], r2[kCap], reach[kCap], ri[kCap], rj[kCap];
+  alignas(64) double dvx[kCap], dvy[kCap], dvz[kCap], wsx[kCap], wsy[kCap], wsz[kCap];
+  alignas(64) double damp[kCap], ov[kCap], fpx[kCap], fpy[kCap], fpz[kCap], sx[kCap], sy[kCap], sz[kCap];
+  alignas(64) double Fx[kCap], Fy[kCap], Fz[kCap], ax[kCap], ay[kCap], az[kCap];
+  alignas(64) double dn[kCap], dtg[kCap], dsl[kCap], dst[kCap];
+  std::uint32_t c[kCap], j[kCap];
+  std::uint32_t owner[kCap], owner_begin[kCap + 1];
+};
+
+struct LaneParams {
+  double k43, k8g, mu, ratio_t, dt;
+  bool cut;
+};
+
+namespace scalar {
+using V = double;
+using M = bool;
+constexpr int kWidth = 1;
+[[gnu::always_inline]] inline V splat(double x) { return x; }
+[[gnu::always_inline]] inline V vsqrt(V x) { return fsqrt(x); }
+[[gnu::always_inline]] inline V sel(M m, V a, V b) { return m ? a : b; }
+[[gnu::always_inline]] inline M mand(M a, M b) { return a && b; }
+[[gnu::always_inline]] inline M mnot(M a) { return !a; }
+[[gnu::always_inline]] inline V load(const double* p) { return *p; }
+[[gnu::always_inline]] inline void store(double* p, V v) { *p = v; }
+#include "contact/pair_lanes.inc"
+}  // namespace scalar
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#define FRAZIL_AVX512_LANES 1
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512dq,avx512vl")
+// No fused multiply-add: the lanes must round exactly as the plain-double copy does.
+#pragma GCC optimize("fp-contract=off")
+namespace avx512 {
+typedef double V __attribute__((vector_size(64)));
+typedef long long M __attribute__((vector_size(64)));
+constexpr int kWidth = 8;
+[[gnu::always_inline]] inline V splat(double x) { return V{x, x, x, x, x, x, x, x}; }
+[[gnu::always_inline]] inline V vsqrt(V x) { return (V)_mm512_sqrt_pd((__m512d)x); }
+[[gnu::always_inline]] inline V sel(M m, V a, V b) { return m ? a : b; }
+[[gnu::always_inline]] inline M mand(M a, M b) { return a & b; }
+[[gnu::always_inline]] inline M mnot(M a) { return ~a; }
+[[gnu::always_inline]] inline V load(const double* p) { return *reinterpret_cast<const V*>(p); }
+[[gnu::always_inline]] inline void store(double* p, V v) { *reinterpret_cast<V*>(p) = v; }
+#include "contact/pair_lanes.inc"
+template <bool kT>
+void run(LaneBuffer& b, int count, const LaneParams& P) { pair_lanes<kT>(b, count, P); }
+template void run<true>(LaneBuffer&, int, const LaneParams&);
+template void run<false>(LaneBuffer&, int, const LaneParams&);
+}  // namespace avx512
+#pragma GCC pop_options
+#endif
+
+bool& vector_switch() {
+  static bool on = true;
+  return on;
+}
+
+bool have_avx512() {
+#ifdef FRAZIL_AVX512_LANES
+  static const bool yes = __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
+                          __builtin_cpu_supports("avx512vl");
+  return yes;
+#else
+  return false;
+#endif
+}
+
+template <bool kT>
+void run(LaneBuffer& b, int count, const LaneParams& P) {
+  // Pad to whole lanes with copies of the last contact (their results are not used).
+  const int padded = (count + 7) / 8 * 8;
+  for (int k = count; k < padded; ++k) {
+    for (double* a : {b.dx, b.dy, b.dz, b.r2, b.reach, b.ri, b.rj, b.dvx, b.dvy, b.dvz, b.wsx, b.wsy, b.wsz,
+                      b.damp, b.ov, b.fpx, b.fpy, b.fpz, b.sx, b.sy, b.sz})
+      a[k] = a[count - 1];
+  }
+#ifdef FRAZIL_AVX512_LANES
+  if (vector_switch() && have_avx512()) {
+    avx512::run<kT>(b, padded, P);
+    return;
+  }
+#endif
+  scalar::pair_lanes<kT>(b, padded, P);
+}
+
+}  // namespace lanes
+
+bool Simulation::vector_kernels() { return lanes::vector_switch() && lanes::have_avx512(); }
+void Simulation::set_vector_kernels(bool on) { lanes::vector_switch() = on; }
+
 Simulation::Simulation(const SimConfig& config) : config_(config) {
   pair_params_ = make_params(config_, config_.particle_material, config_.particle_material,
                              config_.particle_restitution);
@@ -52,6 +159,7 @@ Simulation::Simulation(const SimConfig& config) : config_(config) {
   tangential_pairs_ = has_tangential(pair_params_);
   tangential_walls_ = has_tangential(wall_params_);
   torques_ = tangential_pairs_ || tangential_walls_ || config_.rolling == RollingModel::constant_torque;
+  lanes_ok_ = pair_params_.damping.is_tsuji() && config_.rolling == RollingModel::none;
 }
 
 Simulation::Simulation(const SimConfig& config, const ParticleInit& init) : Simulation(config) {
@@ -174,6 +282,11 @@ void Simulation::kick_slab(int slab) {
 // and to its partner (in this slab or the next), dissipation to the owner.
 template <bool kT>
 void Simulation::slab_forces(int slab) {
+  owner_forces<kT>(list_.slabs.start[slab], list_.slabs.start[slab + 1]);
+}
+
+template <bool kT>
+void Simulation::owner_forces(std::uint32_t a, std::uint32_t b) {
   ParticleState& s = state_;
   const Domain& dom = config_.domain;
   const bool periodic = dom.sides == Sides::periodic;
@@ -211,7 +324,6 @@ void Simulation::slab_forces(int slab) {
   double* __restrict hsx = H.sx.data();
   double* __restrict hsy = H.sy.data();
   double* __restrict hsz = H.sz.data();
-  const std::uint32_t a = list_.slabs.start[slab], b = list_.slabs.start[slab + 1];
   for (std::uint32_t i = a; i < b; ++i) {
     const double xi = x[i], yi = y[i], zi = z[i], ri = rad[i], imi = im[i];
     const Vec3 vi{vx[i], vy[i], vz[i]}, wi{wx[i], wy[i], wz[i]};
@@ -231,16 +343,16 @@ void Simulation::slab_forces(int slab) {
       const double r2 = dx * dx + dy * dy + dz * dz;
       const double ov_prev = ho[c];
       if (r2 >= reach * reach && ov_prev <= 0) continue;  // apart, and was apart
-      const double r = fsqrt(r2);
+      const double r = fsqrt(r2), inv_r = 1.0 / r;
       ContactGeometry g;
-      g.n = {dx / r, dy / r, dz / r};
+      g.n = {dx * inv_r, dy * inv_r, dz * inv_r};
       g.overlap = reach - r;
       const Vec3 wj{wx[j], wy[j], wz[j]};
       g.v_rel = Vec3{vx[j] - vi.x, vy[j] - vi.y, vz[j] - vi.z} - cross(rj * wj + ri * wi, g.n);
       g.v_n = dot(g.v_rel, g.n);
-      g.w_rel = wi - wj;
+      if (rolling) g.w_rel = wi - wj;
       g.r_star = ri * rj / reach;
-      g.m_star = 1.0 / (imi + im[j]);
+      if (ov_prev <= 0) g.m_star = 1.0 / (imi + im[j]);  // used at first touch only
       ContactHistory h;
       h.damping_coeff = hd[c];
       h.overlap_prev = ov_prev;
@@ -315,6 +427,201 @@ void Simulation::slab_forces(int slab) {
   }
 }
 
+// slab_forces with the particle-particle contacts computed in lanes. Same order of every
+// sum as the scalar pass: per owner its contacts in list order, then its walls.
+template <bool kT>
+void Simulation::slab_forces_lanes(int slab) {
+  ParticleState& s = state_;
+  const Domain& dom = config_.domain;
+  const bool periodic = dom.sides == Sides::periodic;
+  const double lx = dom.size_x, ly = dom.size_y, hx = 0.5 * lx, hy = 0.5 * ly;
+  const double dt = config_.dt;
+  const ContactParams& pp = pair_params_;
+  const ContactParams& wp = wall_params_;
+  const bool tw = tangential_walls_, torques = torques_;
+  const bool any_tangential = kT || tw;
+  const double* __restrict x = s.x.data();
+  const double* __restrict y = s.y.data();
+  const double* __restrict z = s.z.data();
+  const double* __restrict vx = s.vx.data();
+  const double* __restrict vy = s.vy.data();
+  const double* __restrict vz = s.vz.data();
+  const double* __restrict wx = s.wx.data();
+  const double* __restrict wy = s.wy.data();
+  const double* __restrict wz = s.wz.data();
+  const double* __restrict rad = s.radius.data();
+  const double* __restrict im = s.inv_mass.data();
+  double* __restrict fx = s.fx.data();
+  double* __restrict fy = s.fy.data();
+  double* __restrict fz = s.fz.data();
+  double* __restrict tx = s.tx.data();
+  double* __restrict ty = s.ty.data();
+  double* __restrict tz = s.tz.data();
+  const std::uint32_t* __restrict row = list_.row.data();
+  const std::uint32_t* __restrict partner = list_.partner.data();
+  HistoryArrays& H = list_.history;
+  double* __restrict hd = H.damping.data();
+  double* __restrict ho = H.overlap.data();
+  double* __restrict hfx = H.fx.data();
+  double* __restrict hfy = H.fy.data();
+  double* __restrict hfz = H.fz.data();
+  double* __restrict hsx = H.sx.data();
+  double* __restrict hsy = H.sy.data();
+  double* __restrict hsz = H.sz.data();
+  lanes::LaneBuffer& b = *static_cast<lanes::LaneBuffer*>(lane_scratch_[omp_get_thread_num()].get());
+  lanes::LaneParams P;
+  P.k43 = 4.0 / 3.0 * pp.material.e_star;
+  P.k8g = 8.0 * pp.material.g_star;
+  P.mu = pp.material.friction;
+  P.ratio_t = pp.tangential_damping_ratio;
+  P.dt = dt;
+  P.cut = pp.rule == ForceRule::cut;
+
+  int count = 0, owners = 0;
+  // Everything of owner i after its pair contacts: walls, then its sums into memory.
+  auto finish_owner = [&](std::uint32_t i, Vec3 fi, Vec3 ti, double dn, double dtg, double dsl, double dst) {
+    const double xi = x[i], yi = y[i], zi = z[i], ri = rad[i], imi = im[i];
+    const Vec3 vi{vx[i], vy[i], vz[i]}, wi{wx[i], wy[i], wz[i]};
+    double drl = 0;
+    for (std::uint32_t c = list_.wall_row[i]; c < list_.wall_row[i + 1]; ++c) {
+      HistoryArrays& W = list_.wall_history;
+      ContactGeometry g;
+      wall_normal(list_.wall[c], xi, yi, zi, ri, dom, g.n, g.overlap);
+      if (g.overlap <= 0 && W.overlap[c] <= 0) continue;
+      g.v_rel = Vec3{-vi.x, -vi.y, -vi.z} - cross(ri * wi, g.n);
+      g.v_n = dot(g.v_rel, g.n);
+      g.w_rel = wi;
+      g.r_star = ri;
+      g.m_star = 1.0 / imi;
+      ContactHistory h = W.get(c);
+      const ContactResult res = tw ? contact_force<true>(wp, g, h, dt) : contact_force<false>(wp, g, h, dt);
+      W.set(c, h);
+      fi = fi - res.force_on_j;
+      ti = ti + (-ri * cross(g.n, res.tangential) + res.rolling_on_i);
+      dn += res.dissipated_normal;
+      dtg += res.dissipated_tangential;
+      dsl += res.dissipated_slip;
+      dst += res.dissipated_stiffness;
+      drl += res.dissipated_rolling;
+    }
+    fx[i] += fi.x;
+    fy[i] += fi.y;
+    fz[i] += fi.z;
+    if (torques) {
+      tx[i] += ti.x;
+      ty[i] += ti.y;
+      tz[i] += ti.z;
+    }
+    s.diss_normal[i] += dn;
+    if (any_tangential) {
+      s.diss_tangential[i] += dtg;
+      s.diss_slip[i] += dsl;
+      s.diss_stiffness[i] += dst;
+    }
+  };
+  auto flush = [&]() {
+    if (count > 0) lanes::run<kT>(b, count, P);
+    b.owner_begin[owners] = static_cast<std::uint32_t>(count);
+    for (int o = 0; o < owners; ++o) {
+      const std::uint32_t i = b.owner[o];
+      const double ri = rad[i];
+      Vec3 fi{}, ti{};
+      double dn = 0, dtg = 0, dsl = 0, dst = 0;
+      for (std::uint32_t k = b.owner_begin[o]; k < b.owner_begin[o + 1]; ++k) {
+        const std::uint32_t c = b.c[k], j = b.j[k];
+        hd[c] = b.damp[k];
+        ho[c] = b.ov[k];
+        hfx[c] = b.fpx[k];
+        hfy[c] = b.fpy[k];
+        hfz[c] = b.fpz[k];
+        const Vec3 F{b.Fx[k], b.Fy[k], b.Fz[k]};
+        fi = fi - F;
+        fx[j] += F.x;
+        fy[j] += F.y;
+        fz[j] += F.z;
+        dn += b.dn[k];
+        if constexpr (kT) {
+          hsx[c] = b.sx[k];
+          hsy[c] = b.sy[k];
+          hsz[c] = b.sz[k];
+          const Vec3 arm{b.ax[k], b.ay[k], b.az[k]};
+          ti = ti + (-ri * arm);
+          const Vec3 tj = -rad[j] * arm;
+          tx[j] += tj.x;
+          ty[j] += tj.y;
+          tz[j] += tj.z;
+          dtg += b.dtg[k];
+          dsl += b.dsl[k];
+          dst += b.dst[k];
+        }
+      }
+      finish_owner(i, fi, ti, dn, dtg, dsl, dst);
+    }
+    count = 0;
+    owners = 0;
+  };
+
+  const std::uint32_t a = list_.slabs.start[slab], e = list_.slabs.start[slab + 1];
+  for (std::uint32_t i = a; i < e; ++i) {
+    const std::uint32_t len = row[i + 1] - row[i];
+    if (len > static_cast<std::uint32_t>(lanes::kCap)) {  // a row longer than a group: scalar
+      flush();
+      owner_forces<kT>(i, i + 1);
+      continue;
+    }
+    if (count + len > static_cast<std::uint32_t>(lanes::kCap) || owners == lanes::kCap) flush();
+    const double xi = x[i], yi = y[i], zi = z[i], ri = rad[i], imi = im[i];
+    const double vxi = vx[i], vyi = vy[i], vzi = vz[i], wxi = wx[i], wyi = wy[i], wzi = wz[i];
+    b.owner[owners] = i;
+    b.owner_begin[owners] = static_cast<std::uint32_t>(count);
+    ++owners;
+    for (std::uint32_t c = row[i]; c < row[i + 1]; ++c) {
+      const std::uint32_t j = partner[c];
+      double dx = x[j] - xi, dy = y[j] - yi;
+      const double dz = z[j] - zi;
+      if (periodic) {
+        dx = dx > hx ? dx - lx : dx;
+        dx = dx < -hx ? dx + lx : dx;
+        dy = dy > hy ? dy - ly : dy;
+        dy = dy < -hy ? dy + ly : dy;
+      }
+      const double rj = rad[j], reach = ri + rj;
+      const double r2 = dx * dx + dy * dy + dz * dz;
+      const double ov_prev = ho[c];
+      if (r2 >= reach * reach && ov_prev <= 0) continue;  // apart, and was apart
+      const int k = count++;
+      const double wsx = rj * wx[j] + ri * wxi, wsy = rj * wy[j] + ri * wyi, wsz = rj * wz[j] + ri * wzi;
+      const double dvx = vx[j] - vxi, dvy = vy[j] - vyi, dvz = vz[j] - vzi;
+      if (ov_prev <= 0) {
+        // First touch: the damping coefficient from the approach speed (rare; scalar).
+        ContactGeometry g;
+        const double r = fsqrt(r2), inv_r = 1.0 / r;
+        g.n = {dx * inv_r, dy * inv_r, dz * inv_r};
+        g.overlap = reach - r;
+        const Vec3 v_rel = Vec3{dvx, dvy, dvz} - cross(Vec3{wsx, wsy, wsz}, g.n);
+        g.v_n = dot(v_rel, g.n);
+        g.r_star = ri * rj / reach;
+        g.m_star = 1.0 / (imi + im[j]);
+        hd[c] = first_touch_damping(pp, g) / fsqrt(fsqrt(g.r_star));
+      }
+      b.c[k] = c;
+      b.j[k] = j;
+      b.dx[k] = dx; b.dy[k] = dy; b.dz[k] = dz; b.r2[k] = r2;
+      b.reach[k] = reach; b.ri[k] = ri; b.rj[k] = rj;
+      b.dvx[k] = dvx; b.dvy[k] = dvy; b.dvz[k] = dvz;
+      b.wsx[k] = wsx; b.wsy[k] = wsy; b.wsz[k] = wsz;
+      b.damp[k] = hd[c]; b.ov[k] = ov_prev;
+      b.fpx[k] = hfx[c]; b.fpy[k] = hfy[c]; b.fpz[k] = hfz[c];
+      if constexpr (kT) {
+        b.sx[k] = hsx[c]; b.sy[k] = hsy[c]; b.sz[k] = hsz[c];
+      } else {
+        b.sx[k] = 0; b.sy[k] = 0; b.sz[k] = 0;
+      }
+    }
+  }
+  flush();
+}
+
 // Even slabs, then odd slabs: a slab writes only to itself and the next one, so the
 // slabs of one phase never share a particle. A particle's force is complete once its
 // own slab and the one before it are done; the closing half kick follows at once.
@@ -329,12 +636,14 @@ void Simulation::force_pass(bool kick) {
       const int sl = 2 * k, next = L.next(sl);
       init_forces(sl);
       if (next > 0) init_forces(next);
-      slab_forces<kT>(sl);
+      if (lanes_ok_) slab_forces_lanes<kT>(sl);
+      else slab_forces<kT>(sl);
     }
 #pragma omp for schedule(static)
     for (int k = 0; k < ns / 2; ++k) {
       const int sl = 2 * k + 1, next = L.next(sl);
-      slab_forces<kT>(sl);
+      if (lanes_ok_) slab_forces_lanes<kT>(sl);
+      else slab_forces<kT>(sl);
       if (kick) {
         kick_slab(sl);
         if (next >= 0) kick_slab(next);
@@ -346,6 +655,10 @@ void Simulation::force_pass(bool kick) {
 }
 
 void Simulation::compute_forces(bool kick) {
+  if (lanes_ok_) {
+    const std::size_t threads = static_cast<std::size_t>(omp_get_max_threads());
+    while (lane_scratch_.size() < threads) lane_scratch_.push_back(std::make_shared<lanes::LaneBuffer>());
+  }
   if (tangential_pairs_) force_pass<true>(kick);
   else force_pass<false>(kick);
 }

@@ -104,3 +104,28 @@ TEST(Settling, DampedBouncesBookTheirLossExactly) {
   EXPECT_LT(std::fabs(d.get("energy_residual_relative")), 1e-9);
   test::figure("check7.bounce_ledger_residual", d.get("energy_residual_relative"));
 }
+
+// The particle-particle contacts run 8 at a time where the CPU has AVX-512; the same lane
+// code on plain doubles must give the same bits (frictional and frictionless).
+TEST(VectorKernels, SameBitsAsScalar) {
+  if (!Simulation::vector_kernels()) GTEST_SKIP() << "no AVX-512 on this CPU";
+  for (double mu : {0.3, 0.0}) {
+    const JobConfig job = small_job({{"insertion", {{"grid", {8, 8, 6}}, {"radius_max", 0.018}, {"base_height", 0.02}}},
+                                     {"material", {{"friction", mu}}},
+                                     {"time", {{"duration", 0.1}}}});
+    const ParticleInit init = insert_particles(job);
+    omp_set_num_threads(2);
+    Simulation vec(job.sim, init);
+    vec.run(20000);
+    Simulation::set_vector_kernels(false);
+    Simulation plain(job.sim, init);
+    plain.run(20000);
+    Simulation::set_vector_kernels(true);
+    EXPECT_GT(vec.diagnostics().get("contacts"), 5) << "mu " << mu;
+    EXPECT_TRUE(same_bits(vec.state().x, plain.state().x)) << "mu " << mu;
+    EXPECT_TRUE(same_bits(vec.state().vz, plain.state().vz)) << "mu " << mu;
+    EXPECT_TRUE(same_bits(vec.state().wx, plain.state().wx)) << "mu " << mu;
+    EXPECT_TRUE(same_bits(vec.state().diss_normal, plain.state().diss_normal)) << "mu " << mu;
+    EXPECT_TRUE(same_bits(vec.state().diss_slip, plain.state().diss_slip)) << "mu " << mu;
+  }
+}

@@ -161,32 +161,63 @@ def gzip_copy(src: Path, dst: Path) -> None:
 
 
 # ---------------------------------------------------------------------------------
-# Hook for the ratio against our engine (to be completed by the engine engineer).
-#
-# Contract assumed here: `frazil-engine bench CASE --threads N` runs the same case
-# from the same initial state (cache/CASE.h5, written by gen_cloud.py / make_dense.py;
-# CASE without the -frictionless suffix names the input, the suffix the model) and
-# prints one line whose LAST field is its particle-steps/s, e.g.
-#     frazil CASE THREADS particles steps seconds particle_steps_per_second
-# The engine binary is $FRAZIL_ENGINE or `frazil-engine` on PATH.
+# The ratio against our engine. `frazil-engine bench CASE --threads N --input
+# cache/BASECASE.h5 --model liggghts` runs the same case from the same initial state
+# (the file LIGGGHTS's data file was written with), with LIGGGHTS's contact model
+# (normal force kept, tangential dashpot), and prints
+#     frazil CASE THREADS particles steps seconds particle_steps_per_s ...
+# where `seconds` is its stepping loop only, as LIGGGHTS's "Loop time". The engine
+# binary is $FRAZIL_ENGINE, else build-speed/ or build/ of this checkout, else
+# `frazil-engine` on PATH.
 # ---------------------------------------------------------------------------------
-def engine_rate(case: str, threads: int) -> float | None:
-    """Particle-steps/s of frazil-engine for CASE with THREADS threads, or None if
-    the engine is not available."""
-    exe = os.environ.get("FRAZIL_ENGINE") or shutil.which("frazil-engine")
+ROOT = HERE.parents[2]
+
+
+def engine_exe() -> str | None:
+    exe = os.environ.get("FRAZIL_ENGINE")
+    if exe:
+        return exe
+    for d in ("build-speed", "build"):
+        cand = ROOT / d / "bin" / "frazil-engine"
+        if cand.exists():
+            return str(cand)
+    return shutil.which("frazil-engine")
+
+
+@dataclass
+class EngineResult:
+    case: str
+    threads: int
+    particles: int
+    steps: int
+    seconds: float
+    rate: float
+    wall: float
+
+
+def run_engine(case: str, threads: int, steps: int | None) -> EngineResult | None:
+    exe = engine_exe()
     if not exe:
         return None
-    out = subprocess.run([exe, "bench", case, "--threads", str(threads)], check=True,
-                         stdout=subprocess.PIPE, text=True).stdout
-    lines = [ln for ln in out.splitlines() if ln.strip() and not ln.startswith("#")]
-    return float(lines[-1].split()[-1])
-
-
-def ratio_line(res: Result) -> str:
-    eng = engine_rate(res.case, res.ranks)
-    if eng is None:
-        return f"ratio {res.case} {res.ranks} liggghts={res.rate:.6g} engine=unavailable"
-    return f"ratio {res.case} {res.ranks} liggghts={res.rate:.6g} engine={eng:.6g} engine/liggghts={eng / res.rate:.3f}"
+    base, _ = split_case(case)
+    data = ensure_input(base)
+    wd = WORK / f"{case}-frazil-t{threads}"
+    wd.mkdir(parents=True, exist_ok=True)
+    cmd = [exe, "bench", case, "--threads", str(threads), "--input", str(data.with_suffix(".h5")),
+           "--model", "liggghts"]
+    if steps is not None:
+        cmd += ["--steps", str(steps)]
+    if base == "settle8k":
+        cmd += ["--series", str(wd / "series.csv"), "--save-final", str(wd / "final.h5")]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wall = time.perf_counter() - t0
+    (wd / "stdout.txt").write_text(proc.stdout)
+    (wd / "stderr.txt").write_text(proc.stderr)
+    if proc.returncode != 0:
+        raise SystemExit(f"frazil-engine failed for {case} (rc {proc.returncode}):\n{proc.stderr[-2000:]}")
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("frazil ")][-1].split()
+    return EngineResult(case, threads, int(float(line[3])), int(line[4]), float(line[5]), float(line[6]), wall)
 
 
 def main() -> None:
@@ -198,12 +229,15 @@ def main() -> None:
     ap.add_argument("--reference", action="store_true",
                     help="settle8k: copy the series CSV and final state into reference/")
     ap.add_argument("--vs-engine", action="store_true",
-                    help="also print the frazil-engine rate and the ratio (engine_rate hook)")
+                    help="after each LIGGGHTS run, run frazil-engine on the same case with as many "
+                         "threads as ranks, and end with one line per case and count: "
+                         "ratio CASE THREADS FRAZIL_OVER_LIGGGHTS (median over --repeat)")
     ap.add_argument("--mpi-arg", action="append", default=[], help="extra mpirun argument (repeatable)")
     a = ap.parse_args()
     cases = CASES if a.cases == ["all"] else a.cases
     for c in cases:
         split_case(c)
+    ratios: dict[tuple[str, int], list[float]] = {}
     for c in cases:
         for r in a.ranks:
             for _ in range(a.repeat):
@@ -211,7 +245,19 @@ def main() -> None:
                 print(res.line(), flush=True)
                 print(f"# wall {res.case} {res.ranks} {res.wall:.2f}", file=sys.stderr, flush=True)
                 if a.vs_engine:
-                    print(ratio_line(res), flush=True)
+                    eng = run_engine(c, r, a.steps)
+                    if eng is None:
+                        print(f"# frazil-engine unavailable for {c}", flush=True)
+                        continue
+                    ratio = eng.rate / res.rate
+                    ratios.setdefault((c, r), []).append(ratio)
+                    print(f"frazil {c} {r} {eng.particles} {eng.steps} {eng.seconds:.4f} {eng.rate:.6g}", flush=True)
+                    print(f"# {c} {r}: liggghts {res.rate:.6g} frazil {eng.rate:.6g} particle-steps/s; "
+                          f"process wall liggghts {res.wall:.2f} s frazil {eng.wall:.2f} s "
+                          f"(wall ratio {res.wall / eng.wall:.3f})", flush=True)
+    for (c, r), vals in ratios.items():
+        vals = sorted(vals)
+        print(f"ratio {c} {r} {vals[len(vals) // 2]:.3f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@
 // observe it from outside on their own triggers.
 #include <array>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -50,6 +51,11 @@ class Simulation {
   std::int64_t rebuilds() const { return rebuilds_; }
   double initial_energy() const { return initial_energy_; }
 
+  // Whether particle-particle contacts run 8 at a time (AVX-512, where the CPU has it);
+  // off, the same lane code runs on plain doubles and gives the same bits (for tests).
+  static bool vector_kernels();
+  static void set_vector_kernels(bool on);
+
   // Forces a list rebuild (sort, wrap, new lists, history transfer) now.
   void rebuild();
 
@@ -77,6 +83,10 @@ class Simulation {
   void force_pass(bool kick);
   template <bool kTangential>
   void slab_forces(int slab);
+  template <bool kTangential>
+  void owner_forces(std::uint32_t first, std::uint32_t last);
+  template <bool kTangential>
+  void slab_forces_lanes(int slab);
   void init_forces(int slab);
   void kick_slab(int slab);
 
@@ -89,6 +99,8 @@ class Simulation {
   std::vector<std::uint32_t> order_, old_to_new_;
   std::vector<std::int64_t> keys_;
   std::vector<double> permute_buffer_;
+  bool lanes_ok_ = false;  // Tsuji damping, no rolling resistance: pairs can run in lanes
+  std::vector<std::shared_ptr<void>> lane_scratch_;  // one lane buffer per thread
   double skin_abs_ = 0, r_max_ = 0;
   std::int64_t step_ = 0, rebuilds_ = 0;
   double initial_energy_ = 0, initial_potential_ = 0;

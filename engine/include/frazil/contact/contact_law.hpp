@@ -109,18 +109,21 @@ template <bool kTangential>
   const double sqrt_rd = fsqrt(g.r_star * d);
   const double d_prev = h.overlap_prev;
   const bool first_touch = d_prev <= 0;
+  const bool tsuji = p.damping.is_tsuji();
   // sqrt(R* d_prev): the Hertz energy and the Mindlin stiffness of the previous step.
   const double sqrt_rd_prev = first_touch ? 0.0 : fsqrt(g.r_star * d_prev);
   if (first_touch) {
+    // Stored for Tsuji as C(d) / (R* d)^{1/4}, so that the step needs sqrt(sqrt(R* d))
+    // of the root it has anyway instead of two more roots of d.
     h.damping_coeff = first_touch_damping(p, g);
+    if (tsuji) h.damping_coeff /= fsqrt(fsqrt(g.r_star));
     h.spring = {};
     h.force_prev = {};
   }
   const double e_n_before = first_touch ? 0.0 : 0.4 * hertz_normal(m, sqrt_rd_prev, d_prev) * d_prev;
   const double approach = -g.v_n;  // d'
   const double f_el = hertz_normal(m, sqrt_rd, d);
-  const double damping = h.damping_coeff *
-                         (p.damping.is_tsuji() ? fsqrt(fsqrt(d)) : p.damping.overlap_power(d));  // C(d)
+  const double damping = h.damping_coeff * (tsuji ? fsqrt(sqrt_rd) : p.damping.overlap_power(d));  // C(d)
   double f_n = f_el + damping * approach;
   if (p.rule == ForceRule::cut && f_n < 0) f_n = 0;
   r.force_on_j = f_n * g.n;
@@ -129,19 +132,22 @@ template <bool kTangential>
   if constexpr (kTangential) {
     const Vec3 v_t = g.v_rel - g.v_n * g.n;
     const double k_t = mindlin_stiffness(m, sqrt_rd);
+    const double half_over_k_t = 0.5 / k_t;
     // Rotate the stored spring into the current tangent plane, keeping its magnitude.
     Vec3 s = h.spring;
     const double s2_old = dot(s, s);
-    if (!first_touch) e_t_before = s2_old / (2 * mindlin_stiffness(m, sqrt_rd_prev));
     s = s - dot(s, g.n) * g.n;
     const double s2_proj = dot(s, s);
     if (s2_proj > 0) s = fsqrt(s2_old / s2_proj) * s;
-    // Unloading: scale the spring force with the stiffness so that no energy is created
-    // (the "mindlin_rescale" idea; stored energy |s|^2 / 2 k_t then only decreases).
-    if (!first_touch && d < d_prev) {
-      const double k_t_prev = mindlin_stiffness(m, sqrt_rd_prev);
-      s = (k_t / k_t_prev) * s;
-      r.dissipated_stiffness = e_t_before - dot(s, s) / (2 * k_t);
+    if (!first_touch) {
+      const double inv_k_t_prev = 1.0 / mindlin_stiffness(m, sqrt_rd_prev);
+      e_t_before = 0.5 * s2_old * inv_k_t_prev;
+      // Unloading: scale the spring force with the stiffness so that no energy is created
+      // (the "mindlin_rescale" idea; stored energy |s|^2 / 2 k_t then only decreases).
+      if (d < d_prev) {
+        s = (k_t * inv_k_t_prev) * s;
+        r.dissipated_stiffness = e_t_before - dot(s, s) * half_over_k_t;
+      }
     }
     // Incremental spring, then damping, then the Coulomb cap on the total.
     s = s - (k_t * dt) * v_t;
@@ -157,7 +163,7 @@ template <bool kTangential>
     h.spring = s;
     r.tangential = f_t;
     r.force_on_j = r.force_on_j + f_t;
-    e_t_after = dot(s, s) / (2 * k_t);
+    e_t_after = dot(s, s) * half_over_k_t;
   } else {
     h.spring = {};
   }
