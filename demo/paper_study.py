@@ -70,11 +70,11 @@ def conclusions(cases: list[tuple[str, pathlib.Path]]) -> str:
             s = ref["s"]
             rel = np.abs(h["kinetic_energy"] - np.interp(h["time"], s["time"], s["kinetic_energy"])) / np.maximum(
                 np.interp(h["time"], s["time"], s["kinetic_energy"]), 1e-12)
-            contacts = h["contacts"] + h["wall_contacts"]
-            first_contact = float(h["time"][np.argmax(contacts > 0)]) if np.any(contacts > 0) else math.nan
+            ground = h["wall_contacts"]
+            first_contact = float(h["time"][np.argmax(ground > 0)]) if np.any(ground > 0) else math.nan
             depart = float(h["time"][np.argmax(rel > 0.05)]) if np.any(rel > 0.05) else math.nan
             out.append(f"- *Velocity dependence shows after rebounds*: the Higa case and {ref['model']} agree to 5 % "
-                       f"until t = {depart:.3f} s; the first contacts form at t = {first_contact:.3f} s, so the "
+                       f"until t = {depart:.3f} s; the first particles reach the ground at t = {first_contact:.3f} s, so the "
                        f"curves part only once particles have hit the ground and rebounded. "
                        f"{'**Supported.**' if depart >= first_contact else '**Not supported.**'}")
         # 3. The biggest differences are in the dilute region.
@@ -84,10 +84,17 @@ def conclusions(cases: list[tuple[str, pathlib.Path]]) -> str:
             phi = np.array([np.interp(t, r["s"]["time"], r["s"]["packing_fraction_p99"]) for r in group]).mean(axis=0)
             spread = (kes.max(axis=0) - kes.min(axis=0)) / np.maximum(kes.mean(axis=0), 1e-12)
             k = int(np.argmax(np.where(kes.mean(axis=0) > 1e-3 * kes.max(), np.abs(kes.max(axis=0) - kes.min(axis=0)), 0)))
+            phis = np.array([np.interp(t, r["s"]["time"], r["s"]["packing_fraction_p99"]) for r in group])
+            kp = int(np.argmax(phis.max(axis=0) - phis.min(axis=0)))
+            dilute_ke = phi[k] < 0.9 * phi[-1]
+            dilute_phi = phi[kp] < 0.9 * phi[-1]
+            verdict = ("**Supported.**" if dilute_ke and dilute_phi else
+                       "**Partly supported.**" if dilute_ke or dilute_phi else "**Not supported.**")
             out.append(f"- *The biggest differences are in the dilute region*: the largest absolute spread of kinetic "
                        f"energy between cases is at t = {t[k]:.3f} s, where the mean packing fraction (p99 height) is "
-                       f"{phi[k]:.3f} (final: {phi[-1]:.3f}); relative spread there {spread[k]:.2f}. "
-                       f"{'**Supported.**' if phi[k] < 0.9 * phi[-1] else '**Not supported.**'}")
+                       f"{phi[k]:.3f} (final: {phi[-1]:.3f}; relative spread of kinetic energy there {spread[k]:.2f}); "
+                       f"the packing fractions differ most ({phis[:, kp].max() - phis[:, kp].min():.3f}) at "
+                       f"t = {t[kp]:.3f} s, at a mean packing fraction of {phi[kp]:.3f}. {verdict}")
         # 4. Free fall: impact speeds below about 1 m/s.
         s0 = group[0]["s"]
         job = s0["job"]
