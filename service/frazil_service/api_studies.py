@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from typing import Optional
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Response
+from fastapi import APIRouter, Depends, Query, Response
 from fastapi.exceptions import RequestValidationError
 from sqlalchemy import func, select
 from typing_extensions import Annotated
@@ -15,7 +14,7 @@ from . import plots
 from . import queue as q
 from . import studies as st
 from .api_jobs import _cached_png, check_quota, delete_files, new_job
-from .db import Job, Study, User
+from .db import Job, Study
 from .deps import UserDep, analyse_or_422, get_ctx, owner_names, visible_study
 from .jobdoc import restitution_with_defaults
 from .results import NoResult, read_series, series_file

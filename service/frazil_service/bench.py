@@ -25,7 +25,6 @@ import sys
 import tempfile
 import threading
 import time
-from typing import Optional
 
 TINY = {"name": "bench", "insertion": {"grid": [4, 4, 3], "base_height": 0.03}, "time": {"duration": 0.02}}
 

@@ -25,7 +25,7 @@ import shutil
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import Optional
 
 from sqlalchemy import select, update
 
@@ -62,6 +62,7 @@ class Dispatcher:
         self.settings, self.db, self.metrics = settings, db, metrics
         self.session = None
         self.engines: dict[str, EngineInfo] = {}
+        self._gone: set[str] = set()
         self._lock = threading.RLock()        # engines dict
         self._work_lock = threading.Lock()    # serialises hand-outs
         self._pending: dict[str, _Pending] = {}
@@ -91,7 +92,7 @@ class Dispatcher:
             s.liveliness().declare_subscriber(keys.ENGINES_WILDCARD, self._on_liveliness, history=True),
             s.declare_queryable(keys.WORK_REQUEST, self._on_work),
         ]
-        for target in (self._flush_loop, self._maintenance_loop):
+        for target in (self._initial_engines, self._flush_loop, self._maintenance_loop):
             t = threading.Thread(target=target, name=f"frazil-{target.__name__}", daemon=True)
             t.start()
             self._threads.append(t)
@@ -134,6 +135,7 @@ class Dispatcher:
             return
         if sample.kind == zenoh.SampleKind.PUT:
             with self._lock:
+                self._gone.discard(eid)
                 if eid not in self.engines:
                     self.engines[eid] = EngineInfo(eid, time.time())
             log.info("engine %s alive", eid)
@@ -141,6 +143,7 @@ class Dispatcher:
         else:
             with self._lock:
                 self.engines.pop(eid, None)
+                self._gone.add(eid)  # so a late start-up liveliness get does not revive it
             log.warning("engine %s gone", eid)
             # A worker stopping on SIGTERM publishes status Queued ("interrupted") and then
             # closes its session; its publisher thread may deliver that status just after
@@ -149,6 +152,31 @@ class Dispatcher:
                                 args=(eid, f"engine {eid} vanished (liveliness token lost)"))
             t.daemon = True
             t.start()
+        self._gauge()
+
+    def _initial_engines(self) -> None:
+        """The liveliness get at start-up (the subscriber's history gives the same tokens;
+        this also covers a router that does not replay them)."""
+        from frazil_proto import keys
+        try:
+            replies = list(self.session.liveliness().get(keys.ENGINES_WILDCARD, timeout=2.0))
+        except Exception as e:  # noqa: BLE001
+            log.debug("liveliness get: %s", e)
+            return
+        for r in replies:
+            if r.ok is None:
+                continue
+            try:
+                eid = keys.parse_engine_key(str(r.ok.key_expr))
+            except ValueError:
+                continue
+            with self._lock:
+                new = eid not in self.engines and eid not in self._gone
+                if new:
+                    self.engines[eid] = EngineInfo(eid, time.time())
+            if new:
+                log.info("engine %s alive (liveliness get)", eid)
+                self._fetch_announcement(eid)
         self._gauge()
 
     def _fetch_announcement(self, eid: str) -> None:

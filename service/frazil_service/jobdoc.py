@@ -15,7 +15,7 @@ import json
 import math
 import pathlib
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any
 
 import jsonschema
 import numpy as np

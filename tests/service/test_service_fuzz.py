@@ -6,7 +6,9 @@ Hypothesis), about 30 examples per operation, no deadlines.
 """
 from __future__ import annotations
 
+import atexit
 import pathlib
+import shutil
 import tempfile
 
 import pytest
@@ -17,6 +19,7 @@ from frazil_service.app import create_app
 from frazil_service.settings import Settings
 
 _DATA = pathlib.Path(tempfile.mkdtemp(prefix="frazil-fuzz-"))
+atexit.register(shutil.rmtree, _DATA, True)
 app = create_app(Settings(data_dir=_DATA / "data", zenoh=False, record=False, max_study_jobs=50))
 schema = schemathesis.openapi.from_asgi("/openapi.json", app)
 

@@ -13,7 +13,7 @@ import threading
 
 import pytest
 
-from svc_harness import TINY_JOB, free_port, wait_for
+from svc_harness import TINY_JOB, free_port
 
 
 def _bin(name):
