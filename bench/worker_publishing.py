@@ -13,6 +13,7 @@ Prints the engine's wall time of each (result.h5 attribute wall_seconds), the sl
 from __future__ import annotations
 
 import argparse
+import resource
 import json
 import os
 import pathlib
@@ -41,6 +42,16 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+CPU: dict[str, list[float]] = {"plain": [], "default": [], "fast": []}
+
+
+def cpu_children() -> float:
+    """CPU seconds (user + system, all threads) of the finished child processes so far: the
+    work a run costs, which unlike wall time barely depends on what else the machine runs."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def job_doc(grid, duration):
     return {"insertion": {"grid": grid}, "time": {"duration": duration},
             "output": {"diagnostics_every": 200, "snapshot_interval": 0, "checkpoint_interval": 0}}
@@ -54,8 +65,10 @@ def wall_seconds(result: pathlib.Path) -> float:
 def run_plain(tmp: pathlib.Path, job: dict, threads: int) -> float:
     path = tmp / "job.json"
     path.write_text(json.dumps(job))
+    before = cpu_children()
     subprocess.run([str(ENGINE), "run", str(path), "--out", str(tmp / "plain"), "--threads", str(threads), "--quiet"],
                    check=True)
+    CPU["plain"].append(cpu_children() - before)
     return wall_seconds(tmp / "plain" / "result.h5")
 
 
@@ -94,18 +107,20 @@ def run_served(tmp: pathlib.Path, job: dict, threads: int, frame_interval: float
            "--threads", str(threads), "--poll-interval", "0.2", "--once"]
     if frame_interval:
         cmd += ["--frame-interval", str(frame_interval)]
+    before = cpu_children()
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
     time.sleep(1.0)
     session.put(keys.engine_jobs(f"bench-{tag}"), json.dumps({"schema_version": 1, "job_id": job_id, "job": job}).encode())
     done.wait(timeout=1800)
-    proc.wait(timeout=60)
     log = proc.stderr.read()
+    proc.wait(timeout=60)
+    CPU[tag].append(cpu_children() - before)
     for s in subs:
         s.undeclare()
     session.close()
     wall = wall_seconds(tmp / tag / "jobs" / job_id / "result.h5")
     span = (got["last"] - got["first"]) if got["frames"] > 1 else 0.0
-    dropped = [line for line in log.splitlines() if "frames dropped" in line]
+    dropped = [line for line in log.splitlines() if "publishing took" in line]
     return wall, got, span, dropped
 
 
@@ -133,15 +148,17 @@ def main() -> None:
     med = {k: statistics.median(v) for k, v in walls.items()}
     print(f"particles {n}  steps {steps}  threads {a.threads}  repeats {a.repeat} (interleaved; medians)  "
           f"load average before: {os.getloadavg()[0]:.2f}")
+    cpu = {k: statistics.median(v) for k, v in CPU.items()}
     print(f"no transport        : {med['plain']:8.2f} s  {n * steps / med['plain'] / 1e6:6.2f} M particle-steps/s  "
-          f"(all: {', '.join(f'{w:.2f}' for w in walls['plain'])})")
+          f"(all: {', '.join(f'{w:.2f}' for w in walls['plain'])}); CPU {cpu['plain']:.2f} s")
     for tag, label in (("default", "serve, 0.01 s frames"), ("fast", "serve, frame/100 st")):
         got, span, dropped = last[tag]
         rate = f"{got['frames'] / span:6.2f} frames/s  {got['bytes'] / span / 1e6:7.1f} MB/s" if span > 0 else "-"
         print(f"{label:20s}: {med[tag]:8.2f} s  slowdown {100 * (med[tag] / med['plain'] - 1):+5.1f} %  "
-              f"(all: {', '.join(f'{w:.2f}' for w in walls[tag])}); last run received {got['frames']} frames, "
+              f"(all: {', '.join(f'{w:.2f}' for w in walls[tag])}); CPU {cpu[tag]:.2f} s "
+              f"({100 * (cpu[tag] / cpu['plain'] - 1):+.1f} %, start-up included); last run received {got['frames']} frames, "
               f"{got['bytes'] / 1e6:.1f} MB, {got['stats']} stats; {rate}; "
-              f"{dropped[0].split(': ', 1)[-1] if dropped else ''}")
+              f"{dropped[0].split('; ', 1)[-1] if dropped else ''}")
 
 
 if __name__ == "__main__":

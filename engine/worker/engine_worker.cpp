@@ -123,6 +123,9 @@ class JobRun {
 
     const std::int64_t frame_every = std::max<std::int64_t>(1, std::llround(opt_.frame_interval / job.sim.dt));
     auto last_status = Clock::now() - std::chrono::seconds(10);
+    // What publishing costs the time loop itself (capturing frames, queueing messages).
+    double loop_publish_s = 0;
+    const auto run_start = Clock::now();
     RunOptions ro;
     ro.out_dir = dir;
     ro.progress = false;
@@ -130,7 +133,11 @@ class JobRun {
     ro.on_step = [&](const Simulation& sim, const ProgressMeter& meter) {
       if (stop_.load()) job_stop = true;
       const std::int64_t k = sim.step_index();
-      if (k % frame_every == 0) pub.frame(capture_frame(sim, send_radii.exchange(false)));
+      if (k % frame_every == 0) {
+        const auto t = Clock::now();
+        pub.frame(capture_frame(sim, send_radii.exchange(false)));
+        loop_publish_s += std::chrono::duration<double>(Clock::now() - t).count();
+      }
       if (Clock::now() - last_status > std::chrono::seconds(1)) {
         last_status = Clock::now();
         progress = meter.fraction(k);
@@ -138,21 +145,29 @@ class JobRun {
       }
     };
     ro.on_diagnostics = [&](const Simulation& sim, const Diagnostics& d) {
+      const auto t = Clock::now();
       OwnedStats s;
       s.step = static_cast<std::uint64_t>(sim.step_index());
       s.time = sim.time();
       s.values = d.values;
       pub.stats(std::move(s));
       if (sim.step_index() == 0) pub.frame(capture_frame(sim, send_radii.exchange(false)));
+      loop_publish_s += std::chrono::duration<double>(Clock::now() - t).count();
     };
 
     pub.status({JobState::Running, 0, -1, folder == JobFolder::resumable ? "resuming from checkpoint" : ""});
     log(folder == JobFolder::resumable ? "job %s: resuming in %s" : "job %s: running in %s", env.job_id, dir);
     const RunOutcome outcome = folder == JobFolder::resumable ? resume_job(ro) : run_job(job, ro);
     pub.flush();  // the last frames and statistics before the final status
+    const double run_s = std::chrono::duration<double>(Clock::now() - run_start).count();
+    char cost[200];
+    std::snprintf(cost, sizeof cost, "%llu frames sent, %llu dropped; publishing took %.3f s of the time loop's %.1f s (%.2f %%), "
+                  "%.3f s on the publisher thread",
+                  static_cast<unsigned long long>(pub.frames_sent()), static_cast<unsigned long long>(pub.frames_dropped()),
+                  loop_publish_s, run_s, 100 * loop_publish_s / std::max(run_s, 1e-9), pub.busy_seconds());
     if (outcome == RunOutcome::finished) {
       pub.status({JobState::Finished, 1, 0, ""});
-      log("job %s: finished (%s frames dropped)", env.job_id, std::to_string(pub.frames_dropped()));
+      log("job %s: finished; %s", env.job_id, cost);
     } else if (cancel) {
       pub.status({JobState::Cancelled, 0, -1, "cancelled; checkpoint kept"});
       log("job %s: cancelled%s", env.job_id);

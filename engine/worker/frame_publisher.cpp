@@ -1,5 +1,6 @@
 #include "frame_publisher.hpp"
 
+#include <chrono>
 #include <cstdio>
 
 #include <frazil/keys.hpp>
@@ -96,6 +97,11 @@ std::uint64_t FramePublisher::frames_sent() const {
   return sent_;
 }
 
+double FramePublisher::busy_seconds() const {
+  std::lock_guard lock(mu_);
+  return busy_s_;
+}
+
 std::uint64_t FramePublisher::frames_dropped() const {
   std::lock_guard lock(mu_);
   return dropped_;
@@ -132,6 +138,7 @@ void FramePublisher::loop() {
       frames_.pop_front();
     }
     lock.unlock();
+    const auto t0 = std::chrono::steady_clock::now();
     try {
       for (const OwnedStatus& s : status) {
         wire::encode_status(small_builder_, {.job_id = job_id_, .state = s.state, .progress = s.progress,
@@ -150,7 +157,9 @@ void FramePublisher::loop() {
       // A put can fail while the network is away; the worker keeps computing.
       std::fprintf(stderr, "[frazil-worker] %s: publish failed: %s\n", job_id_.c_str(), e.what());
     }
+    const double busy = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     lock.lock();
+    busy_s_ += busy;
     if (frame) ++sent_;
     busy_ = false;
     if (frames_.empty() && stats_.empty() && status_.empty()) idle_cv_.notify_all();

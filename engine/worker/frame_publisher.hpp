@@ -61,6 +61,7 @@ class FramePublisher {
 
   std::uint64_t frames_sent() const;
   std::uint64_t frames_dropped() const;
+  double busy_seconds() const;  // time the sending thread spent encoding and putting
 
  private:
   void loop();
@@ -78,6 +79,7 @@ class FramePublisher {
   std::deque<OwnedStatus> status_;
   std::shared_ptr<const OwnedFrame> latest_;  // for latest_frame gets (radii always kept)
   std::uint64_t sent_ = 0, dropped_ = 0;
+  double busy_s_ = 0;
   bool busy_ = false, done_ = false;
   flatbuffers::FlatBufferBuilder frame_builder_{1 << 20}, small_builder_{4096};
   std::thread thread_;
