@@ -44,7 +44,7 @@ demo: build venv
 	$(PY) demo/run_demo.py --size $(SIZE) --out demo-output
 
 bench: build
-	$(BUILD_DIR)/bin/frazil-engine bench
+	$(BUILD_DIR)/bin/frazil-engine bench --bandwidth $(BENCH_ARGS)
 
 clean:
 	rm -rf $(BUILD_DIR)

@@ -56,16 +56,20 @@ inline void wall_normal(int k, double x, double y, double z, double r, const Dom
 
 namespace lanes {
 
-constexpr int kCap = 320;  // contacts per group (a multiple of 8)
+constexpr int kChunk = 256;         // contacts per group, about
+constexpr int kCap = kChunk + 256;  // room for the last owner's row
 
-struct alignas(64) LaneBuffer {
-  alignas(64) double dx[kCap], dy[kCap], dz[kCap], r2[kCap], reach[kCap], ri[kCap], rj[kCap];
-  alignas(64) double dvx[kCap], dvy[kCap], dvz[kCap], wsx[kCap], wsy[kCap], wsz[kCap];
-  alignas(64) double damp[kCap], ov[kCap], fpx[kCap], fpy[kCap], fpz[kCap], sx[kCap], sy[kCap], sz[kCap];
+struct LaneInputs {
+  const double *x, *y, *z, *vx, *vy, *vz, *wx, *wy, *wz, *rad;
+  const std::uint32_t *owner, *partner;
+  double *hd, *ho, *hfx, *hfy, *hfz, *hsx, *hsy, *hsz;
+  bool periodic;
+  double lx, ly, hx, hy;
+};
+
+struct alignas(64) LaneOut {
   alignas(64) double Fx[kCap], Fy[kCap], Fz[kCap], ax[kCap], ay[kCap], az[kCap];
   alignas(64) double dn[kCap], dtg[kCap], dsl[kCap], dst[kCap];
-  std::uint32_t c[kCap], j[kCap];
-  std::uint32_t owner[kCap], owner_begin[kCap + 1];
 };
 
 struct LaneParams {
@@ -82,8 +86,13 @@ constexpr int kWidth = 1;
 [[gnu::always_inline]] inline V sel(M m, V a, V b) { return m ? a : b; }
 [[gnu::always_inline]] inline M mand(M a, M b) { return a && b; }
 [[gnu::always_inline]] inline M mnot(M a) { return !a; }
+[[gnu::always_inline]] inline bool any(M a) { return a; }
+[[gnu::always_inline]] inline bool lane_on(M a, int) { return a; }
+[[gnu::always_inline]] inline double lane(V v, int) { return v; }
+[[gnu::always_inline]] inline void set_lane(V& v, int, double x) { v = x; }
 [[gnu::always_inline]] inline V load(const double* p) { return *p; }
 [[gnu::always_inline]] inline void store(double* p, V v) { *p = v; }
+[[gnu::always_inline]] inline V gather(const double* base, const std::uint32_t* idx) { return base[*idx]; }
 #include "contact/pair_lanes.inc"
 }  // namespace scalar
 
@@ -102,13 +111,22 @@ constexpr int kWidth = 8;
 [[gnu::always_inline]] inline V sel(M m, V a, V b) { return m ? a : b; }
 [[gnu::always_inline]] inline M mand(M a, M b) { return a & b; }
 [[gnu::always_inline]] inline M mnot(M a) { return ~a; }
-[[gnu::always_inline]] inline V load(const double* p) { return *reinterpret_cast<const V*>(p); }
-[[gnu::always_inline]] inline void store(double* p, V v) { *reinterpret_cast<V*>(p) = v; }
+[[gnu::always_inline]] inline bool any(M a) { return _mm512_movepi64_mask((__m512i)a) != 0; }
+[[gnu::always_inline]] inline bool lane_on(M a, int l) { return a[l] != 0; }
+[[gnu::always_inline]] inline double lane(V v, int l) { return v[l]; }
+[[gnu::always_inline]] inline void set_lane(V& v, int l, double x) { v[l] = x; }
+[[gnu::always_inline]] inline V load(const double* p) {
+  return (V)_mm512_loadu_pd(p);
+}
+[[gnu::always_inline]] inline void store(double* p, V v) { _mm512_storeu_pd(p, (__m512d)v); }
+[[gnu::always_inline]] inline V gather(const double* base, const std::uint32_t* idx) {
+  return (V)_mm512_i32gather_pd(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(idx)), base, 8);
+}
 #include "contact/pair_lanes.inc"
-template <bool kT>
-void run(LaneBuffer& b, int count, const LaneParams& P) { pair_lanes<kT>(b, count, P); }
-template void run<true>(LaneBuffer&, int, const LaneParams&);
-template void run<false>(LaneBuffer&, int, const LaneParams&);
+template <bool kT, class FT>
+void run(const LaneInputs& in, std::uint32_t c0, int k_end, LaneOut& out, const LaneParams& P, FT& ft) {
+  pair_lanes<kT>(in, c0, 0, k_end, out, P, ft);
+}
 }  // namespace avx512
 #pragma GCC pop_options
 #endif
@@ -128,22 +146,18 @@ bool have_avx512() {
 #endif
 }
 
-template <bool kT>
-void run(LaneBuffer& b, int count, const LaneParams& P) {
-  // Pad to whole lanes with copies of the last contact (their results are not used).
-  const int padded = (count + 7) / 8 * 8;
-  for (int k = count; k < padded; ++k) {
-    for (double* a : {b.dx, b.dy, b.dz, b.r2, b.reach, b.ri, b.rj, b.dvx, b.dvy, b.dvz, b.wsx, b.wsy, b.wsz,
-                      b.damp, b.ov, b.fpx, b.fpy, b.fpz, b.sx, b.sy, b.sz})
-      a[k] = a[count - 1];
-  }
+// Contacts [c0, c0 + count): whole groups of 8 in AVX-512 where available, the rest (or
+// all) with the same code on plain doubles.
+template <bool kT, class FT>
+void run(const LaneInputs& in, std::uint32_t c0, int count, LaneOut& out, const LaneParams& P, FT& ft) {
+  int done = 0;
 #ifdef FRAZIL_AVX512_LANES
   if (vector_switch() && have_avx512()) {
-    avx512::run<kT>(b, padded, P);
-    return;
+    done = count / 8 * 8;
+    if (done > 0) avx512::run<kT>(in, c0, done, out, P, ft);
   }
 #endif
-  scalar::pair_lanes<kT>(b, padded, P);
+  if (done < count) scalar::pair_lanes<kT>(in, c0, done, count, out, P, ft);
 }
 
 }  // namespace lanes
@@ -433,8 +447,6 @@ template <bool kT>
 void Simulation::slab_forces_lanes(int slab) {
   ParticleState& s = state_;
   const Domain& dom = config_.domain;
-  const bool periodic = dom.sides == Sides::periodic;
-  const double lx = dom.size_x, ly = dom.size_y, hx = 0.5 * lx, hy = 0.5 * ly;
   const double dt = config_.dt;
   const ContactParams& pp = pair_params_;
   const ContactParams& wp = wall_params_;
@@ -460,15 +472,17 @@ void Simulation::slab_forces_lanes(int slab) {
   const std::uint32_t* __restrict row = list_.row.data();
   const std::uint32_t* __restrict partner = list_.partner.data();
   HistoryArrays& H = list_.history;
-  double* __restrict hd = H.damping.data();
-  double* __restrict ho = H.overlap.data();
-  double* __restrict hfx = H.fx.data();
-  double* __restrict hfy = H.fy.data();
-  double* __restrict hfz = H.fz.data();
-  double* __restrict hsx = H.sx.data();
-  double* __restrict hsy = H.sy.data();
-  double* __restrict hsz = H.sz.data();
-  lanes::LaneBuffer& b = *static_cast<lanes::LaneBuffer*>(lane_scratch_[omp_get_thread_num()].get());
+  lanes::LaneInputs in;
+  in.x = x; in.y = y; in.z = z; in.vx = vx; in.vy = vy; in.vz = vz; in.wx = wx; in.wy = wy; in.wz = wz;
+  in.rad = rad;
+  in.owner = list_.owner.data();
+  in.partner = partner;
+  in.hd = H.damping.data(); in.ho = H.overlap.data();
+  in.hfx = H.fx.data(); in.hfy = H.fy.data(); in.hfz = H.fz.data();
+  in.hsx = H.sx.data(); in.hsy = H.sy.data(); in.hsz = H.sz.data();
+  in.periodic = dom.sides == Sides::periodic;
+  in.lx = dom.size_x; in.ly = dom.size_y; in.hx = 0.5 * dom.size_x; in.hy = 0.5 * dom.size_y;
+  lanes::LaneOut& b = *static_cast<lanes::LaneOut*>(lane_scratch_[omp_get_thread_num()].get());
   lanes::LaneParams P;
   P.k43 = 4.0 / 3.0 * pp.material.e_star;
   P.k8g = 8.0 * pp.material.g_star;
@@ -476,64 +490,26 @@ void Simulation::slab_forces_lanes(int slab) {
   P.ratio_t = pp.tangential_damping_ratio;
   P.dt = dt;
   P.cut = pp.rule == ForceRule::cut;
-
-  int count = 0, owners = 0;
-  // Everything of owner i after its pair contacts: walls, then its sums into memory.
-  auto finish_owner = [&](std::uint32_t i, Vec3 fi, Vec3 ti, double dn, double dtg, double dsl, double dst) {
-    const double xi = x[i], yi = y[i], zi = z[i], ri = rad[i], imi = im[i];
-    const Vec3 vi{vx[i], vy[i], vz[i]}, wi{wx[i], wy[i], wz[i]};
-    double drl = 0;
-    for (std::uint32_t c = list_.wall_row[i]; c < list_.wall_row[i + 1]; ++c) {
-      HistoryArrays& W = list_.wall_history;
-      ContactGeometry g;
-      wall_normal(list_.wall[c], xi, yi, zi, ri, dom, g.n, g.overlap);
-      if (g.overlap <= 0 && W.overlap[c] <= 0) continue;
-      g.v_rel = Vec3{-vi.x, -vi.y, -vi.z} - cross(ri * wi, g.n);
-      g.v_n = dot(g.v_rel, g.n);
-      g.w_rel = wi;
-      g.r_star = ri;
-      g.m_star = 1.0 / imi;
-      ContactHistory h = W.get(c);
-      const ContactResult res = tw ? contact_force<true>(wp, g, h, dt) : contact_force<false>(wp, g, h, dt);
-      W.set(c, h);
-      fi = fi - res.force_on_j;
-      ti = ti + (-ri * cross(g.n, res.tangential) + res.rolling_on_i);
-      dn += res.dissipated_normal;
-      dtg += res.dissipated_tangential;
-      dsl += res.dissipated_slip;
-      dst += res.dissipated_stiffness;
-      drl += res.dissipated_rolling;
-    }
-    fx[i] += fi.x;
-    fy[i] += fi.y;
-    fz[i] += fi.z;
-    if (torques) {
-      tx[i] += ti.x;
-      ty[i] += ti.y;
-      tz[i] += ti.z;
-    }
-    s.diss_normal[i] += dn;
-    if (any_tangential) {
-      s.diss_tangential[i] += dtg;
-      s.diss_slip[i] += dsl;
-      s.diss_stiffness[i] += dst;
-    }
+  // First touch: the damping coefficient from the approach speed (rare; scalar).
+  auto first_touch = [&](double v_n, double r_star, std::uint32_t i, std::uint32_t j) {
+    ContactGeometry g;
+    g.v_n = v_n;
+    g.r_star = r_star;
+    g.m_star = 1.0 / (im[i] + im[j]);
+    return first_touch_damping(pp, g) / fsqrt(fsqrt(r_star));
   };
-  auto flush = [&]() {
-    if (count > 0) lanes::run<kT>(b, count, P);
-    b.owner_begin[owners] = static_cast<std::uint32_t>(count);
-    for (int o = 0; o < owners; ++o) {
-      const std::uint32_t i = b.owner[o];
+
+  // Owners [oa, ob) whose contacts are [row[oa], row[ob]): lanes, then the sums in list
+  // order, then each owner's walls.
+  auto group = [&](std::uint32_t oa, std::uint32_t ob) {
+    const std::uint32_t c0 = row[oa];
+    lanes::run<kT>(in, c0, static_cast<int>(row[ob] - c0), b, P, first_touch);
+    for (std::uint32_t i = oa; i < ob; ++i) {
       const double ri = rad[i];
       Vec3 fi{}, ti{};
       double dn = 0, dtg = 0, dsl = 0, dst = 0;
-      for (std::uint32_t k = b.owner_begin[o]; k < b.owner_begin[o + 1]; ++k) {
-        const std::uint32_t c = b.c[k], j = b.j[k];
-        hd[c] = b.damp[k];
-        ho[c] = b.ov[k];
-        hfx[c] = b.fpx[k];
-        hfy[c] = b.fpy[k];
-        hfz[c] = b.fpz[k];
+      for (std::uint32_t c = row[i]; c < row[i + 1]; ++c) {
+        const std::uint32_t k = c - c0, j = partner[c];
         const Vec3 F{b.Fx[k], b.Fy[k], b.Fz[k]};
         fi = fi - F;
         fx[j] += F.x;
@@ -541,9 +517,6 @@ void Simulation::slab_forces_lanes(int slab) {
         fz[j] += F.z;
         dn += b.dn[k];
         if constexpr (kT) {
-          hsx[c] = b.sx[k];
-          hsy[c] = b.sy[k];
-          hsz[c] = b.sz[k];
           const Vec3 arm{b.ax[k], b.ay[k], b.az[k]};
           ti = ti + (-ri * arm);
           const Vec3 tj = -rad[j] * arm;
@@ -555,71 +528,67 @@ void Simulation::slab_forces_lanes(int slab) {
           dst += b.dst[k];
         }
       }
-      finish_owner(i, fi, ti, dn, dtg, dsl, dst);
+      // Walls (few particles have any), then the owner's sums into memory.
+      if (list_.wall_row[i] < list_.wall_row[i + 1]) {
+        const double xi = x[i], yi = y[i], zi = z[i], imi = im[i];
+        const Vec3 vi{vx[i], vy[i], vz[i]}, wi{wx[i], wy[i], wz[i]};
+        for (std::uint32_t c = list_.wall_row[i]; c < list_.wall_row[i + 1]; ++c) {
+          HistoryArrays& W = list_.wall_history;
+          ContactGeometry g;
+          wall_normal(list_.wall[c], xi, yi, zi, ri, dom, g.n, g.overlap);
+          if (g.overlap <= 0 && W.overlap[c] <= 0) continue;
+          g.v_rel = Vec3{-vi.x, -vi.y, -vi.z} - cross(ri * wi, g.n);
+          g.v_n = dot(g.v_rel, g.n);
+          g.w_rel = wi;
+          g.r_star = ri;
+          g.m_star = 1.0 / imi;
+          ContactHistory h = W.get(c);
+          const ContactResult res = tw ? contact_force<true>(wp, g, h, dt) : contact_force<false>(wp, g, h, dt);
+          W.set(c, h);
+          fi = fi - res.force_on_j;
+          ti = ti + (-ri * cross(g.n, res.tangential) + res.rolling_on_i);
+          dn += res.dissipated_normal;
+          dtg += res.dissipated_tangential;
+          dsl += res.dissipated_slip;
+          dst += res.dissipated_stiffness;
+        }
+      }
+      fx[i] += fi.x;
+      fy[i] += fi.y;
+      fz[i] += fi.z;
+      if (torques) {
+        tx[i] += ti.x;
+        ty[i] += ti.y;
+        tz[i] += ti.z;
+      }
+      s.diss_normal[i] += dn;
+      if (any_tangential) {
+        s.diss_tangential[i] += dtg;
+        s.diss_slip[i] += dsl;
+        s.diss_stiffness[i] += dst;
+      }
     }
-    count = 0;
-    owners = 0;
   };
 
   const std::uint32_t a = list_.slabs.start[slab], e = list_.slabs.start[slab + 1];
+  std::uint32_t oa = a;
   for (std::uint32_t i = a; i < e; ++i) {
     const std::uint32_t len = row[i + 1] - row[i];
-    if (len > static_cast<std::uint32_t>(lanes::kCap)) {  // a row longer than a group: scalar
-      flush();
-      owner_forces<kT>(i, i + 1);
-      continue;
+    if (row[i + 1] - row[oa] > static_cast<std::uint32_t>(lanes::kCap)) {  // i does not fit
+      if (oa < i) group(oa, i);
+      oa = i;
+      if (len > static_cast<std::uint32_t>(lanes::kCap)) {  // a row longer than a group: scalar
+        owner_forces<kT>(i, i + 1);
+        oa = i + 1;
+        continue;
+      }
     }
-    if (count + len > static_cast<std::uint32_t>(lanes::kCap) || owners == lanes::kCap) flush();
-    const double xi = x[i], yi = y[i], zi = z[i], ri = rad[i], imi = im[i];
-    const double vxi = vx[i], vyi = vy[i], vzi = vz[i], wxi = wx[i], wyi = wy[i], wzi = wz[i];
-    b.owner[owners] = i;
-    b.owner_begin[owners] = static_cast<std::uint32_t>(count);
-    ++owners;
-    for (std::uint32_t c = row[i]; c < row[i + 1]; ++c) {
-      const std::uint32_t j = partner[c];
-      double dx = x[j] - xi, dy = y[j] - yi;
-      const double dz = z[j] - zi;
-      if (periodic) {
-        dx = dx > hx ? dx - lx : dx;
-        dx = dx < -hx ? dx + lx : dx;
-        dy = dy > hy ? dy - ly : dy;
-        dy = dy < -hy ? dy + ly : dy;
-      }
-      const double rj = rad[j], reach = ri + rj;
-      const double r2 = dx * dx + dy * dy + dz * dz;
-      const double ov_prev = ho[c];
-      if (r2 >= reach * reach && ov_prev <= 0) continue;  // apart, and was apart
-      const int k = count++;
-      const double wsx = rj * wx[j] + ri * wxi, wsy = rj * wy[j] + ri * wyi, wsz = rj * wz[j] + ri * wzi;
-      const double dvx = vx[j] - vxi, dvy = vy[j] - vyi, dvz = vz[j] - vzi;
-      if (ov_prev <= 0) {
-        // First touch: the damping coefficient from the approach speed (rare; scalar).
-        ContactGeometry g;
-        const double r = fsqrt(r2), inv_r = 1.0 / r;
-        g.n = {dx * inv_r, dy * inv_r, dz * inv_r};
-        g.overlap = reach - r;
-        const Vec3 v_rel = Vec3{dvx, dvy, dvz} - cross(Vec3{wsx, wsy, wsz}, g.n);
-        g.v_n = dot(v_rel, g.n);
-        g.r_star = ri * rj / reach;
-        g.m_star = 1.0 / (imi + im[j]);
-        hd[c] = first_touch_damping(pp, g) / fsqrt(fsqrt(g.r_star));
-      }
-      b.c[k] = c;
-      b.j[k] = j;
-      b.dx[k] = dx; b.dy[k] = dy; b.dz[k] = dz; b.r2[k] = r2;
-      b.reach[k] = reach; b.ri[k] = ri; b.rj[k] = rj;
-      b.dvx[k] = dvx; b.dvy[k] = dvy; b.dvz[k] = dvz;
-      b.wsx[k] = wsx; b.wsy[k] = wsy; b.wsz[k] = wsz;
-      b.damp[k] = hd[c]; b.ov[k] = ov_prev;
-      b.fpx[k] = hfx[c]; b.fpy[k] = hfy[c]; b.fpz[k] = hfz[c];
-      if constexpr (kT) {
-        b.sx[k] = hsx[c]; b.sy[k] = hsy[c]; b.sz[k] = hsz[c];
-      } else {
-        b.sx[k] = 0; b.sy[k] = 0; b.sz[k] = 0;
-      }
+    if (row[i + 1] - row[oa] >= static_cast<std::uint32_t>(lanes::kChunk)) {
+      group(oa, i + 1);
+      oa = i + 1;
     }
   }
-  flush();
+  if (oa < e) group(oa, e);
 }
 
 // Even slabs, then odd slabs: a slab writes only to itself and the next one, so the
@@ -657,7 +626,7 @@ void Simulation::force_pass(bool kick) {
 void Simulation::compute_forces(bool kick) {
   if (lanes_ok_) {
     const std::size_t threads = static_cast<std::size_t>(omp_get_max_threads());
-    while (lane_scratch_.size() < threads) lane_scratch_.push_back(std::make_shared<lanes::LaneBuffer>());
+    while (lane_scratch_.size() < threads) lane_scratch_.push_back(std::make_shared<lanes::LaneOut>());
   }
   if (tangential_pairs_) force_pass<true>(kick);
   else force_pass<false>(kick);

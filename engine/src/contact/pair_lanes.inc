@@ -5,45 +5,70 @@
 // checks that (VectorKernels.SameBitsAsScalar).
 //
 // Needs, in the including namespace: V (double or an 8 x double vector), M (its mask
-// type), splat(double), vsqrt(V), sel(M, V, V), mand(M, M), mnot(M), load(const double*),
-// store(double*, V), and kWidth.
+// type), splat(double), vsqrt(V), sel(M, V, V), mand(M, M), mnot(M), any(M), lane(V, int),
+// set_lane(V&, int, double), load(const double*), store(double*, V), gather(const double*,
+// const std::uint32_t*), and kWidth.
 //
 // Per lane this is contact_force<kT> of contact_law.hpp for Tsuji damping without
 // rolling resistance (the cases the engine runs in bulk), with both of its branches
 // (contact and release) evaluated and the right one selected:
-//   in:  dx dy dz r2 reach ri rj (geometry), dvx dvy dvz (v_j - v_i), wsx wsy wsz
-//        (R_j w_j + R_i w_i), history damping (already set at a first touch), overlap,
-//        force_prev, spring;
-//   out: force on j, the torque arm n x F_t, the dissipation of this step by channel,
-//        and the new history (in place).
+// Lanes are consecutive listed contacts c = c_begin + k (k in [k_begin, k_end)): owner
+// and partner data are gathered, the history is read and written in place, and the
+// force on the partner, the torque arm n x F_t and the dissipation by channel go to
+// out[k]. A listed contact that is apart and was apart comes out as zeros with its
+// (zero) history unchanged. At a first touch, first_touch(v_n, R*, i, j) gives the
+// damping coefficient.
 
-template <bool kT>
-[[gnu::always_inline]] inline void pair_lanes(LaneBuffer& b, int count, const LaneParams& P) {
-  for (int k = 0; k < count; k += kWidth) {
-    const V dx = load(b.dx + k), dy = load(b.dy + k), dz = load(b.dz + k), r2 = load(b.r2 + k);
-    const V reach = load(b.reach + k), ri = load(b.ri + k), rj = load(b.rj + k);
+template <bool kT, class FirstTouch>
+[[gnu::always_inline]] inline void pair_lanes(const LaneInputs& in, std::uint32_t c_begin, int k_begin, int k_end,
+                                              LaneOut& b, const LaneParams& P, FirstTouch&& first_touch) {
+  for (int k = k_begin; k < k_end; k += kWidth) {
+    const std::uint32_t c = c_begin + static_cast<std::uint32_t>(k);
+    const std::uint32_t* oi = in.owner + c;
+    const std::uint32_t* pj = in.partner + c;
+    V dx = gather(in.x, pj) - gather(in.x, oi), dy = gather(in.y, pj) - gather(in.y, oi);
+    const V dz = gather(in.z, pj) - gather(in.z, oi);
+    if (in.periodic) {
+      dx = sel(dx > splat(in.hx), dx - splat(in.lx), dx);
+      dx = sel(dx < splat(-in.hx), dx + splat(in.lx), dx);
+      dy = sel(dy > splat(in.hy), dy - splat(in.ly), dy);
+      dy = sel(dy < splat(-in.hy), dy + splat(in.ly), dy);
+    }
+    const V ri = gather(in.rad, oi), rj = gather(in.rad, pj);
+    const V reach = ri + rj;
+    const V r2 = dx * dx + dy * dy + dz * dz;
+    const V wsx = rj * gather(in.wx, pj) + ri * gather(in.wx, oi);
+    const V wsy = rj * gather(in.wy, pj) + ri * gather(in.wy, oi);
+    const V wsz = rj * gather(in.wz, pj) + ri * gather(in.wz, oi);
+    const V dvx = gather(in.vx, pj) - gather(in.vx, oi), dvy = gather(in.vy, pj) - gather(in.vy, oi),
+            dvz = gather(in.vz, pj) - gather(in.vz, oi);
     const V r = vsqrt(r2), inv_r = splat(1.0) / r;
     const V nx = dx * inv_r, ny = dy * inv_r, nz = dz * inv_r;
     const V ov = reach - r;
-    const V wsx = load(b.wsx + k), wsy = load(b.wsy + k), wsz = load(b.wsz + k);
-    const V vrx = load(b.dvx + k) - (wsy * nz - wsz * ny);
-    const V vry = load(b.dvy + k) - (wsz * nx - wsx * nz);
-    const V vrz = load(b.dvz + k) - (wsx * ny - wsy * nx);
+    const V vrx = dvx - (wsy * nz - wsz * ny);
+    const V vry = dvy - (wsz * nx - wsx * nz);
+    const V vrz = dvz - (wsx * ny - wsy * nx);
     const V vn = vrx * nx + vry * ny + vrz * nz;
     const V rs = ri * rj / reach;
     const V zero = splat(0.0);
-    const V ovp = load(b.ov + k);
+    const V ovp = load(in.ho + c);
     const M first = ovp <= zero, touching = ov > zero;
+    V damp = load(in.hd + c);
+    const M fresh = mand(first, touching);
+    if (any(fresh)) [[unlikely]] {
+      for (int l = 0; l < kWidth; ++l)
+        if (lane_on(fresh, l)) set_lane(damp, l, first_touch(lane(vn, l), lane(rs, l), oi[l], pj[l]));
+    }
     // Previous step: sqrt(R* d_prev), stored Hertz energy; history zero at a first touch.
     const V srp = sel(first, zero, vsqrt(rs * sel(first, zero, ovp)));
     const V en_before = sel(first, zero, splat(0.4) * (P.k43 * srp * ovp) * ovp);
-    const V fpx = sel(first, zero, load(b.fpx + k)), fpy = sel(first, zero, load(b.fpy + k)),
-            fpz = sel(first, zero, load(b.fpz + k));
+    const V fpx = sel(first, zero, load(in.hfx + c)), fpy = sel(first, zero, load(in.hfy + c)),
+            fpz = sel(first, zero, load(in.hfz + c));
     // Contact branch (garbage, never selected, on release lanes).
     const V d = ov;
     const V srd = vsqrt(rs * d);
     const V fel = P.k43 * srd * d;
-    const V damping = load(b.damp + k) * vsqrt(srd);
+    const V damping = damp * vsqrt(srd);
     V fn = fel + damping * (zero - vn);
     if (P.cut) fn = sel(fn < zero, zero, fn);
     V Fx = fn * nx, Fy = fn * ny, Fz = fn * nz;
@@ -55,8 +80,8 @@ template <bool kT>
     const V fmx_r = splat(0.5) * fpx, fmy_r = splat(0.5) * fpy, fmz_r = splat(0.5) * fpz;
     const V work_r = (fmx_r * vrx + fmy_r * vry + fmz_r * vrz) * P.dt;
     if constexpr (kT) {
-      const V sx0 = sel(first, zero, load(b.sx + k)), sy0 = sel(first, zero, load(b.sy + k)),
-              sz0 = sel(first, zero, load(b.sz + k));
+      const V sx0 = sel(first, zero, load(in.hsx + c)), sy0 = sel(first, zero, load(in.hsy + c)),
+              sz0 = sel(first, zero, load(in.hsz + c));
       const V vtx = vrx - vn * nx, vty = vry - vn * ny, vtz = vrz - vn * nz;
       const V kt = P.k8g * srd;
       const V hokt = splat(0.5) / kt;
@@ -137,14 +162,14 @@ template <bool kT>
       store(b.dtg + k, sel(touching, dtg, zero));
       store(b.dsl + k, sel(touching, dsl, dsl_rel));
       store(b.dst + k, sel(touching, dst, dst_rel));
-      store(b.sx + k, sel(touching, sx, zero));
-      store(b.sy + k, sel(touching, sy, zero));
-      store(b.sz + k, sel(touching, sz, zero));
+      store(in.hsx + c, sel(touching, sx, zero));
+      store(in.hsy + c, sel(touching, sy, zero));
+      store(in.hsz + c, sel(touching, sz, zero));
     }
-    store(b.damp + k, sel(touching, load(b.damp + k), zero));
-    store(b.ov + k, sel(touching, d, zero));
-    store(b.fpx + k, sel(touching, Fx, zero));
-    store(b.fpy + k, sel(touching, Fy, zero));
-    store(b.fpz + k, sel(touching, Fz, zero));
+    store(in.hd + c, sel(touching, damp, zero));
+    store(in.ho + c, sel(touching, d, zero));
+    store(in.hfx + c, sel(touching, Fx, zero));
+    store(in.hfy + c, sel(touching, Fy, zero));
+    store(in.hfz + c, sel(touching, Fz, zero));
   }
 }

@@ -271,7 +271,7 @@ std::size_t HistoryArrays::bytes() const {
 }
 
 std::size_t ContactList::bytes() const {
-  return (row.capacity() + partner.capacity() + wall_row.capacity() + slabs.start.capacity()) * 4 +
+  return (row.capacity() + partner.capacity() + owner.capacity() + wall_row.capacity() + slabs.start.capacity()) * 4 +
          wall.capacity() + history.bytes() + wall_history.bytes();
 }
 
@@ -390,11 +390,15 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
   for (std::size_t i = 0; i < n; ++i) out.row[i + 1] += out.row[i];
   const std::size_t np = out.row[n];
   out.partner.resize(np);
+  out.owner.resize(np);
   out.history.resize(np, tangential);
 #pragma omp parallel for schedule(dynamic, 512)
   for (std::size_t i = 0; i < n; ++i) {
     std::uint32_t at = out.row[i];
-    visit(i, [&](std::uint32_t j) { out.partner[at++] = j; });
+    visit(i, [&](std::uint32_t j) {
+      out.owner[at] = static_cast<std::uint32_t>(i);
+      out.partner[at++] = j;
+    });
   }
   // Walls.
   out.wall_row.assign(n + 1, 0);

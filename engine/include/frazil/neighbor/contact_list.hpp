@@ -50,6 +50,7 @@ struct ContactList {
   SlabLayout slabs;
   std::vector<std::uint32_t> row;       // N + 1: contacts owned by particle i
   std::vector<std::uint32_t> partner;   // per contact: the other particle
+  std::vector<std::uint32_t> owner;     // per contact: its owner (the row it is in)
   HistoryArrays history;
   std::vector<std::uint32_t> wall_row;  // N + 1: wall contacts of particle i
   std::vector<std::uint8_t> wall;       // 0 ground, 1 x = 0, 2 x = size_x, 3 y = 0, 4 y = size_y
