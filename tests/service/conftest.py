@@ -17,8 +17,8 @@ def real_worker() -> bool:
 
 @pytest.fixture
 def cluster(tmp_path, real_worker):
-    if not ENGINE.is_file():
-        pytest.skip(f"{ENGINE} is not built (make build): the end-to-end tests need the engine")
+    # The real worker or nothing: a missing engine is a failure, not a skip.
+    assert real_worker, f"{ENGINE} with a 'serve' command is needed: run `make build`"
     c = Cluster(tmp_path, real_worker)
     try:
         yield c.start()

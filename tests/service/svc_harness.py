@@ -6,11 +6,8 @@ Fixtures in conftest.py:
 - `app_client`: the app in-process (TestClient) with a tmp SQLite file and no Zenoh, for
   the REST, auth, validation and study tests (no engine needed).
 - `cluster`: the real thing as subprocesses: `frazil-service serve` on free ports with a
-  tmp data dir, Zenoh on loopback, and engine workers sharing the data dir. The workers
-  are `build/bin/frazil-engine serve` when the engine has that subcommand; until then the
-  stand-in `standin_worker.py`, which drives the same engine binary's `run`/`resume`
-  (each test run reports which, see test_e2e.py::test_worker_kind). Everything is killed
-  at teardown.
+  tmp data dir, Zenoh on loopback, and real engine workers (`frazil-engine serve`, from
+  $FRAZIL_ENGINE_BIN or build/bin) sharing the data dir. Everything is killed at teardown.
 """
 from __future__ import annotations
 
@@ -31,8 +28,7 @@ sys.path.insert(0, str(ROOT / "proto" / "python"))
 sys.path.insert(0, str(ROOT / "service"))
 
 BUILD = ROOT / os.environ.get("FRAZIL_BUILD_DIR", "build")
-ENGINE = BUILD / "bin" / "frazil-engine"
-STANDIN = pathlib.Path(__file__).with_name("standin_worker.py")
+ENGINE = pathlib.Path(os.environ.get("FRAZIL_ENGINE_BIN", BUILD / "bin" / "frazil-engine"))
 
 # Small jobs so that each end-to-end test takes seconds.
 TINY_JOB = {"name": "tiny", "insertion": {"grid": [4, 4, 3], "base_height": 0.03},
@@ -130,12 +126,8 @@ class WorkerProc:
         self.engine_id = engine_id
         self.log = service.data / f"worker-{engine_id}.log"
         cfg = service.client_config()
-        if real:
-            argv = [str(ENGINE), "serve", "--zenoh", str(cfg), "--data", str(service.data), "--engine-id", engine_id,
-                    "--threads", "1", "--poll-interval", "0.2"]
-        else:
-            argv = [sys.executable, str(STANDIN), "--zenoh", str(cfg), "--data", str(service.data),
-                    "--engine-id", engine_id, "--threads", "1", "--engine-bin", str(ENGINE), "--poll-interval", "0.2"]
+        argv = [str(ENGINE), "serve", "--zenoh", str(cfg), "--data", str(service.data), "--engine-id", engine_id,
+                "--threads", "1", "--poll-interval", "0.2"]
         self.proc = subprocess.Popen(argv, stdout=open(self.log, "a"), stderr=subprocess.STDOUT,
                                      env={**os.environ, "PYTHONUNBUFFERED": "1"})
 

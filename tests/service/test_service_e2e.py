@@ -19,15 +19,8 @@ MID_JOB = {"name": "mid", "insertion": {"grid": [10, 10, 8], "base_height": 0.03
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
-def test_worker_kind(real_worker):
-    """Says which worker the end-to-end tests used; skipped (visibly) while the engine has
-    no `serve` subcommand and the stand-in drove `frazil-engine run/resume` instead."""
-    if not ENGINE.is_file():
-        pytest.skip("engine not built")
-    if not real_worker:
-        pytest.skip("build/bin/frazil-engine has no 'serve' yet: end-to-end tests ran the engine through "
-                    "tests/service/standin_worker.py")
-    assert engine_has_serve()
+def test_the_end_to_end_tests_use_the_real_worker(real_worker):
+    assert real_worker and engine_has_serve(), f"{ENGINE} has no 'serve' command: run `make build`"
 
 
 def submit(c, job, **kw):
