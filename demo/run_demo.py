@@ -108,8 +108,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--size", default="reduced", choices=["tiny", "reduced", "paper"])
     ap.add_argument("--out", type=pathlib.Path, default=ROOT / "demo-output")
-    ap.add_argument("--workers", type=int, default=1, help="engine workers (each uses --threads cores)")
-    ap.add_argument("--threads", type=int, default=os.cpu_count() or 2)
+    # One single-threaded worker per core: ten independent cases keep every core busy with
+    # no thread synchronisation at all, the fastest way through a study.
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 2, help="engine workers")
+    ap.add_argument("--threads", type=int, default=1, help="threads per worker")
     a = ap.parse_args()
     if not ENGINE.is_file():
         raise SystemExit(f"[demo] {ENGINE} is missing: run `make build` (make demo does it for you)")
