@@ -19,6 +19,7 @@ from typing import Any
 
 import jsonschema
 import numpy as np
+from frazil_proto import restitution
 
 
 class JobDocumentError(ValueError):
@@ -365,68 +366,9 @@ def stable_dt_limit(full: dict, r_min: float, impact_speed: float) -> float:
 
 # ----------------------------------------------------------------------------- restitution profile
 
-def _pchip_slopes(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Fritsch-Carlson monotone cubic slopes (the shape-preserving PCHIP of scipy/Matlab)."""
-    n = len(x)
-    h = np.diff(x)
-    delta = np.diff(y) / h
-    d = np.zeros(n)
-    if n == 2:
-        d[:] = delta[0]
-        return d
-    for k in range(1, n - 1):
-        if delta[k - 1] * delta[k] <= 0:
-            d[k] = 0.0
-        else:
-            w1 = 2 * h[k] + h[k - 1]
-            w2 = h[k] + 2 * h[k - 1]
-            d[k] = (w1 + w2) / (w1 / delta[k - 1] + w2 / delta[k])
-
-    def end(h0, h1, d0, d1):
-        s = ((2 * h0 + h1) * d0 - h0 * d1) / (h0 + h1)
-        if np.sign(s) != np.sign(d0):
-            s = 0.0
-        elif np.sign(d0) != np.sign(d1) and abs(s) > abs(3 * d0):
-            s = 3 * d0
-        return s
-
-    d[0] = end(h[0], h[1], delta[0], delta[1])
-    d[-1] = end(h[-1], h[-2], delta[-1], delta[-2])
-    return d
-
-
-def pchip(x: np.ndarray, y: np.ndarray, xq: np.ndarray) -> np.ndarray:
-    x, y, xq = np.asarray(x, float), np.asarray(y, float), np.asarray(xq, float)
-    d = _pchip_slopes(x, y)
-    xq_c = np.clip(xq, x[0], x[-1])
-    k = np.clip(np.searchsorted(x, xq_c, side="right") - 1, 0, len(x) - 2)
-    h = x[k + 1] - x[k]
-    t = (xq_c - x[k]) / h
-    h00 = (1 + 2 * t) * (1 - t) ** 2
-    h10 = t * (1 - t) ** 2
-    h01 = t * t * (3 - 2 * t)
-    h11 = t * t * (t - 1)
-    return h00 * y[k] + h10 * h * d[k] + h01 * y[k + 1] + h11 * h * d[k + 1]
-
-
 def cor_profile(model: dict, v0) -> np.ndarray:
-    """e(v0) of a restitution model (defaults filled): floors v_min on v0 and e_min on e."""
-    v = np.maximum(np.asarray(v0, float), model.get("v_min", 1e-4))
-    e_min = model.get("e_min", 0.01)
-    kind = model["model"]
-    if kind == "constant":
-        e = np.full_like(v, model["e"])
-    elif kind == "higa":
-        e_max, v_c = model["e_max"], model["v_c"]
-        r = v / v_c
-        with np.errstate(divide="ignore"):
-            e = np.where(v <= v_c, e_max, e_max * r ** (-np.log10(np.maximum(r, 1e-300))))
-    elif kind == "table":
-        pts = np.asarray(model["points"], float)
-        e = pchip(np.log(pts[:, 0]), pts[:, 1], np.log(v))
-    else:  # pragma: no cover - the schema allows no other model
-        raise ValueError(kind)
-    return np.maximum(e, e_min)
+    """e(v0) of a restitution model, floors included (frazil_proto.restitution, shared with the viewer)."""
+    return restitution.restitution(model, v0)
 
 
 def restitution_label(model: dict) -> str:

@@ -9,7 +9,8 @@ import pytest
 
 from viewer_support import engine_bin
 
-from frazil_viewer import colormap, cor
+from frazil_proto import restitution as cor
+from frazil_viewer import colormap
 
 
 def test_constant_and_floors():

@@ -19,7 +19,9 @@ import rerun as rr
 
 from frazil_proto import codec
 
-from . import colormap, cor, layout
+from frazil_proto import restitution as cor
+
+from . import colormap, layout
 
 log = logging.getLogger("frazil_viewer")
 

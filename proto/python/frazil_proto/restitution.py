@@ -1,7 +1,7 @@
 """The restitution profile e(v0) of a job's `restitution` model (proto/job.schema.json).
 
 The same models as the engine (engine/src/contact/restitution.cpp), evaluated in numpy for
-display only:
+plots and recordings (the service and the viewer both use this module):
 
 - constant: e;
 - higa (Higa et al. 1998): e = e_max for v0 <= v_c, else e_max (v0/v_c)^(-log10(v0/v_c));
@@ -9,7 +9,7 @@ display only:
   through the measured (v, e) points, clamped to the end values outside them;
 
 then v0 is floored at v_min and e clamped to [e_min, 1]. The engine's own implementation
-is the reference; tests/viewer/test_cor.py checks this one against closed forms.
+is the reference; tests/viewer/test_cor_colormap.py checks this one against closed forms and the engine.
 """
 from __future__ import annotations
 
