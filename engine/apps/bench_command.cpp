@@ -22,6 +22,7 @@ struct Options {
   std::vector<std::string> cases;
   std::vector<int> threads{1, 2};
   std::int64_t steps = -1;
+  double skin = -1;
   int repeat = 1;
   std::string input, bed, model = "liggghts", save_final, series;
   bool bandwidth = false, list = false;
@@ -54,6 +55,7 @@ RunResult run_one(const std::string& name, int threads) {
   bench::reset_peak_rss();
   const auto w0 = std::chrono::steady_clock::now();
   bench::Case c = bench::make_case(name, co);
+  if (opt.skin >= 0) c.config.skin = opt.skin;
   auto sim = std::make_unique<Simulation>(c.config, c.init);
   c.init = ParticleInit{};
   const double n = static_cast<double>(sim->state().size());
@@ -121,6 +123,8 @@ CLI::App* add_bench_command(CLI::App& app) {
   b->add_option("--case", opt.cases, "A case (repeatable; same as CASES)");
   b->add_option("--threads", opt.threads, "Thread counts to run each case with (default 1 2)");
   b->add_option("--steps", opt.steps, "Override the case's step count")->check(CLI::PositiveNumber);
+  b->add_option("--skin", opt.skin, "Verlet skin as a fraction of the largest radius (default: the job default, 0.1)")
+      ->check(CLI::Range(0.0, 2.0));
   b->add_option("--repeat", opt.repeat, "Runs per case and thread count, each from the same state")->check(CLI::PositiveNumber);
   b->add_option("--input", opt.input, "Start from this HDF5 state (positions, radii, velocities, attribute box)");
   b->add_option("--bed", opt.bed, "Settled 8,000-sphere bed the dense cases tile (default bench/data/settle8k_bed.h5)");

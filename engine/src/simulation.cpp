@@ -595,41 +595,45 @@ void Simulation::slab_forces_lanes(int slab) {
 // slabs of one phase never share a particle. A particle's force is complete once its
 // own slab and the one before it are done; the closing half kick follows at once.
 template <bool kT>
-void Simulation::force_pass(bool kick) {
+void Simulation::force_phases(bool kick) {
+  // Called by every thread of a parallel region (orphaned work-sharing loops).
   const SlabLayout& L = list_.slabs;
   const int ns = L.count;
-#pragma omp parallel
-  {
 #pragma omp for schedule(static)
-    for (int k = 0; k < (ns + 1) / 2; ++k) {
-      const int sl = 2 * k, next = L.next(sl);
-      init_forces(sl);
-      if (next > 0) init_forces(next);
-      if (lanes_ok_) slab_forces_lanes<kT>(sl);
-      else slab_forces<kT>(sl);
-    }
-#pragma omp for schedule(static)
-    for (int k = 0; k < ns / 2; ++k) {
-      const int sl = 2 * k + 1, next = L.next(sl);
-      if (lanes_ok_) slab_forces_lanes<kT>(sl);
-      else slab_forces<kT>(sl);
-      if (kick) {
-        kick_slab(sl);
-        if (next >= 0) kick_slab(next);
-      }
+  for (int k = 0; k < (ns + 1) / 2; ++k) {
+    const int sl = 2 * k, next = L.next(sl);
+    init_forces(sl);
+    if (next > 0) init_forces(next);
+    if (lanes_ok_) slab_forces_lanes<kT>(sl);
+    else slab_forces<kT>(sl);
+  }
+#pragma omp for schedule(static) nowait
+  for (int k = 0; k < ns / 2; ++k) {
+    const int sl = 2 * k + 1, next = L.next(sl);
+    if (lanes_ok_) slab_forces_lanes<kT>(sl);
+    else slab_forces<kT>(sl);
+    if (kick) {
+      kick_slab(sl);
+      if (next >= 0) kick_slab(next);
     }
   }
-  // Without wrap-around slab 0 has no slab before it: it was complete after the first phase.
-  if (kick && !L.wraps) kick_slab(0);
+}
+
+void Simulation::ensure_scratch() {
+  if (!lanes_ok_) return;
+  const std::size_t threads = static_cast<std::size_t>(omp_get_max_threads());
+  while (lane_scratch_.size() < threads) lane_scratch_.push_back(std::make_shared<lanes::LaneOut>());
 }
 
 void Simulation::compute_forces(bool kick) {
-  if (lanes_ok_) {
-    const std::size_t threads = static_cast<std::size_t>(omp_get_max_threads());
-    while (lane_scratch_.size() < threads) lane_scratch_.push_back(std::make_shared<lanes::LaneOut>());
+  ensure_scratch();
+#pragma omp parallel
+  {
+    if (tangential_pairs_) force_phases<true>(kick);
+    else force_phases<false>(kick);
   }
-  if (tangential_pairs_) force_pass<true>(kick);
-  else force_pass<false>(kick);
+  // Without wrap-around slab 0 has no slab before it: it was complete after the first phase.
+  if (kick && !list_.slabs.wraps) kick_slab(0);
 }
 
 void Simulation::step() {
@@ -650,32 +654,52 @@ void Simulation::step() {
   const double* __restrict xr = s.x_ref.data();
   const double* __restrict yr = s.y_ref.data();
   const double* __restrict zr = s.z_ref.data();
-  // Half kick and drift, fused; track the largest move since the last list build.
-#pragma omp parallel for schedule(static) reduction(max : max_disp2)
-  for (std::size_t i = 0; i < n; ++i) {
-    const double m = im[i];
-    vx[i] += h * fx[i] * m;
-    vy[i] += h * fy[i] * m;
-    vz[i] += h * fz[i] * m;
-    x[i] += dt * vx[i];
-    y[i] += dt * vy[i];
-    z[i] += dt * vz[i];
-    const double dx = x[i] - xr[i], dy = y[i] - yr[i], dz = z[i] - zr[i];
-    const double d2 = dx * dx + dy * dy + dz * dz;
-    max_disp2 = max_disp2 > d2 ? max_disp2 : d2;
-  }
-  if (torques_) {
-#pragma omp parallel for schedule(static)
+  double* __restrict wx = s.wx.data();
+  double* __restrict wy = s.wy.data();
+  double* __restrict wz = s.wz.data();
+  const double* __restrict tx = s.tx.data();
+  const double* __restrict ty = s.ty.data();
+  const double* __restrict tz = s.tz.data();
+  const double* __restrict ii = s.inv_inertia.data();
+  const bool torques = torques_;
+  const double half_skin = 0.5 * skin_abs_, limit2 = half_skin * half_skin;
+  ensure_scratch();
+  // One parallel region per step: half kick + drift (spins too) with the largest move
+  // since the last list build, then, unless that calls for a rebuild, the force phases
+  // with the closing kick. Three synchronisations per step in all.
+#pragma omp parallel
+  {
+#pragma omp for schedule(static) reduction(max : max_disp2)
     for (std::size_t i = 0; i < n; ++i) {
-      const double ii = s.inv_inertia[i];
-      s.wx[i] += h * s.tx[i] * ii;
-      s.wy[i] += h * s.ty[i] * ii;
-      s.wz[i] += h * s.tz[i] * ii;
+      const double m = im[i];
+      vx[i] += h * fx[i] * m;
+      vy[i] += h * fy[i] * m;
+      vz[i] += h * fz[i] * m;
+      x[i] += dt * vx[i];
+      y[i] += dt * vy[i];
+      z[i] += dt * vz[i];
+      const double dx = x[i] - xr[i], dy = y[i] - yr[i], dz = z[i] - zr[i];
+      const double d2 = dx * dx + dy * dy + dz * dz;
+      max_disp2 = max_disp2 > d2 ? max_disp2 : d2;
+      if (torques) {
+        const double k = ii[i];
+        wx[i] += h * tx[i] * k;
+        wy[i] += h * ty[i] * k;
+        wz[i] += h * tz[i] * k;
+      }
+    }
+    // The reduction is complete after the loop's barrier: every thread takes the same branch.
+    if (!(max_disp2 > limit2)) {
+      if (tangential_pairs_) force_phases<true>(true);
+      else force_phases<false>(true);
     }
   }
-  const double half_skin = 0.5 * skin_abs_;
-  if (max_disp2 > half_skin * half_skin) rebuild();
-  compute_forces(true);
+  if (max_disp2 > limit2) {
+    rebuild();
+    compute_forces(true);
+  } else if (!list_.slabs.wraps) {
+    kick_slab(0);
+  }
   ++step_;
 }
 
@@ -820,8 +844,11 @@ StepTraffic Simulation::traffic() const {
   // dissipation read and written, list rows; per contact the partner index and the
   // history read and written; walls likewise; closing kick in cache.
   const double diss = tangential_pairs_ || tangential_walls_ ? 4 : 1;
-  tr.bytes += n * (8 * (3 + 3 + 3 + 2) + 8 * 3 + (t ? 8 * 3 : 0) + 16 * diss + 8);
-  tr.bytes += np * (4 + 16 * hist) + nw * (1 + 16 * hist);
+  // The closing kick writes v (and w) back once more.
+  tr.bytes += n * (8 * (3 + 3 + 3 + 2) + 2 * (8 * 3 + (t ? 8 * 3 : 0)) + 16 * diss + 8);
+  // Per listed contact: partner and owner index, history read and written (lanes load and
+  // store every listed contact's history; one apart and was apart keeps its zeros).
+  tr.bytes += np * (4 + (lanes_ok_ ? 4 : 0) + 16 * hist) + nw * (1 + 16 * hist);
   return tr;
 }
 

@@ -80,7 +80,8 @@ class Simulation {
   // forces are complete.
   void compute_forces(bool kick);
   template <bool kTangential>
-  void force_pass(bool kick);
+  void force_phases(bool kick);
+  void ensure_scratch();
   template <bool kTangential>
   void slab_forces(int slab);
   template <bool kTangential>
