@@ -339,6 +339,7 @@ void Simulation::owner_forces(std::uint32_t a, std::uint32_t b) {
   double* __restrict hsy = H.sy.data();
   double* __restrict hsz = H.sz.data();
   for (std::uint32_t i = a; i < b; ++i) {
+    if (row[i] == row[i + 1] && list_.wall_row[i] == list_.wall_row[i + 1]) continue;  // nothing listed
     const double xi = x[i], yi = y[i], zi = z[i], ri = rad[i], imi = im[i];
     const Vec3 vi{vx[i], vy[i], vz[i]}, wi{wx[i], wy[i], wz[i]};
     Vec3 fi{}, ti{};
@@ -505,6 +506,8 @@ void Simulation::slab_forces_lanes(int slab) {
     const std::uint32_t c0 = row[oa];
     lanes::run<kT>(in, c0, static_cast<int>(row[ob] - c0), b, P, first_touch);
     for (std::uint32_t i = oa; i < ob; ++i) {
+      // An owner with no contact and no wall listed adds nothing (the dilute cloud: most).
+      if (row[i] == row[i + 1] && list_.wall_row[i] == list_.wall_row[i + 1]) continue;
       const double ri = rad[i];
       Vec3 fi{}, ti{};
       double dn = 0, dtg = 0, dsl = 0, dst = 0;

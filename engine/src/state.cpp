@@ -1,8 +1,31 @@
 #include "frazil/state.hpp"
 
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
 namespace frazil {
 
+namespace {
+
+// glibc serves every allocation above its mmap threshold (128 KiB at first) with mmap,
+// page aligned plus the same 16-byte header: the per-particle arrays of a large system
+// then all start at the same offset in a page, and a loop streaming 20 of them maps them
+// all onto the same L1 sets and 4 KiB-aliases its loads with its stores. Measured on the
+// paper's 135,000-particle cloud: the half kick + drift ran 8x slower than with the
+// arrays from the heap, where their sizes stagger them. Taking large blocks from the heap
+// fixes it for the whole process (memory is still returned when the heap top is freed).
+void stagger_large_arrays() {
+#if defined(__GLIBC__)
+  static const bool done = [] { return mallopt(M_MMAP_THRESHOLD, 1 << 30) == 1; }();
+  (void)done;
+#endif
+}
+
+}  // namespace
+
 void ParticleState::resize(std::size_t n) {
+  stagger_large_arrays();
   for (auto* a : double_arrays()) a->assign(n, 0.0);
   id.resize(n);
 }
