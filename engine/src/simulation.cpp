@@ -67,9 +67,13 @@ struct LaneInputs {
   double lx, ly, hx, hy;
 };
 
+// Each array padded by three cache lines: at kCap doubles (4 KiB) apart all ten would
+// sit at the same page offset, in the same L1 set, and the owner sums (reading ten
+// streams) would evict their own lines and 4K-alias the lanes' stores.
+constexpr int kStride = kCap + 24;
 struct alignas(64) LaneOut {
-  alignas(64) double Fx[kCap], Fy[kCap], Fz[kCap], ax[kCap], ay[kCap], az[kCap];
-  alignas(64) double dn[kCap], dtg[kCap], dsl[kCap], dst[kCap];
+  alignas(64) double Fx[kStride], Fy[kStride], Fz[kStride], ax[kStride], ay[kStride], az[kStride];
+  alignas(64) double dn[kStride], dtg[kStride], dsl[kStride], dst[kStride];
 };
 
 struct LaneParams {
@@ -201,6 +205,7 @@ Simulation::Simulation(const SimConfig& config, const ParticleInit& init) : Simu
   }
   build_lists(false);
   compute_forces(false);
+  predict_rebuild();
   const Diagnostics d = diagnostics();
   initial_energy_ = d.get("total_energy");
   initial_potential_ = d.get("potential_energy");
@@ -245,11 +250,13 @@ void Simulation::build_lists(bool from_reference) {
                      tangential_pairs_ || tangential_walls_, spare_);
   transfer_history(list_, old_to_new_, spare_);
   std::swap(list_, spare_);
+  slab_disp2_.assign(static_cast<std::size_t>(list_.slabs.count), 0.0);
 }
 
 void Simulation::rebuild() {
   build_lists(false);
   ++rebuilds_;
+  predict_rebuild();
 }
 
 void Simulation::init_forces(int slab) {
@@ -273,23 +280,117 @@ void Simulation::init_forces(int slab) {
     }
 }
 
+// Closing half kick of one slab, and where the next step's opening kick and drift will
+// take its particles: the largest squared move since the list build, with the very
+// operations open_slab will do (same bits), so the next step knows before it starts
+// whether its lists still hold (half the skin) and the drift can run inside the force
+// pass.
 void Simulation::kick_slab(int slab) {
   ParticleState& s = state_;
-  const double h = 0.5 * config_.dt;
+  const double dt = config_.dt, h = 0.5 * dt;
   const std::uint32_t a = list_.slabs.start[slab], b = list_.slabs.start[slab + 1];
+  double* __restrict vx = s.vx.data();
+  double* __restrict vy = s.vy.data();
+  double* __restrict vz = s.vz.data();
+  const double* __restrict x = s.x.data();
+  const double* __restrict y = s.y.data();
+  const double* __restrict z = s.z.data();
+  const double* __restrict fx = s.fx.data();
+  const double* __restrict fy = s.fy.data();
+  const double* __restrict fz = s.fz.data();
+  const double* __restrict im = s.inv_mass.data();
+  const double* __restrict xr = s.x_ref.data();
+  const double* __restrict yr = s.y_ref.data();
+  const double* __restrict zr = s.z_ref.data();
+  double d2max = 0;
+#pragma omp simd reduction(max : d2max)
   for (std::uint32_t i = a; i < b; ++i) {
-    const double im = s.inv_mass[i];
-    s.vx[i] += h * s.fx[i] * im;
-    s.vy[i] += h * s.fy[i] * im;
-    s.vz[i] += h * s.fz[i] * im;
+    const double m = im[i];
+    const double ux = vx[i] + h * fx[i] * m, uy = vy[i] + h * fy[i] * m, uz = vz[i] + h * fz[i] * m;
+    vx[i] = ux;
+    vy[i] = uy;
+    vz[i] = uz;
+    const double dx = (x[i] + dt * (ux + h * fx[i] * m)) - xr[i];
+    const double dy = (y[i] + dt * (uy + h * fy[i] * m)) - yr[i];
+    const double dz = (z[i] + dt * (uz + h * fz[i] * m)) - zr[i];
+    const double d2 = dx * dx + dy * dy + dz * dz;
+    d2max = d2max > d2 ? d2max : d2;
   }
+  slab_disp2_[slab] = d2max;
   if (torques_)
+#pragma omp simd
     for (std::uint32_t i = a; i < b; ++i) {
       const double ii = s.inv_inertia[i];
       s.wx[i] += h * s.tx[i] * ii;
       s.wy[i] += h * s.ty[i] * ii;
       s.wz[i] += h * s.tz[i] * ii;
     }
+}
+
+// Opening half kick and drift of one slab (the first half of velocity Verlet), run by
+// the force pass just before the slab's forces are cleared and computed.
+void Simulation::open_slab(int slab) {
+  const double dt = config_.dt, h = 0.5 * dt;
+  open_range(list_.slabs.start[slab], list_.slabs.start[slab + 1], dt, h);
+}
+
+void Simulation::open_range(std::uint32_t a, std::uint32_t b, double dt, double h) {
+  ParticleState& s = state_;
+  double* __restrict x = s.x.data();
+  double* __restrict y = s.y.data();
+  double* __restrict z = s.z.data();
+  double* __restrict vx = s.vx.data();
+  double* __restrict vy = s.vy.data();
+  double* __restrict vz = s.vz.data();
+  const double* __restrict fx = s.fx.data();
+  const double* __restrict fy = s.fy.data();
+  const double* __restrict fz = s.fz.data();
+  const double* __restrict im = s.inv_mass.data();
+#pragma omp simd
+  for (std::uint32_t i = a; i < b; ++i) {
+    const double m = im[i];
+    vx[i] += h * fx[i] * m;
+    vy[i] += h * fy[i] * m;
+    vz[i] += h * fz[i] * m;
+    x[i] += dt * vx[i];
+    y[i] += dt * vy[i];
+    z[i] += dt * vz[i];
+  }
+  if (torques_) {
+    double* __restrict wx = s.wx.data();
+    double* __restrict wy = s.wy.data();
+    double* __restrict wz = s.wz.data();
+    const double* __restrict tx = s.tx.data();
+    const double* __restrict ty = s.ty.data();
+    const double* __restrict tz = s.tz.data();
+    const double* __restrict ii = s.inv_inertia.data();
+#pragma omp simd
+    for (std::uint32_t i = a; i < b; ++i) {
+      const double k = ii[i];
+      wx[i] += h * tx[i] * k;
+      wy[i] += h * ty[i] * k;
+      wz[i] += h * tz[i] * k;
+    }
+  }
+}
+
+// Whether the next step's drift takes any particle more than half the skin from where
+// the lists were built (after a force pass without kick, or a forced rebuild).
+void Simulation::predict_rebuild() {
+  const ParticleState& s = state_;
+  const double dt = config_.dt, h = 0.5 * dt;
+  const std::size_t n = s.size();
+  double d2max = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double m = s.inv_mass[i];
+    const double dx = (s.x[i] + dt * (s.vx[i] + h * s.fx[i] * m)) - s.x_ref[i];
+    const double dy = (s.y[i] + dt * (s.vy[i] + h * s.fy[i] * m)) - s.y_ref[i];
+    const double dz = (s.z[i] + dt * (s.vz[i] + h * s.fz[i] * m)) - s.z_ref[i];
+    const double d2 = dx * dx + dy * dy + dz * dz;
+    d2max = d2max > d2 ? d2max : d2;
+  }
+  const double half_skin = 0.5 * skin_abs_;
+  rebuild_due_ = d2max > half_skin * half_skin;
 }
 
 // The contacts owned by the particles of one slab: forces and torques go to the owner
@@ -597,14 +698,21 @@ void Simulation::slab_forces_lanes(int slab) {
 // Even slabs, then odd slabs: a slab writes only to itself and the next one, so the
 // slabs of one phase never share a particle. A particle's force is complete once its
 // own slab and the one before it are done; the closing half kick follows at once.
+// With open, the even phase first kicks and drifts each slab pair it is about to
+// compute (an even slab and the next cover every slab once): nothing in the previous
+// phase reads them any more, and their data is in cache for the forces that follow.
 template <bool kT>
-void Simulation::force_phases(bool kick) {
+void Simulation::force_phases(bool kick, bool open) {
   // Called by every thread of a parallel region (orphaned work-sharing loops).
   const SlabLayout& L = list_.slabs;
   const int ns = L.count;
 #pragma omp for schedule(static)
   for (int k = 0; k < (ns + 1) / 2; ++k) {
     const int sl = 2 * k, next = L.next(sl);
+    if (open) {
+      open_slab(sl);
+      if (next > 0) open_slab(next);
+    }
     init_forces(sl);
     if (next > 0) init_forces(next);
     if (lanes_ok_) slab_forces_lanes<kT>(sl);
@@ -632,77 +740,42 @@ void Simulation::compute_forces(bool kick) {
   ensure_scratch();
 #pragma omp parallel
   {
-    if (tangential_pairs_) force_phases<true>(kick);
-    else force_phases<false>(kick);
+    if (tangential_pairs_) force_phases<true>(kick, false);
+    else force_phases<false>(kick, false);
   }
   // Without wrap-around slab 0 has no slab before it: it was complete after the first phase.
   if (kick && !list_.slabs.wraps) kick_slab(0);
 }
 
+// One velocity-Verlet step. The previous step's closing kicks found where this step's
+// drift takes every particle (kick_slab), so whether the lists still hold is known
+// before it starts: if they do, the whole step is one parallel region of two phases
+// (two synchronisations), the drift done slab by slab inside the first; if not, the
+// particles are kicked and drifted, re-sorted and re-listed, then the force pass runs.
 void Simulation::step() {
-  ParticleState& s = state_;
-  const std::size_t n = s.size();
   const double dt = config_.dt, h = 0.5 * dt;
-  double max_disp2 = 0;
-  double* __restrict x = s.x.data();
-  double* __restrict y = s.y.data();
-  double* __restrict z = s.z.data();
-  double* __restrict vx = s.vx.data();
-  double* __restrict vy = s.vy.data();
-  double* __restrict vz = s.vz.data();
-  const double* __restrict fx = s.fx.data();
-  const double* __restrict fy = s.fy.data();
-  const double* __restrict fz = s.fz.data();
-  const double* __restrict im = s.inv_mass.data();
-  const double* __restrict xr = s.x_ref.data();
-  const double* __restrict yr = s.y_ref.data();
-  const double* __restrict zr = s.z_ref.data();
-  double* __restrict wx = s.wx.data();
-  double* __restrict wy = s.wy.data();
-  double* __restrict wz = s.wz.data();
-  const double* __restrict tx = s.tx.data();
-  const double* __restrict ty = s.ty.data();
-  const double* __restrict tz = s.tz.data();
-  const double* __restrict ii = s.inv_inertia.data();
-  const bool torques = torques_;
-  const double half_skin = 0.5 * skin_abs_, limit2 = half_skin * half_skin;
   ensure_scratch();
-  // One parallel region per step: half kick + drift (spins too) with the largest move
-  // since the last list build, then, unless that calls for a rebuild, the force phases
-  // with the closing kick. Three synchronisations per step in all.
-#pragma omp parallel
-  {
-#pragma omp for schedule(static) reduction(max : max_disp2)
-    for (std::size_t i = 0; i < n; ++i) {
-      const double m = im[i];
-      vx[i] += h * fx[i] * m;
-      vy[i] += h * fy[i] * m;
-      vz[i] += h * fz[i] * m;
-      x[i] += dt * vx[i];
-      y[i] += dt * vy[i];
-      z[i] += dt * vz[i];
-      const double dx = x[i] - xr[i], dy = y[i] - yr[i], dz = z[i] - zr[i];
-      const double d2 = dx * dx + dy * dy + dz * dz;
-      max_disp2 = max_disp2 > d2 ? max_disp2 : d2;
-      if (torques) {
-        const double k = ii[i];
-        wx[i] += h * tx[i] * k;
-        wy[i] += h * ty[i] * k;
-        wz[i] += h * tz[i] * k;
-      }
-    }
-    // The reduction is complete after the loop's barrier: every thread takes the same branch.
-    if (!(max_disp2 > limit2)) {
-      if (tangential_pairs_) force_phases<true>(true);
-      else force_phases<false>(true);
-    }
-  }
-  if (max_disp2 > limit2) {
-    rebuild();
+  if (rebuild_due_) {
+    const std::size_t n = state_.size();
+    const std::size_t chunk = 4096;
+#pragma omp parallel for schedule(static)
+    for (std::size_t a = 0; a < n; a += chunk)
+      open_range(static_cast<std::uint32_t>(a), static_cast<std::uint32_t>(std::min(n, a + chunk)), dt, h);
+    build_lists(false);
+    ++rebuilds_;
     compute_forces(true);
-  } else if (!list_.slabs.wraps) {
-    kick_slab(0);
+  } else {
+#pragma omp parallel
+    {
+      if (tangential_pairs_) force_phases<true>(true, true);
+      else force_phases<false>(true, true);
+    }
+    if (!list_.slabs.wraps) kick_slab(0);
   }
+  double d2max = 0;
+  for (const double d2 : slab_disp2_) d2max = d2max > d2 ? d2max : d2;
+  const double half_skin = 0.5 * skin_abs_;
+  rebuild_due_ = d2max > half_skin * half_skin;
   ++step_;
 }
 
@@ -886,6 +959,7 @@ Simulation Simulation::restore(const SimConfig& config, Snapshot snap) {
   // in the stored order, with the stored history carried over.
   sim.build_lists(true);
   transfer_history(snap.pairs, snap.walls, sim.list_);
+  sim.predict_rebuild();
   return sim;
 }
 

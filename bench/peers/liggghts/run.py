@@ -209,8 +209,14 @@ def run_engine(case: str, threads: int, steps: int | None) -> EngineResult | Non
         cmd += ["--steps", str(steps)]
     if base == "settle8k":
         cmd += ["--series", str(wd / "series.csv"), "--save-final", str(wd / "final.h5")]
+    # mpirun binds each rank to a core (Open MPI's default for 2 ranks or fewer: "MCW rank 1
+    # bound to socket 0[core 1]" with --report-bindings), so our threads are bound the same
+    # way; a variable already set in the environment wins.
+    env = dict(os.environ)
+    env.setdefault("OMP_PROC_BIND", "close")
+    env.setdefault("OMP_PLACES", "cores")
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     wall = time.perf_counter() - t0
     (wd / "stdout.txt").write_text(proc.stdout)
     (wd / "stderr.txt").write_text(proc.stderr)

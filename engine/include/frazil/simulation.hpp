@@ -41,7 +41,6 @@ class Simulation {
 
   const SimConfig& config() const { return config_; }
   const ParticleState& state() const { return state_; }
-  ParticleState& mutable_state() { return state_; }
   // The contact lists (slab order, owner -> partner) and their history.
   const ContactList& contacts() const { return list_; }
   // Bytes held by the particle state and the lists (capacities).
@@ -80,7 +79,7 @@ class Simulation {
   // forces are complete.
   void compute_forces(bool kick);
   template <bool kTangential>
-  void force_phases(bool kick);
+  void force_phases(bool kick, bool open);
   void ensure_scratch();
   template <bool kTangential>
   void slab_forces(int slab);
@@ -90,6 +89,9 @@ class Simulation {
   void slab_forces_lanes(int slab);
   void init_forces(int slab);
   void kick_slab(int slab);
+  void open_slab(int slab);
+  void open_range(std::uint32_t first, std::uint32_t last, double dt, double half_dt);
+  void predict_rebuild();
 
   SimConfig config_;
   ContactParams pair_params_, wall_params_;
@@ -103,6 +105,10 @@ class Simulation {
   bool lanes_ok_ = false;  // Tsuji damping, no rolling resistance: pairs can run in lanes
   std::vector<std::shared_ptr<void>> lane_scratch_;  // one lane buffer per thread
   double skin_abs_ = 0, r_max_ = 0;
+  // Per slab, the largest squared move from the list positions that the next drift will
+  // give (from the closing kicks); rebuild_due_ when one passes half the skin.
+  std::vector<double> slab_disp2_;
+  bool rebuild_due_ = false;
   std::int64_t step_ = 0, rebuilds_ = 0;
   double initial_energy_ = 0, initial_potential_ = 0;
 };

@@ -278,18 +278,27 @@ std::size_t ContactList::bytes() const {
 SlabLayout make_slabs(const CellGrid& grid) {
   SlabLayout s;
   const int nx = grid.nx;
+  // The number of slabs is a multiple of 4, the columns spread evenly over them: each
+  // phase then has an even number of slabs and 2 threads get about the same share (22
+  // one-column slabs gave the threads 6 and 5 of every phase; 20 slabs over 22 columns
+  // give each 6 columns in one phase and 5 in the other). The layout must not depend on
+  // the thread count: it decides which particle owns a pair and so the order of every sum.
+  const int unit = 4;
   if (grid.periodic) {
     // Periodic: an even number of slabs, at least 4, so that even slabs never share a
-    // neighbour (slab n-1 is next to slab 0); the last slab takes two columns when nx is odd.
+    // neighbour (slab n-1 is next to slab 0).
     if (nx >= 4) {
-      s.count = nx % 2 == 0 ? nx : nx - 1;
+      s.count = nx - nx % unit;
       s.wraps = true;
     }
+  } else if (nx >= 4) {
+    s.count = nx - nx % unit;
   } else if (nx >= 2) {
     s.count = nx;
   }
   s.slab_of_column.resize(nx);
-  for (int cx = 0; cx < nx; ++cx) s.slab_of_column[cx] = s.count == 1 ? 0 : std::min(cx, s.count - 1);
+  for (int cx = 0; cx < nx; ++cx)
+    s.slab_of_column[cx] = static_cast<int>(static_cast<std::int64_t>(cx) * s.count / nx);
   s.start.assign(s.count + 1, 0);
   return s;
 }
