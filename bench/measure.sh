@@ -6,7 +6,7 @@
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 OUT=${1:-/tmp/frazil-measure}
-ENGINE=${FRAZIL_ENGINE:-$ROOT/build-speed/bin/frazil-engine}
+ENGINE=${FRAZIL_ENGINE:-$ROOT/build/bin/frazil-engine}
 PEER=$ROOT/bench/peers/liggghts
 PY=${FRAZIL_PEER_PYTHON:-$ROOT/.venv/bin/python}
 REPEAT=${REPEAT:-3}

@@ -123,7 +123,7 @@ CLI::App* add_bench_command(CLI::App& app) {
   b->add_option("--case", opt.cases, "A case (repeatable; same as CASES)");
   b->add_option("--threads", opt.threads, "Thread counts to run each case with (default 1 2)");
   b->add_option("--steps", opt.steps, "Override the case's step count")->check(CLI::PositiveNumber);
-  b->add_option("--skin", opt.skin, "Verlet skin as a fraction of the largest radius (default: the job default, 0.1)")
+  b->add_option("--skin", opt.skin, "Verlet skin as a fraction of the largest radius (default: the job default, 0.05)")
       ->check(CLI::Range(0.0, 2.0));
   b->add_option("--repeat", opt.repeat, "Runs per case and thread count, each from the same state")->check(CLI::PositiveNumber);
   b->add_option("--input", opt.input, "Start from this HDF5 state (positions, radii, velocities, attribute box)");

@@ -247,7 +247,7 @@ void Simulation::build_lists(bool from_reference) {
   SlabLayout layout = make_slabs(grid);
   slab_sort_order(grid, layout, s.x_ref, s.y_ref, s.z_ref, order_, keys_);  // only the slab bounds are used
   build_contact_list(grid, layout, dom, skin_abs_, s.x_ref, s.y_ref, s.z_ref, s.radius,
-                     tangential_pairs_ || tangential_walls_, spare_);
+                     tangential_pairs_ || tangential_walls_, spare_, &list_scratch_);
   transfer_history(list_, old_to_new_, spare_);
   std::swap(list_, spare_);
   slab_disp2_.assign(static_cast<std::size_t>(list_.slabs.count), 0.0);
@@ -328,23 +328,26 @@ void Simulation::kick_slab(int slab) {
 }
 
 // Opening half kick and drift of one slab (the first half of velocity Verlet), run by
-// the force pass just before the slab's forces are cleared and computed.
+// the force pass just before the slab's forces are computed; the forces are cleared to
+// the weight in the same loop, once they have been used.
 void Simulation::open_slab(int slab) {
   const double dt = config_.dt, h = 0.5 * dt;
-  open_range(list_.slabs.start[slab], list_.slabs.start[slab + 1], dt, h);
+  open_range<true>(list_.slabs.start[slab], list_.slabs.start[slab + 1], dt, h);
 }
 
+template <bool kClear>
 void Simulation::open_range(std::uint32_t a, std::uint32_t b, double dt, double h) {
   ParticleState& s = state_;
+  const double g = config_.gravity;
   double* __restrict x = s.x.data();
   double* __restrict y = s.y.data();
   double* __restrict z = s.z.data();
   double* __restrict vx = s.vx.data();
   double* __restrict vy = s.vy.data();
   double* __restrict vz = s.vz.data();
-  const double* __restrict fx = s.fx.data();
-  const double* __restrict fy = s.fy.data();
-  const double* __restrict fz = s.fz.data();
+  double* __restrict fx = s.fx.data();
+  double* __restrict fy = s.fy.data();
+  double* __restrict fz = s.fz.data();
   const double* __restrict im = s.inv_mass.data();
 #pragma omp simd
   for (std::uint32_t i = a; i < b; ++i) {
@@ -355,14 +358,19 @@ void Simulation::open_range(std::uint32_t a, std::uint32_t b, double dt, double 
     x[i] += dt * vx[i];
     y[i] += dt * vy[i];
     z[i] += dt * vz[i];
+    if constexpr (kClear) {
+      fx[i] = 0;
+      fy[i] = 0;
+      fz[i] = -g / m;
+    }
   }
   if (torques_) {
     double* __restrict wx = s.wx.data();
     double* __restrict wy = s.wy.data();
     double* __restrict wz = s.wz.data();
-    const double* __restrict tx = s.tx.data();
-    const double* __restrict ty = s.ty.data();
-    const double* __restrict tz = s.tz.data();
+    double* __restrict tx = s.tx.data();
+    double* __restrict ty = s.ty.data();
+    double* __restrict tz = s.tz.data();
     const double* __restrict ii = s.inv_inertia.data();
 #pragma omp simd
     for (std::uint32_t i = a; i < b; ++i) {
@@ -370,6 +378,11 @@ void Simulation::open_range(std::uint32_t a, std::uint32_t b, double dt, double 
       wx[i] += h * tx[i] * k;
       wy[i] += h * ty[i] * k;
       wz[i] += h * tz[i] * k;
+      if constexpr (kClear) {
+        tx[i] = 0;
+        ty[i] = 0;
+        tz[i] = 0;
+      }
     }
   }
 }
@@ -712,9 +725,10 @@ void Simulation::force_phases(bool kick, bool open) {
     if (open) {
       open_slab(sl);
       if (next > 0) open_slab(next);
+    } else {
+      init_forces(sl);
+      if (next > 0) init_forces(next);
     }
-    init_forces(sl);
-    if (next > 0) init_forces(next);
     if (lanes_ok_) slab_forces_lanes<kT>(sl);
     else slab_forces<kT>(sl);
   }
@@ -760,7 +774,7 @@ void Simulation::step() {
     const std::size_t chunk = 4096;
 #pragma omp parallel for schedule(static)
     for (std::size_t a = 0; a < n; a += chunk)
-      open_range(static_cast<std::uint32_t>(a), static_cast<std::uint32_t>(std::min(n, a + chunk)), dt, h);
+      open_range<false>(static_cast<std::uint32_t>(a), static_cast<std::uint32_t>(std::min(n, a + chunk)), dt, h);
     build_lists(false);
     ++rebuilds_;
     compute_forces(true);
@@ -933,7 +947,7 @@ std::size_t Simulation::bytes_held() const {
   for (auto* a : const_cast<ParticleState&>(state_).double_arrays()) b += a->capacity() * sizeof(double);
   b += state_.id.capacity() * 4;
   b += list_.bytes() + spare_.bytes();
-  b += (order_.capacity() + old_to_new_.capacity()) * 4 + keys_.capacity() * 8 + permute_buffer_.capacity() * 8;
+  b += (order_.capacity() + old_to_new_.capacity() + list_scratch_.capacity()) * 4 + keys_.capacity() * 8 + permute_buffer_.capacity() * 8;
   return b;
 }
 

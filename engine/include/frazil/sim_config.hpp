@@ -25,7 +25,7 @@ struct SimConfig {
   double gravity = 9.81;   // m/s^2 in -z
   Domain domain;
   double dt = 5e-6;        // s
-  double skin = 0.1;       // Verlet skin, fraction of the largest radius
+  double skin = 0.05;      // Verlet skin, fraction of the largest radius (sized by measurement: docs/performance.md)
 };
 
 // The initial particles, in id order.

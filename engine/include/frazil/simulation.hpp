@@ -90,6 +90,7 @@ class Simulation {
   void init_forces(int slab);
   void kick_slab(int slab);
   void open_slab(int slab);
+  template <bool kClear>
   void open_range(std::uint32_t first, std::uint32_t last, double dt, double half_dt);
   void predict_rebuild();
 
@@ -102,6 +103,7 @@ class Simulation {
   std::vector<std::uint32_t> order_, old_to_new_;
   std::vector<std::int64_t> keys_;
   std::vector<double> permute_buffer_;
+  std::vector<std::uint32_t> list_scratch_;
   bool lanes_ok_ = false;  // Tsuji damping, no rolling resistance: pairs can run in lanes
   std::vector<std::shared_ptr<void>> lane_scratch_;  // one lane buffer per thread
   double skin_abs_ = 0, r_max_ = 0;

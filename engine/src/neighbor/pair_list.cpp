@@ -330,7 +330,7 @@ void slab_sort_order(const CellGrid& grid, SlabLayout& layout, const std::vector
 void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Domain& domain, double skin,
                         const std::vector<double>& x, const std::vector<double>& y,
                         const std::vector<double>& z, const std::vector<double>& radius,
-                        bool tangential, ContactList& out) {
+                        bool tangential, ContactList& out, std::vector<std::uint32_t>* scratch) {
   const std::size_t n = x.size();
   out.slabs = layout;
   // Particles are in key order already: each cell's members are one index range.
@@ -389,11 +389,21 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
       }
     }
   };
+  // One search per particle: its partners go to a fixed number of scratch slots (a
+  // particle with more, rare, is searched again when the list is filled).
+  constexpr std::uint32_t kSlots = 16;
+  std::vector<std::uint32_t> local;
+  std::vector<std::uint32_t>& found = scratch ? *scratch : local;
+  if (found.size() < n * kSlots) found.resize(n * kSlots);
   out.row.assign(n + 1, 0);
 #pragma omp parallel for schedule(dynamic, 512)
   for (std::size_t i = 0; i < n; ++i) {
     std::uint32_t count = 0;
-    visit(i, [&](std::uint32_t) { ++count; });
+    std::uint32_t* slot = found.data() + i * kSlots;
+    visit(i, [&](std::uint32_t j) {
+      if (count < kSlots) slot[count] = j;
+      ++count;
+    });
     out.row[i + 1] = count;
   }
   for (std::size_t i = 0; i < n; ++i) out.row[i + 1] += out.row[i];
@@ -404,10 +414,20 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
 #pragma omp parallel for schedule(dynamic, 512)
   for (std::size_t i = 0; i < n; ++i) {
     std::uint32_t at = out.row[i];
-    visit(i, [&](std::uint32_t j) {
-      out.owner[at] = static_cast<std::uint32_t>(i);
-      out.partner[at++] = j;
-    });
+    const std::uint32_t count = out.row[i + 1] - at;
+    const auto owner = static_cast<std::uint32_t>(i);
+    if (count <= kSlots) {
+      const std::uint32_t* slot = found.data() + i * kSlots;
+      for (std::uint32_t k = 0; k < count; ++k) {
+        out.owner[at + k] = owner;
+        out.partner[at + k] = slot[k];
+      }
+    } else {
+      visit(i, [&](std::uint32_t j) {
+        out.owner[at] = owner;
+        out.partner[at++] = j;
+      });
+    }
   }
   // Walls.
   out.wall_row.assign(n + 1, 0);

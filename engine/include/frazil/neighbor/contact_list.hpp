@@ -76,7 +76,8 @@ void slab_sort_order(const CellGrid& grid, SlabLayout& layout, const std::vector
 void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Domain& domain, double skin,
                         const std::vector<double>& x, const std::vector<double>& y,
                         const std::vector<double>& z, const std::vector<double>& radius,
-                        bool tangential, ContactList& out);
+                        bool tangential, ContactList& out,
+                        std::vector<std::uint32_t>* scratch = nullptr);  // kept between calls
 
 // Carries the history of contacts in touch from `old_list` (particle indices before a
 // permutation, old_to_new maps them) into `fresh`, negating the vector history where the
