@@ -2,6 +2,9 @@
 
 #include <immintrin.h>
 #include <omp.h>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 
 #include <algorithm>
 #include <cmath>
@@ -250,6 +253,13 @@ void Simulation::build_lists(bool from_reference) {
                      tangential_pairs_ || tangential_walls_, spare_, &list_scratch_);
   transfer_history(list_, old_to_new_, spare_);
   std::swap(list_, spare_);
+#if defined(__GLIBC__)
+  // The lists grew (a bed forming): hand the freed blocks' pages back, so the resident
+  // set is what is held, not what was held before (large arrays come from the heap).
+  const std::size_t held = list_.bytes() + spare_.bytes();
+  if (held > list_bytes_seen_) malloc_trim(0);
+  list_bytes_seen_ = std::max(list_bytes_seen_, held);
+#endif
   slab_disp2_.assign(static_cast<std::size_t>(list_.slabs.count), 0.0);
 }
 
@@ -928,14 +938,16 @@ StepTraffic Simulation::traffic() const {
   const bool t = torques_;
   const double hist = tangential_pairs_ ? 8 : 5;  // history doubles per contact
   StepTraffic tr;
-  // Half kick + drift: v, x read and written; f, inv_mass, x_ref read (+ w, t, inv_inertia).
-  tr.bytes += n * 8 * (6 + 6 + 3 + 1 + 3) + (t ? n * 8 * (6 + 3 + 1) : 0);
-  // Force pass: owner data read (x, v, w, radius, inv_mass), f (and t) written,
-  // dissipation read and written, list rows; per contact the partner index and the
-  // history read and written; walls likewise; closing kick in cache.
+  // First phase, per slab: opening kick and drift (x, v read and written, f read and
+  // cleared, inv_mass; with torques w, t, inv_inertia likewise), radius, the dissipation
+  // (read and written) and the list rows for the contacts; forces and torques the
+  // contacts add are in cache. Second phase, by then out of cache for large N: the
+  // closing kick and the next drift's prediction read v, f, inv_mass, x, x_ref (w, t,
+  // inv_inertia) again and write v (w).
   const double diss = tangential_pairs_ || tangential_walls_ ? 4 : 1;
-  // The closing kick writes v (and w) back once more.
-  tr.bytes += n * (8 * (3 + 3 + 3 + 2) + 2 * (8 * 3 + (t ? 8 * 3 : 0)) + 16 * diss + 8);
+  tr.bytes += n * 8 * ((3 + 3 + 3 + 1) + (3 + 3 + 3) + (t ? 7 + 6 : 0) + 1);
+  tr.bytes += n * (16 * diss + 8);
+  tr.bytes += n * 8 * ((3 + 3 + 1 + 3 + 3) + 3 + (t ? 7 + 3 : 0));
   // Per listed contact: partner and owner index, history read and written (lanes load and
   // store every listed contact's history; one apart and was apart keeps its zeros).
   tr.bytes += np * (4 + (lanes_ok_ ? 4 : 0) + 16 * hist) + nw * (1 + 16 * hist);

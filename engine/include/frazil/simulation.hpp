@@ -104,6 +104,7 @@ class Simulation {
   std::vector<std::int64_t> keys_;
   std::vector<double> permute_buffer_;
   std::vector<std::uint32_t> list_scratch_;
+  std::size_t list_bytes_seen_ = 0;  // the lists' largest capacity so far
   bool lanes_ok_ = false;  // Tsuji damping, no rolling resistance: pairs can run in lanes
   std::vector<std::shared_ptr<void>> lane_scratch_;  // one lane buffer per thread
   double skin_abs_ = 0, r_max_ = 0;

@@ -252,7 +252,21 @@ inline std::int64_t key_of(const CellGrid& g, const CellIndex& c) {
   return (std::int64_t(c.cx) * g.ny + c.cy) * g.nz + c.cz;
 }
 
-void fill_zero(std::vector<double>& v, std::size_t n) { v.assign(n, 0.0); }
+// Room for n entries. Growing frees the old block before taking the new one, with a
+// quarter to spare: no copy of contents about to be overwritten, no old and new block
+// alive at once, and no string of ever larger holes left in the heap by lists that grow
+// a little at every rebuild while a bed forms (they all count in the resident set).
+template <class T>
+void make_room(std::vector<T>& v, std::size_t n) {
+  if (n <= v.capacity()) return;
+  std::vector<T>().swap(v);
+  v.reserve(n + n / 4 + 64);
+}
+
+void fill_zero(std::vector<double>& v, std::size_t n) {
+  make_room(v, n);
+  v.assign(n, 0.0);
+}
 
 }  // namespace
 
@@ -390,8 +404,9 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
     }
   };
   // One search per particle: its partners go to a fixed number of scratch slots (a
-  // particle with more, rare, is searched again when the list is filled).
-  constexpr std::uint32_t kSlots = 16;
+  // particle with more, rare, is searched again when the list is filled; a settled bed
+  // lists 3 per particle, the impact about 4.5).
+  constexpr std::uint32_t kSlots = 8;
   std::vector<std::uint32_t> local;
   std::vector<std::uint32_t>& found = scratch ? *scratch : local;
   if (found.size() < n * kSlots) found.resize(n * kSlots);
@@ -408,6 +423,8 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
   }
   for (std::size_t i = 0; i < n; ++i) out.row[i + 1] += out.row[i];
   const std::size_t np = out.row[n];
+  make_room(out.partner, np);
+  make_room(out.owner, np);
   out.partner.resize(np);
   out.owner.resize(np);
   out.history.resize(np, tangential);
