@@ -109,7 +109,7 @@ def liggghts_cmd(ranks: int, extra_mpi: list[str]) -> list[str]:
 
 
 def run_case(case: str, ranks: int, steps: int | None, extra_mpi: list[str],
-             reference: bool = False) -> Result:
+             reference: bool = False, skin: float = 0.0025) -> Result:
     base, variant = split_case(case)
     script, _, default_steps = BASE_CASES[base]
     tmodel, mu = VARIANTS[variant]
@@ -118,7 +118,7 @@ def run_case(case: str, ranks: int, steps: int | None, extra_mpi: list[str],
     wd = WORK / f"{case}-np{ranks}"
     wd.mkdir(parents=True, exist_ok=True)
     var = {"setup": HERE / "setup.in", "data": data, "tmodel": tmodel, "mu": mu,
-           "steps": nsteps, "every": 200, "series": "series.txt", "final": "final.txt"}
+           "steps": nsteps, "every": 200, "series": "series.txt", "final": "final.txt", "skin": skin}
     cmd = liggghts_cmd(ranks, extra_mpi) + ["-in", str(HERE / script), "-log", "log.liggghts",
                                              "-screen", "screen.txt", "-nocite"]
     for k, v in var.items():
@@ -167,7 +167,7 @@ def gzip_copy(src: Path, dst: Path) -> None:
 # (normal force kept, tangential dashpot), and prints
 #     frazil CASE THREADS particles steps seconds particle_steps_per_s ...
 # where `seconds` is its stepping loop only, as LIGGGHTS's "Loop time". The engine
-# binary is $FRAZIL_ENGINE, else build-speed/ or build/ of this checkout, else
+# binary is $FRAZIL_ENGINE, else build/ or build-speed/ of this checkout, else
 # `frazil-engine` on PATH.
 # ---------------------------------------------------------------------------------
 ROOT = HERE.parents[2]
@@ -177,7 +177,7 @@ def engine_exe() -> str | None:
     exe = os.environ.get("FRAZIL_ENGINE")
     if exe:
         return exe
-    for d in ("build-speed", "build"):
+    for d in ("build", "build-speed"):
         cand = ROOT / d / "bin" / "frazil-engine"
         if cand.exists():
             return str(cand)
@@ -239,6 +239,8 @@ def main() -> None:
                          "threads as ranks, and end with one line per case and count: "
                          "ratio CASE THREADS FRAZIL_OVER_LIGGGHTS (median over --repeat)")
     ap.add_argument("--mpi-arg", action="append", default=[], help="extra mpirun argument (repeatable)")
+    ap.add_argument("--skin", type=float, default=0.0025,
+                    help="LIGGGHTS neighbour skin in m (default 0.0025, its fastest on settle8k: README)")
     a = ap.parse_args()
     cases = CASES if a.cases == ["all"] else a.cases
     for c in cases:
@@ -247,7 +249,7 @@ def main() -> None:
     for c in cases:
         for r in a.ranks:
             for _ in range(a.repeat):
-                res = run_case(c, r, a.steps, a.mpi_arg, a.reference)
+                res = run_case(c, r, a.steps, a.mpi_arg, a.reference, a.skin)
                 print(res.line(), flush=True)
                 print(f"# wall {res.case} {res.ranks} {res.wall:.2f}", file=sys.stderr, flush=True)
                 if a.vs_engine:
