@@ -423,6 +423,60 @@ void Simulation::slab_forces(int slab) {
   owner_forces<kT>(list_.slabs.start[slab], list_.slabs.start[slab + 1]);
 }
 
+// Particle i's wall contacts (the wall is body j: R -> inf, m -> inf), added to its sums
+// after its particle contacts; shared by the scalar and the lane pass.
+inline void Simulation::wall_contacts(std::uint32_t i, OwnerSums& acc) {
+  const std::uint32_t c0 = list_.wall_row[i], c1 = list_.wall_row[i + 1];
+  if (c0 == c1) return;
+  const ParticleState& s = state_;
+  const double xi = s.x[i], yi = s.y[i], zi = s.z[i], ri = s.radius[i], imi = s.inv_mass[i];
+  const Vec3 vi{s.vx[i], s.vy[i], s.vz[i]}, wi{s.wx[i], s.wy[i], s.wz[i]};
+  HistoryArrays& W = list_.wall_history;
+  const bool tw = tangential_walls_;
+  const double dt = config_.dt;
+  for (std::uint32_t c = c0; c < c1; ++c) {
+    ContactGeometry g;
+    wall_normal(list_.wall[c], xi, yi, zi, ri, config_.domain, g.n, g.overlap);
+    if (g.overlap <= 0 && W.overlap[c] <= 0) continue;  // apart, and was apart
+    g.v_rel = Vec3{-vi.x, -vi.y, -vi.z} - cross(ri * wi, g.n);
+    g.v_n = dot(g.v_rel, g.n);
+    g.w_rel = wi;
+    g.r_star = ri;
+    g.m_star = 1.0 / imi;
+    ContactHistory h = W.get(c);
+    const ContactResult res =
+        tw ? contact_force<true>(wall_params_, g, h, dt) : contact_force<false>(wall_params_, g, h, dt);
+    W.set(c, h);
+    acc.f = acc.f - res.force_on_j;
+    acc.t = acc.t + (-ri * cross(g.n, res.tangential) + res.rolling_on_i);
+    acc.dn += res.dissipated_normal;
+    acc.dtg += res.dissipated_tangential;
+    acc.dsl += res.dissipated_slip;
+    acc.dst += res.dissipated_stiffness;
+    acc.drl += res.dissipated_rolling;
+  }
+}
+
+// Particle i's summed force, torque and dissipation into the particle arrays.
+inline void Simulation::store_owner_sums(std::uint32_t i, const OwnerSums& acc) {
+  ParticleState& s = state_;
+  s.fx[i] += acc.f.x;
+  s.fy[i] += acc.f.y;
+  s.fz[i] += acc.f.z;
+  if (torques_) {
+    s.tx[i] += acc.t.x;
+    s.ty[i] += acc.t.y;
+    s.tz[i] += acc.t.z;
+  }
+  s.diss_normal[i] += acc.dn;
+  if (tangential_pairs_ || tangential_walls_) {
+    s.diss_tangential[i] += acc.dtg;
+    s.diss_slip[i] += acc.dsl;
+    s.diss_stiffness[i] += acc.dst;
+  }
+  if (config_.rolling == RollingModel::constant_torque) s.diss_rolling[i] += acc.drl;
+}
+
 template <bool kT>
 void Simulation::owner_forces(std::uint32_t a, std::uint32_t b) {
   ParticleState& s = state_;
@@ -431,9 +485,7 @@ void Simulation::owner_forces(std::uint32_t a, std::uint32_t b) {
   const double lx = dom.size_x, ly = dom.size_y, hx = 0.5 * lx, hy = 0.5 * ly;
   const double dt = config_.dt;
   const ContactParams& pp = pair_params_;
-  const ContactParams& wp = wall_params_;
-  const bool tw = tangential_walls_, torques = torques_;
-  const bool any_tangential = kT || tw, rolling = config_.rolling == RollingModel::constant_torque;
+  const bool rolling = config_.rolling == RollingModel::constant_torque;
   const double* __restrict x = s.x.data();
   const double* __restrict y = s.y.data();
   const double* __restrict z = s.z.data();
@@ -526,43 +578,9 @@ void Simulation::owner_forces(std::uint32_t a, std::uint32_t b) {
       dst += res.dissipated_stiffness;
       drl += res.dissipated_rolling;
     }
-    // Walls: the wall is body j (R -> inf, m -> inf); the particle is body i.
-    for (std::uint32_t c = list_.wall_row[i]; c < list_.wall_row[i + 1]; ++c) {
-      HistoryArrays& W = list_.wall_history;
-      ContactGeometry g;
-      wall_normal(list_.wall[c], xi, yi, zi, ri, dom, g.n, g.overlap);
-      if (g.overlap <= 0 && W.overlap[c] <= 0) continue;  // apart, and was apart
-      g.v_rel = Vec3{-vi.x, -vi.y, -vi.z} - cross(ri * wi, g.n);
-      g.v_n = dot(g.v_rel, g.n);
-      g.w_rel = wi;
-      g.r_star = ri;
-      g.m_star = 1.0 / imi;
-      ContactHistory h = W.get(c);
-      const ContactResult res = tw ? contact_force<true>(wp, g, h, dt) : contact_force<false>(wp, g, h, dt);
-      W.set(c, h);
-      fi = fi - res.force_on_j;
-      ti = ti + (-ri * cross(g.n, res.tangential) + res.rolling_on_i);
-      dn += res.dissipated_normal;
-      dtg += res.dissipated_tangential;
-      dsl += res.dissipated_slip;
-      dst += res.dissipated_stiffness;
-      drl += res.dissipated_rolling;
-    }
-    fx[i] += fi.x;
-    fy[i] += fi.y;
-    fz[i] += fi.z;
-    if (torques) {
-      tx[i] += ti.x;
-      ty[i] += ti.y;
-      tz[i] += ti.z;
-    }
-    s.diss_normal[i] += dn;
-    if (any_tangential) {
-      s.diss_tangential[i] += dtg;
-      s.diss_slip[i] += dsl;
-      s.diss_stiffness[i] += dst;
-    }
-    if (rolling) s.diss_rolling[i] += drl;
+    OwnerSums acc{fi, ti, dn, dtg, dsl, dst, drl};
+    wall_contacts(i, acc);
+    store_owner_sums(i, acc);
   }
 }
 
@@ -574,9 +592,6 @@ void Simulation::slab_forces_lanes(int slab) {
   const Domain& dom = config_.domain;
   const double dt = config_.dt;
   const ContactParams& pp = pair_params_;
-  const ContactParams& wp = wall_params_;
-  const bool tw = tangential_walls_, torques = torques_;
-  const bool any_tangential = kT || tw;
   const double* __restrict x = s.x.data();
   const double* __restrict y = s.y.data();
   const double* __restrict z = s.z.data();
@@ -656,44 +671,9 @@ void Simulation::slab_forces_lanes(int slab) {
         }
       }
       // Walls (few particles have any), then the owner's sums into memory.
-      if (list_.wall_row[i] < list_.wall_row[i + 1]) {
-        const double xi = x[i], yi = y[i], zi = z[i], imi = im[i];
-        const Vec3 vi{vx[i], vy[i], vz[i]}, wi{wx[i], wy[i], wz[i]};
-        for (std::uint32_t c = list_.wall_row[i]; c < list_.wall_row[i + 1]; ++c) {
-          HistoryArrays& W = list_.wall_history;
-          ContactGeometry g;
-          wall_normal(list_.wall[c], xi, yi, zi, ri, dom, g.n, g.overlap);
-          if (g.overlap <= 0 && W.overlap[c] <= 0) continue;
-          g.v_rel = Vec3{-vi.x, -vi.y, -vi.z} - cross(ri * wi, g.n);
-          g.v_n = dot(g.v_rel, g.n);
-          g.w_rel = wi;
-          g.r_star = ri;
-          g.m_star = 1.0 / imi;
-          ContactHistory h = W.get(c);
-          const ContactResult res = tw ? contact_force<true>(wp, g, h, dt) : contact_force<false>(wp, g, h, dt);
-          W.set(c, h);
-          fi = fi - res.force_on_j;
-          ti = ti + (-ri * cross(g.n, res.tangential) + res.rolling_on_i);
-          dn += res.dissipated_normal;
-          dtg += res.dissipated_tangential;
-          dsl += res.dissipated_slip;
-          dst += res.dissipated_stiffness;
-        }
-      }
-      fx[i] += fi.x;
-      fy[i] += fi.y;
-      fz[i] += fi.z;
-      if (torques) {
-        tx[i] += ti.x;
-        ty[i] += ti.y;
-        tz[i] += ti.z;
-      }
-      s.diss_normal[i] += dn;
-      if (any_tangential) {
-        s.diss_tangential[i] += dtg;
-        s.diss_slip[i] += dsl;
-        s.diss_stiffness[i] += dst;
-      }
+      OwnerSums acc{fi, ti, dn, dtg, dsl, dst, 0.0};
+      wall_contacts(i, acc);
+      store_owner_sums(i, acc);
     }
   };
 

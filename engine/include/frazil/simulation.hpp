@@ -87,6 +87,13 @@ class Simulation {
   void owner_forces(std::uint32_t first, std::uint32_t last);
   template <bool kTangential>
   void slab_forces_lanes(int slab);
+  // What one particle's own contacts add up to, before it goes into the particle arrays.
+  struct OwnerSums {
+    Vec3 f, t;
+    double dn, dtg, dsl, dst, drl;
+  };
+  void wall_contacts(std::uint32_t i, OwnerSums& acc);
+  void store_owner_sums(std::uint32_t i, const OwnerSums& acc);
   void init_forces(int slab);
   void kick_slab(int slab);
   void open_slab(int slab);
