@@ -50,6 +50,18 @@ inline void wall_normal(int k, double x, double y, double z, double r, const Dom
   }
 }
 
+// Squared distance from the list position that the next opening half kick and drift
+// give a particle, with the very operations open_range does (v + h f / m, then x + dt v),
+// so that the rebuild decided from it is the one a drift-then-check would take.
+[[gnu::always_inline]] inline double next_move2(double x, double y, double z, double vx, double vy, double vz,
+                                                double fx, double fy, double fz, double m, double xr, double yr,
+                                                double zr, double dt, double h) {
+  const double dx = (x + dt * (vx + h * fx * m)) - xr;
+  const double dy = (y + dt * (vy + h * fy * m)) - yr;
+  const double dz = (z + dt * (vz + h * fz * m)) - zr;
+  return dx * dx + dy * dy + dz * dz;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------------------
@@ -320,10 +332,7 @@ void Simulation::kick_slab(int slab) {
     vx[i] = ux;
     vy[i] = uy;
     vz[i] = uz;
-    const double dx = (x[i] + dt * (ux + h * fx[i] * m)) - xr[i];
-    const double dy = (y[i] + dt * (uy + h * fy[i] * m)) - yr[i];
-    const double dz = (z[i] + dt * (uz + h * fz[i] * m)) - zr[i];
-    const double d2 = dx * dx + dy * dy + dz * dz;
+    const double d2 = next_move2(x[i], y[i], z[i], ux, uy, uz, fx[i], fy[i], fz[i], m, xr[i], yr[i], zr[i], dt, h);
     d2max = d2max > d2 ? d2max : d2;
   }
   slab_disp2_[slab] = d2max;
@@ -405,15 +414,16 @@ void Simulation::predict_rebuild() {
   const std::size_t n = s.size();
   double d2max = 0;
   for (std::size_t i = 0; i < n; ++i) {
-    const double m = s.inv_mass[i];
-    const double dx = (s.x[i] + dt * (s.vx[i] + h * s.fx[i] * m)) - s.x_ref[i];
-    const double dy = (s.y[i] + dt * (s.vy[i] + h * s.fy[i] * m)) - s.y_ref[i];
-    const double dz = (s.z[i] + dt * (s.vz[i] + h * s.fz[i] * m)) - s.z_ref[i];
-    const double d2 = dx * dx + dy * dy + dz * dz;
+    const double d2 = next_move2(s.x[i], s.y[i], s.z[i], s.vx[i], s.vy[i], s.vz[i], s.fx[i], s.fy[i], s.fz[i],
+                                 s.inv_mass[i], s.x_ref[i], s.y_ref[i], s.z_ref[i], dt, h);
     d2max = d2max > d2 ? d2max : d2;
   }
+  decide_rebuild(d2max);
+}
+
+void Simulation::decide_rebuild(double largest_move2) {
   const double half_skin = 0.5 * skin_abs_;
-  rebuild_due_ = d2max > half_skin * half_skin;
+  rebuild_due_ = largest_move2 > half_skin * half_skin;
 }
 
 // The contacts owned by the particles of one slab: forces and torques go to the owner
@@ -778,8 +788,7 @@ void Simulation::step() {
   }
   double d2max = 0;
   for (const double d2 : slab_disp2_) d2max = d2max > d2 ? d2max : d2;
-  const double half_skin = 0.5 * skin_abs_;
-  rebuild_due_ = d2max > half_skin * half_skin;
+  decide_rebuild(d2max);
   ++step_;
 }
 

@@ -100,6 +100,7 @@ class Simulation {
   template <bool kClear>
   void open_range(std::uint32_t first, std::uint32_t last, double dt, double half_dt);
   void predict_rebuild();
+  void decide_rebuild(double largest_move2);
 
   SimConfig config_;
   ContactParams pair_params_, wall_params_;
