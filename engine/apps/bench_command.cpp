@@ -68,13 +68,27 @@ RunResult run_one(const std::string& name, int threads) {
     series_row(series, *sim);
   }
   const auto t0 = std::chrono::steady_clock::now();
-  if (series) {
-    for (std::int64_t k = 0; k < c.steps; k += 200) {
-      sim->run(std::min<std::int64_t>(200, c.steps - k));
-      series_row(series, *sim);
+  // Runs of more than 10,000 steps (the whole settles) report progress to stderr every
+  // tenth: where the time goes along a settle, and when it will end.
+  const std::int64_t block = series ? 200 : c.steps;
+  const std::int64_t tenth = c.steps > 10000 ? c.steps / 10 : c.steps;
+  std::int64_t next_report = tenth;
+  double last_report = 0;
+  std::int64_t last_rebuilds = rebuilds0;
+  for (std::int64_t k = 0; k < c.steps;) {
+    const std::int64_t todo = std::min({block - k % block, c.steps - k, next_report - k});
+    sim->run(todo);
+    k += todo;
+    if (series && k % 200 == 0) series_row(series, *sim);
+    if (k == next_report && k < c.steps) {
+      const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      std::fprintf(stderr, "# %s: step %lld of %lld, %.1f s (this tenth %.1f s, %lld rebuilds), ETA %.0f s\n",
+                   name.c_str(), static_cast<long long>(k), static_cast<long long>(c.steps), now, now - last_report,
+                   static_cast<long long>(sim->rebuilds() - last_rebuilds), now / k * (c.steps - k));
+      last_report = now;
+      last_rebuilds = sim->rebuilds();
+      next_report += tenth;
     }
-  } else {
-    sim->run(c.steps);
   }
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count();

@@ -245,7 +245,7 @@ void Simulation::build_lists(bool from_reference) {
         if (s.y[i] >= dom.size_y) s.y[i] = 0;
       }
     }
-    const CellGrid grid = make_grid(dom, cutoff, s.z);
+    const CellGrid grid = make_slab_grid(dom, cutoff, s.z);
     SlabLayout layout = make_slabs(grid);
     slab_sort_order(grid, layout, s.x, s.y, s.z, order_, keys_);
     s.permute(order_, permute_buffer_);
@@ -258,7 +258,7 @@ void Simulation::build_lists(bool from_reference) {
   }
   // Lists are built from the reference positions (already in slab order), so a restored
   // checkpoint rebuilds the very same lists.
-  const CellGrid grid = make_grid(dom, cutoff, s.z_ref);
+  const CellGrid grid = make_slab_grid(dom, cutoff, s.z_ref);
   SlabLayout layout = make_slabs(grid);
   slab_sort_order(grid, layout, s.x_ref, s.y_ref, s.z_ref, order_, keys_);  // only the slab bounds are used
   build_contact_list(grid, layout, dom, skin_abs_, s.x_ref, s.y_ref, s.z_ref, s.radius,

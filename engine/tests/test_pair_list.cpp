@@ -6,6 +6,7 @@
 #include <random>
 #include <set>
 
+#include "frazil/neighbor/contact_list.hpp"
 #include "frazil/neighbor/pair_list.hpp"
 #include "frazil/simulation.hpp"
 
@@ -73,6 +74,55 @@ TEST(PairList, FindsExactlyTheBruteForceSet) {
           for (std::uint32_t p = list.row_start[i]; p < list.row_start[i + 1]; ++p) EXPECT_EQ(list.first[p], i);
       }
     }
+  }
+}
+
+// The slab-ordered lists the engine steps with: the brute-force set, each pair once,
+// owned within its slab or by the slab before; a slab count that is a multiple of 4 with
+// every slab one equally wide column (23 cutoffs across: 20 columns), so that two threads
+// get the same share of each phase.
+TEST(ContactList, SlabListsFindTheBruteForceSetInEquallyWideSlabs) {
+  for (Sides sides : {Sides::periodic, Sides::walls}) {
+    Domain d;
+    d.sides = sides;
+    const double r_hi = 0.0105, skin = 0.001, cutoff = 2 * r_hi + skin;
+    d.size_x = 23.5 * cutoff;
+    d.size_y = 6.2 * cutoff;
+    Cloud c = random_cloud(3000, d.size_x, d.size_y, 0.12, 0.006, r_hi, 11);
+    const CellGrid grid = make_slab_grid(d, cutoff, c.z);
+    ASSERT_EQ(grid.nx, 20);
+    EXPECT_GE(grid.wx, cutoff);
+    SlabLayout layout = make_slabs(grid);
+    ASSERT_EQ(layout.count, 20);
+    EXPECT_EQ(layout.wraps, sides == Sides::periodic);
+    for (int cx = 0; cx < grid.nx; ++cx) EXPECT_EQ(layout.slab_of_column[cx], cx);
+    std::vector<std::uint32_t> order;
+    std::vector<std::int64_t> keys;
+    slab_sort_order(grid, layout, c.x, c.y, c.z, order, keys);
+    Cloud sorted;
+    for (const std::uint32_t k : order) {
+      sorted.x.push_back(c.x[k]); sorted.y.push_back(c.y[k]); sorted.z.push_back(c.z[k]); sorted.r.push_back(c.r[k]);
+    }
+    ContactList list;
+    build_contact_list(grid, layout, d, skin, sorted.x, sorted.y, sorted.z, sorted.r, true, list);
+    std::vector<int> slab_of(sorted.x.size());
+    for (int s = 0; s < layout.count; ++s) {
+      // Equal widths: each slab holds its share of a uniform cloud (3000 / 20 = 150).
+      EXPECT_NEAR(layout.start[s + 1] - layout.start[s], 150.0, 60.0) << "slab " << s;
+      for (std::uint32_t i = layout.start[s]; i < layout.start[s + 1]; ++i) {
+        slab_of[i] = s;
+        EXPECT_GE(sorted.x[i], s * grid.wx);
+        EXPECT_LE(sorted.x[i], (s + 1) * grid.wx);
+      }
+    }
+    std::set<std::pair<std::uint32_t, std::uint32_t>> found;
+    for (std::size_t i = 0; i + 1 < list.row.size(); ++i)
+      for (std::uint32_t p = list.row[i]; p < list.row[i + 1]; ++p) {
+        const std::uint32_t j = list.partner[p];
+        EXPECT_TRUE(slab_of[j] == slab_of[i] || slab_of[j] == layout.next(slab_of[i])) << i << " " << j;
+        EXPECT_TRUE(found.insert({std::min<std::uint32_t>(i, j), std::max<std::uint32_t>(i, j)}).second) << "duplicate";
+      }
+    EXPECT_EQ(found, brute_force(sorted, d, skin));
   }
 }
 

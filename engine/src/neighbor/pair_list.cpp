@@ -289,14 +289,26 @@ std::size_t ContactList::bytes() const {
          wall.capacity() + history.bytes() + wall_history.bytes();
 }
 
+CellGrid make_slab_grid(const Domain& domain, double cutoff, const std::vector<double>& z) {
+  CellGrid g = make_grid(domain, cutoff, z);
+  // Wider columns (23 of 1 cutoff become 20 of 1.15): the search looks at a little more
+  // space at a rebuild, and every slab gets the same share of the particles.
+  if (g.nx >= 4 && g.nx % 4 != 0) {
+    g.nx -= g.nx % 4;
+    g.wx = domain.size_x / g.nx;
+  }
+  return g;
+}
+
 SlabLayout make_slabs(const CellGrid& grid) {
   SlabLayout s;
   const int nx = grid.nx;
-  // The number of slabs is a multiple of 4, the columns spread evenly over them: each
-  // phase then has an even number of slabs and 2 threads get about the same share (22
-  // one-column slabs gave the threads 6 and 5 of every phase; 20 slabs over 22 columns
-  // give each 6 columns in one phase and 5 in the other). The layout must not depend on
-  // the thread count: it decides which particle owns a pair and so the order of every sum.
+  // The number of slabs is a multiple of 4: each phase then has an even number of slabs,
+  // and 2 threads the same number in each. On a grid from make_slab_grid every slab is
+  // one column, all equally wide; spreading 23 columns over 20 slabs instead put two
+  // columns in slabs 0, 6 and 13, and the threads got 7 : 5 columns in the even phase
+  // (measured: 40 % longer for one thread). The layout must not depend on the thread
+  // count: it decides which particle owns a pair and so the order of every sum.
   const int unit = 4;
   if (grid.periodic) {
     // Periodic: an even number of slabs, at least 4, so that even slabs never share a

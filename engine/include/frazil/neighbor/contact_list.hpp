@@ -59,6 +59,11 @@ struct ContactList {
   std::size_t bytes() const;
 };
 
+// The cell grid for slab-ordered lists: make_grid's, with the number of cell columns
+// (x) brought down to a multiple of 4 where there are 4 or more, so that every slab is one
+// column and all slabs are equally wide (see make_slabs).
+CellGrid make_slab_grid(const Domain& domain, double cutoff, const std::vector<double>& z);
+
 // Slab layout for a grid; the sort key of a cell puts whole cell columns (x) together,
 // then y, then z: key = (cx * ny + cy) * nz + cz.
 SlabLayout make_slabs(const CellGrid& grid);
