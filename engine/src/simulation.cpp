@@ -112,6 +112,9 @@ constexpr int kWidth = 1;
 [[gnu::always_inline]] inline V load(const double* p) { return *p; }
 [[gnu::always_inline]] inline void store(double* p, V v) { *p = v; }
 [[gnu::always_inline]] inline V gather(const double* base, const std::uint32_t* idx) { return base[*idx]; }
+using Owners = std::uint32_t;
+[[gnu::always_inline]] inline Owners owners(const std::uint32_t* idx) { return *idx; }
+[[gnu::always_inline]] inline V gather_owner(const double* base, Owners i) { return base[i]; }
 #include "contact/pair_lanes.inc"
 }  // namespace scalar
 
@@ -140,6 +143,33 @@ constexpr int kWidth = 8;
 [[gnu::always_inline]] inline void store(double* p, V v) { _mm512_storeu_pd(p, (__m512d)v); }
 [[gnu::always_inline]] inline V gather(const double* base, const std::uint32_t* idx) {
   return (V)_mm512_i32gather_pd(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(idx)), base, 8);
+}
+// The owners of 8 consecutive contacts are sorted and mostly span fewer than 8 particles
+// (a bed lists 3 contacts per owner): their data is then one contiguous load (masked, so
+// nothing past the span is read) and a permute, about a third of a gather's cost on
+// Zen 4; the same values, so the same bits. Otherwise a gather.
+struct Owners {
+  const std::uint32_t* idx;
+  std::uint32_t first;
+  bool span8;
+  __mmask8 mask;
+  __m512i perm;
+};
+[[gnu::always_inline]] inline Owners owners(const std::uint32_t* idx) {
+  Owners o;
+  o.idx = idx;
+  o.first = idx[0];
+  const std::uint32_t span = idx[7] - idx[0];
+  o.span8 = span < 8;
+  o.mask = static_cast<__mmask8>((2u << (span & 7)) - 1);
+  const __m256i rel = _mm256_sub_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(idx)),
+                                       _mm256_set1_epi32(static_cast<int>(o.first)));
+  o.perm = _mm512_cvtepu32_epi64(rel);
+  return o;
+}
+[[gnu::always_inline]] inline V gather_owner(const double* base, const Owners& o) {
+  if (o.span8) return (V)_mm512_permutexvar_pd(o.perm, _mm512_maskz_loadu_pd(o.mask, base + o.first));
+  return gather(base, o.idx);
 }
 #include "contact/pair_lanes.inc"
 template <bool kT, class FT>

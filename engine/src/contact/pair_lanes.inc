@@ -7,7 +7,8 @@
 // Needs, in the including namespace: V (double or an 8 x double vector), M (its mask
 // type), splat(double), vsqrt(V), sel(M, V, V), mand(M, M), mnot(M), any(M), lane(V, int),
 // set_lane(V&, int, double), load(const double*), store(double*, V), gather(const double*,
-// const std::uint32_t*), and kWidth.
+// const std::uint32_t*), owners(const std::uint32_t*) and gather_owner(const double*,
+// Owners) (the owners' data of one lane group, which are sorted), and kWidth.
 //
 // Per lane this is contact_force<kT> of contact_law.hpp for Tsuji damping without
 // rolling resistance (the cases the engine runs in bulk), with both of its branches
@@ -26,22 +27,23 @@ template <bool kT, class FirstTouch>
     const std::uint32_t c = c_begin + static_cast<std::uint32_t>(k);
     const std::uint32_t* oi = in.owner + c;
     const std::uint32_t* pj = in.partner + c;
-    V dx = gather(in.x, pj) - gather(in.x, oi), dy = gather(in.y, pj) - gather(in.y, oi);
-    const V dz = gather(in.z, pj) - gather(in.z, oi);
+    const Owners own = owners(oi);
+    V dx = gather(in.x, pj) - gather_owner(in.x, own), dy = gather(in.y, pj) - gather_owner(in.y, own);
+    const V dz = gather(in.z, pj) - gather_owner(in.z, own);
     if (in.periodic) {
       dx = sel(dx > splat(in.hx), dx - splat(in.lx), dx);
       dx = sel(dx < splat(-in.hx), dx + splat(in.lx), dx);
       dy = sel(dy > splat(in.hy), dy - splat(in.ly), dy);
       dy = sel(dy < splat(-in.hy), dy + splat(in.ly), dy);
     }
-    const V ri = gather(in.rad, oi), rj = gather(in.rad, pj);
+    const V ri = gather_owner(in.rad, own), rj = gather(in.rad, pj);
     const V reach = ri + rj;
     const V r2 = dx * dx + dy * dy + dz * dz;
-    const V wsx = rj * gather(in.wx, pj) + ri * gather(in.wx, oi);
-    const V wsy = rj * gather(in.wy, pj) + ri * gather(in.wy, oi);
-    const V wsz = rj * gather(in.wz, pj) + ri * gather(in.wz, oi);
-    const V dvx = gather(in.vx, pj) - gather(in.vx, oi), dvy = gather(in.vy, pj) - gather(in.vy, oi),
-            dvz = gather(in.vz, pj) - gather(in.vz, oi);
+    const V wsx = rj * gather(in.wx, pj) + ri * gather_owner(in.wx, own);
+    const V wsy = rj * gather(in.wy, pj) + ri * gather_owner(in.wy, own);
+    const V wsz = rj * gather(in.wz, pj) + ri * gather_owner(in.wz, own);
+    const V dvx = gather(in.vx, pj) - gather_owner(in.vx, own), dvy = gather(in.vy, pj) - gather_owner(in.vy, own),
+            dvz = gather(in.vz, pj) - gather_owner(in.vz, own);
     const V r = vsqrt(r2), inv_r = splat(1.0) / r;
     const V nx = dx * inv_r, ny = dy * inv_r, nz = dz * inv_r;
     const V ov = reach - r;
