@@ -624,8 +624,10 @@ void Simulation::owner_forces(std::uint32_t a, std::uint32_t b) {
   }
 }
 
-// slab_forces with the particle-particle contacts computed in lanes. Same order of every
-// sum as the scalar pass: per owner its contacts in list order, then its walls.
+// slab_forces with the particle-particle contacts computed in lanes. Each contact's force,
+// torque and dissipation go straight into the particle arrays of both bodies, contact by
+// contact in list order, then the walls: a fixed order (the list's), so the same bits for
+// any thread count, though not the scalar pass's bits (it sums per owner first).
 template <bool kT>
 void Simulation::slab_forces_lanes(int slab) {
   ParticleState& s = state_;
@@ -679,39 +681,44 @@ void Simulation::slab_forces_lanes(int slab) {
     return first_touch_damping(pp, g) / fsqrt(fsqrt(r_star));
   };
 
-  // Owners [oa, ob) whose contacts are [row[oa], row[ob]): lanes, then the sums in list
-  // order, then each owner's walls.
+  // Owners [oa, ob) whose contacts are [row[oa], row[ob]): lanes, then one flat pass over
+  // the contacts, then the owners' walls. Summing per owner in registers first (a loop of
+  // 0-8 contacts per owner) cost a mispredicted loop exit per owner; the flat pass,
+  // with its extra owner stores, is faster (paired runs: 8k bed -6 %, 128k bed -7 %).
+  const std::uint32_t* __restrict owner = list_.owner.data();
+  double* __restrict d_n = s.diss_normal.data();
+  double* __restrict d_t = s.diss_tangential.data();
+  double* __restrict d_s = s.diss_slip.data();
+  double* __restrict d_k = s.diss_stiffness.data();
   auto group = [&](std::uint32_t oa, std::uint32_t ob) {
-    const std::uint32_t c0 = row[oa];
-    lanes::run<kT>(in, c0, static_cast<int>(row[ob] - c0), b, P, first_touch);
-    for (std::uint32_t i = oa; i < ob; ++i) {
-      // An owner with no contact and no wall listed adds nothing (the dilute cloud: most).
-      if (row[i] == row[i + 1] && list_.wall_row[i] == list_.wall_row[i + 1]) continue;
-      const double ri = rad[i];
-      Vec3 fi{}, ti{};
-      double dn = 0, dtg = 0, dsl = 0, dst = 0;
-      for (std::uint32_t c = row[i]; c < row[i + 1]; ++c) {
-        const std::uint32_t k = c - c0, j = partner[c];
-        const Vec3 F{b.Fx[k], b.Fy[k], b.Fz[k]};
-        fi = fi - F;
-        fx[j] += F.x;
-        fy[j] += F.y;
-        fz[j] += F.z;
-        dn += b.dn[k];
-        if constexpr (kT) {
-          const Vec3 arm{b.ax[k], b.ay[k], b.az[k]};
-          ti = ti + (-ri * arm);
-          const Vec3 tj = -rad[j] * arm;
-          tx[j] += tj.x;
-          ty[j] += tj.y;
-          tz[j] += tj.z;
-          dtg += b.dtg[k];
-          dsl += b.dsl[k];
-          dst += b.dst[k];
-        }
+    const std::uint32_t c0 = row[oa], c1 = row[ob];
+    lanes::run<kT>(in, c0, static_cast<int>(c1 - c0), b, P, first_touch);
+    for (std::uint32_t c = c0; c < c1; ++c) {
+      const std::uint32_t k = c - c0, i = owner[c], j = partner[c];
+      const double Fx = b.Fx[k], Fy = b.Fy[k], Fz = b.Fz[k];
+      fx[i] -= Fx;
+      fy[i] -= Fy;
+      fz[i] -= Fz;
+      fx[j] += Fx;
+      fy[j] += Fy;
+      fz[j] += Fz;
+      d_n[i] += b.dn[k];
+      if constexpr (kT) {
+        const double ax = b.ax[k], ay = b.ay[k], az = b.az[k], ri = rad[i], rj = rad[j];
+        tx[i] += -ri * ax;
+        ty[i] += -ri * ay;
+        tz[i] += -ri * az;
+        tx[j] += -rj * ax;
+        ty[j] += -rj * ay;
+        tz[j] += -rj * az;
+        d_t[i] += b.dtg[k];
+        d_s[i] += b.dsl[k];
+        d_k[i] += b.dst[k];
       }
-      // Walls (few particles have any), then the owner's sums into memory.
-      OwnerSums acc{fi, ti, dn, dtg, dsl, dst, 0.0};
+    }
+    for (std::uint32_t i = oa; i < ob; ++i) {
+      if (list_.wall_row[i] == list_.wall_row[i + 1]) continue;
+      OwnerSums acc{Vec3{}, Vec3{}, 0.0, 0.0, 0.0, 0.0, 0.0};
       wall_contacts(i, acc);
       store_owner_sums(i, acc);
     }
