@@ -211,6 +211,59 @@ void run(const LaneInputs& in, std::uint32_t c0, int count, LaneOut& out, const 
 
 }  // namespace lanes
 
+// ---------------------------------------------------------------------------------------
+// The per-particle Verlet loops, in a baseline copy and an AVX-512 copy of the same source
+// (verlet_loops.inc), chosen like the lanes.
+
+namespace verlet {
+
+struct VerletArrays {
+  double *x, *y, *z, *vx, *vy, *vz, *fx, *fy, *fz;
+  const double *im, *xr, *yr, *zr;
+  double *wx = nullptr, *wy = nullptr, *wz = nullptr, *tx = nullptr, *ty = nullptr, *tz = nullptr;
+  const double* ii = nullptr;  // with wx: spins are kicked too
+};
+
+namespace scalar {
+#include "verlet_loops.inc"
+}  // namespace scalar
+
+#ifdef FRAZIL_AVX512_LANES
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512dq,avx512vl")
+#pragma GCC optimize("fp-contract=off")
+namespace avx512 {
+#include "verlet_loops.inc"
+double kick_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h) {
+  return kick(p, a, b, dt, h);
+}
+template <bool kClear>
+void open_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h, double g) {
+  open<kClear>(p, a, b, dt, h, g);
+}
+}  // namespace avx512
+#pragma GCC pop_options
+#endif
+
+bool use_avx512() { return lanes::vector_switch() && lanes::have_avx512(); }
+
+double kick_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h) {
+#ifdef FRAZIL_AVX512_LANES
+  if (use_avx512()) return avx512::kick_range(p, a, b, dt, h);
+#endif
+  return scalar::kick(p, a, b, dt, h);
+}
+
+template <bool kClear>
+void open_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h, double g) {
+#ifdef FRAZIL_AVX512_LANES
+  if (use_avx512()) return avx512::open_range<kClear>(p, a, b, dt, h, g);
+#endif
+  scalar::open<kClear>(p, a, b, dt, h, g);
+}
+
+}  // namespace verlet
+
 bool Simulation::vector_kernels() { return lanes::vector_switch() && lanes::have_avx512(); }
 void Simulation::set_vector_kernels(bool on) { lanes::vector_switch() = on; }
 
@@ -338,42 +391,8 @@ void Simulation::init_forces(int slab) {
 // whether its lists still hold (half the skin) and the drift can run inside the force
 // pass.
 void Simulation::kick_slab(int slab) {
-  ParticleState& s = state_;
   const double dt = config_.dt, h = 0.5 * dt;
-  const std::uint32_t a = list_.slabs.start[slab], b = list_.slabs.start[slab + 1];
-  double* __restrict vx = s.vx.data();
-  double* __restrict vy = s.vy.data();
-  double* __restrict vz = s.vz.data();
-  const double* __restrict x = s.x.data();
-  const double* __restrict y = s.y.data();
-  const double* __restrict z = s.z.data();
-  const double* __restrict fx = s.fx.data();
-  const double* __restrict fy = s.fy.data();
-  const double* __restrict fz = s.fz.data();
-  const double* __restrict im = s.inv_mass.data();
-  const double* __restrict xr = s.x_ref.data();
-  const double* __restrict yr = s.y_ref.data();
-  const double* __restrict zr = s.z_ref.data();
-  double d2max = 0;
-#pragma omp simd reduction(max : d2max)
-  for (std::uint32_t i = a; i < b; ++i) {
-    const double m = im[i];
-    const double ux = vx[i] + h * fx[i] * m, uy = vy[i] + h * fy[i] * m, uz = vz[i] + h * fz[i] * m;
-    vx[i] = ux;
-    vy[i] = uy;
-    vz[i] = uz;
-    const double d2 = next_move2(x[i], y[i], z[i], ux, uy, uz, fx[i], fy[i], fz[i], m, xr[i], yr[i], zr[i], dt, h);
-    d2max = d2max > d2 ? d2max : d2;
-  }
-  slab_disp2_[slab] = d2max;
-  if (torques_)
-#pragma omp simd
-    for (std::uint32_t i = a; i < b; ++i) {
-      const double ii = s.inv_inertia[i];
-      s.wx[i] += h * s.tx[i] * ii;
-      s.wy[i] += h * s.ty[i] * ii;
-      s.wz[i] += h * s.tz[i] * ii;
-    }
+  slab_disp2_[slab] = verlet::kick_range(verlet_arrays(), list_.slabs.start[slab], list_.slabs.start[slab + 1], dt, h);
 }
 
 // Opening half kick and drift of one slab (the first half of velocity Verlet), run by
@@ -386,54 +405,24 @@ void Simulation::open_slab(int slab) {
 
 template <bool kClear>
 void Simulation::open_range(std::uint32_t a, std::uint32_t b, double dt, double h) {
+  verlet::open_range<kClear>(verlet_arrays(), a, b, dt, h, config_.gravity);
+}
+
+verlet::VerletArrays Simulation::verlet_arrays() {
   ParticleState& s = state_;
-  const double g = config_.gravity;
-  double* __restrict x = s.x.data();
-  double* __restrict y = s.y.data();
-  double* __restrict z = s.z.data();
-  double* __restrict vx = s.vx.data();
-  double* __restrict vy = s.vy.data();
-  double* __restrict vz = s.vz.data();
-  double* __restrict fx = s.fx.data();
-  double* __restrict fy = s.fy.data();
-  double* __restrict fz = s.fz.data();
-  const double* __restrict im = s.inv_mass.data();
-#pragma omp simd
-  for (std::uint32_t i = a; i < b; ++i) {
-    const double m = im[i];
-    vx[i] += h * fx[i] * m;
-    vy[i] += h * fy[i] * m;
-    vz[i] += h * fz[i] * m;
-    x[i] += dt * vx[i];
-    y[i] += dt * vy[i];
-    z[i] += dt * vz[i];
-    if constexpr (kClear) {
-      fx[i] = 0;
-      fy[i] = 0;
-      fz[i] = -g / m;
-    }
-  }
+  verlet::VerletArrays p{s.x.data(), s.y.data(), s.z.data(), s.vx.data(), s.vy.data(), s.vz.data(),
+                         s.fx.data(), s.fy.data(), s.fz.data(), s.inv_mass.data(), s.x_ref.data(),
+                         s.y_ref.data(), s.z_ref.data()};
   if (torques_) {
-    double* __restrict wx = s.wx.data();
-    double* __restrict wy = s.wy.data();
-    double* __restrict wz = s.wz.data();
-    double* __restrict tx = s.tx.data();
-    double* __restrict ty = s.ty.data();
-    double* __restrict tz = s.tz.data();
-    const double* __restrict ii = s.inv_inertia.data();
-#pragma omp simd
-    for (std::uint32_t i = a; i < b; ++i) {
-      const double k = ii[i];
-      wx[i] += h * tx[i] * k;
-      wy[i] += h * ty[i] * k;
-      wz[i] += h * tz[i] * k;
-      if constexpr (kClear) {
-        tx[i] = 0;
-        ty[i] = 0;
-        tz[i] = 0;
-      }
-    }
+    p.wx = s.wx.data();
+    p.wy = s.wy.data();
+    p.wz = s.wz.data();
+    p.tx = s.tx.data();
+    p.ty = s.ty.data();
+    p.tz = s.tz.data();
+    p.ii = s.inv_inertia.data();
   }
+  return p;
 }
 
 // Whether the next step's drift takes any particle more than half the skin from where

@@ -16,6 +16,10 @@
 
 namespace frazil {
 
+namespace verlet {
+struct VerletArrays;
+}
+
 // Named scalar diagnostics, in a fixed order (physics.md section 7).
 struct Diagnostics {
   std::vector<std::pair<std::string, double>> values;
@@ -99,6 +103,7 @@ class Simulation {
   void open_slab(int slab);
   template <bool kClear>
   void open_range(std::uint32_t first, std::uint32_t last, double dt, double half_dt);
+  verlet::VerletArrays verlet_arrays();
   void predict_rebuild();
   void decide_rebuild(double largest_move2);
 

@@ -1,0 +1,109 @@
+// The per-particle loops of velocity Verlet (included twice by simulation.cpp: once for
+// the baseline x86-64 target, once compiled for AVX-512). The same source, no fused
+// multiply-add and no reordering, so both give the same bits; the AVX-512 copy only lets
+// the compiler use 8-wide registers (the baseline build has SSE2, and GCC left the
+// closing kick's max-reduction scalar there: a quarter of the dilute cloud's time).
+// The loop index is std::size_t: with a 32-bit index GCC cannot rule out wrap-around and
+// vectorised the kick with gathers and scatters, slower than the scalar loop.
+//
+// Needs VerletArrays and next_move2 (simulation.cpp).
+
+// Closing half kick of particles [a, b), and the largest squared move from the list
+// positions that the next opening kick and drift will give them (next_move2).
+[[gnu::always_inline]] inline double kick(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt,
+                                          double h) {
+  double* __restrict vx = p.vx;
+  double* __restrict vy = p.vy;
+  double* __restrict vz = p.vz;
+  const double* __restrict x = p.x;
+  const double* __restrict y = p.y;
+  const double* __restrict z = p.z;
+  const double* __restrict fx = p.fx;
+  const double* __restrict fy = p.fy;
+  const double* __restrict fz = p.fz;
+  const double* __restrict im = p.im;
+  const double* __restrict xr = p.xr;
+  const double* __restrict yr = p.yr;
+  const double* __restrict zr = p.zr;
+  double d2max = 0;
+#pragma omp simd reduction(max : d2max)
+  for (std::size_t i = a; i < b; ++i) {
+    const double m = im[i];
+    const double ux = vx[i] + h * fx[i] * m, uy = vy[i] + h * fy[i] * m, uz = vz[i] + h * fz[i] * m;
+    vx[i] = ux;
+    vy[i] = uy;
+    vz[i] = uz;
+    const double d2 = next_move2(x[i], y[i], z[i], ux, uy, uz, fx[i], fy[i], fz[i], m, xr[i], yr[i], zr[i], dt, h);
+    d2max = d2max > d2 ? d2max : d2;
+  }
+  if (p.wx) {
+    double* __restrict wx = p.wx;
+    double* __restrict wy = p.wy;
+    double* __restrict wz = p.wz;
+    const double* __restrict tx = p.tx;
+    const double* __restrict ty = p.ty;
+    const double* __restrict tz = p.tz;
+    const double* __restrict ii = p.ii;
+#pragma omp simd
+    for (std::size_t i = a; i < b; ++i) {
+      const double k = ii[i];
+      wx[i] += h * tx[i] * k;
+      wy[i] += h * ty[i] * k;
+      wz[i] += h * tz[i] * k;
+    }
+  }
+  return d2max;
+}
+
+// Opening half kick and drift of particles [a, b); with kClear the forces (torques) are
+// then set to the weight (zero) for the force pass that follows.
+template <bool kClear>
+[[gnu::always_inline]] inline void open(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt,
+                                        double h, double g) {
+  double* __restrict x = p.x;
+  double* __restrict y = p.y;
+  double* __restrict z = p.z;
+  double* __restrict vx = p.vx;
+  double* __restrict vy = p.vy;
+  double* __restrict vz = p.vz;
+  double* __restrict fx = p.fx;
+  double* __restrict fy = p.fy;
+  double* __restrict fz = p.fz;
+  const double* __restrict im = p.im;
+#pragma omp simd
+  for (std::size_t i = a; i < b; ++i) {
+    const double m = im[i];
+    vx[i] += h * fx[i] * m;
+    vy[i] += h * fy[i] * m;
+    vz[i] += h * fz[i] * m;
+    x[i] += dt * vx[i];
+    y[i] += dt * vy[i];
+    z[i] += dt * vz[i];
+    if constexpr (kClear) {
+      fx[i] = 0;
+      fy[i] = 0;
+      fz[i] = -g / m;
+    }
+  }
+  if (p.wx) {
+    double* __restrict wx = p.wx;
+    double* __restrict wy = p.wy;
+    double* __restrict wz = p.wz;
+    double* __restrict tx = p.tx;
+    double* __restrict ty = p.ty;
+    double* __restrict tz = p.tz;
+    const double* __restrict ii = p.ii;
+#pragma omp simd
+    for (std::size_t i = a; i < b; ++i) {
+      const double k = ii[i];
+      wx[i] += h * tx[i] * k;
+      wy[i] += h * ty[i] * k;
+      wz[i] += h * tz[i] * k;
+      if constexpr (kClear) {
+        tx[i] = 0;
+        ty[i] = 0;
+        tz[i] = 0;
+      }
+    }
+  }
+}
