@@ -11,7 +11,9 @@ struct ParticleState {
   std::vector<double> fx, fy, fz, tx, ty, tz;           // N, N m (of the last force pass)
   std::vector<double> radius, inv_mass, inv_inertia;
   std::vector<double> x_ref, y_ref, z_ref;              // positions at the last list build
-  // Energy dissipated in the contacts this particle owns (J), summed in a fixed order.
+  // Energy dissipated in contacts (J): partial sums of the energy ledger, each added to in
+  // a fixed order. The scalar force pass books a contact to its owner; the lane pass books
+  // a whole group of contacts to the group's first owner. Only the totals mean anything.
   std::vector<double> diss_normal, diss_tangential, diss_slip, diss_stiffness, diss_rolling;
   std::vector<std::uint32_t> id;
 
