@@ -328,8 +328,13 @@ void Simulation::build_lists(bool from_reference) {
         if (s.y[i] >= dom.size_y) s.y[i] = 0;
       }
     }
-    const CellGrid grid = make_slab_grid(dom, cutoff, s.z);
-    SlabLayout layout = make_slabs(grid);
+  }
+  // Lists are built from the reference positions, so a restored checkpoint (reference
+  // positions already in slab order) rebuilds the very same lists. Sorting them again
+  // finds the same grid, order and slab bounds: the positions are the same, only permuted.
+  const CellGrid grid = make_slab_grid(dom, cutoff, from_reference ? s.z_ref : s.z);
+  SlabLayout layout = make_slabs(grid);
+  if (!from_reference) {
     slab_sort_order(grid, layout, s.x, s.y, s.z, order_, keys_);
     s.permute(order_, permute_buffer_);
     for (std::size_t k = 0; k < n; ++k) old_to_new_[order_[k]] = static_cast<std::uint32_t>(k);
@@ -337,13 +342,9 @@ void Simulation::build_lists(bool from_reference) {
     s.y_ref = s.y;
     s.z_ref = s.z;
   } else {
+    slab_sort_order(grid, layout, s.x_ref, s.y_ref, s.z_ref, order_, keys_);  // only the slab bounds are used
     for (std::size_t k = 0; k < n; ++k) old_to_new_[k] = static_cast<std::uint32_t>(k);
   }
-  // Lists are built from the reference positions (already in slab order), so a restored
-  // checkpoint rebuilds the very same lists.
-  const CellGrid grid = make_slab_grid(dom, cutoff, s.z_ref);
-  SlabLayout layout = make_slabs(grid);
-  slab_sort_order(grid, layout, s.x_ref, s.y_ref, s.z_ref, order_, keys_);  // only the slab bounds are used
   build_contact_list(grid, layout, dom, skin_abs_, s.x_ref, s.y_ref, s.z_ref, s.radius,
                      tangential_pairs_ || tangential_walls_, spare_, &list_scratch_);
   transfer_history(list_, old_to_new_, spare_);
@@ -984,7 +985,8 @@ std::size_t Simulation::bytes_held() const {
   for (auto* a : const_cast<ParticleState&>(state_).double_arrays()) b += a->capacity() * sizeof(double);
   b += state_.id.capacity() * 4;
   b += list_.bytes() + spare_.bytes();
-  b += (order_.capacity() + old_to_new_.capacity() + list_scratch_.capacity()) * 4 + keys_.capacity() * 8 + permute_buffer_.capacity() * 8;
+  b += (order_.capacity() + old_to_new_.capacity() + list_scratch_.capacity()) * 4 + keys_.capacity() * 8;
+  for (const auto& p : permute_buffer_) b += p.capacity() * 8;
   return b;
 }
 

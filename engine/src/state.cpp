@@ -1,5 +1,7 @@
 #include "frazil/state.hpp"
 
+#include <omp.h>
+
 #if defined(__GLIBC__)
 #include <malloc.h>
 #endif
@@ -45,20 +47,30 @@ const std::vector<const char*>& ParticleState::double_array_names() {
 }
 
 void ParticleState::permute(const std::vector<std::uint32_t>& order) {
-  std::vector<double> scratch;
+  std::vector<std::vector<double>> scratch;
   permute(order, scratch);
 }
 
-void ParticleState::permute(const std::vector<std::uint32_t>& order, std::vector<double>& tmp) {
+void ParticleState::permute(const std::vector<std::uint32_t>& order, std::vector<std::vector<double>>& scratch) {
   const std::size_t n = order.size();
-  tmp.resize(n);
   const std::uint32_t* o = order.data();
-  for (auto* a : double_arrays()) {
-    const double* src = a->data();
-    double* dst = tmp.data();
-#pragma omp parallel for schedule(static)
-    for (std::size_t k = 0; k < n; ++k) dst[k] = src[o[k]];
-    a->swap(tmp);  // the old array becomes the next scratch buffer
+  const std::vector<std::vector<double>*> arrays = double_arrays();
+  const std::size_t threads = static_cast<std::size_t>(omp_get_max_threads());
+  if (scratch.size() < threads) scratch.resize(threads);
+  // Whole arrays per thread, in one parallel region: an array of 8,000 particles is a few
+  // microseconds of copying, less than the fork and join a parallel loop per array cost
+  // (26 of them were most of a rebuild's synchronisation).
+#pragma omp parallel
+  {
+    std::vector<double>& tmp = scratch[static_cast<std::size_t>(omp_get_thread_num())];
+#pragma omp for schedule(static)
+    for (std::size_t a = 0; a < arrays.size(); ++a) {
+      tmp.resize(n);
+      const double* src = arrays[a]->data();
+      double* dst = tmp.data();
+      for (std::size_t k = 0; k < n; ++k) dst[k] = src[o[k]];
+      arrays[a]->swap(tmp);  // the old array becomes this thread's next scratch buffer
+    }
   }
   std::vector<std::uint32_t> ids(n);
   for (std::size_t k = 0; k < n; ++k) ids[k] = id[o[k]];

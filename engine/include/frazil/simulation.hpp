@@ -115,7 +115,7 @@ class Simulation {
   // Rebuild buffers, kept between rebuilds.
   std::vector<std::uint32_t> order_, old_to_new_;
   std::vector<std::int64_t> keys_;
-  std::vector<double> permute_buffer_;
+  std::vector<std::vector<double>> permute_buffer_;  // one per thread
   std::vector<std::uint32_t> list_scratch_;
   std::size_t list_bytes_seen_ = 0;  // the lists' largest capacity so far
   bool lanes_ok_ = false;  // Tsuji damping, no rolling resistance: pairs can run in lanes

@@ -24,8 +24,9 @@ struct ParticleState {
   static const std::vector<const char*>& double_array_names();
   // new[k] = old[order[k]]
   void permute(const std::vector<std::uint32_t>& order);
-  // The same with a caller-kept scratch buffer (no allocation once it is large enough).
-  void permute(const std::vector<std::uint32_t>& order, std::vector<double>& scratch);
+  // The same with caller-kept scratch buffers, one per thread (no allocation once they
+  // are large enough).
+  void permute(const std::vector<std::uint32_t>& order, std::vector<std::vector<double>>& scratch);
 };
 
 }  // namespace frazil

@@ -370,6 +370,10 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
   const double lx = domain.size_x, ly = domain.size_y, hx = 0.5 * lx, hy = 0.5 * ly;
   const std::int64_t per_column = std::int64_t(grid.ny) * grid.nz;
 
+  // With fewer than 3 periodic columns or rows a neighbour cell can be reached from two
+  // sides; only then must the stencil drop repeats (the search for repeats cost more
+  // than the distance checks on large grids).
+  const bool wraps_onto_itself = grid.periodic && (grid.nx < 3 || grid.ny < 3);
   auto visit = [&](std::size_t i, auto&& emit) {
     const std::int64_t c = cell[i];
     const int cx = static_cast<int>(c / per_column), cy = static_cast<int>((c / grid.nz) % grid.ny),
@@ -392,7 +396,7 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
           const int zz = cz + ddz;
           if (zz < 0 || zz >= grid.nz) continue;
           const std::int64_t k = (std::int64_t(xx) * grid.ny + yy) * grid.nz + zz;
-          if (std::find(nb, nb + count, k) == nb + count) {
+          if (!wraps_onto_itself || std::find(nb, nb + count, k) == nb + count) {
             cols[count] = t;
             nb[count++] = k;
           }
