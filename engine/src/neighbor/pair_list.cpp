@@ -371,8 +371,8 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
   const std::int64_t per_column = std::int64_t(grid.ny) * grid.nz;
 
   // With fewer than 3 periodic columns or rows a neighbour cell can be reached from two
-  // sides; only then must the stencil drop repeats (the search for repeats cost more
-  // than the distance checks on large grids).
+  // sides; only then must the stencil drop repeats (a search per cell, needless on
+  // larger grids).
   const bool wraps_onto_itself = grid.periodic && (grid.nx < 3 || grid.ny < 3);
   auto visit = [&](std::size_t i, auto&& emit) {
     const std::int64_t c = cell[i];
