@@ -39,22 +39,31 @@ template <bool kT, class FirstTouch>
     const V ri = gather_owner(in.rad, own), rj = gather(in.rad, pj);
     const V reach = ri + rj;
     const V r2 = dx * dx + dy * dy + dz * dz;
+    const V r = vsqrt(r2);
+    const V ov = reach - r;
+    const V zero = splat(0.0);
+    const V ovp = load(in.ho + c);
+    const M first = ovp <= zero, touching = ov > zero;
+    // Eight listed contacts that are apart and were apart (most of a falling cloud's):
+    // everything below would give zeros and leave their (zero) history as it is.
+    if (!any(mnot(mand(first, mnot(touching))))) {
+      for (double* o : {b.Fx, b.Fy, b.Fz, b.dn}) store(o + k, zero);
+      if constexpr (kT)
+        for (double* o : {b.ax, b.ay, b.az, b.dtg, b.dsl, b.dst}) store(o + k, zero);
+      continue;
+    }
     const V wsx = rj * gather(in.wx, pj) + ri * gather_owner(in.wx, own);
     const V wsy = rj * gather(in.wy, pj) + ri * gather_owner(in.wy, own);
     const V wsz = rj * gather(in.wz, pj) + ri * gather_owner(in.wz, own);
     const V dvx = gather(in.vx, pj) - gather_owner(in.vx, own), dvy = gather(in.vy, pj) - gather_owner(in.vy, own),
             dvz = gather(in.vz, pj) - gather_owner(in.vz, own);
-    const V r = vsqrt(r2), inv_r = splat(1.0) / r;
+    const V inv_r = splat(1.0) / r;
     const V nx = dx * inv_r, ny = dy * inv_r, nz = dz * inv_r;
-    const V ov = reach - r;
     const V vrx = dvx - (wsy * nz - wsz * ny);
     const V vry = dvy - (wsz * nx - wsx * nz);
     const V vrz = dvz - (wsx * ny - wsy * nx);
     const V vn = vrx * nx + vry * ny + vrz * nz;
     const V rs = ri * rj / reach;
-    const V zero = splat(0.0);
-    const V ovp = load(in.ho + c);
-    const M first = ovp <= zero, touching = ov > zero;
     V damp = load(in.hd + c);
     const M fresh = mand(first, touching);
     if (any(fresh)) [[unlikely]] {
