@@ -69,7 +69,8 @@ RunResult run_one(const std::string& name, int threads) {
   }
   const auto t0 = std::chrono::steady_clock::now();
   // Runs of more than 10,000 steps (the whole settles) report progress to stderr every
-  // tenth: where the time goes along a settle, and when it will end.
+  // tenth: where the time goes along a settle, and when it will end (at the last tenth's
+  // pace: a settle's steps get dearer as the bed forms, then stay so).
   const std::int64_t block = series ? 200 : c.steps;
   const std::int64_t tenth = c.steps > 10000 ? c.steps / 10 : c.steps;
   std::int64_t next_report = tenth;
@@ -84,7 +85,8 @@ RunResult run_one(const std::string& name, int threads) {
       const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       std::fprintf(stderr, "# %s: step %lld of %lld, %.1f s (this tenth %.1f s, %lld rebuilds), ETA %.0f s\n",
                    name.c_str(), static_cast<long long>(k), static_cast<long long>(c.steps), now, now - last_report,
-                   static_cast<long long>(sim->rebuilds() - last_rebuilds), now / k * (c.steps - k));
+                   static_cast<long long>(sim->rebuilds() - last_rebuilds),
+                   (now - last_report) / tenth * (c.steps - k));
       last_report = now;
       last_rebuilds = sim->rebuilds();
       next_report += tenth;
