@@ -12,6 +12,7 @@
 #include <limits>
 #include <memory>
 #include <stdexcept>
+#include <thread>
 
 namespace frazil {
 
@@ -746,18 +747,31 @@ void Simulation::slab_forces_lanes(int slab) {
 }
 
 // Even slabs, then odd slabs: a slab writes only to itself and the next one, so the
-// slabs of one phase never share a particle. A particle's force is complete once its
+// slabs of one parity never share a particle. A particle's force is complete once its
 // own slab and the one before it are done; the closing half kick follows at once.
-// With open, the even phase first kicks and drifts each slab pair it is about to
-// compute (an even slab and the next cover every slab once): nothing in the previous
-// phase reads them any more, and their data is in cache for the forces that follow.
+// With open, each even task first kicks and drifts the slab pair it is about to compute
+// (an even slab and the next cover every slab once): nothing before it in the step
+// reads them any more, and their data is in cache for the forces that follow.
+//
+// Even task k computes slab 2k (writing 2k, 2k+1); odd task k computes slab 2k+1
+// (writing 2k+1, 2k+2, which even task k+1 opened) and kicks both. Each thread takes a
+// run of k and sweeps it once as a wavefront, even k+1 then odd k, so a slab is still in
+// cache for its odd task instead of being read again from memory a whole phase later.
+// The only dependence between threads is at the ends of a run: an odd task whose next
+// slab belongs to another thread's even task waits for that task's flag. A particle gets
+// its contributions in the same order under any schedule (its even task always before
+// the odd one that needs it), so the results are the same for any thread count.
 template <bool kT>
 void Simulation::force_phases(bool kick, bool open) {
-  // Called by every thread of a parallel region (orphaned work-sharing loops).
+  // Called by every thread of a parallel region.
   const SlabLayout& L = list_.slabs;
   const int ns = L.count;
-#pragma omp for schedule(static)
-  for (int k = 0; k < (ns + 1) / 2; ++k) {
+  const int n_even = (ns + 1) / 2, n_odd = ns / 2;
+  const int threads = omp_get_num_threads(), me = omp_get_thread_num();
+  const int k0 = static_cast<int>(static_cast<std::int64_t>(me) * n_even / threads);
+  const int k1 = static_cast<int>(static_cast<std::int64_t>(me + 1) * n_even / threads);
+  const std::int64_t stamp = pass_;
+  auto even = [&](int k) {
     const int sl = 2 * k, next = L.next(sl);
     if (open) {
       open_slab(sl);
@@ -768,17 +782,42 @@ void Simulation::force_phases(bool kick, bool open) {
     }
     if (lanes_ok_) slab_forces_lanes<kT>(sl);
     else slab_forces<kT>(sl);
-  }
-#pragma omp for schedule(static) nowait
-  for (int k = 0; k < ns / 2; ++k) {
+    even_done_[k].store(stamp, std::memory_order_release);
+  };
+  auto odd = [&](int k) {
     const int sl = 2 * k + 1, next = L.next(sl);
+    if (next >= 0) {
+      const int owner_task = next / 2;  // the even task that opened slab `next`
+      if (owner_task < k0 || owner_task >= k1) {
+        // Almost always done long ago; with more threads than cores, let it be scheduled.
+        for (int spins = 0; even_done_[owner_task].load(std::memory_order_acquire) != stamp; ++spins) {
+          if (spins < 4096) _mm_pause();
+          else std::this_thread::yield();
+        }
+      }
+    }
     if (lanes_ok_) slab_forces_lanes<kT>(sl);
     else slab_forces<kT>(sl);
     if (kick) {
       kick_slab(sl);
       if (next >= 0) kick_slab(next);
     }
+  };
+  if (k0 < k1) even(k0);
+  for (int k = k0; k < k1; ++k) {
+    if (k + 1 < k1) even(k + 1);
+    if (k < n_odd) odd(k);
   }
+}
+
+void Simulation::start_pass() {
+  const std::size_t n_even = static_cast<std::size_t>((list_.slabs.count + 1) / 2);
+  if (even_done_capacity_ < n_even) {
+    even_done_.reset(new std::atomic<std::int64_t>[n_even]);
+    for (std::size_t k = 0; k < n_even; ++k) even_done_[k].store(-1, std::memory_order_relaxed);
+    even_done_capacity_ = n_even;
+  }
+  ++pass_;
 }
 
 void Simulation::ensure_scratch() {
@@ -789,19 +828,21 @@ void Simulation::ensure_scratch() {
 
 void Simulation::compute_forces(bool kick) {
   ensure_scratch();
+  start_pass();
 #pragma omp parallel
   {
     if (tangential_pairs_) force_phases<true>(kick, false);
     else force_phases<false>(kick, false);
   }
-  // Without wrap-around slab 0 has no slab before it: it was complete after the first phase.
+  // Without wrap-around slab 0 has no slab before it: it was complete after its even task.
   if (kick && !list_.slabs.wraps) kick_slab(0);
 }
 
 // One velocity-Verlet step. The previous step's closing kicks found where this step's
 // drift takes every particle (kick_slab), so whether the lists still hold is known
-// before it starts: if they do, the whole step is one parallel region of two phases
-// (two synchronisations), the drift done slab by slab inside the first; if not, the
+// before it starts: if they do, the whole step is one parallel region (one
+// synchronisation at its end; threads meet only where their runs of slabs touch), the
+// drift done slab by slab inside the even tasks; if not, the
 // particles are kicked and drifted, re-sorted and re-listed, then the force pass runs.
 void Simulation::step() {
   const double dt = config_.dt, h = 0.5 * dt;
@@ -816,6 +857,7 @@ void Simulation::step() {
     ++rebuilds_;
     compute_forces(true);
   } else {
+    start_pass();
 #pragma omp parallel
     {
       if (tangential_pairs_) force_phases<true>(true, true);
@@ -964,16 +1006,15 @@ StepTraffic Simulation::traffic() const {
   const bool t = torques_;
   const double hist = tangential_pairs_ ? 8 : 5;  // history doubles per contact
   StepTraffic tr;
-  // First phase, per slab: opening kick and drift (x, v read and written, f read and
-  // cleared, inv_mass; with torques w, t, inv_inertia likewise), radius, the dissipation
-  // (read and written) and the list rows for the contacts; forces and torques the
-  // contacts add are in cache. Second phase, by then out of cache for large N: the
-  // closing kick and the next drift's prediction read v, f, inv_mass, x, x_ref (w, t,
-  // inv_inertia) again and write v (w).
+  // Even task, per slab pair: opening kick and drift (x, v read and written, f read and
+  // cleared, inv_mass; with torques w, t, inv_inertia likewise), radius, and the list
+  // rows for the contacts; forces and torques the contacts add are in cache. The odd task
+  // and its closing kick follow while the slabs are still in cache (the wavefront of
+  // force_phases), so they are not counted again. Dissipation: the lane pass books a
+  // group's to one particle (nothing per particle); the scalar pass adds to each owner.
   const double diss = tangential_pairs_ || tangential_walls_ ? 4 : 1;
   tr.bytes += n * 8 * ((3 + 3 + 3 + 1) + (3 + 3 + 3) + (t ? 7 + 6 : 0) + 1);
-  tr.bytes += n * (16 * diss + 8);
-  tr.bytes += n * 8 * ((3 + 3 + 1 + 3 + 3) + 3 + (t ? 7 + 3 : 0));
+  tr.bytes += n * (lanes_ok_ ? 8 : 16 * diss + 8);
   // Per listed contact: partner and owner index, history read and written (lanes load and
   // store every listed contact's history; one apart and was apart keeps its zeros).
   tr.bytes += np * (4 + (lanes_ok_ ? 4 : 0) + 16 * hist) + nw * (1 + 16 * hist);

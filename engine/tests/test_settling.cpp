@@ -90,6 +90,30 @@ TEST(Settling, OneAndTwoThreadsAreBitwiseEqual) {
     EXPECT_EQ(std::memcmp(&da[k].second, &db[k].second, sizeof(double)), 0) << da[k].first;
 }
 
+// The force pass runs as a wavefront over runs of slabs, threads waiting only where their
+// runs meet: with 3 threads (some with one even task or none) and walled or periodic
+// sides, still the bits of 1 thread.
+TEST(Settling, ThreeThreadsGiveTheBitsOfOne) {
+  for (const char* sides : {"periodic", "walls"}) {
+    const JobConfig job = small_job({{"insertion", {{"grid", {8, 8, 6}}, {"radius_max", 0.018}, {"base_height", 0.02}}},
+                                     {"domain", {{"sides", sides}}},
+                                     {"time", {{"duration", 0.1}}}});
+    const ParticleInit init = insert_particles(job);
+    omp_set_num_threads(1);
+    Simulation one(job.sim, init);
+    one.run(20000);
+    omp_set_num_threads(3);
+    Simulation three(job.sim, init);
+    three.run(20000);
+    omp_set_num_threads(2);
+    EXPECT_GT(one.diagnostics().get("contacts"), 5) << sides;
+    EXPECT_TRUE(same_bits(one.state().x, three.state().x)) << sides;
+    EXPECT_TRUE(same_bits(one.state().vz, three.state().vz)) << sides;
+    EXPECT_TRUE(same_bits(one.state().wx, three.state().wx)) << sides;
+    EXPECT_TRUE(same_bits(one.state().diss_slip, three.state().diss_slip)) << sides;
+  }
+}
+
 // Check 7, sharpened: the ledger is exact for velocity Verlet (trapezoidal work), so
 // damped bounces of frictionless spheres on the ground book their loss to round-off.
 TEST(Settling, DampedBouncesBookTheirLossExactly) {

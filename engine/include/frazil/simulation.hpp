@@ -3,6 +3,7 @@
 // velocity-Verlet integrator. Transport-free: writers (HDF5, checkpoints, publishers)
 // observe it from outside on their own triggers.
 #include <array>
+#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <string>
@@ -85,6 +86,9 @@ class Simulation {
   template <bool kTangential>
   void force_phases(bool kick, bool open);
   void ensure_scratch();
+  // Before each force pass: a new stamp for the even tasks' done flags (grown to the slab
+  // count when it grows).
+  void start_pass();
   template <bool kTangential>
   void slab_forces(int slab);
   template <bool kTangential>
@@ -125,6 +129,10 @@ class Simulation {
   // give (from the closing kicks); rebuild_due_ when one passes half the skin.
   std::vector<double> slab_disp2_;
   bool rebuild_due_ = false;
+  // Per even task of the force pass, the stamp of the pass that last finished it.
+  std::unique_ptr<std::atomic<std::int64_t>[]> even_done_;
+  std::size_t even_done_capacity_ = 0;
+  std::int64_t pass_ = 0;
   std::int64_t step_ = 0, rebuilds_ = 0;
   double initial_energy_ = 0, initial_potential_ = 0;
 };
