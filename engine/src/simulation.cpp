@@ -615,10 +615,11 @@ void Simulation::owner_forces(std::uint32_t a, std::uint32_t b) {
   }
 }
 
-// slab_forces with the particle-particle contacts computed in lanes. Each contact's force,
-// torque and dissipation go straight into the particle arrays of both bodies, contact by
-// contact in list order, then the walls: a fixed order (the list's), so the same bits for
-// any thread count, though not the scalar pass's bits (it sums per owner first).
+// slab_forces with the particle-particle contacts computed in lanes. Each contact's force
+// and torque go straight into the particle arrays of both bodies, contact by contact in
+// list order, its dissipation into the sums of its lane group; then the walls: a fixed
+// order (the list's), so the same bits for any thread count, though not the scalar
+// pass's bits (it sums per owner first).
 template <bool kT>
 void Simulation::slab_forces_lanes(int slab) {
   ParticleState& s = state_;
