@@ -303,12 +303,13 @@ CellGrid make_slab_grid(const Domain& domain, double cutoff, const std::vector<d
 SlabLayout make_slabs(const CellGrid& grid) {
   SlabLayout s;
   const int nx = grid.nx;
-  // The number of slabs is a multiple of 4: each phase then has an even number of slabs,
-  // and 2 threads the same number in each. On a grid from make_slab_grid every slab is
-  // one column, all equally wide; spreading 23 columns over 20 slabs instead put two
-  // columns in slabs 0, 6 and 13, and the threads got 7 : 5 columns in the even phase
-  // (measured: 40 % longer for one thread). The layout must not depend on the thread
-  // count: it decides which particle owns a pair and so the order of every sum.
+  // The number of slabs is a multiple of 4: an even number of slab pairs (an even task
+  // and its odd task each), so 2 threads get the same number. On a grid from
+  // make_slab_grid every slab is one column, all equally wide; spreading 23 columns over
+  // 20 slabs instead put two columns in slabs 0, 6 and 13, and the threads got 7 : 5
+  // columns of the even slabs (measured: 40 % longer for one thread). The layout must not
+  // depend on the thread count: it decides which particle owns a pair and so the order
+  // of every sum.
   const int unit = 4;
   if (grid.periodic) {
     // Periodic: an even number of slabs, at least 4, so that even slabs never share a
