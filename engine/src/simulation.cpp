@@ -196,13 +196,17 @@ bool have_avx512() {
 #endif
 }
 
+// Whether the AVX-512 copies (lanes and Verlet loops) run: the CPU has it and the switch
+// (Simulation::set_vector_kernels) is on.
+bool use_avx512() { return vector_switch() && have_avx512(); }
+
 // Contacts [c0, c0 + count): whole groups of 8 in AVX-512 where available, the rest (or
 // all) with the same code on plain doubles.
 template <bool kT, class FT>
 void run(const LaneInputs& in, std::uint32_t c0, int count, LaneOut& out, const LaneParams& P, FT& ft) {
   int done = 0;
 #ifdef FRAZIL_AVX512_LANES
-  if (vector_switch() && have_avx512()) {
+  if (use_avx512()) {
     done = count / 8 * 8;
     if (done > 0) avx512::run<kT>(in, c0, done, out, P, ft);
   }
@@ -246,11 +250,9 @@ void open_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double 
 #pragma GCC pop_options
 #endif
 
-bool use_avx512() { return lanes::vector_switch() && lanes::have_avx512(); }
-
 double kick_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h) {
 #ifdef FRAZIL_AVX512_LANES
-  if (use_avx512()) return avx512::kick_range(p, a, b, dt, h);
+  if (lanes::use_avx512()) return avx512::kick_range(p, a, b, dt, h);
 #endif
   return scalar::kick(p, a, b, dt, h);
 }
@@ -258,14 +260,14 @@ double kick_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, doubl
 template <bool kClear>
 void open_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h, double g) {
 #ifdef FRAZIL_AVX512_LANES
-  if (use_avx512()) return avx512::open_range<kClear>(p, a, b, dt, h, g);
+  if (lanes::use_avx512()) return avx512::open_range<kClear>(p, a, b, dt, h, g);
 #endif
   scalar::open<kClear>(p, a, b, dt, h, g);
 }
 
 }  // namespace verlet
 
-bool Simulation::vector_kernels() { return lanes::vector_switch() && lanes::have_avx512(); }
+bool Simulation::vector_kernels() { return lanes::use_avx512(); }
 void Simulation::set_vector_kernels(bool on) { lanes::vector_switch() = on; }
 
 Simulation::Simulation(const SimConfig& config) : config_(config) {
