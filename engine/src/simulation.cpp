@@ -829,13 +829,13 @@ void Simulation::ensure_scratch() {
   while (lane_scratch_.size() < threads) lane_scratch_.push_back(std::make_shared<lanes::LaneOut>());
 }
 
-void Simulation::compute_forces(bool kick) {
+void Simulation::compute_forces(bool kick, bool open) {
   ensure_scratch();
   start_pass();
 #pragma omp parallel
   {
-    if (tangential_pairs_) force_phases<true>(kick, false);
-    else force_phases<false>(kick, false);
+    if (tangential_pairs_) force_phases<true>(kick, open);
+    else force_phases<false>(kick, open);
   }
   // Without wrap-around slab 0 has no slab before it: it was complete after its even task.
   if (kick && !list_.slabs.wraps) kick_slab(0);
@@ -849,7 +849,6 @@ void Simulation::compute_forces(bool kick) {
 // particles are kicked and drifted, re-sorted and re-listed, then the force pass runs.
 void Simulation::step() {
   const double dt = config_.dt, h = 0.5 * dt;
-  ensure_scratch();
   if (rebuild_due_) {
     const std::size_t n = state_.size();
     const std::size_t chunk = 4096;
@@ -860,13 +859,7 @@ void Simulation::step() {
     ++rebuilds_;
     compute_forces(true);
   } else {
-    start_pass();
-#pragma omp parallel
-    {
-      if (tangential_pairs_) force_phases<true>(true, true);
-      else force_phases<false>(true, true);
-    }
-    if (!list_.slabs.wraps) kick_slab(0);
+    compute_forces(true, true);
   }
   double d2max = 0;
   for (const double d2 : slab_disp2_) d2max = d2max > d2 ? d2max : d2;

@@ -80,9 +80,10 @@ class Simulation {
  private:
   Simulation(const SimConfig& config);
   void build_lists(bool from_reference);
-  // The force pass; with kick, each slab also gets its closing half kick once its
-  // forces are complete.
-  void compute_forces(bool kick);
+  // The force pass; with open, each slab first gets its opening half kick and drift
+  // (otherwise only its forces reset to the weight), with kick its closing half kick once
+  // its forces are complete.
+  void compute_forces(bool kick, bool open = false);
   template <bool kTangential>
   void force_phases(bool kick, bool open);
   void ensure_scratch();
