@@ -8,6 +8,32 @@
 //
 // Needs VerletArrays and next_move2 (simulation.cpp).
 
+// Half kick of the spins of particles [a, b) (when p.wx is set); with kClear the torques
+// are then zeroed for the force pass that follows.
+template <bool kClear>
+[[gnu::always_inline]] inline void kick_spins(const VerletArrays& p, std::size_t a, std::size_t b, double h) {
+  if (!p.wx) return;
+  double* __restrict wx = p.wx;
+  double* __restrict wy = p.wy;
+  double* __restrict wz = p.wz;
+  double* __restrict tx = p.tx;
+  double* __restrict ty = p.ty;
+  double* __restrict tz = p.tz;
+  const double* __restrict ii = p.ii;
+#pragma omp simd
+  for (std::size_t i = a; i < b; ++i) {
+    const double k = ii[i];
+    wx[i] += h * tx[i] * k;
+    wy[i] += h * ty[i] * k;
+    wz[i] += h * tz[i] * k;
+    if constexpr (kClear) {
+      tx[i] = 0;
+      ty[i] = 0;
+      tz[i] = 0;
+    }
+  }
+}
+
 // Closing half kick of particles [a, b), and the largest squared move from the list
 // positions that the next opening kick and drift will give them (next_move2).
 [[gnu::always_inline]] inline double kick(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt,
@@ -36,22 +62,7 @@
     const double d2 = next_move2(x[i], y[i], z[i], ux, uy, uz, fx[i], fy[i], fz[i], m, xr[i], yr[i], zr[i], dt, h);
     d2max = d2max > d2 ? d2max : d2;
   }
-  if (p.wx) {
-    double* __restrict wx = p.wx;
-    double* __restrict wy = p.wy;
-    double* __restrict wz = p.wz;
-    const double* __restrict tx = p.tx;
-    const double* __restrict ty = p.ty;
-    const double* __restrict tz = p.tz;
-    const double* __restrict ii = p.ii;
-#pragma omp simd
-    for (std::size_t i = a; i < b; ++i) {
-      const double k = ii[i];
-      wx[i] += h * tx[i] * k;
-      wy[i] += h * ty[i] * k;
-      wz[i] += h * tz[i] * k;
-    }
-  }
+  kick_spins<false>(p, a, b, h);
   return d2max;
 }
 
@@ -85,25 +96,5 @@ template <bool kClear>
       fz[i] = -g / m;
     }
   }
-  if (p.wx) {
-    double* __restrict wx = p.wx;
-    double* __restrict wy = p.wy;
-    double* __restrict wz = p.wz;
-    double* __restrict tx = p.tx;
-    double* __restrict ty = p.ty;
-    double* __restrict tz = p.tz;
-    const double* __restrict ii = p.ii;
-#pragma omp simd
-    for (std::size_t i = a; i < b; ++i) {
-      const double k = ii[i];
-      wx[i] += h * tx[i] * k;
-      wy[i] += h * ty[i] * k;
-      wz[i] += h * tz[i] * k;
-      if constexpr (kClear) {
-        tx[i] = 0;
-        ty[i] = 0;
-        tz[i] = 0;
-      }
-    }
-  }
+  kick_spins<kClear>(p, a, b, h);
 }
