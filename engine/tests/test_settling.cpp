@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <string>
 
 #include "figure.hpp"
 #include "frazil/insertion.hpp"
@@ -22,6 +23,30 @@ JobConfig small_job(nlohmann::json extra) {
 
 bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
   return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
+}
+
+// A low cloud (8 x 8 x 6, polydisperse), so that a 0.1 s run is mostly spent in contact.
+JobConfig low_cloud(nlohmann::json extra = nlohmann::json::object()) {
+  nlohmann::json doc = {{"insertion", {{"grid", {8, 8, 6}}, {"radius_max", 0.018}, {"base_height", 0.02}}},
+                        {"time", {{"duration", 0.1}}}};
+  doc.merge_patch(extra);
+  return small_job(doc);
+}
+
+// The job's first `steps` steps on `threads` threads.
+Simulation run_on(const JobConfig& job, const ParticleInit& init, int threads, std::int64_t steps) {
+  omp_set_num_threads(threads);
+  Simulation sim(job.sim, init);
+  sim.run(steps);
+  return sim;
+}
+
+// Positions, velocities, spins and the ledger's partial sums bitwise equal.
+void expect_same_state(const Simulation& a, const Simulation& b, const std::string& what) {
+  EXPECT_TRUE(same_bits(a.state().x, b.state().x)) << what;
+  EXPECT_TRUE(same_bits(a.state().vz, b.state().vz)) << what;
+  EXPECT_TRUE(same_bits(a.state().wx, b.state().wx)) << what;
+  EXPECT_TRUE(same_bits(a.state().diss_slip, b.state().diss_slip)) << what;
 }
 
 }  // namespace
@@ -69,22 +94,13 @@ TEST(Settling, StaticBedGroundForceEqualsWeight) {
 
 // Check 8 (threads): the same job with 1 and 2 threads gives the same bits.
 TEST(Settling, OneAndTwoThreadsAreBitwiseEqual) {
-  // Low cloud, so that the 0.1 s run is mostly spent in contact.
-  const JobConfig job = small_job({{"insertion", {{"grid", {8, 8, 6}}, {"radius_max", 0.018}, {"base_height", 0.02}}},
-                                   {"time", {{"duration", 0.1}}}});
+  const JobConfig job = low_cloud();
   const ParticleInit init = insert_particles(job);
-  omp_set_num_threads(1);
-  Simulation one(job.sim, init);
-  one.run(20000);
-  omp_set_num_threads(2);
-  Simulation two(job.sim, init);
-  two.run(20000);
+  const Simulation one = run_on(job, init, 1, 20000);
+  const Simulation two = run_on(job, init, 2, 20000);
   EXPECT_GT(one.rebuilds(), 5);
   EXPECT_GT(one.diagnostics().get("contacts"), 10);
-  EXPECT_TRUE(same_bits(one.state().x, two.state().x));
-  EXPECT_TRUE(same_bits(one.state().vz, two.state().vz));
-  EXPECT_TRUE(same_bits(one.state().wx, two.state().wx));
-  EXPECT_TRUE(same_bits(one.state().diss_slip, two.state().diss_slip));
+  expect_same_state(one, two, "1 and 2 threads");
   const auto da = one.diagnostics().values, db = two.diagnostics().values;
   for (std::size_t k = 0; k < da.size(); ++k)
     EXPECT_EQ(std::memcmp(&da[k].second, &db[k].second, sizeof(double)), 0) << da[k].first;
@@ -95,22 +111,13 @@ TEST(Settling, OneAndTwoThreadsAreBitwiseEqual) {
 // sides, still the bits of 1 thread.
 TEST(Settling, ThreeThreadsGiveTheBitsOfOne) {
   for (const char* sides : {"periodic", "walls"}) {
-    const JobConfig job = small_job({{"insertion", {{"grid", {8, 8, 6}}, {"radius_max", 0.018}, {"base_height", 0.02}}},
-                                     {"domain", {{"sides", sides}}},
-                                     {"time", {{"duration", 0.1}}}});
+    const JobConfig job = low_cloud({{"domain", {{"sides", sides}}}});
     const ParticleInit init = insert_particles(job);
-    omp_set_num_threads(1);
-    Simulation one(job.sim, init);
-    one.run(20000);
-    omp_set_num_threads(3);
-    Simulation three(job.sim, init);
-    three.run(20000);
+    const Simulation one = run_on(job, init, 1, 20000);
+    const Simulation three = run_on(job, init, 3, 20000);
     omp_set_num_threads(2);
     EXPECT_GT(one.diagnostics().get("contacts"), 5) << sides;
-    EXPECT_TRUE(same_bits(one.state().x, three.state().x)) << sides;
-    EXPECT_TRUE(same_bits(one.state().vz, three.state().vz)) << sides;
-    EXPECT_TRUE(same_bits(one.state().wx, three.state().wx)) << sides;
-    EXPECT_TRUE(same_bits(one.state().diss_slip, three.state().diss_slip)) << sides;
+    expect_same_state(one, three, sides);
   }
 }
 
@@ -134,22 +141,15 @@ TEST(Settling, DampedBouncesBookTheirLossExactly) {
 TEST(VectorKernels, SameBitsAsScalar) {
   if (!Simulation::vector_kernels()) GTEST_SKIP() << "no AVX-512 on this CPU";
   for (double mu : {0.3, 0.0}) {
-    const JobConfig job = small_job({{"insertion", {{"grid", {8, 8, 6}}, {"radius_max", 0.018}, {"base_height", 0.02}}},
-                                     {"material", {{"friction", mu}}},
-                                     {"time", {{"duration", 0.1}}}});
+    const JobConfig job = low_cloud({{"material", {{"friction", mu}}}});
     const ParticleInit init = insert_particles(job);
-    omp_set_num_threads(2);
-    Simulation vec(job.sim, init);
-    vec.run(20000);
+    const Simulation vec = run_on(job, init, 2, 20000);
     Simulation::set_vector_kernels(false);
-    Simulation plain(job.sim, init);
-    plain.run(20000);
+    const Simulation plain = run_on(job, init, 2, 20000);
     Simulation::set_vector_kernels(true);
-    EXPECT_GT(vec.diagnostics().get("contacts"), 5) << "mu " << mu;
-    EXPECT_TRUE(same_bits(vec.state().x, plain.state().x)) << "mu " << mu;
-    EXPECT_TRUE(same_bits(vec.state().vz, plain.state().vz)) << "mu " << mu;
-    EXPECT_TRUE(same_bits(vec.state().wx, plain.state().wx)) << "mu " << mu;
-    EXPECT_TRUE(same_bits(vec.state().diss_normal, plain.state().diss_normal)) << "mu " << mu;
-    EXPECT_TRUE(same_bits(vec.state().diss_slip, plain.state().diss_slip)) << "mu " << mu;
+    const std::string what = "mu " + std::to_string(mu);
+    EXPECT_GT(vec.diagnostics().get("contacts"), 5) << what;
+    expect_same_state(vec, plain, what);
+    EXPECT_TRUE(same_bits(vec.state().diss_normal, plain.state().diss_normal)) << what;
   }
 }
