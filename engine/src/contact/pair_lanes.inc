@@ -46,7 +46,8 @@ template <bool kT, class FirstTouch>
     const M first = ovp <= zero, touching = ov > zero;
     // Eight listed contacts that are apart and were apart (most of a falling cloud's):
     // everything below would give zeros and leave their (zero) history as it is.
-    if (!any(mnot(mand(first, mnot(touching))))) {
+    const M live = mnot(mand(first, mnot(touching)));  // touching now, or touching before
+    if (!any(live)) {
       for (double* o : {b.Fx, b.Fy, b.Fz, b.dn}) store(o + k, zero);
       if constexpr (kT)
         for (double* o : {b.ax, b.ay, b.az, b.dtg, b.dsl, b.dst}) store(o + k, zero);
