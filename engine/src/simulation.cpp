@@ -749,76 +749,100 @@ void Simulation::slab_forces_lanes(int slab) {
   if (oa < e) group(oa, e);
 }
 
-// Even slabs, then odd slabs: a slab writes only to itself and the next one, so the
-// slabs of one parity never share a particle. A particle's force is complete once its
-// own slab and the one before it are done; the closing half kick follows at once.
-// With open, each even task first kicks and drifts the slab pair it is about to compute
-// (an even slab and the next cover every slab once): nothing before it in the step
-// reads them any more, and their data is in cache for the forces that follow.
+// The force pass as a sweep over the slabs. A slab writes only to itself and the next
+// one (every listed pair is owned by its particle in the lower slab), so sweeping slab
+// by slab, "open the next slab, compute this slab's contacts, kick this slab" keeps two
+// slabs in cache and completes every slab as soon as its contacts are done: a particle
+// of slab s receives the contacts of slab s-1, then those of slab s.
 //
-// Even task k computes slab 2k (writing 2k, 2k+1); odd task k computes slab 2k+1
-// (writing 2k+1, 2k+2, which even task k+1 opened) and kicks both. Each thread takes a
-// run of k and sweeps it once as a wavefront, even k+1 then odd k, so a slab is still in
-// cache for its odd task instead of being read again from memory a whole phase later.
-// The only dependence between threads is at the ends of a run: an odd task whose next
-// slab belongs to another thread's even task waits for that task's flag. A particle gets
-// its contributions in the same order under any schedule (its even task always before
-// the odd one that needs it), so the results are the same for any thread count.
+// For threads the slabs are cut into chunks, fixed by the slab count alone (never by the
+// thread count). A chunk's first slab b is where two sweeps meet: the chunk's head
+// (opening b and b+1, then the contacts of b) runs before the contacts of b-1 (the
+// previous chunk's tail), so a particle of slab b receives the contacts of b, then those
+// of b-1, under any schedule. Each thread takes a run of chunks and sweeps it: head,
+// body (the plain sweep), the next chunk's head, this chunk's tail (the contacts of its
+// last slab, then the closing kicks of that slab and of the next chunk's first). A tail
+// whose next chunk belongs to another thread waits for that chunk's head (a flag stamped
+// per pass; its thread did it first, so it is almost always long done). No two threads
+// ever write the same particle at once, and every particle receives its contributions
+// in an order fixed by the grid: the results are bitwise the same for any thread count.
+//
+// With open, each slab is given its opening half kick and drift right before the first
+// contacts that read it (nothing earlier in the step reads it any more); without, its
+// forces are only set to the weight. Chunks of 2 slabs are the even/odd scheme this
+// replaced (engine 760b448); longer chunks bring a slab back to the cache one slab after
+// its drift instead of three (docs/performance.md).
+int Simulation::chunk_count(int slabs) {
+  // A chunk is 2 slabs or more (its head opens two); up to 16 chunks let 16 threads work.
+  return std::max(1, std::min(slabs / 2, 16));
+}
+
 template <bool kT>
-void Simulation::force_phases(bool kick, bool open) {
+void Simulation::force_sweep(bool kick, bool open) {
   // Called by every thread of a parallel region.
   const SlabLayout& L = list_.slabs;
-  const int ns = L.count;
-  const int n_even = (ns + 1) / 2, n_odd = ns / 2;
+  const int ns = L.count, nc = chunk_count(ns);
   const int threads = omp_get_num_threads(), me = omp_get_thread_num();
-  const int k0 = static_cast<int>(static_cast<std::int64_t>(me) * n_even / threads);
-  const int k1 = static_cast<int>(static_cast<std::int64_t>(me + 1) * n_even / threads);
+  const int c0 = static_cast<int>(static_cast<std::int64_t>(me) * nc / threads);
+  const int c1 = static_cast<int>(static_cast<std::int64_t>(me + 1) * nc / threads);
   const std::int64_t stamp = pass_;
-  auto even = [&](int k) {
-    const int sl = 2 * k, next = L.next(sl);
-    if (open) {
-      open_slab(sl);
-      if (next > 0) open_slab(next);
-    } else {
-      init_forces(sl);
-      if (next > 0) init_forces(next);
-    }
-    if (lanes_ok_) slab_forces_lanes<kT>(sl);
-    else slab_forces<kT>(sl);
-    even_done_[k].store(stamp, std::memory_order_release);
+  auto first = [&](int j) { return static_cast<int>(static_cast<std::int64_t>(j) * ns / nc); };
+  auto prepare = [&](int s) {
+    if (open) open_slab(s);
+    else init_forces(s);
   };
-  auto odd = [&](int k) {
-    const int sl = 2 * k + 1, next = L.next(sl);
+  auto contacts = [&](int s) {
+    if (lanes_ok_) slab_forces_lanes<kT>(s);
+    else slab_forces<kT>(s);
+  };
+  auto head = [&](int j) {
+    const int b = first(j);
+    prepare(b);
+    if (b + 1 < first(j + 1)) prepare(b + 1);
+    contacts(b);
+    head_done_[j].store(stamp, std::memory_order_release);
+  };
+  auto body = [&](int j) {
+    for (int s = first(j) + 1; s + 1 < first(j + 1); ++s) {
+      prepare(s + 1);
+      contacts(s);
+      if (kick) kick_slab(s);
+    }
+  };
+  auto tail = [&](int j) {
+    const int s = first(j + 1) - 1;
+    if (s == first(j)) return;  // a one-slab chunk (a single slab): its head did it all
+    const int next = L.next(s);
     if (next >= 0) {
-      const int owner_task = next / 2;  // the even task that opened slab `next`
-      if (owner_task < k0 || owner_task >= k1) {
+      const int owner = next == 0 ? 0 : j + 1;  // the chunk whose head opened `next`
+      if (owner < c0 || owner >= c1) {
         // Almost always done long ago; with more threads than cores, let it be scheduled.
-        for (int spins = 0; even_done_[owner_task].load(std::memory_order_acquire) != stamp; ++spins) {
+        for (int spins = 0; head_done_[owner].load(std::memory_order_acquire) != stamp; ++spins) {
           if (spins < 4096) _mm_pause();
           else std::this_thread::yield();
         }
       }
     }
-    if (lanes_ok_) slab_forces_lanes<kT>(sl);
-    else slab_forces<kT>(sl);
+    contacts(s);
     if (kick) {
-      kick_slab(sl);
+      kick_slab(s);
       if (next >= 0) kick_slab(next);
     }
   };
-  if (k0 < k1) even(k0);
-  for (int k = k0; k < k1; ++k) {
-    if (k + 1 < k1) even(k + 1);
-    if (k < n_odd) odd(k);
+  if (c0 < c1) head(c0);
+  for (int j = c0; j < c1; ++j) {
+    body(j);
+    if (j + 1 < c1) head(j + 1);
+    tail(j);
   }
 }
 
 void Simulation::start_pass() {
-  const std::size_t n_even = static_cast<std::size_t>((list_.slabs.count + 1) / 2);
-  if (even_done_capacity_ < n_even) {
-    even_done_.reset(new std::atomic<std::int64_t>[n_even]);
-    for (std::size_t k = 0; k < n_even; ++k) even_done_[k].store(-1, std::memory_order_relaxed);
-    even_done_capacity_ = n_even;
+  const std::size_t chunks = static_cast<std::size_t>(chunk_count(list_.slabs.count));
+  if (head_done_capacity_ < chunks) {
+    head_done_.reset(new std::atomic<std::int64_t>[chunks]);
+    for (std::size_t k = 0; k < chunks; ++k) head_done_[k].store(-1, std::memory_order_relaxed);
+    head_done_capacity_ = chunks;
   }
   ++pass_;
 }
@@ -834,8 +858,8 @@ void Simulation::compute_forces(bool kick, bool open) {
   start_pass();
 #pragma omp parallel
   {
-    if (tangential_pairs_) force_phases<true>(kick, open);
-    else force_phases<false>(kick, open);
+    if (tangential_pairs_) force_sweep<true>(kick, open);
+    else force_sweep<false>(kick, open);
   }
   // Without wrap-around slab 0 has no slab before it: it was complete after its even task.
   if (kick && !list_.slabs.wraps) kick_slab(0);

@@ -121,6 +121,23 @@ TEST(Settling, ThreeThreadsGiveTheBitsOfOne) {
   }
 }
 
+// The sweep's chunks are longer than two slabs only on long beds: a strip of 68 slabs,
+// 16 chunks of 4 and 5, swept by 1, 2 and 3 threads (chunk heads before the previous
+// chunk's tail, threads waiting on heads), periodic and walled.
+TEST(Settling, LongChunksGiveTheBitsOfOneThread) {
+  for (const std::string sides : {"periodic", "walls"}) {
+    const JobConfig job = low_cloud({{"insertion", {{"grid", {60, 3, 4}}, {"base_height", 0.019}}}, {"domain", {{"sides", sides}}}});
+    const ParticleInit init = insert_particles(job);
+    const Simulation one = run_on(job, init, 1, 16000);
+    const int slabs = one.contacts().slabs.count;
+    EXPECT_GE(slabs, 4 * Simulation::chunk_count(slabs)) << sides;
+    EXPECT_GT(one.diagnostics().get("contacts"), 20) << sides;
+    for (const int threads : {2, 3})
+      expect_same_state(one, run_on(job, init, threads, 16000), sides + ", " + std::to_string(threads) + " threads");
+  }
+  omp_set_num_threads(2);
+}
+
 // Check 7, sharpened: the ledger is exact for velocity Verlet (trapezoidal work), so
 // damped bounces of frictionless spheres on the ground book their loss to round-off.
 TEST(Settling, DampedBouncesBookTheirLossExactly) {

@@ -60,6 +60,10 @@ class Simulation {
   static bool vector_kernels();
   static void set_vector_kernels(bool on);
 
+  // The chunks the force sweep cuts `slabs` slabs into (threads take runs of chunks): a
+  // function of the slab count only, so that the results do not depend on the threads.
+  static int chunk_count(int slabs);
+
   // Forces a list rebuild (sort, wrap, new lists, history transfer) now.
   void rebuild();
 
@@ -85,9 +89,9 @@ class Simulation {
   // its forces are complete.
   void compute_forces(bool kick, bool open = false);
   template <bool kTangential>
-  void force_phases(bool kick, bool open);
+  void force_sweep(bool kick, bool open);
   void ensure_scratch();
-  // Before each force pass: a new stamp for the even tasks' done flags (grown to the slab
+  // Before each force pass: a new stamp for the chunks' head flags (grown to the chunk
   // count when it grows).
   void start_pass();
   template <bool kTangential>
@@ -130,9 +134,9 @@ class Simulation {
   // give (from the closing kicks); rebuild_due_ when one passes half the skin.
   std::vector<double> slab_disp2_;
   bool rebuild_due_ = false;
-  // Per even task of the force pass, the stamp of the pass that last finished it.
-  std::unique_ptr<std::atomic<std::int64_t>[]> even_done_;
-  std::size_t even_done_capacity_ = 0;
+  // Per chunk of the force sweep, the stamp of the pass that last finished its head.
+  std::unique_ptr<std::atomic<std::int64_t>[]> head_done_;
+  std::size_t head_done_capacity_ = 0;
   std::int64_t pass_ = 0;
   std::int64_t step_ = 0, rebuilds_ = 0;
   double initial_energy_ = 0, initial_potential_ = 0;
