@@ -684,8 +684,31 @@ void Simulation::slab_forces_lanes(int slab) {
   double* __restrict d_t = s.diss_tangential.data();
   double* __restrict d_s = s.diss_slip.data();
   double* __restrict d_k = s.diss_stiffness.data();
+  const std::uint32_t* __restrict wall_row = list_.wall_row.data();
+  HistoryArrays& W = list_.wall_history;
+  const double* wall_history[] = {W.damping.data(), W.overlap.data(), W.fx.data(), W.fy.data(),
+                                  W.fz.data(),      W.sx.data(),      W.sy.data(), W.sz.data()};
   auto group = [&](std::uint32_t oa, std::uint32_t ob) {
     const std::uint32_t c0 = row[oa], c1 = row[ob];
+    // What the group touches only here and sparsely, asked for before its lanes run so
+    // that their work hides the misses: the history of its few wall contacts (particles
+    // of the bottom layer, one or two cache lines per array) and the first owner's
+    // dissipation entries. On a bed larger than the L3 these were memory round trips,
+    // one after another: the walls took 1.2 of 8.1 G cycles of the 128k bed's contact
+    // pass against 0.56 of 6.2 on the 32k bed.
+    const std::uint32_t w0 = wall_row[oa], w1 = wall_row[ob];
+    if (w0 < w1) {
+      for (const double* h : wall_history)
+        if (h)
+          for (std::uint32_t q = w0 & ~7u; q < w1; q += 8) __builtin_prefetch(h + q, 1, 3);
+      __builtin_prefetch(list_.wall.data() + w0, 0, 3);
+    }
+    __builtin_prefetch(d_n + oa, 1, 3);
+    if constexpr (kT) {
+      __builtin_prefetch(d_t + oa, 1, 3);
+      __builtin_prefetch(d_s + oa, 1, 3);
+      __builtin_prefetch(d_k + oa, 1, 3);
+    }
     lanes::run<kT>(in, c0, static_cast<int>(c1 - c0), b, P, first_touch);
     double gn = 0, gt = 0, gs = 0, gk = 0;
     for (std::uint32_t c = c0; c < c1; ++c) {
@@ -711,21 +734,37 @@ void Simulation::slab_forces_lanes(int slab) {
         gk += b.dst[k];
       }
     }
+    // The walls: force and torque to the particle, dissipation to the group's sums.
+    double gr = 0;
+    for (std::uint32_t i = oa; i < ob; ++i) {
+      if (wall_row[i] == wall_row[i + 1]) continue;
+      OwnerSums acc{Vec3{}, Vec3{}, 0.0, 0.0, 0.0, 0.0, 0.0};
+      wall_contacts(i, acc);
+      fx[i] += acc.f.x;
+      fy[i] += acc.f.y;
+      fz[i] += acc.f.z;
+      if (torques_) {
+        tx[i] += acc.t.x;
+        ty[i] += acc.t.y;
+        tz[i] += acc.t.z;
+      }
+      gn += acc.dn;
+      gt += acc.dtg;
+      gs += acc.dsl;
+      gk += acc.dst;
+      gr += acc.drl;
+    }
     // The group's dissipation, summed in list order, is booked to its first owner: the
     // ledger needs the totals only (the per-particle arrays are its partial sums, in a
-    // fixed order), and four owner stores per contact fewer is 5 % of the 8k bed's step.
+    // fixed order), and four owner stores per contact fewer is 5 % of the 8k bed's step
+    // (the walls' likewise, each a cache miss on a large bed).
     d_n[oa] += gn;
-    if constexpr (kT) {
+    if (tangential_pairs_ || tangential_walls_) {
       d_t[oa] += gt;
       d_s[oa] += gs;
       d_k[oa] += gk;
     }
-    for (std::uint32_t i = oa; i < ob; ++i) {
-      if (list_.wall_row[i] == list_.wall_row[i + 1]) continue;
-      OwnerSums acc{Vec3{}, Vec3{}, 0.0, 0.0, 0.0, 0.0, 0.0};
-      wall_contacts(i, acc);
-      store_owner_sums(i, acc);
-    }
+    if (config_.rolling == RollingModel::constant_torque) s.diss_rolling[oa] += gr;
   };
 
   const std::uint32_t a = list_.slabs.start[slab], e = list_.slabs.start[slab + 1];
