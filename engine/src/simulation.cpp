@@ -239,8 +239,9 @@ namespace scalar {
 #pragma GCC optimize("fp-contract=off")
 namespace avx512 {
 #include "verlet_loops.inc"
-double kick_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h) {
-  return kick(p, a, b, dt, h);
+double kick_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double h) { return kick(p, a, b, h); }
+double next_moves_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h) {
+  return next_moves(p, a, b, dt, h);
 }
 template <bool kClear>
 void open_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h, double g) {
@@ -250,11 +251,18 @@ void open_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double 
 #pragma GCC pop_options
 #endif
 
-double kick_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h) {
+double kick_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double h) {
 #ifdef FRAZIL_AVX512_LANES
-  if (lanes::use_avx512()) return avx512::kick_range(p, a, b, dt, h);
+  if (lanes::use_avx512()) return avx512::kick_range(p, a, b, h);
 #endif
-  return scalar::kick(p, a, b, dt, h);
+  return scalar::kick(p, a, b, h);
+}
+
+double next_moves_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h) {
+#ifdef FRAZIL_AVX512_LANES
+  if (lanes::use_avx512()) return avx512::next_moves_range(p, a, b, dt, h);
+#endif
+  return scalar::next_moves(p, a, b, dt, h);
 }
 
 template <bool kClear>
@@ -360,6 +368,7 @@ void Simulation::build_lists(bool from_reference) {
   list_bytes_seen_ = std::max(list_bytes_seen_, held);
 #endif
   slab_disp2_.assign(static_cast<std::size_t>(list_.slabs.count), 0.0);
+  slab_reach_.assign(static_cast<std::size_t>(list_.slabs.count), 0.0);  // x = x_ref, or predict_rebuild sets it
 }
 
 void Simulation::rebuild() {
@@ -389,14 +398,24 @@ void Simulation::init_forces(int slab) {
     }
 }
 
-// Closing half kick of one slab, and where the next step's opening kick and drift will
-// take its particles: the largest squared move since the list build, with the very
-// operations open_slab will do (same bits), so the next step knows before it starts
-// whether its lists still hold (half the skin) and the drift can run inside the force
-// pass.
+// Closing half kick of one slab, and whether the next step's drift can take one of its
+// particles more than half the skin from where the lists were built, so that the next
+// step knows before it starts whether its lists still hold and the drift can run inside
+// the force pass. The kick returns the largest speed of that drift; dt times it, summed
+// over the steps since the build, bounds how far any particle of the slab can be from
+// its list position (slab_reach_). Only when the bound comes near half the skin is the
+// exact move computed (with the very operations open_slab will do, so the same bits and
+// the same rebuilds as checking every step): the list positions, three arrays otherwise
+// read from memory once per step, are left alone (paired runs, 128k bed: -2 %).
 void Simulation::kick_slab(int slab) {
   const double dt = config_.dt, h = 0.5 * dt;
-  slab_disp2_[slab] = verlet::kick_range(verlet_arrays(), list_.slabs.start[slab], list_.slabs.start[slab + 1], dt, h);
+  const std::uint32_t a = list_.slabs.start[slab], b = list_.slabs.start[slab + 1];
+  const verlet::VerletArrays p = verlet_arrays();
+  double& reach = slab_reach_[slab];
+  reach += dt * std::sqrt(verlet::kick_range(p, a, b, h));
+  // 0.999: the bound is exact arithmetic, and a drift rounds by some 1e-15 m; a million
+  // drifts stay far inside the margin (0.4 um of a 0.4 mm half skin).
+  slab_disp2_[slab] = reach < 0.999 * 0.5 * skin_abs_ ? 0.0 : verlet::next_moves_range(p, a, b, dt, h);
 }
 
 // Opening half kick and drift of one slab (the first half of velocity Verlet), run by
@@ -430,16 +449,23 @@ verlet::VerletArrays Simulation::verlet_arrays() {
 }
 
 // Whether the next step's drift takes any particle more than half the skin from where
-// the lists were built (after a force pass without kick, or a forced rebuild).
+// the lists were built (after a force pass without kick, a forced rebuild or a restore),
+// and where each slab's particles are now: the start of the bound kick_slab keeps.
 void Simulation::predict_rebuild() {
   const ParticleState& s = state_;
   const double dt = config_.dt, h = 0.5 * dt;
-  const std::size_t n = s.size();
   double d2max = 0;
-  for (std::size_t i = 0; i < n; ++i) {
-    const double d2 = next_move2(s.x[i], s.y[i], s.z[i], s.vx[i], s.vy[i], s.vz[i], s.fx[i], s.fy[i], s.fz[i],
-                                 s.inv_mass[i], s.x_ref[i], s.y_ref[i], s.z_ref[i], dt, h);
-    d2max = d2max > d2 ? d2max : d2;
+  for (int k = 0; k < list_.slabs.count; ++k) {
+    double r2 = 0;
+    for (std::uint32_t i = list_.slabs.start[k]; i < list_.slabs.start[k + 1]; ++i) {
+      const double d2 = next_move2(s.x[i], s.y[i], s.z[i], s.vx[i], s.vy[i], s.vz[i], s.fx[i], s.fy[i], s.fz[i],
+                                   s.inv_mass[i], s.x_ref[i], s.y_ref[i], s.z_ref[i], dt, h);
+      d2max = d2max > d2 ? d2max : d2;
+      const double ex = s.x[i] - s.x_ref[i], ey = s.y[i] - s.y_ref[i], ez = s.z[i] - s.z_ref[i];
+      const double e2 = ex * ex + ey * ey + ez * ez;
+      r2 = r2 > e2 ? r2 : e2;
+    }
+    slab_reach_[static_cast<std::size_t>(k)] = std::sqrt(r2);
   }
   decide_rebuild(d2max);
 }

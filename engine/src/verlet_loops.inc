@@ -34,16 +34,44 @@ template <bool kClear>
   }
 }
 
-// Closing half kick of particles [a, b), and the largest squared move from the list
-// positions that the next opening kick and drift will give them (next_move2).
-[[gnu::always_inline]] inline double kick(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt,
-                                          double h) {
+// Closing half kick of particles [a, b); returns the largest squared speed the next
+// drift will move them with (v + h f / m, as open computes it): the step bound of the
+// lists' skin check (Simulation::kick_slab).
+[[gnu::always_inline]] inline double kick(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double h) {
   double* __restrict vx = p.vx;
   double* __restrict vy = p.vy;
   double* __restrict vz = p.vz;
+  const double* __restrict fx = p.fx;
+  const double* __restrict fy = p.fy;
+  const double* __restrict fz = p.fz;
+  const double* __restrict im = p.im;
+  double u2max = 0;
+#pragma omp simd reduction(max : u2max)
+  for (std::size_t i = a; i < b; ++i) {
+    const double m = im[i];
+    const double ux = vx[i] + h * fx[i] * m, uy = vy[i] + h * fy[i] * m, uz = vz[i] + h * fz[i] * m;
+    vx[i] = ux;
+    vy[i] = uy;
+    vz[i] = uz;
+    const double nx = ux + h * fx[i] * m, ny = uy + h * fy[i] * m, nz = uz + h * fz[i] * m;
+    const double u2 = nx * nx + ny * ny + nz * nz;
+    u2max = u2max > u2 ? u2max : u2;
+  }
+  kick_spins<false>(p, a, b, h);
+  return u2max;
+}
+
+// The largest squared move from the list positions that the next opening kick and drift
+// will give particles [a, b) (after their closing kick), with the very operations open
+// will do (same bits): the exact skin check.
+[[gnu::always_inline]] inline double next_moves(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt,
+                                                double h) {
   const double* __restrict x = p.x;
   const double* __restrict y = p.y;
   const double* __restrict z = p.z;
+  const double* __restrict vx = p.vx;
+  const double* __restrict vy = p.vy;
+  const double* __restrict vz = p.vz;
   const double* __restrict fx = p.fx;
   const double* __restrict fy = p.fy;
   const double* __restrict fz = p.fz;
@@ -54,15 +82,10 @@ template <bool kClear>
   double d2max = 0;
 #pragma omp simd reduction(max : d2max)
   for (std::size_t i = a; i < b; ++i) {
-    const double m = im[i];
-    const double ux = vx[i] + h * fx[i] * m, uy = vy[i] + h * fy[i] * m, uz = vz[i] + h * fz[i] * m;
-    vx[i] = ux;
-    vy[i] = uy;
-    vz[i] = uz;
-    const double d2 = next_move2(x[i], y[i], z[i], ux, uy, uz, fx[i], fy[i], fz[i], m, xr[i], yr[i], zr[i], dt, h);
+    const double d2 =
+        next_move2(x[i], y[i], z[i], vx[i], vy[i], vz[i], fx[i], fy[i], fz[i], im[i], xr[i], yr[i], zr[i], dt, h);
     d2max = d2max > d2 ? d2max : d2;
   }
-  kick_spins<false>(p, a, b, h);
   return d2max;
 }
 

@@ -2,9 +2,12 @@
 #include <gtest/gtest.h>
 #include <omp.h>
 
+#include <set>
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <string>
+#include <vector>
 
 #include "figure.hpp"
 #include "frazil/insertion.hpp"
@@ -136,6 +139,76 @@ TEST(Settling, LongChunksGiveTheBitsOfOneThread) {
       expect_same_state(one, run_on(job, init, threads, 16000), sides + ", " + std::to_string(threads) + " threads");
   }
   omp_set_num_threads(2);
+}
+
+// A snapshot taken in the fall halfway between two list builds: the restored run starts
+// the lists' skin bound (Simulation::kick_slab) from where the particles are, and
+// rebuilds on the very steps the whole run does.
+TEST(Settling, RestoredBetweenBuildsRebuildsWhereTheWholeRunDoes) {
+  omp_set_num_threads(2);
+  // High enough that all of it is free fall: the bound is tight there (every particle
+  // moves alike), so starting it from zero would delay the next build.
+  const JobConfig job = low_cloud({{"insertion", {{"base_height", 0.3}}}});
+  const ParticleInit init = insert_particles(job);
+  // The steps at which `sim` rebuilds its lists while it runs to step `end`.
+  auto builds_until = [](Simulation& sim, std::int64_t end) {
+    std::vector<std::int64_t> at;
+    while (sim.step_index() < end) {
+      const std::int64_t r = sim.rebuilds();
+      sim.step();
+      if (sim.rebuilds() != r) at.push_back(sim.step_index());
+    }
+    return at;
+  };
+  Simulation part(job.sim, init);
+  std::vector<std::int64_t> early;
+  while (early.size() < 4) {
+    const std::vector<std::int64_t> more = builds_until(part, part.step_index() + 1);
+    early.insert(early.end(), more.begin(), more.end());
+  }
+  part.run((early[3] - early[2]) / 2);
+  Simulation resumed = Simulation::restore(job.sim, part.snapshot());
+  Simulation whole(job.sim, init);
+  const std::vector<std::int64_t> all = builds_until(whole, part.step_index() + 3000);
+  const std::vector<std::int64_t> after = builds_until(resumed, part.step_index() + 3000);
+  ASSERT_GT(after.size(), 3u);
+  EXPECT_EQ(std::vector<std::int64_t>(all.end() - static_cast<std::ptrdiff_t>(after.size()), all.end()), after);
+  expect_same_state(whole, resumed, "restored");
+}
+
+// The lists' skin check (kick_slab: a bound on the moves since the build, exact only near
+// half the skin) never lets a touching pair go unlisted: a falling and colliding cloud,
+// every touching pair found by brute force among the listed ones, every 20th step.
+TEST(Settling, EveryTouchingPairIsListedThroughTheRun) {
+  omp_set_num_threads(2);
+  const JobConfig job = low_cloud();
+  Simulation sim(job.sim, insert_particles(job));
+  const Domain& dom = job.sim.domain;
+  std::size_t touching = 0;
+  for (int check = 0; check < 1000; ++check) {
+    sim.run(20);
+    const ParticleState& p = sim.state();
+    const ContactList& l = sim.contacts();
+    std::set<std::pair<std::uint32_t, std::uint32_t>> listed;
+    for (std::size_t c = 0; c < l.size(); ++c)
+      listed.insert(std::minmax(l.owner[c], l.partner[c]));
+    for (std::uint32_t i = 0; i < p.size(); ++i)
+      for (std::uint32_t j = i + 1; j < p.size(); ++j) {
+        double dx = p.x[j] - p.x[i], dy = p.y[j] - p.y[i];
+        const double dz = p.z[j] - p.z[i];
+        if (dom.sides == Sides::periodic) {
+          dx -= dom.size_x * std::round(dx / dom.size_x);
+          dy -= dom.size_y * std::round(dy / dom.size_y);
+        }
+        const double reach = p.radius[i] + p.radius[j];
+        if (dx * dx + dy * dy + dz * dz >= reach * reach) continue;
+        ++touching;
+        ASSERT_TRUE(listed.count({i, j})) << "pair " << i << ", " << j << " touching but not listed, step "
+                                          << sim.step_index();
+      }
+  }
+  EXPECT_GT(sim.rebuilds(), 10);
+  EXPECT_GT(touching, 2000u);
 }
 
 // Check 7, sharpened: the ledger is exact for velocity Verlet (trapezoidal work), so

@@ -133,6 +133,9 @@ class Simulation {
   // Per slab, the largest squared move from the list positions that the next drift will
   // give (from the closing kicks); rebuild_due_ when one passes half the skin.
   std::vector<double> slab_disp2_;
+  // Per slab, a bound on how far its particles are from their list positions after the
+  // next drift (kick_slab).
+  std::vector<double> slab_reach_;
   bool rebuild_due_ = false;
   // Per chunk of the force sweep, the stamp of the pass that last finished its head.
   std::unique_ptr<std::atomic<std::int64_t>[]> head_done_;
