@@ -926,16 +926,16 @@ void Simulation::compute_forces(bool kick, bool open) {
     if (tangential_pairs_) force_sweep<true>(kick, open);
     else force_sweep<false>(kick, open);
   }
-  // Without wrap-around slab 0 has no slab before it: it was complete after its even task.
+  // Without wrap-around slab 0 has no slab before it: it was complete after its chunk's head.
   if (kick && !list_.slabs.wraps) kick_slab(0);
 }
 
 // One velocity-Verlet step. The previous step's closing kicks found where this step's
 // drift takes every particle (kick_slab), so whether the lists still hold is known
 // before it starts: if they do, the whole step is one parallel region (one
-// synchronisation at its end; threads meet only where their runs of slabs touch), the
-// drift done slab by slab inside the even tasks; if not, the
-// particles are kicked and drifted, re-sorted and re-listed, then the force pass runs.
+// synchronisation at its end; threads meet only where their runs of chunks touch), the
+// drift done slab by slab inside the sweep; if not, the particles are kicked and drifted,
+// re-sorted and re-listed, then the force pass runs.
 void Simulation::step() {
   const double dt = config_.dt, h = 0.5 * dt;
   if (rebuild_due_) {
@@ -1091,12 +1091,12 @@ StepTraffic Simulation::traffic() const {
   const bool t = torques_;
   const double hist = tangential_pairs_ ? 8 : 5;  // history doubles per contact
   StepTraffic tr;
-  // Even task, per slab pair: opening kick and drift (x, v read and written, f read and
-  // cleared, inv_mass; with torques w, t, inv_inertia likewise), radius, and the list
-  // rows for the contacts; forces and torques the contacts add are in cache. The odd task
-  // and its closing kick follow while the slabs are still in cache (the wavefront of
-  // force_phases), so they are not counted again. Dissipation: the lane pass books a
-  // group's to one particle (nothing per particle); the scalar pass adds to each owner.
+  // Per slab of the sweep (force_sweep): opening kick and drift (x, v read and written, f
+  // read and cleared, inv_mass; with torques w, t, inv_inertia likewise), radius, and the
+  // list rows for the contacts; forces and torques the contacts add are in cache, and so
+  // is the slab at its closing kick (its list positions are read only near a rebuild,
+  // kick_slab), so they are not counted again. Dissipation: the lane pass books a group's
+  // to one particle (nothing per particle); the scalar pass adds to each owner.
   const double diss = tangential_pairs_ || tangential_walls_ ? 4 : 1;
   tr.bytes += n * 8 * ((3 + 3 + 3 + 1) + (3 + 3 + 3) + (t ? 7 + 6 : 0) + 1);
   tr.bytes += n * (lanes_ok_ ? 8 : 16 * diss + 8);

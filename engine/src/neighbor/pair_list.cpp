@@ -303,17 +303,17 @@ CellGrid make_slab_grid(const Domain& domain, double cutoff, const std::vector<d
 SlabLayout make_slabs(const CellGrid& grid) {
   SlabLayout s;
   const int nx = grid.nx;
-  // The number of slabs is a multiple of 4: an even number of slab pairs (an even task
-  // and its odd task each), so 2 threads get the same number. On a grid from
+  // The number of slabs is a multiple of 4, so that the force sweep's chunks (at most
+  // 16, at least 2 slabs each) split evenly between 2 threads. On a grid from
   // make_slab_grid every slab is one column, all equally wide; spreading 23 columns over
   // 20 slabs instead put two columns in slabs 0, 6 and 13, and the threads got 7 : 5
-  // columns of the even slabs (measured: 40 % longer for one thread). The layout must not
+  // columns of work (measured: 40 % longer for one thread). The layout must not
   // depend on the thread count: it decides which particle owns a pair and so the order
   // of every sum.
   const int unit = 4;
   if (grid.periodic) {
-    // Periodic: an even number of slabs, at least 4, so that even slabs never share a
-    // neighbour (slab n-1 is next to slab 0).
+    // Periodic: at least 4 slabs, so that a slab's two neighbours are different slabs
+    // (slab n-1 is next to slab 0).
     if (nx >= 4) {
       s.count = nx - nx % unit;
       s.wraps = true;

@@ -1,10 +1,11 @@
 #pragma once
 // The engine's own contact lists (docs/performance.md): particles sorted into slabs of
 // cell columns along x, each listed pair owned by one particle of the lower slab, and
-// the contact history stored as structure of arrays. The force pass then runs the even
-// slabs in parallel and then the odd ones: a slab writes forces only to itself and the
-// next slab, so no two threads write the same particle, and every particle receives its
-// contributions in one fixed order whatever the number of threads.
+// the contact history stored as structure of arrays. A slab then writes forces only to
+// itself and the next slab, so the force pass can sweep the slabs in order, threads
+// taking runs of chunks fixed by the slab count (Simulation::force_sweep): no two
+// threads write the same particle, and every particle receives its contributions in one
+// fixed order whatever the number of threads.
 #include <cstdint>
 #include <vector>
 
