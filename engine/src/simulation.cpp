@@ -450,7 +450,8 @@ verlet::VerletArrays Simulation::verlet_arrays() {
 
 // Whether the next step's drift takes any particle more than half the skin from where
 // the lists were built (after a force pass without kick, a forced rebuild or a restore),
-// and where each slab's particles are now: the start of the bound kick_slab keeps.
+// and how far it takes each slab's particles: the start of the bound kick_slab keeps
+// (the next drift happens before the next kick adds to it).
 void Simulation::predict_rebuild() {
   const ParticleState& s = state_;
   const double dt = config_.dt, h = 0.5 * dt;
@@ -460,12 +461,10 @@ void Simulation::predict_rebuild() {
     for (std::uint32_t i = list_.slabs.start[k]; i < list_.slabs.start[k + 1]; ++i) {
       const double d2 = next_move2(s.x[i], s.y[i], s.z[i], s.vx[i], s.vy[i], s.vz[i], s.fx[i], s.fy[i], s.fz[i],
                                    s.inv_mass[i], s.x_ref[i], s.y_ref[i], s.z_ref[i], dt, h);
-      d2max = d2max > d2 ? d2max : d2;
-      const double ex = s.x[i] - s.x_ref[i], ey = s.y[i] - s.y_ref[i], ez = s.z[i] - s.z_ref[i];
-      const double e2 = ex * ex + ey * ey + ez * ez;
-      r2 = r2 > e2 ? r2 : e2;
+      r2 = r2 > d2 ? r2 : d2;
     }
     slab_reach_[static_cast<std::size_t>(k)] = std::sqrt(r2);
+    d2max = d2max > r2 ? d2max : r2;
   }
   decide_rebuild(d2max);
 }

@@ -176,6 +176,54 @@ TEST(Settling, RestoredBetweenBuildsRebuildsWhereTheWholeRunDoes) {
   expect_same_state(whole, resumed, "restored");
 }
 
+// The largest squared move from the list positions that the next drift gives any
+// particle, computed from the state as the engine's exact check does (same operations).
+double largest_next_move2(const Simulation& sim) {
+  const ParticleState& p = sim.state();
+  const double dt = sim.config().dt, h = 0.5 * dt;
+  double d2max = 0;
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    const double m = p.inv_mass[i];
+    const double dx = (p.x[i] + dt * (p.vx[i] + h * p.fx[i] * m)) - p.x_ref[i];
+    const double dy = (p.y[i] + dt * (p.vy[i] + h * p.fy[i] * m)) - p.y_ref[i];
+    const double dz = (p.z[i] + dt * (p.vz[i] + h * p.fz[i] * m)) - p.z_ref[i];
+    d2max = std::max(d2max, dx * dx + dy * dy + dz * dz);
+  }
+  return d2max;
+}
+
+// The lists are rebuilt at a step exactly when its drift would take a particle more than
+// half the skin from its list position: the per-slab bound of kick_slab only spares the
+// check, it never changes a decision. From the start and after a restore between builds
+// (the bound's start value), through the fall and the impact.
+TEST(Settling, ListsRebuildExactlyWhenADriftWouldPassHalfTheSkin) {
+  omp_set_num_threads(2);
+  // The service's mid-run job (its crash test found a restore whose bound started one
+  // drift short, and so rebuilt a step late).
+  const JobConfig job = small_job({{"insertion", {{"grid", {10, 10, 8}}, {"base_height", 0.03}}}});
+  const ParticleInit init = insert_particles(job);
+  double r_max = 0;
+  for (const double r : init.radius) r_max = std::max(r_max, r);
+  const double half_skin = 0.5 * job.sim.skin * r_max;
+  Simulation sim(job.sim, init);
+  int rebuilds = 0;
+  auto check_steps = [&](Simulation& s, int steps) {
+    for (int k = 0; k < steps; ++k) {
+      const bool due = largest_next_move2(s) > half_skin * half_skin;
+      const std::int64_t before = s.rebuilds();
+      s.step();
+      ASSERT_EQ(s.rebuilds() - before, due ? 1 : 0) << "step " << s.step_index();
+      rebuilds += due;
+    }
+  };
+  for (int part = 0; part < 6; ++part) {
+    check_steps(sim, 4000);
+    Simulation resumed = Simulation::restore(job.sim, sim.snapshot());
+    check_steps(resumed, 2000);
+  }
+  EXPECT_GT(rebuilds, 100);
+}
+
 // The lists' skin check (kick_slab: a bound on the moves since the build, exact only near
 // half the skin) never lets a touching pair go unlisted: a falling and colliding cloud,
 // every touching pair found by brute force among the listed ones, every 20th step.
