@@ -453,16 +453,11 @@ verlet::VerletArrays Simulation::verlet_arrays() {
 // and how far it takes each slab's particles: the start of the bound kick_slab keeps
 // (the next drift happens before the next kick adds to it).
 void Simulation::predict_rebuild() {
-  const ParticleState& s = state_;
   const double dt = config_.dt, h = 0.5 * dt;
+  const verlet::VerletArrays p = verlet_arrays();
   double d2max = 0;
   for (int k = 0; k < list_.slabs.count; ++k) {
-    double r2 = 0;
-    for (std::uint32_t i = list_.slabs.start[k]; i < list_.slabs.start[k + 1]; ++i) {
-      const double d2 = next_move2(s.x[i], s.y[i], s.z[i], s.vx[i], s.vy[i], s.vz[i], s.fx[i], s.fy[i], s.fz[i],
-                                   s.inv_mass[i], s.x_ref[i], s.y_ref[i], s.z_ref[i], dt, h);
-      r2 = r2 > d2 ? r2 : d2;
-    }
+    const double r2 = verlet::next_moves_range(p, list_.slabs.start[k], list_.slabs.start[k + 1], dt, h);
     slab_reach_[static_cast<std::size_t>(k)] = std::sqrt(r2);
     d2max = d2max > r2 ? d2max : r2;
   }
@@ -517,6 +512,11 @@ inline void Simulation::wall_contacts(std::uint32_t i, OwnerSums& acc) {
 
 // Particle i's summed force, torque and dissipation into the particle arrays.
 inline void Simulation::store_owner_sums(std::uint32_t i, const OwnerSums& acc) {
+  add_force(i, acc);
+  add_dissipation(i, acc);
+}
+
+inline void Simulation::add_force(std::uint32_t i, const OwnerSums& acc) {
   ParticleState& s = state_;
   s.fx[i] += acc.f.x;
   s.fy[i] += acc.f.y;
@@ -526,6 +526,10 @@ inline void Simulation::store_owner_sums(std::uint32_t i, const OwnerSums& acc) 
     s.ty[i] += acc.t.y;
     s.tz[i] += acc.t.z;
   }
+}
+
+inline void Simulation::add_dissipation(std::uint32_t i, const OwnerSums& acc) {
+  ParticleState& s = state_;
   s.diss_normal[i] += acc.dn;
   if (tangential_pairs_ || tangential_walls_) {
     s.diss_tangential[i] += acc.dtg;
@@ -735,7 +739,7 @@ void Simulation::slab_forces_lanes(int slab) {
       __builtin_prefetch(d_k + oa, 1, 3);
     }
     lanes::run<kT>(in, c0, static_cast<int>(c1 - c0), b, P, first_touch);
-    double gn = 0, gt = 0, gs = 0, gk = 0;
+    OwnerSums g{Vec3{}, Vec3{}, 0.0, 0.0, 0.0, 0.0, 0.0};  // the group's dissipation
     for (std::uint32_t c = c0; c < c1; ++c) {
       const std::uint32_t k = c - c0, i = owner[c], j = partner[c];
       const double Fx = b.Fx[k], Fy = b.Fy[k], Fz = b.Fz[k];
@@ -745,7 +749,7 @@ void Simulation::slab_forces_lanes(int slab) {
       fx[j] += Fx;
       fy[j] += Fy;
       fz[j] += Fz;
-      gn += b.dn[k];
+      g.dn += b.dn[k];
       if constexpr (kT) {
         const double ax = b.ax[k], ay = b.ay[k], az = b.az[k], ri = rad[i], rj = rad[j];
         tx[i] += -ri * ax;
@@ -754,42 +758,28 @@ void Simulation::slab_forces_lanes(int slab) {
         tx[j] += -rj * ax;
         ty[j] += -rj * ay;
         tz[j] += -rj * az;
-        gt += b.dtg[k];
-        gs += b.dsl[k];
-        gk += b.dst[k];
+        g.dtg += b.dtg[k];
+        g.dsl += b.dsl[k];
+        g.dst += b.dst[k];
       }
     }
     // The walls: force and torque to the particle, dissipation to the group's sums.
-    double gr = 0;
     for (std::uint32_t i = oa; i < ob; ++i) {
       if (wall_row[i] == wall_row[i + 1]) continue;
       OwnerSums acc{Vec3{}, Vec3{}, 0.0, 0.0, 0.0, 0.0, 0.0};
       wall_contacts(i, acc);
-      fx[i] += acc.f.x;
-      fy[i] += acc.f.y;
-      fz[i] += acc.f.z;
-      if (torques_) {
-        tx[i] += acc.t.x;
-        ty[i] += acc.t.y;
-        tz[i] += acc.t.z;
-      }
-      gn += acc.dn;
-      gt += acc.dtg;
-      gs += acc.dsl;
-      gk += acc.dst;
-      gr += acc.drl;
+      add_force(i, acc);
+      g.dn += acc.dn;
+      g.dtg += acc.dtg;
+      g.dsl += acc.dsl;
+      g.dst += acc.dst;
+      g.drl += acc.drl;
     }
     // The group's dissipation, summed in list order, is booked to its first owner: the
     // ledger needs the totals only (the per-particle arrays are its partial sums, in a
     // fixed order), and four owner stores per contact fewer is 5 % of the 8k bed's step
     // (the walls' likewise, each a cache miss on a large bed).
-    d_n[oa] += gn;
-    if (tangential_pairs_ || tangential_walls_) {
-      d_t[oa] += gt;
-      d_s[oa] += gs;
-      d_k[oa] += gk;
-    }
-    if (config_.rolling == RollingModel::constant_torque) s.diss_rolling[oa] += gr;
+    add_dissipation(oa, g);
   };
 
   const std::uint32_t a = list_.slabs.start[slab], e = list_.slabs.start[slab + 1];

@@ -106,7 +106,9 @@ class Simulation {
     double dn, dtg, dsl, dst, drl;
   };
   void wall_contacts(std::uint32_t i, OwnerSums& acc);
-  void store_owner_sums(std::uint32_t i, const OwnerSums& acc);
+  void store_owner_sums(std::uint32_t i, const OwnerSums& acc);  // add_force, then add_dissipation
+  void add_force(std::uint32_t i, const OwnerSums& acc);          // force and torque
+  void add_dissipation(std::uint32_t i, const OwnerSums& acc);
   void init_forces(int slab);
   void kick_slab(int slab);
   void open_slab(int slab);
