@@ -104,9 +104,12 @@ RunResult run_one(const std::string& name, int threads) {
   std::fflush(stdout);
   const Diagnostics d = sim->diagnostics();
   std::fprintf(stderr, "# %s: %s; setup+run %.2f s; contacts %.0f (coordination %.3f), pairs listed %.0f, "
-               "traffic %.0f B/particle-step = %.2f GB/s at this rate\n",
+               "traffic %.0f B/particle-step = %.2f GB/s at this rate; %lld of %lld steps in pairs "
+               "(one sweep for two), lists late %lld times\n",
                name.c_str(), c.what.c_str(), wall, d.get("contacts"), d.get("coordination_number"),
-               d.get("pairs_listed"), tr.bytes / n, tr.bytes * c.steps / seconds / 1e9);
+               d.get("pairs_listed"), tr.bytes / n, tr.bytes * c.steps / seconds / 1e9,
+               static_cast<long long>(2 * sim->step_pairs()), static_cast<long long>(c.steps),
+               static_cast<long long>(sim->late_lists()));
   if (!opt.save_final.empty()) {
     bench::Bed bed;
     const ParticleState& s = sim->state();

@@ -44,8 +44,16 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
   ProgressMeter meter(first_step, total);
   auto elapsed = [&] { return std::chrono::duration<double>(Clock::now() - t0).count(); };
 
+  // Every step something observes (diagnostics, snapshots, checkpoints, the observer's
+  // own period, the test triggers, the last) ends an advance; between them the steps go
+  // two at a time where the lists allow (Simulation::run: the same bits as single steps).
+  auto observed = [&](std::int64_t k) {
+    return k >= total || k % diag_every == 0 || (snap_every && k % snap_every == 0) ||
+           (ckpt_every && k % ckpt_every == 0) || k == opt.crash_at_step || k == opt.stop_at_step ||
+           (opt.on_step && (opt.on_step_every <= 1 || k % opt.on_step_every == 0));
+  };
   while (sim.step_index() < total) {
-    sim.step();
+    sim.run(observed(sim.step_index() + 1) ? 1 : 2);
     const std::int64_t k = sim.step_index();
     meter.update(k);
     if (opt.on_step) opt.on_step(sim, meter);

@@ -239,7 +239,9 @@ namespace scalar {
 #pragma GCC optimize("fp-contract=off")
 namespace avx512 {
 #include "verlet_loops.inc"
-double kick_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double h) { return kick(p, a, b, h); }
+double kick_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double h, double& a2) {
+  return kick(p, a, b, h, a2);
+}
 double next_moves_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h) {
   return next_moves(p, a, b, dt, h);
 }
@@ -251,11 +253,11 @@ void open_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double 
 #pragma GCC pop_options
 #endif
 
-double kick_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double h) {
+double kick_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double h, double& a2) {
 #ifdef FRAZIL_AVX512_LANES
-  if (lanes::use_avx512()) return avx512::kick_range(p, a, b, h);
+  if (lanes::use_avx512()) return avx512::kick_range(p, a, b, h, a2);
 #endif
-  return scalar::kick(p, a, b, h);
+  return scalar::kick(p, a, b, h, a2);
 }
 
 double next_moves_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h) {
@@ -369,6 +371,10 @@ void Simulation::build_lists(bool from_reference) {
 #endif
   slab_disp2_.assign(static_cast<std::size_t>(list_.slabs.count), 0.0);
   slab_reach_.assign(static_cast<std::size_t>(list_.slabs.count), 0.0);  // x = x_ref, or predict_rebuild sets it
+  // Unknown until the first closing kicks on these lists: no step pairs before them.
+  slab_speed_.assign(static_cast<std::size_t>(list_.slabs.count), std::numeric_limits<double>::infinity());
+  slab_accel_.assign(static_cast<std::size_t>(list_.slabs.count), std::numeric_limits<double>::infinity());
+  late_list_.assign(static_cast<std::size_t>(list_.slabs.count), 0);
 }
 
 void Simulation::rebuild() {
@@ -407,15 +413,23 @@ void Simulation::init_forces(int slab) {
 // exact move computed (with the very operations open_slab will do, so the same bits and
 // the same rebuilds as checking every step): the list positions, three arrays otherwise
 // read from memory once per step, are left alone (paired runs, 128k bed: -2 %).
-void Simulation::kick_slab(int slab) {
+void Simulation::kick_slab(int slab, bool first_of_pair) {
   const double dt = config_.dt, h = 0.5 * dt;
   const std::uint32_t a = list_.slabs.start[slab], b = list_.slabs.start[slab + 1];
   const verlet::VerletArrays p = verlet_arrays();
   double& reach = slab_reach_[slab];
-  reach += dt * std::sqrt(verlet::kick_range(p, a, b, h));
+  double a2 = 0;
+  const double speed = std::sqrt(verlet::kick_range(p, a, b, h, a2));
+  reach += dt * speed;
+  slab_speed_[slab] = speed;
+  slab_accel_[slab] = std::sqrt(a2);
   // 0.999: the bound is exact arithmetic, and a drift rounds by some 1e-15 m; a million
   // drifts stay far inside the margin (0.4 um of a 0.4 mm half skin).
-  slab_disp2_[slab] = reach < 0.999 * 0.5 * skin_abs_ ? 0.0 : verlet::next_moves_range(p, a, b, dt, h);
+  const double half_skin = 0.5 * skin_abs_;
+  slab_disp2_[slab] = reach < 0.999 * half_skin ? 0.0 : verlet::next_moves_range(p, a, b, dt, h);
+  // The first step of a pair: the second has begun behind it on the lists of this
+  // build, which pair_fits promised would hold. Record where the promise failed.
+  if (first_of_pair && slab_disp2_[slab] > half_skin * half_skin) late_list_[slab] = 1;
 }
 
 // Opening half kick and drift of one slab (the first half of velocity Verlet), run by
@@ -860,7 +874,7 @@ void Simulation::force_sweep(bool kick, bool open) {
     for (int s = first(j) + 1; s + 1 < first(j + 1); ++s) {
       prepare(s + 1);
       contacts(s);
-      if (kick) kick_slab(s);
+      if (kick) kick_slab(s, false);
     }
   };
   auto tail = [&](int j) {
@@ -879,8 +893,8 @@ void Simulation::force_sweep(bool kick, bool open) {
     }
     contacts(s);
     if (kick) {
-      kick_slab(s);
-      if (next >= 0) kick_slab(next);
+      kick_slab(s, false);
+      if (next >= 0) kick_slab(next, false);
     }
   };
   if (c0 < c1) head(c0);
@@ -894,8 +908,8 @@ void Simulation::force_sweep(bool kick, bool open) {
 void Simulation::start_pass() {
   const std::size_t chunks = static_cast<std::size_t>(chunk_count(list_.slabs.count));
   if (head_done_capacity_ < chunks) {
-    head_done_.reset(new std::atomic<std::int64_t>[chunks]);
-    for (std::size_t k = 0; k < chunks; ++k) head_done_[k].store(-1, std::memory_order_relaxed);
+    head_done_.reset(new std::atomic<std::int64_t>[3 * chunks]);
+    for (std::size_t k = 0; k < 3 * chunks; ++k) head_done_[k].store(-1, std::memory_order_relaxed);
     head_done_capacity_ = chunks;
   }
   ++pass_;
@@ -916,7 +930,187 @@ void Simulation::compute_forces(bool kick, bool open) {
     else force_sweep<false>(kick, open);
   }
   // Without wrap-around slab 0 has no slab before it: it was complete after its chunk's head.
-  if (kick && !list_.slabs.wraps) kick_slab(0);
+  if (kick && !list_.slabs.wraps) kick_slab(0, false);
+}
+
+// Two steps in one sweep. The second step of a slab needs only that slab and its
+// neighbours to be done with the first: a slab's first-step closing kick, then nothing
+// of the first step reads it again. So inside each chunk the second step runs one slab
+// behind the first ("after the first step's kick of slab s: open slab s, contacts of
+// s-1, kick s-1" for the second step), with the chunk's head and tail as in force_sweep,
+// and a bed larger than the cache is streamed from memory once for both steps (the
+// slabs between the two fronts stay in cache). The order in which every particle
+// receives its contributions, and every operation, is that of two force_sweep passes:
+// the same bits. Where a chunk's second step cannot start yet (a thread's first chunk,
+// whose first slab the previous chunk's first-step tail closes, on another thread or at
+// the end of the sweep around a periodic x), it runs after the thread's first step.
+// Flags (release/acquire, stamped per pass): a chunk's first-step head done (row 0), its
+// first slab closed by the first step (row 1), its second-step head done (row 2).
+template <bool kT>
+void Simulation::force_sweep_pair() {
+  const SlabLayout& L = list_.slabs;
+  const int ns = L.count, nc = chunk_count(ns);
+  const int threads = omp_get_num_threads(), me = omp_get_thread_num();
+  const int c0 = static_cast<int>(static_cast<std::int64_t>(me) * nc / threads);
+  const int c1 = static_cast<int>(static_cast<std::int64_t>(me + 1) * nc / threads);
+  if (c0 >= c1) return;
+  const std::int64_t stamp = pass_;
+  const std::size_t cap = head_done_capacity_;
+  std::atomic<std::int64_t>* head1_done = head_done_.get();
+  std::atomic<std::int64_t>* closed1 = head_done_.get() + cap;
+  std::atomic<std::int64_t>* head2_done = head_done_.get() + 2 * cap;
+  auto first = [&](int j) { return static_cast<int>(static_cast<std::int64_t>(j) * ns / nc); };
+  auto mine = [&](int j) { return j >= c0 && j < c1; };
+  auto wait = [](const std::atomic<std::int64_t>& flag, std::int64_t want) {
+    for (int spins = 0; flag.load(std::memory_order_acquire) != want; ++spins) {
+      if (spins < 4096) _mm_pause();
+      else std::this_thread::yield();
+    }
+  };
+  auto contacts = [&](int s) {
+    if (lanes_ok_) slab_forces_lanes<kT>(s);
+    else slab_forces<kT>(s);
+  };
+  // A chunk's head (step 1 or 2): open its first two slabs, the contacts of the first.
+  // Without wrap-around slab 0 is then complete: its kick (force_sweep leaves it to the end).
+  auto head = [&](int j, int level) {
+    const int b = first(j);
+    open_slab(b);
+    open_slab(b + 1);  // chunks have 2 slabs or more
+    contacts(b);
+    if (b == 0 && !L.wraps) {
+      kick_slab(0, level == 1);
+      if (level == 1) closed1[0].store(stamp, std::memory_order_release);
+    }
+    (level == 1 ? head1_done : head2_done)[j].store(stamp, std::memory_order_release);
+  };
+  // A chunk's tail: the contacts of its last slab, the kicks of that slab and the next.
+  auto tail = [&](int j, int level) {
+    const int s = first(j + 1) - 1;
+    const int next = L.next(s);
+    const int owner = next < 0 ? -1 : (next == 0 ? 0 : j + 1);
+    if (owner >= 0 && !mine(owner)) wait((level == 1 ? head1_done : head2_done)[owner], stamp);
+    contacts(s);
+    kick_slab(s, level == 1);
+    if (owner >= 0) {
+      kick_slab(next, level == 1);
+      if (level == 1) closed1[owner].store(stamp, std::memory_order_release);
+    }
+  };
+  int pending = -1;  // the chunk whose second-step tail waits for the next chunk's second-step head
+  auto head2 = [&](int j) {
+    head(j, 2);
+    if (pending >= 0) {
+      tail(pending, 2);
+      pending = -1;
+    }
+  };
+  bool deferred = false;
+  head(c0, 1);
+  for (int j = c0; j < c1; ++j) {
+    const int b = first(j), e = first(j + 1);
+    const bool along = j > c0 || closed1[j].load(std::memory_order_acquire) == stamp;
+    if (!along) deferred = true;
+    for (int s = b + 1; s + 1 < e; ++s) {
+      open_slab(s + 1);
+      contacts(s);
+      kick_slab(s, true);
+      if (!along) continue;
+      if (s == b + 1) {
+        head2(j);
+      } else {
+        open_slab(s);
+        contacts(s - 1);
+        kick_slab(s - 1, false);
+      }
+    }
+    if (j + 1 < c1) head(j + 1, 1);
+    tail(j, 1);
+    if (!along) continue;
+    if (e - b == 2) {
+      head2(j);
+    } else {
+      open_slab(e - 1);
+      contacts(e - 2);
+      kick_slab(e - 2, false);
+    }
+    pending = j;
+  }
+  if (deferred) {
+    wait(closed1[c0], stamp);
+    const int b = first(c0), e = first(c0 + 1);
+    head(c0, 2);
+    for (int s = b + 1; s + 1 < e; ++s) {
+      open_slab(s + 1);
+      contacts(s);
+      kick_slab(s, false);
+    }
+    tail(c0, 2);
+  }
+  if (pending >= 0) tail(pending, 2);
+}
+
+namespace {
+bool& pairing_switch() {
+  static bool on = true;
+  return on;
+}
+}  // namespace
+
+bool Simulation::pairing_steps() { return pairing_switch(); }
+void Simulation::set_pairing_steps(bool on) { pairing_switch() = on; }
+
+// Whether the lists are sure to hold for the next two steps, so that both can share one
+// sweep. After the last closing kicks, slab_reach_ bounds every particle's distance from
+// its list position after the next drift; the drift after it moves a particle by
+// dt |v + dt a|, a the acceleration of the step between, not known yet. Asked for: that
+// the bound plus dt times the slab's largest drift speed leave a margin of a quarter of
+// the half skin, and of ten times dt^2 the largest acceleration of the last step. A step
+// whose largest acceleration grows more than tenfold at once would be a blow-up; should
+// one still pass half the skin, the kick records it (late_lists).
+bool Simulation::pair_fits() const {
+  const int ns = list_.slabs.count;
+  if (!pairing_switch() || rebuild_due_ || ns < 4 || skin_abs_ <= 0) return false;
+  const double dt = config_.dt, half_skin = 0.5 * skin_abs_;
+  double amax = 0;
+  for (const double a : slab_accel_) amax = amax > a ? amax : a;
+  const double margin = std::max(0.25 * half_skin, 10.0 * dt * dt * amax);
+  for (int k = 0; k < ns; ++k)
+    if (!(slab_reach_[k] + dt * slab_speed_[k] + margin < 0.999 * half_skin)) return false;  // inf and NaN too
+  return true;
+}
+
+void Simulation::step_pair() {
+  ensure_scratch();
+  start_pass();
+#pragma omp parallel
+  {
+    if (tangential_pairs_) force_sweep_pair<true>();
+    else force_sweep_pair<false>();
+  }
+  bool late = false;
+  for (char& f : late_list_) {
+    late = late || f;
+    f = 0;
+  }
+  late_lists_ += late;
+  ++step_pairs_;
+  double d2max = 0;
+  for (const double d2 : slab_disp2_) d2max = d2max > d2 ? d2max : d2;
+  decide_rebuild(d2max);
+  step_ += 2;
+}
+
+void Simulation::run(std::int64_t steps) {
+  for (std::int64_t k = 0; k < steps;) {
+    if (k + 1 < steps && pair_fits()) {
+      step_pair();
+      k += 2;
+    } else {
+      step();
+      k += 1;
+    }
+  }
 }
 
 // One velocity-Verlet step. The previous step's closing kicks found where this step's

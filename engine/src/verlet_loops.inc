@@ -36,8 +36,10 @@ template <bool kClear>
 
 // Closing half kick of particles [a, b); returns the largest squared speed the next
 // drift will move them with (v + h f / m, as open computes it): the step bound of the
-// lists' skin check (Simulation::kick_slab).
-[[gnu::always_inline]] inline double kick(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double h) {
+// lists' skin check (Simulation::kick_slab). a2max gets the largest squared acceleration
+// f / m (the margin that lets two steps share one sweep, Simulation::pair_fits).
+[[gnu::always_inline]] inline double kick(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double h,
+                                          double& a2max_out) {
   double* __restrict vx = p.vx;
   double* __restrict vy = p.vy;
   double* __restrict vz = p.vz;
@@ -45,10 +47,13 @@ template <bool kClear>
   const double* __restrict fy = p.fy;
   const double* __restrict fz = p.fz;
   const double* __restrict im = p.im;
-  double u2max = 0;
-#pragma omp simd reduction(max : u2max)
+  double u2max = 0, a2max = 0;
+#pragma omp simd reduction(max : u2max, a2max)
   for (std::size_t i = a; i < b; ++i) {
     const double m = im[i];
+    const double ax = fx[i] * m, ay = fy[i] * m, az = fz[i] * m;
+    const double a2 = ax * ax + ay * ay + az * az;
+    a2max = a2max > a2 ? a2max : a2;
     const double ux = vx[i] + h * fx[i] * m, uy = vy[i] + h * fy[i] * m, uz = vz[i] + h * fz[i] * m;
     vx[i] = ux;
     vy[i] = uy;
@@ -58,6 +63,7 @@ template <bool kClear>
     u2max = u2max > u2 ? u2max : u2;
   }
   kick_spins<false>(p, a, b, h);
+  a2max_out = a2max;
   return u2max;
 }
 

@@ -141,6 +141,45 @@ TEST(Settling, LongChunksGiveTheBitsOfOneThread) {
   omp_set_num_threads(2);
 }
 
+// run() sweeps two steps at once where the lists hold for both (Simulation::pair_fits):
+// the second step a slab or two behind the first, chunk heads and tails as in the single
+// sweep, a thread's first chunk after its first step. The bits of single steps, for 1,
+// 2 and 3 threads, periodic and walled, on the long strip (16 chunks of 4 and 5 slabs)
+// and on the low cloud (chunks of 2); and the lists never ran late.
+TEST(Settling, StepPairsGiveTheBitsOfSingleSteps) {
+  struct Case {
+    std::string name;
+    JobConfig job;
+    std::int64_t steps;
+  };
+  std::vector<Case> cases;
+  for (const std::string sides : {"periodic", "walls"}) {
+    cases.push_back({"strip, " + sides,
+                     low_cloud({{"insertion", {{"grid", {60, 3, 4}}, {"base_height", 0.019}}}, {"domain", {{"sides", sides}}}}),
+                     12001});
+    cases.push_back({"cloud, " + sides, low_cloud({{"domain", {{"sides", sides}}}}), 12001});
+  }
+  for (const Case& c : cases) {
+    const ParticleInit init = insert_particles(c.job);
+    Simulation::set_pairing_steps(false);
+    const Simulation single = run_on(c.job, init, 1, c.steps);
+    Simulation::set_pairing_steps(true);
+    EXPECT_EQ(single.step_pairs(), 0) << c.name;
+    for (const int threads : {1, 2, 3}) {
+      const Simulation paired = run_on(c.job, init, threads, c.steps);
+      const std::string what = c.name + ", " + std::to_string(threads) + " threads";
+      EXPECT_GT(paired.step_pairs(), c.steps / 4) << what;
+      EXPECT_EQ(paired.late_lists(), 0) << what;
+      EXPECT_EQ(paired.rebuilds(), single.rebuilds()) << what;
+      EXPECT_EQ(paired.step_index(), c.steps) << what;
+      expect_same_state(single, paired, what);
+      EXPECT_TRUE(same_bits(single.state().fz, paired.state().fz)) << what;
+      EXPECT_TRUE(same_bits(single.contacts().history.sx, paired.contacts().history.sx)) << what;
+    }
+  }
+  omp_set_num_threads(2);
+}
+
 // A snapshot taken in the fall halfway between two list builds: the restored run starts
 // the lists' skin bound (Simulation::kick_slab) from where the particles are, and
 // rebuilds on the very steps the whole run does.

@@ -40,7 +40,11 @@ class Simulation {
   Simulation(const SimConfig& config, const ParticleInit& init);
 
   void step();
-  void run(std::int64_t steps) { for (std::int64_t k = 0; k < steps; ++k) step(); }
+  // `steps` steps, bitwise the same as calling step() that many times. Where the lists
+  // are sure to hold for two steps (pair_fits), both run in one sweep over the slabs
+  // (step_pair): the second follows the first a slab or two behind, so a bed larger than
+  // the cache comes from memory once per two steps instead of once per step.
+  void run(std::int64_t steps);
   Diagnostics diagnostics() const;
   StepTraffic traffic() const;
 
@@ -53,12 +57,21 @@ class Simulation {
   std::int64_t step_index() const { return step_; }
   double time() const { return static_cast<double>(step_) * config_.dt; }
   std::int64_t rebuilds() const { return rebuilds_; }
+  // Step pairs whose second step found a particle past half the skin (its lists were
+  // then short of a touching pair at worst; pair_fits's margin makes this a sudden jump
+  // of the largest acceleration by a factor of ten in one step). Zero in every run so far.
+  std::int64_t late_lists() const { return late_lists_; }
+  std::int64_t step_pairs() const { return step_pairs_; }
   double initial_energy() const { return initial_energy_; }
 
   // Whether particle-particle contacts run 8 at a time (AVX-512, where the CPU has it);
   // off, the same lane code runs on plain doubles and gives the same bits (for tests).
   static bool vector_kernels();
   static void set_vector_kernels(bool on);
+  // Whether run() may sweep two steps at once (on by default; off, for tests, every step
+  // is its own sweep: the same bits).
+  static bool pairing_steps();
+  static void set_pairing_steps(bool on);
 
   // The chunks the force sweep cuts `slabs` slabs into (threads take runs of chunks): a
   // function of the slab count only, so that the results do not depend on the threads.
@@ -90,6 +103,12 @@ class Simulation {
   void compute_forces(bool kick, bool open = false);
   template <bool kTangential>
   void force_sweep(bool kick, bool open);
+  // Two steps in one sweep (run): every slab gets, in the same order, exactly the
+  // operations two force_sweep(true, true) passes would give it.
+  template <bool kTangential>
+  void force_sweep_pair();
+  bool pair_fits() const;
+  void step_pair();
   void ensure_scratch();
   // Before each force pass: a new stamp for the chunks' head flags (grown to the chunk
   // count when it grows).
@@ -110,7 +129,7 @@ class Simulation {
   void add_force(std::uint32_t i, const OwnerSums& acc);          // force and torque
   void add_dissipation(std::uint32_t i, const OwnerSums& acc);
   void init_forces(int slab);
-  void kick_slab(int slab);
+  void kick_slab(int slab, bool first_of_pair);
   void open_slab(int slab);
   template <bool kClear>
   void open_range(std::uint32_t first, std::uint32_t last, double dt, double half_dt);
@@ -138,8 +157,15 @@ class Simulation {
   // Per slab, a bound on how far its particles are from their list positions after the
   // next drift (kick_slab).
   std::vector<double> slab_reach_;
+  // Per slab, from its last closing kick: the largest speed of its next drift and the
+  // largest acceleration (infinite until the first kick on the current lists).
+  std::vector<double> slab_speed_, slab_accel_;
+  std::vector<char> late_list_;  // per slab: the first step of a pair found it past half the skin
   bool rebuild_due_ = false;
-  // Per chunk of the force sweep, the stamp of the pass that last finished its head.
+  std::int64_t late_lists_ = 0, step_pairs_ = 0;
+  // Per chunk of the force sweep, the stamp of the pass that last finished its head;
+  // then, for step pairs, of the pass that closed its first slab (first step) and that
+  // finished its second step's head (three rows of head_done_capacity_).
   std::unique_ptr<std::atomic<std::int64_t>[]> head_done_;
   std::size_t head_done_capacity_ = 0;
   std::int64_t pass_ = 0;
