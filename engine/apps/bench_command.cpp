@@ -23,6 +23,7 @@ struct Options {
   std::vector<int> threads{1, 2};
   std::int64_t steps = -1;
   double skin = -1;
+  int steps_per_sweep = 0;  // 0: the engine's default
   int repeat = 1;
   std::string input, bed, model = "liggghts", save_final, series;
   bool bandwidth = false, list = false;
@@ -56,6 +57,7 @@ RunResult run_one(const std::string& name, int threads) {
   const auto w0 = std::chrono::steady_clock::now();
   bench::Case c = bench::make_case(name, co);
   if (opt.skin >= 0) c.config.skin = opt.skin;
+  if (opt.steps_per_sweep > 0) Simulation::set_steps_per_sweep(opt.steps_per_sweep);
   auto sim = std::make_unique<Simulation>(c.config, c.init);
   c.init = ParticleInit{};
   const double n = static_cast<double>(sim->state().size());
@@ -104,12 +106,12 @@ RunResult run_one(const std::string& name, int threads) {
   std::fflush(stdout);
   const Diagnostics d = sim->diagnostics();
   std::fprintf(stderr, "# %s: %s; setup+run %.2f s; contacts %.0f (coordination %.3f), pairs listed %.0f, "
-               "traffic %.0f B/particle-step = %.2f GB/s at this rate; %lld of %lld steps in pairs "
-               "(one sweep for two), lists late %lld times\n",
+               "traffic %.0f B/particle-step = %.2f GB/s at this rate; %lld of %lld steps in groups "
+               "(up to %d steps per sweep, 0: automatic), lists late %lld times\n",
                name.c_str(), c.what.c_str(), wall, d.get("contacts"), d.get("coordination_number"),
                d.get("pairs_listed"), tr.bytes / n, tr.bytes * c.steps / seconds / 1e9,
-               static_cast<long long>(2 * sim->step_pairs()), static_cast<long long>(c.steps),
-               static_cast<long long>(sim->late_lists()));
+               static_cast<long long>(sim->grouped_steps()), static_cast<long long>(c.steps),
+               Simulation::steps_per_sweep(), static_cast<long long>(sim->late_lists()));
   if (!opt.save_final.empty()) {
     bench::Bed bed;
     const ParticleState& s = sim->state();
@@ -144,6 +146,10 @@ CLI::App* add_bench_command(CLI::App& app) {
   b->add_option("--steps", opt.steps, "Override the case's step count")->check(CLI::PositiveNumber);
   b->add_option("--skin", opt.skin, "Verlet skin as a fraction of the largest radius (default: the job default, 0.05)")
       ->check(CLI::Range(0.0, 2.0));
+  b->add_option("--steps-per-sweep", opt.steps_per_sweep,
+                "Most steps one sweep over the slabs may run (default: 3 on beds larger than the cache, "
+                "else 1; 1: every step its own sweep; the same bits either way)")
+      ->check(CLI::Range(1, Simulation::kMaxStepsPerSweep));
   b->add_option("--repeat", opt.repeat, "Runs per case and thread count, each from the same state")->check(CLI::PositiveNumber);
   b->add_option("--input", opt.input, "Start from this HDF5 state (positions, radii, velocities, attribute box)");
   b->add_option("--bed", opt.bed, "Settled 8,000-sphere bed the dense cases tile (default bench/data/settle8k_bed.h5)");

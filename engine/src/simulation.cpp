@@ -413,7 +413,7 @@ void Simulation::init_forces(int slab) {
 // exact move computed (with the very operations open_slab will do, so the same bits and
 // the same rebuilds as checking every step): the list positions, three arrays otherwise
 // read from memory once per step, are left alone (paired runs, 128k bed: -2 %).
-void Simulation::kick_slab(int slab, bool first_of_pair) {
+void Simulation::kick_slab(int slab, bool steps_behind) {
   const double dt = config_.dt, h = 0.5 * dt;
   const std::uint32_t a = list_.slabs.start[slab], b = list_.slabs.start[slab + 1];
   const verlet::VerletArrays p = verlet_arrays();
@@ -427,9 +427,9 @@ void Simulation::kick_slab(int slab, bool first_of_pair) {
   // drifts stay far inside the margin (0.4 um of a 0.4 mm half skin).
   const double half_skin = 0.5 * skin_abs_;
   slab_disp2_[slab] = reach < 0.999 * half_skin ? 0.0 : verlet::next_moves_range(p, a, b, dt, h);
-  // The first step of a pair: the second has begun behind it on the lists of this
-  // build, which pair_fits promised would hold. Record where the promise failed.
-  if (first_of_pair && slab_disp2_[slab] > half_skin * half_skin) late_list_[slab] = 1;
+  // Later steps of a group have begun behind this one on the lists of this build, which
+  // group_fits promised would hold. Record where the promise failed.
+  if (steps_behind && slab_disp2_[slab] > half_skin * half_skin) late_list_[slab] = 1;
 }
 
 // Opening half kick and drift of one slab (the first half of velocity Verlet), run by
@@ -908,8 +908,8 @@ void Simulation::force_sweep(bool kick, bool open) {
 void Simulation::start_pass() {
   const std::size_t chunks = static_cast<std::size_t>(chunk_count(list_.slabs.count));
   if (head_done_capacity_ < chunks) {
-    head_done_.reset(new std::atomic<std::int64_t>[3 * chunks]);
-    for (std::size_t k = 0; k < 3 * chunks; ++k) head_done_[k].store(-1, std::memory_order_relaxed);
+    head_done_.reset(new std::atomic<std::int64_t>[chunks]);
+    for (std::size_t k = 0; k < chunks; ++k) head_done_[k].store(-1, std::memory_order_relaxed);
     head_done_capacity_ = chunks;
   }
   ++pass_;
@@ -933,160 +933,149 @@ void Simulation::compute_forces(bool kick, bool open) {
   if (kick && !list_.slabs.wraps) kick_slab(0, false);
 }
 
-// Two steps in one sweep. The second step of a slab needs only that slab and its
-// neighbours to be done with the first: a slab's first-step closing kick, then nothing
-// of the first step reads it again. So inside each chunk the second step runs one slab
-// behind the first ("after the first step's kick of slab s: open slab s, contacts of
-// s-1, kick s-1" for the second step), with the chunk's head and tail as in force_sweep,
-// and a bed larger than the cache is streamed from memory once for both steps (the
-// slabs between the two fronts stay in cache). The order in which every particle
-// receives its contributions, and every operation, is that of two force_sweep passes:
-// the same bits. Where a chunk's second step cannot start yet (a thread's first chunk,
-// whose first slab the previous chunk's first-step tail closes, on another thread or at
-// the end of the sweep around a periodic x), it runs after the thread's first step.
-// Flags (release/acquire, stamped per pass): a chunk's first-step head done (row 0), its
-// first slab closed by the first step (row 1), its second-step head done (row 2).
+// Several steps in one sweep. A slab's next step needs only that slab and its
+// neighbours to be done with the step before: once a slab has had its closing kick,
+// nothing of that step reads it again. So each step ("level") follows the one before it
+// about a slab behind, and a bed larger than the cache is streamed from memory once for
+// all the levels (the slabs between the fronts stay in cache).
+//
+// Every level runs, chunk by chunk, the very operations of force_sweep: a chunk's head
+// (open its first two slabs, the contacts of the first), its body (open the next slab,
+// the contacts of this one, its kick), its tail (the contacts of its last slab, the kicks
+// of that slab and of the next chunk's first). Within a level, a chunk's operations go in
+// order and its tail comes after the next chunk's head; nothing else orders them (a
+// chunk writes only into itself and the next chunk's first slab), so every particle
+// receives its contributions in the order of single sweeps: the same bits. Across levels
+// an operation waits only for the slabs it opens to have had the level before's kick.
+// Each thread runs its chunks' operations as they become ready: one of the first level,
+// then as many of the later ones as can follow, lowest chunk first. A thread's first
+// chunk, whose first slab the previous chunk's tail kicks (on another thread, or at the
+// end of a periodic sweep), starts its later levels only then; the others a slab behind.
+// Flags (release/acquire, per pass): per slab the last level kicked, per chunk the last
+// level whose head is done, as pass * 8 + level.
 template <bool kT>
-void Simulation::force_sweep_pair() {
+void Simulation::force_sweep_group(int levels) {
   const SlabLayout& L = list_.slabs;
   const int ns = L.count, nc = chunk_count(ns);
   const int threads = omp_get_num_threads(), me = omp_get_thread_num();
   const int c0 = static_cast<int>(static_cast<std::int64_t>(me) * nc / threads);
   const int c1 = static_cast<int>(static_cast<std::int64_t>(me + 1) * nc / threads);
   if (c0 >= c1) return;
-  const std::int64_t stamp = pass_;
-  const std::size_t cap = head_done_capacity_;
-  std::atomic<std::int64_t>* head1_done = head_done_.get();
-  std::atomic<std::int64_t>* closed1 = head_done_.get() + cap;
-  std::atomic<std::int64_t>* head2_done = head_done_.get() + 2 * cap;
+  const std::int64_t base = pass_ * 8;
+  std::atomic<std::int64_t>* kicked = group_flags_.get();
+  std::atomic<std::int64_t>* headed = group_flags_.get() + ns;
   auto first = [&](int j) { return static_cast<int>(static_cast<std::int64_t>(j) * ns / nc); };
-  auto mine = [&](int j) { return j >= c0 && j < c1; };
-  auto wait = [](const std::atomic<std::int64_t>& flag, std::int64_t want) {
-    for (int spins = 0; flag.load(std::memory_order_acquire) != want; ++spins) {
-      if (spins < 4096) _mm_pause();
-      else std::this_thread::yield();
-    }
+  auto at_least = [&](const std::atomic<std::int64_t>& f, int level) {
+    return f.load(std::memory_order_acquire) >= base + level;
   };
   auto contacts = [&](int s) {
     if (lanes_ok_) slab_forces_lanes<kT>(s);
     else slab_forces<kT>(s);
   };
-  // A chunk's head (step 1 or 2): open its first two slabs, the contacts of the first.
-  // Without wrap-around slab 0 is then complete: its kick (force_sweep leaves it to the end).
-  auto head = [&](int j, int level) {
-    const int b = first(j);
-    open_slab(b);
-    open_slab(b + 1);  // chunks have 2 slabs or more
-    contacts(b);
-    if (b == 0 && !L.wraps) {
-      kick_slab(0, level == 1);
-      if (level == 1) closed1[0].store(stamp, std::memory_order_release);
-    }
-    (level == 1 ? head1_done : head2_done)[j].store(stamp, std::memory_order_release);
+  auto kick = [&](int s, int level) {
+    kick_slab(s, level < levels);
+    kicked[s].store(base + level, std::memory_order_release);
   };
-  // A chunk's tail: the contacts of its last slab, the kicks of that slab and the next.
-  auto tail = [&](int j, int level) {
-    const int s = first(j + 1) - 1;
-    const int next = L.next(s);
-    const int owner = next < 0 ? -1 : (next == 0 ? 0 : j + 1);
-    if (owner >= 0 && !mine(owner)) wait((level == 1 ? head1_done : head2_done)[owner], stamp);
-    contacts(s);
-    kick_slab(s, level == 1);
-    if (owner >= 0) {
-      kick_slab(next, level == 1);
-      if (level == 1) closed1[owner].store(stamp, std::memory_order_release);
-    }
-  };
-  int pending = -1;  // the chunk whose second-step tail waits for the next chunk's second-step head
-  auto head2 = [&](int j) {
-    head(j, 2);
-    if (pending >= 0) {
-      tail(pending, 2);
-      pending = -1;
-    }
-  };
-  bool deferred = false;
-  head(c0, 1);
-  for (int j = c0; j < c1; ++j) {
-    const int b = first(j), e = first(j + 1);
-    const bool along = j > c0 || closed1[j].load(std::memory_order_acquire) == stamp;
-    if (!along) deferred = true;
-    for (int s = b + 1; s + 1 < e; ++s) {
+  // A chunk's operations: 0 its head, 1 .. m its body (slab first + op), m + 1 its tail.
+  constexpr int kMaxChunks = 16, kMaxLevels = 4;
+  int op[kMaxLevels + 1][kMaxChunks] = {};
+  int lowest[kMaxLevels + 1];
+  for (int l = 1; l <= levels; ++l) lowest[l] = c0;
+  // Runs the next operation of chunk j at level l if it is ready; false if not (or done).
+  auto advance = [&](int l, int j) {
+    const int b = first(j), e = first(j + 1), m = e - b - 2;
+    int& k = op[l][j - c0];
+    if (k == 0) {
+      if (l > 1 && !(at_least(kicked[b], l - 1) && at_least(kicked[b + 1], l - 1))) return false;
+      open_slab(b);
+      open_slab(b + 1);
+      contacts(b);
+      if (b == 0 && !L.wraps) kick(0, l);  // without wrap-around slab 0 is complete now
+      headed[j].store(base + l, std::memory_order_release);
+    } else if (k <= m) {
+      const int s = b + k;
+      if (l > 1 && !at_least(kicked[s + 1], l - 1)) return false;
       open_slab(s + 1);
       contacts(s);
-      kick_slab(s, true);
-      if (!along) continue;
-      if (s == b + 1) {
-        head2(j);
-      } else {
-        open_slab(s);
-        contacts(s - 1);
-        kick_slab(s - 1, false);
-      }
-    }
-    if (j + 1 < c1) head(j + 1, 1);
-    tail(j, 1);
-    if (!along) continue;
-    if (e - b == 2) {
-      head2(j);
+      kick(s, l);
+    } else if (k == m + 1) {
+      const int s = e - 1, next = L.next(s);
+      const int owner = next < 0 ? -1 : (next == 0 ? 0 : j + 1);
+      if (owner >= 0 && !at_least(headed[owner], l)) return false;
+      contacts(s);
+      kick(s, l);
+      if (owner >= 0) kick(next, l);
     } else {
-      open_slab(e - 1);
-      contacts(e - 2);
-      kick_slab(e - 2, false);
+      return false;
     }
-    pending = j;
-  }
-  if (deferred) {
-    wait(closed1[c0], stamp);
-    const int b = first(c0), e = first(c0 + 1);
-    head(c0, 2);
-    for (int s = b + 1; s + 1 < e; ++s) {
-      open_slab(s + 1);
-      contacts(s);
-      kick_slab(s, false);
+    if (++k == m + 2 && lowest[l] == j) {
+      while (lowest[l] < c1 && op[l][lowest[l] - c0] == first(lowest[l] + 1) - first(lowest[l])) ++lowest[l];
     }
-    tail(c0, 2);
+    return true;
+  };
+  auto first_ready = [&](int l) {
+    for (int j = lowest[l]; j < c1; ++j)
+      if (advance(l, j)) return true;
+    return false;
+  };
+  for (int spins = 0; lowest[levels] < c1;) {
+    bool moved = first_ready(1);
+    for (int l = 2; l <= levels; ++l)
+      while (first_ready(l)) moved = true;
+    if (moved) {
+      spins = 0;
+    } else if (++spins < 4096) {
+      _mm_pause();
+    } else {
+      std::this_thread::yield();
+    }
   }
-  if (pending >= 0) tail(pending, 2);
 }
 
 namespace {
-bool& pairing_switch() {
-  static bool on = true;
-  return on;
+int& group_setting() {
+  static int steps = 0;  // 0: automatic (Simulation::run)
+  return steps;
 }
 }  // namespace
 
-bool Simulation::pairing_steps() { return pairing_switch(); }
-void Simulation::set_pairing_steps(bool on) { pairing_switch() = on; }
+int Simulation::steps_per_sweep() { return group_setting(); }
+void Simulation::set_steps_per_sweep(int steps) { group_setting() = std::clamp(steps, 0, kMaxStepsPerSweep); }
 
-// Whether the lists are sure to hold for the next two steps, so that both can share one
-// sweep. After the last closing kicks, slab_reach_ bounds every particle's distance from
-// its list position after the next drift; the drift after it moves a particle by
-// dt |v + dt a|, a the acceleration of the step between, not known yet. Asked for: that
-// the bound plus dt times the slab's largest drift speed leave a margin of a quarter of
-// the half skin, and of ten times dt^2 the largest acceleration of the last step. A step
-// whose largest acceleration grows more than tenfold at once would be a blow-up; should
-// one still pass half the skin, the kick records it (late_lists).
-bool Simulation::pair_fits() const {
+// Whether the lists are sure to hold for the next `levels` steps, so that they can share
+// one sweep. After the last closing kicks, slab_reach_ bounds every particle's distance
+// from its list position after the next drift; each drift after it moves a particle by
+// dt |v + dt (a_1 + ... )|, the accelerations of the steps between not known yet. Asked
+// for: that the bound plus (levels - 1) dt times the slab's largest drift speed leave a
+// margin of a quarter of the half skin, and of ten times what the last step's largest
+// acceleration would add over those drifts. A largest acceleration growing tenfold from
+// one step to the next would be a blow-up; should a particle still pass half the skin,
+// its kick records it (late_lists).
+bool Simulation::group_fits(int levels) const {
   const int ns = list_.slabs.count;
-  if (!pairing_switch() || rebuild_due_ || ns < 4 || skin_abs_ <= 0) return false;
-  const double dt = config_.dt, half_skin = 0.5 * skin_abs_;
+  if (levels < 2 || rebuild_due_ || ns < 4 || skin_abs_ <= 0) return false;
+  const double dt = config_.dt, half_skin = 0.5 * skin_abs_, later = levels - 1;
   double amax = 0;
   for (const double a : slab_accel_) amax = amax > a ? amax : a;
-  const double margin = std::max(0.25 * half_skin, 10.0 * dt * dt * amax);
+  const double margin = std::max(0.25 * half_skin, 10.0 * dt * dt * amax * later * (later + 1) / 2);
   for (int k = 0; k < ns; ++k)
-    if (!(slab_reach_[k] + dt * slab_speed_[k] + margin < 0.999 * half_skin)) return false;  // inf and NaN too
+    if (!(slab_reach_[k] + later * dt * slab_speed_[k] + margin < 0.999 * half_skin)) return false;  // inf, NaN too
   return true;
 }
 
-void Simulation::step_pair() {
+void Simulation::step_group(int levels) {
   ensure_scratch();
-  start_pass();
+  ++pass_;
+  const std::size_t flags = static_cast<std::size_t>(list_.slabs.count + chunk_count(list_.slabs.count));
+  if (group_flags_capacity_ < flags) {
+    group_flags_.reset(new std::atomic<std::int64_t>[flags]);
+    group_flags_capacity_ = flags;
+  }
+  for (std::size_t k = 0; k < flags; ++k) group_flags_[k].store(-1, std::memory_order_relaxed);
 #pragma omp parallel
   {
-    if (tangential_pairs_) force_sweep_pair<true>();
-    else force_sweep_pair<false>();
+    if (tangential_pairs_) force_sweep_group<true>(levels);
+    else force_sweep_group<false>(levels);
   }
   bool late = false;
   for (char& f : late_list_) {
@@ -1094,22 +1083,34 @@ void Simulation::step_pair() {
     f = 0;
   }
   late_lists_ += late;
-  ++step_pairs_;
+  grouped_steps_ += levels;
   double d2max = 0;
   for (const double d2 : slab_disp2_) d2max = d2max > d2 ? d2max : d2;
   decide_rebuild(d2max);
-  step_ += 2;
+  step_ += levels;
 }
 
+// Automatic: groups of 3 where the bed streams from memory every step (its particles and
+// lists well over an L3, 32 MiB here; 3 against 2 and 4, docs/performance.md). A bed
+// that stays in cache gains nothing from them and would pay the threads' waits where a
+// group ends (a thread's first chunk has its later steps last): the 8k settle on 2
+// threads took 20.2 s in groups of 3 against 18.2 s.
+constexpr std::size_t kGroupFromBytes = std::size_t{48} << 20;
+constexpr int kAutoStepsPerSweep = 3;
+
 void Simulation::run(std::int64_t steps) {
+  int most = group_setting();
+  if (most == 0) {
+    std::size_t streamed = list_.bytes();
+    for (auto* a : state_.double_arrays()) streamed += a->size() * sizeof(double);
+    most = streamed > kGroupFromBytes ? kAutoStepsPerSweep : 1;
+  }
   for (std::int64_t k = 0; k < steps;) {
-    if (k + 1 < steps && pair_fits()) {
-      step_pair();
-      k += 2;
-    } else {
-      step();
-      k += 1;
-    }
+    int levels = static_cast<int>(std::min<std::int64_t>(steps - k, most));
+    while (levels >= 2 && !group_fits(levels)) --levels;
+    if (levels >= 2) step_group(levels);
+    else step();
+    k += std::max(levels, 1);
   }
 }
 

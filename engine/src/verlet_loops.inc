@@ -37,7 +37,7 @@ template <bool kClear>
 // Closing half kick of particles [a, b); returns the largest squared speed the next
 // drift will move them with (v + h f / m, as open computes it): the step bound of the
 // lists' skin check (Simulation::kick_slab). a2max gets the largest squared acceleration
-// f / m (the margin that lets two steps share one sweep, Simulation::pair_fits).
+// f / m (the margin that lets several steps share one sweep, Simulation::group_fits).
 [[gnu::always_inline]] inline double kick(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double h,
                                           double& a2max_out) {
   double* __restrict vx = p.vx;

@@ -141,12 +141,12 @@ TEST(Settling, LongChunksGiveTheBitsOfOneThread) {
   omp_set_num_threads(2);
 }
 
-// run() sweeps two steps at once where the lists hold for both (Simulation::pair_fits):
-// the second step a slab or two behind the first, chunk heads and tails as in the single
-// sweep, a thread's first chunk after its first step. The bits of single steps, for 1,
-// 2 and 3 threads, periodic and walled, on the long strip (16 chunks of 4 and 5 slabs)
-// and on the low cloud (chunks of 2); and the lists never ran late.
-TEST(Settling, StepPairsGiveTheBitsOfSingleSteps) {
+// run() sweeps several steps at once where the lists hold for all (Simulation::group_fits):
+// each step a slab or two behind the one before, chunk heads and tails as in the single
+// sweep, a thread's first chunk later. The bits of single steps, for 2, 3 and 4 steps per
+// sweep on 1, 2 and 3 threads, periodic and walled, on the long strip (16 chunks of 4
+// and 5 slabs) and on the low cloud (chunks of 2); and the lists never ran late.
+TEST(Settling, StepGroupsGiveTheBitsOfSingleSteps) {
   struct Case {
     std::string name;
     JobConfig job;
@@ -156,19 +156,23 @@ TEST(Settling, StepPairsGiveTheBitsOfSingleSteps) {
   for (const std::string sides : {"periodic", "walls"}) {
     cases.push_back({"strip, " + sides,
                      low_cloud({{"insertion", {{"grid", {60, 3, 4}}, {"base_height", 0.019}}}, {"domain", {{"sides", sides}}}}),
-                     12001});
-    cases.push_back({"cloud, " + sides, low_cloud({{"domain", {{"sides", sides}}}}), 12001});
+                     6001});
+    cases.push_back({"cloud, " + sides, low_cloud({{"domain", {{"sides", sides}}}}), 6001});
   }
   for (const Case& c : cases) {
     const ParticleInit init = insert_particles(c.job);
-    Simulation::set_pairing_steps(false);
+    const int setting = Simulation::steps_per_sweep();
+    Simulation::set_steps_per_sweep(1);
     const Simulation single = run_on(c.job, init, 1, c.steps);
-    Simulation::set_pairing_steps(true);
-    EXPECT_EQ(single.step_pairs(), 0) << c.name;
+    EXPECT_EQ(single.grouped_steps(), 0) << c.name;
+    EXPECT_GE(single.rebuilds(), 3) << c.name;  // groups between rebuilds, single steps near them
+    for (const int group : {2, 3, 4})
     for (const int threads : {1, 2, 3}) {
+      Simulation::set_steps_per_sweep(group);
       const Simulation paired = run_on(c.job, init, threads, c.steps);
-      const std::string what = c.name + ", " + std::to_string(threads) + " threads";
-      EXPECT_GT(paired.step_pairs(), c.steps / 4) << what;
+      Simulation::set_steps_per_sweep(setting);
+      const std::string what = c.name + ", " + std::to_string(group) + " steps per sweep, " + std::to_string(threads) + " threads";
+      EXPECT_GT(paired.grouped_steps(), c.steps / 2) << what;
       EXPECT_EQ(paired.late_lists(), 0) << what;
       EXPECT_EQ(paired.rebuilds(), single.rebuilds()) << what;
       EXPECT_EQ(paired.step_index(), c.steps) << what;

@@ -41,9 +41,9 @@ class Simulation {
 
   void step();
   // `steps` steps, bitwise the same as calling step() that many times. Where the lists
-  // are sure to hold for two steps (pair_fits), both run in one sweep over the slabs
-  // (step_pair): the second follows the first a slab or two behind, so a bed larger than
-  // the cache comes from memory once per two steps instead of once per step.
+  // are sure to hold for the next few steps (group_fits), up to steps_per_sweep() of
+  // them run in one sweep over the slabs (step_group), each a slab or so behind the one
+  // before, so a bed larger than the cache comes from memory once per group of steps.
   void run(std::int64_t steps);
   Diagnostics diagnostics() const;
   StepTraffic traffic() const;
@@ -57,21 +57,23 @@ class Simulation {
   std::int64_t step_index() const { return step_; }
   double time() const { return static_cast<double>(step_) * config_.dt; }
   std::int64_t rebuilds() const { return rebuilds_; }
-  // Step pairs whose second step found a particle past half the skin (its lists were
-  // then short of a touching pair at worst; pair_fits's margin makes this a sudden jump
-  // of the largest acceleration by a factor of ten in one step). Zero in every run so far.
+  // Groups of steps in one sweep in which a step before the last found a particle past
+  // half the skin (the later steps' lists were then short of a touching pair at worst;
+  // group_fits's margin makes this a tenfold jump of the largest acceleration within a
+  // step or two). Zero in every run so far.
   std::int64_t late_lists() const { return late_lists_; }
-  std::int64_t step_pairs() const { return step_pairs_; }
+  std::int64_t grouped_steps() const { return grouped_steps_; }  // steps run in groups
   double initial_energy() const { return initial_energy_; }
 
   // Whether particle-particle contacts run 8 at a time (AVX-512, where the CPU has it);
   // off, the same lane code runs on plain doubles and gives the same bits (for tests).
   static bool vector_kernels();
   static void set_vector_kernels(bool on);
-  // Whether run() may sweep two steps at once (on by default; off, for tests, every step
-  // is its own sweep: the same bits).
-  static bool pairing_steps();
-  static void set_pairing_steps(bool on);
+  // How many steps run() may sweep at once: 0 (the default) lets it choose (3 on beds
+  // larger than the cache, else 1); 1 makes every step its own sweep (the same bits).
+  static constexpr int kMaxStepsPerSweep = 4;
+  static int steps_per_sweep();
+  static void set_steps_per_sweep(int steps);
 
   // The chunks the force sweep cuts `slabs` slabs into (threads take runs of chunks): a
   // function of the slab count only, so that the results do not depend on the threads.
@@ -103,12 +105,12 @@ class Simulation {
   void compute_forces(bool kick, bool open = false);
   template <bool kTangential>
   void force_sweep(bool kick, bool open);
-  // Two steps in one sweep (run): every slab gets, in the same order, exactly the
-  // operations two force_sweep(true, true) passes would give it.
+  // Several steps in one sweep (run): every slab gets, in the same order, exactly the
+  // operations that many force_sweep(true, true) passes would give it.
   template <bool kTangential>
-  void force_sweep_pair();
-  bool pair_fits() const;
-  void step_pair();
+  void force_sweep_group(int levels);
+  bool group_fits(int levels) const;
+  void step_group(int levels);
   void ensure_scratch();
   // Before each force pass: a new stamp for the chunks' head flags (grown to the chunk
   // count when it grows).
@@ -129,7 +131,7 @@ class Simulation {
   void add_force(std::uint32_t i, const OwnerSums& acc);          // force and torque
   void add_dissipation(std::uint32_t i, const OwnerSums& acc);
   void init_forces(int slab);
-  void kick_slab(int slab, bool first_of_pair);
+  void kick_slab(int slab, bool steps_behind);
   void open_slab(int slab);
   template <bool kClear>
   void open_range(std::uint32_t first, std::uint32_t last, double dt, double half_dt);
@@ -160,12 +162,13 @@ class Simulation {
   // Per slab, from its last closing kick: the largest speed of its next drift and the
   // largest acceleration (infinite until the first kick on the current lists).
   std::vector<double> slab_speed_, slab_accel_;
-  std::vector<char> late_list_;  // per slab: the first step of a pair found it past half the skin
+  std::vector<char> late_list_;  // per slab: a step with later ones behind it found it past half the skin
   bool rebuild_due_ = false;
-  std::int64_t late_lists_ = 0, step_pairs_ = 0;
-  // Per chunk of the force sweep, the stamp of the pass that last finished its head;
-  // then, for step pairs, of the pass that closed its first slab (first step) and that
-  // finished its second step's head (three rows of head_done_capacity_).
+  std::int64_t late_lists_ = 0, grouped_steps_ = 0;
+  // step_group's flags: per slab the last level kicked, per chunk the last head done.
+  std::unique_ptr<std::atomic<std::int64_t>[]> group_flags_;
+  std::size_t group_flags_capacity_ = 0;
+  // Per chunk of the force sweep, the stamp of the pass that last finished its head.
   std::unique_ptr<std::atomic<std::int64_t>[]> head_done_;
   std::size_t head_done_capacity_ = 0;
   std::int64_t pass_ = 0;
