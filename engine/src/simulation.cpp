@@ -1013,8 +1013,13 @@ void Simulation::force_sweep_group(int levels) {
     }
     return true;
   };
+  // While the first level is under way, the later ones keep to the chunks at its front
+  // (the one it is in and the one before, whose tail waits for its head): a chunk left
+  // behind (the thread's first, waiting for another thread's tail) is caught up after,
+  // so that the first level, which the other threads wait for, is not held up by it.
   auto first_ready = [&](int l) {
-    for (int j = lowest[l]; j < c1; ++j)
+    const int from = l == 1 || lowest[1] >= c1 ? lowest[l] : std::max(lowest[l], lowest[1] - 1);
+    for (int j = from; j < c1; ++j)
       if (advance(l, j)) return true;
     return false;
   };
