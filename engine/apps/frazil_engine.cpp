@@ -48,6 +48,10 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", std::string(frazil::engine_version()) + " (" + frazil::build_info() + ")");
   app.require_subcommand(1);
   int threads = 0;
+  int steps_per_sweep = 0;
+  const std::string sweep_help =
+      "Most steps one sweep over the slabs may run (default: 3 on beds larger than the cache, else 1); "
+      "results are bitwise the same for any value";
 
   // run
   auto* run = app.add_subcommand("run", "Run a job file; writes DIR/result.h5, result.xdmf and checkpoint.h5");
@@ -59,6 +63,7 @@ int main(int argc, char** argv) {
   run->add_option("--threads", threads, "OpenMP threads (default: all cores); results are bitwise the same for any count");
   run->add_option("--stop-at-step", stop_at, "Write a checkpoint at this step and stop, as on SIGTERM (for testing resume)");
   run->add_option("--crash-at-step", crash_at, "Die abruptly at this step, without a checkpoint (for testing crash safety)");
+  run->add_option("--steps-per-sweep", steps_per_sweep, sweep_help)->check(CLI::Range(1, frazil::Simulation::kMaxStepsPerSweep));
   run->add_flag("--quiet", quiet, "No progress lines on stderr");
 
   // resume
@@ -66,6 +71,7 @@ int main(int argc, char** argv) {
   resume->add_option("DIR", out_dir, "Run directory")->required();
   resume->add_option("--threads", threads, "OpenMP threads");
   resume->add_option("--stop-at-step", stop_at, "Checkpoint and stop at this step (testing)");
+  resume->add_option("--steps-per-sweep", steps_per_sweep, sweep_help)->check(CLI::Range(1, frazil::Simulation::kMaxStepsPerSweep));
   resume->add_flag("--quiet", quiet, "No progress lines on stderr");
 
   // validate
@@ -110,6 +116,7 @@ int main(int argc, char** argv) {
     return app.exit(err) == 0 ? 0 : kBadInput;
   }
   if (threads > 0) omp_set_num_threads(threads);
+  if (steps_per_sweep > 0) frazil::Simulation::set_steps_per_sweep(steps_per_sweep);
 
   try {
     if (*run || *resume) {

@@ -1106,8 +1106,8 @@ constexpr int kAutoStepsPerSweep = 3;
 void Simulation::run(std::int64_t steps) {
   int most = group_setting();
   if (most == 0) {
-    std::size_t streamed = list_.bytes();
-    for (auto* a : state_.double_arrays()) streamed += a->size() * sizeof(double);
+    const std::size_t streamed =
+        list_.bytes() + state_.size() * sizeof(double) * ParticleState::double_array_names().size();
     most = streamed > kGroupFromBytes ? kAutoStepsPerSweep : 1;
   }
   for (std::int64_t k = 0; k < steps;) {

@@ -95,6 +95,19 @@ TEST(Io, StopThenResumeEqualsUninterruptedRunBitwise) {
   expect_identical_results(whole, parts);
 }
 
+// The run driver steps through Simulation::run, groups of steps ending at every step
+// anything observes (diagnostics, snapshots, checkpoints, the stop): run in groups of up
+// to 4 steps, stopped at an odd step, resumed one step per sweep on another thread count,
+// the files are those of the default run.
+TEST(Io, StepGroupsInTheDriverChangeNoResult) {
+  const std::string job = write_job("groups");
+  const fs::path whole = scratch("whole3"), grouped = scratch("grouped");
+  ASSERT_EQ(run("run " + job + " --out " + whole.string() + " --threads 2 --steps-per-sweep 1"), 0);
+  ASSERT_EQ(run("run " + job + " --out " + grouped.string() + " --threads 2 --steps-per-sweep 4 --stop-at-step 5323"), 3);
+  ASSERT_EQ(run("resume " + grouped.string() + " --threads 1 --steps-per-sweep 3"), 0);
+  expect_identical_results(whole, grouped);
+}
+
 TEST(Io, CrashLosesNoFinishedWork) {
   const std::string job = write_job("crash");
   const fs::path whole = scratch("whole2"), crashed = scratch("crashed");
