@@ -842,7 +842,7 @@ void Simulation::slab_forces_lanes(int slab) {
 // its drift instead of three (docs/performance.md).
 int Simulation::chunk_count(int slabs) {
   // A chunk is 2 slabs or more (its head opens two); up to 16 chunks let 16 threads work.
-  return std::max(1, std::min(slabs / 2, 16));
+  return std::max(1, std::min(slabs / 2, kMaxChunks));
 }
 
 template <bool kT>
@@ -977,9 +977,8 @@ void Simulation::force_sweep_group(int levels) {
     kicked[s].store(base + level, std::memory_order_release);
   };
   // A chunk's operations: 0 its head, 1 .. m its body (slab first + op), m + 1 its tail.
-  constexpr int kMaxChunks = 16, kMaxLevels = 4;
-  int op[kMaxLevels + 1][kMaxChunks] = {};
-  int lowest[kMaxLevels + 1];
+  int op[kMaxStepsPerSweep + 1][kMaxChunks] = {};
+  int lowest[kMaxStepsPerSweep + 1];
   for (int l = 1; l <= levels; ++l) lowest[l] = c0;
   // Runs the next operation of chunk j at level l if it is ready; false if not (or done).
   auto advance = [&](int l, int j) {

@@ -77,6 +77,7 @@ class Simulation {
 
   // The chunks the force sweep cuts `slabs` slabs into (threads take runs of chunks): a
   // function of the slab count only, so that the results do not depend on the threads.
+  static constexpr int kMaxChunks = 16;
   static int chunk_count(int slabs);
 
   // Forces a list rebuild (sort, wrap, new lists, history transfer) now.
