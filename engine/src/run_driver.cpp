@@ -45,15 +45,20 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
   auto elapsed = [&] { return std::chrono::duration<double>(Clock::now() - t0).count(); };
 
   // Every step something observes (diagnostics, snapshots, checkpoints, the observer's
-  // own period, the test triggers, the last) ends an advance; between them the steps go
-  // two at a time where the lists allow (Simulation::run: the same bits as single steps).
+  // own period, the test triggers, the last) ends an advance; between them Simulation::run
+  // sweeps the steps in groups where the lists allow (the same bits as single steps). An
+  // advance is at most kMostSteps long, so that the stop flag and the progress lines stay
+  // as prompt as they were (64 steps of the paper case are a fifth of a second).
+  constexpr std::int64_t kMostSteps = 64;
   auto observed = [&](std::int64_t k) {
     return k >= total || k % diag_every == 0 || (snap_every && k % snap_every == 0) ||
            (ckpt_every && k % ckpt_every == 0) || k == opt.crash_at_step || k == opt.stop_at_step ||
            (opt.on_step && (opt.on_step_every <= 1 || k % opt.on_step_every == 0));
   };
   while (sim.step_index() < total) {
-    sim.run(observed(sim.step_index() + 1) ? 1 : 2);
+    std::int64_t advance = 1;
+    while (advance < kMostSteps && !observed(sim.step_index() + advance)) ++advance;
+    sim.run(advance);
     const std::int64_t k = sim.step_index();
     meter.update(k);
     if (opt.on_step) opt.on_step(sim, meter);

@@ -469,18 +469,20 @@ verlet::VerletArrays Simulation::verlet_arrays() {
 void Simulation::predict_rebuild() {
   const double dt = config_.dt, h = 0.5 * dt;
   const verlet::VerletArrays p = verlet_arrays();
-  double d2max = 0;
   for (int k = 0; k < list_.slabs.count; ++k) {
     const double r2 = verlet::next_moves_range(p, list_.slabs.start[k], list_.slabs.start[k + 1], dt, h);
     slab_reach_[static_cast<std::size_t>(k)] = std::sqrt(r2);
-    d2max = d2max > r2 ? d2max : r2;
+    slab_disp2_[static_cast<std::size_t>(k)] = r2;
   }
-  decide_rebuild(d2max);
+  decide_rebuild();
 }
 
-void Simulation::decide_rebuild(double largest_move2) {
+// From every slab's largest next move (slab_disp2_: the closing kicks', or predict_rebuild's).
+void Simulation::decide_rebuild() {
   const double half_skin = 0.5 * skin_abs_;
-  rebuild_due_ = largest_move2 > half_skin * half_skin;
+  double d2max = 0;
+  for (const double d2 : slab_disp2_) d2max = d2max > d2 ? d2max : d2;
+  rebuild_due_ = d2max > half_skin * half_skin;
 }
 
 // The contacts owned by the particles of one slab: forces and torques go to the owner
@@ -1088,9 +1090,7 @@ void Simulation::step_group(int levels) {
   }
   late_lists_ += late;
   grouped_steps_ += levels;
-  double d2max = 0;
-  for (const double d2 : slab_disp2_) d2max = d2max > d2 ? d2max : d2;
-  decide_rebuild(d2max);
+  decide_rebuild();
   step_ += levels;
 }
 
@@ -1138,9 +1138,7 @@ void Simulation::step() {
   } else {
     compute_forces(true, true);
   }
-  double d2max = 0;
-  for (const double d2 : slab_disp2_) d2max = d2max > d2 ? d2max : d2;
-  decide_rebuild(d2max);
+  decide_rebuild();
   ++step_;
 }
 

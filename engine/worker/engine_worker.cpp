@@ -130,7 +130,7 @@ class JobRun {
     ro.out_dir = dir;
     ro.progress = false;
     ro.stop = &job_stop;
-    ro.on_step_every = frame_every;  // frames on their steps; status and the stop flag every step or pair
+    ro.on_step_every = frame_every;  // frames on their steps; status and the stop flag after every advance
     ro.on_step = [&](const Simulation& sim, const ProgressMeter& meter) {
       if (stop_.load()) job_stop = true;
       const std::int64_t k = sim.step_index();

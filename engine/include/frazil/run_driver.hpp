@@ -16,13 +16,14 @@ enum class RunOutcome { finished, interrupted };
 struct RunOptions {
   std::string out_dir;
   bool progress = true;                       // progress lines with ETA on stderr
-  const std::atomic<bool>* stop = nullptr;    // checked after every step (or pair): checkpoint and return
+  const std::atomic<bool>* stop = nullptr;    // checked after every advance (up to 64 steps): checkpoint and return
   std::int64_t stop_at_step = -1;             // for tests: behave as if stopped at this step
   std::int64_t crash_at_step = -1;            // for tests: die abruptly (no checkpoint) at this step
   // Observers, for transports built on top (the Zenoh publisher): called on their triggers.
   std::function<void(const Simulation&, const Diagnostics&)> on_diagnostics;
-  // Called after every step, or after both steps of a pair (Simulation::run); always at
-  // the steps that are multiples of on_step_every (1: every step, so no pairs).
+  // Called after every advance (the steps up to the next observed one, at most 64, run
+  // by Simulation::run); always at the steps that are multiples of on_step_every (1: every
+  // step, so one step per sweep).
   std::function<void(const Simulation&, const ProgressMeter&)> on_step;
   std::int64_t on_step_every = 1;
 };

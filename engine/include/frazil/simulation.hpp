@@ -138,7 +138,7 @@ class Simulation {
   void open_range(std::uint32_t first, std::uint32_t last, double dt, double half_dt);
   verlet::VerletArrays verlet_arrays();
   void predict_rebuild();
-  void decide_rebuild(double largest_move2);
+  void decide_rebuild();  // from slab_disp2_
 
   SimConfig config_;
   ContactParams pair_params_, wall_params_;

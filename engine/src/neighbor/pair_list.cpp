@@ -270,7 +270,7 @@ void make_room(std::vector<T>& v, std::size_t n) {
 // hands their pages back, then takes the larger blocks (from the top of the heap).
 // Otherwise the old blocks stay resident as holes for the rest of the build: the whole
 // paper case's peak rose and fell by 70 B per particle with where they fell (954-1,027
-// over four runs of the same lists), and came to 875 B with this.
+// over four runs of the same lists), and came to 872-878 B with this.
 void release_if_short(ContactList& list, std::size_t n) {
   if (n <= list.partner.capacity()) return;
   std::vector<std::uint32_t>().swap(list.partner);
