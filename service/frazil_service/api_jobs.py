@@ -1,25 +1,30 @@
 """/v1/jobs: submit, list, get, cancel, delete; results, series, plots, recording."""
 from __future__ import annotations
 
+import os
 import pathlib
 import shutil
+import tempfile
 import time
 from typing import Optional
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Response
-from fastapi.responses import FileResponse
 from sqlalchemy import bindparam, func, select
 from sqlalchemy.orm import Session
 from typing_extensions import Annotated
+
+from frazil_proto.recording_index import RECORDING_NAME, complete_length
 
 from . import plots
 from . import queue as q
 from .auth import Principal
 from .db import Job, User
 from .deps import UserDep, analyse_or_422, get_ctx, owner_names, visible_job
+from .file_snapshot import FileSnapshot
 from .jobdoc import JobFacts, restitution_with_defaults
 from .results import NoResult, read_series, series_csv, series_file, series_json
-from .schemas import (JobCreate, JobDetail, JobPage, JobPublic, PlotName, SeriesFormat, SeriesOut, State, ts)
+from .schemas import (JobCreate, JobDetail, JobPage, JobPublic, PlotName, RecordingState, SeriesFormat, SeriesOut,
+                      State, ts)
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -33,7 +38,16 @@ def job_links(job_id: str) -> dict[str, str]:
             **{f"plot_{p.value}": f"{base}/plots/{p.value}.png" for p in PlotName}}
 
 
-def job_out(job: Job, owner: str, detail: bool = False):
+def recording_state(job_id: str, job_dir: pathlib.Path) -> Optional[RecordingState]:
+    path = job_dir / RECORDING_NAME
+    try:
+        length, final = complete_length(path, path.stat().st_size)
+    except (OSError, ValueError):
+        return None
+    return RecordingState(href=job_links(job_id)["recording"], final=final, bytes=length)
+
+
+def job_out(job: Job, owner: str, detail: bool = False, job_dir: Optional[pathlib.Path] = None):
     data = dict(
         id=job.id, name=job.name, owner=owner, study_id=job.study_id, label=job.label, state=job.state,
         priority=job.priority, progress=job.progress, eta_s=job.eta_s if job.eta_s is not None and job.eta_s >= 0 else None,
@@ -42,7 +56,7 @@ def job_out(job: Job, owner: str, detail: bool = False):
         finished_at=ts(job.finished_at), summary=job.summary, wall_seconds=job.wall_seconds,
         links=job_links(job.id))
     if detail:
-        return JobDetail(job=job.document, **data)
+        return JobDetail(job=job.document, recording=recording_state(job.id, job_dir) if job_dir else None, **data)
     return JobPublic(**data)
 
 
@@ -124,7 +138,8 @@ async def get_job(job_id: str, user: UserDep, ctx=Depends(get_ctx)):
         row = conn.execute(_JOB_BY_ID, {"id": job_id}).first()
     if row is None or (not user.is_admin and row.owner_id != user.id):
         raise HTTPException(404, f"no job '{job_id}'")
-    return Response(job_out(row, row.owner_name, detail=True).model_dump_json(), media_type="application/json")
+    out = job_out(row, row.owner_name, detail=True, job_dir=ctx.settings.job_dir(row.id))
+    return Response(out.model_dump_json(), media_type="application/json")
 
 
 # Core (not ORM) select of one job with its owner's name: a third of the ORM's cost.
@@ -148,7 +163,7 @@ def cancel_job(job_id: str, user: UserDep, ctx=Depends(get_ctx)):
             raise HTTPException(409, f"job {job_id} is already {job.state}")
         tell = cancel_job_row(ctx, job, f"cancelled by {user.name}")
         owner = owner_names(s, [job.owner_id]).get(job.owner_id, "?")
-        out = job_out(job, owner, detail=True)
+        out = job_out(job, owner, detail=True, job_dir=ctx.settings.job_dir(job.id))
     if tell and ctx.dispatcher is not None:
         ctx.dispatcher.cancel(job_id, f"cancelled by {user.name}")
     return out
@@ -182,13 +197,16 @@ def _job_and_dir(ctx, job_id: str, user: Principal) -> tuple[Job, pathlib.Path]:
 
 
 @router.get("/{job_id}/result.h5", summary="Download result.h5 (layout: docs/engine.md)",
-            response_class=FileResponse, responses={200: {"content": {"application/x-hdf5": {}}}})
+            response_class=FileSnapshot, responses={200: {"content": {"application/x-hdf5": {}}}})
 def download_result(job_id: str, user: UserDep, ctx=Depends(get_ctx)):
     job, d = _job_and_dir(ctx, job_id, user)
     path = d / "result.h5"
-    if job.state != q.FINISHED or not path.is_file():
+    if job.state != q.FINISHED:
         raise HTTPException(404, f"no result for job {job_id} (state {job.state})")
-    return FileResponse(path, media_type="application/x-hdf5", filename=f"{job_id}.h5")
+    try:
+        return FileSnapshot(path, media_type="application/x-hdf5", filename=f"{job_id}.h5")
+    except (FileNotFoundError, IsADirectoryError):
+        raise HTTPException(404, f"no result for job {job_id} (state {job.state})") from None
 
 
 def _series(ctx, job_id: str, user: Principal, names: Optional[str]):
@@ -235,9 +253,16 @@ def _cached_png(path: Optional[pathlib.Path], source_mtime: Optional[float], ren
     if path is not None and source_mtime is not None:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(".tmp")
-            tmp.write_bytes(png)
-            tmp.replace(path)
+            # A name of its own: two requests rendering the same plot at once must not write
+            # into one temporary file, or the rename could publish a mix of both.
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    f.write(png)
+                os.replace(tmp, path)
+            except BaseException:
+                os.unlink(tmp)
+                raise
         except OSError:
             pass
     return png
@@ -272,10 +297,24 @@ def job_plot(job_id: str, name: PlotName, user: UserDep, ctx=Depends(get_ctx)):
 
 
 @router.get("/{job_id}/recording.rrd", summary="The Rerun recording made by the viewer bridge",
-            response_class=FileResponse, responses={200: {"content": {"application/octet-stream": {}}}})
+            description="While the recorder still writes it, the part complete at this moment (a valid "
+                        ".rrd); header `X-Frazil-Recording-Final` says whether more will come.",
+            response_class=FileSnapshot, responses={200: {"content": {"application/octet-stream": {}}}})
 def recording(job_id: str, user: UserDep, ctx=Depends(get_ctx)):
     _, d = _job_and_dir(ctx, job_id, user)
-    path = d / "recording.rrd"
-    if not path.is_file():
-        raise HTTPException(404, f"no recording for job {job_id}")
-    return FileResponse(path, media_type="application/octet-stream", filename=f"{job_id}.rrd")
+    path = d / RECORDING_NAME
+    try:
+        snap = FileSnapshot(path, media_type="application/octet-stream", filename=f"{job_id}.rrd")
+    except (FileNotFoundError, IsADirectoryError):
+        raise HTTPException(404, f"no recording for job {job_id}") from None
+    try:
+        # Read after the descriptor is open: the committed length only grows, and every
+        # byte it counts is already in the file.
+        length, final = complete_length(path, snap.length)
+    except ValueError as e:
+        snap.close()
+        raise HTTPException(500, f"recording index of job {job_id}: {e}") from None
+    snap.length = length
+    snap.headers["content-length"] = str(length)
+    snap.headers["x-frazil-recording-final"] = "true" if final else "false"
+    return snap

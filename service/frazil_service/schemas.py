@@ -81,8 +81,16 @@ class JobPublic(BaseModel):
     links: dict[str, str] = Field(default_factory=dict)
 
 
+class RecordingState(BaseModel):
+    href: str
+    final: bool = Field(description="True once the recorder has closed the recording; false while the job "
+                                    "runs (a download is then the part complete so far, itself a valid .rrd).")
+    bytes: int = Field(description="Bytes a download returns now.")
+
+
 class JobDetail(JobPublic):
     job: dict[str, Any] = Field(description="The job document as submitted.")
+    recording: Optional[RecordingState] = Field(None, description="The Rerun recording, once there is one.")
 
 
 class Page(BaseModel):

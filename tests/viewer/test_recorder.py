@@ -3,15 +3,19 @@ from __future__ import annotations
 
 import json
 import logging
+import subprocess
 import warnings
 
 import numpy as np
 import pytest
 
 from frazil_proto import codec, keys
+from frazil_proto.recording_index import index_path, read_index
 from frazil_viewer import layout, readback
-from frazil_viewer.live import LiveRecorder, Scope, rotate
+from frazil_viewer.live import LiveRecorder, Scope, open_recording
 from frazil_viewer.recording import JobRecording
+from frazil_viewer.rrd_file import AppendOnlyRrd, RecordingBusy
+from viewer_support import rerun_cli
 
 N = 6
 
@@ -104,9 +108,17 @@ def test_terminal_status_closes_after_linger_and_late_messages_are_skipped(tmp_p
     assert r.counters.late["j4"] == 2 and "j4" not in r.jobs
     rrd = tmp_path / "jobs" / "j4" / "recording.rrd"
     assert list(readback.summarize(rrd).frame_steps) == [1, 2]
-    # Running again (re-queued and resumed): a new recording; the old one is kept aside.
+    assert read_index(rrd).final and read_index(rrd).segments == 1
+    # Running again (re-queued and resumed): the same file gains a segment, and keeps the first.
     feed(r, "j4", "status", codec.encode_status("j4", "running", 0.5), now=13.0)
-    assert "j4" in r.jobs and (tmp_path / "jobs" / "j4" / "recording.1.rrd").is_file()
+    assert "j4" in r.jobs and not read_index(rrd).final
+    feed(r, "j4", "frames", frame("j4", 4, 0.03), now=13.1)
+    feed(r, "j4", "status", codec.encode_status("j4", "finished", 1.0), now=13.2)
+    r.housekeeping(now=14.5)
+    assert "j4" not in r.jobs
+    assert list(readback.summarize(rrd).frame_steps) == [1, 2, 4]
+    assert read_index(rrd).final and read_index(rrd).segments == 2
+    assert not (tmp_path / "jobs" / "j4" / "recording.1.rrd").exists()
     r.close()
 
 
@@ -120,13 +132,72 @@ def test_a_finished_job_seen_again_keeps_its_recording(tmp_path):
     r.close()
 
 
-def test_rotate(tmp_path):
-    p = tmp_path / "recording.rrd"
-    assert rotate(p) is None
-    p.write_text("a")
-    assert rotate(p).name == "recording.1.rrd"
-    p.write_text("b")
-    assert rotate(p).name == "recording.2.rrd" and not p.exists()
+def verify(path):
+    r = subprocess.run([*rerun_cli(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+
+
+def committed_prefix(path):
+    return path.read_bytes()[:read_index(path).length]
+
+
+def test_every_commit_is_a_valid_prefix_and_a_reopen_appends(tmp_path):
+    path = tmp_path / "recording.rrd"
+    rec = JobRecording("j7", path)
+    seen = []
+    for step in range(1, 6):
+        rec.log_frame(codec.decode_frame(frame("j7", step, step * 1e-3)))
+        assert rec.commit() > 0
+        prefix = tmp_path / f"prefix-{step}.rrd"
+        prefix.write_bytes(committed_prefix(path))
+        seen.append(prefix)
+    rec.close(final=False)                      # the recorder stops; the job goes on
+    assert not read_index(path).final
+    for k, prefix in enumerate(seen, start=1):
+        verify(prefix)
+        assert list(readback.summarize(prefix).frame_steps) == list(range(1, k + 1))
+    before = path.read_bytes()
+    rec = JobRecording("j7", path)              # a restarted recorder
+    assert rec.segments == 2
+    rec.log_frame(codec.decode_frame(frame("j7", 6, 6e-3)))
+    rec.close()
+    assert path.read_bytes()[:len(before)] == before        # nothing committed is rewritten
+    verify(path)
+    s = readback.summarize(path)
+    assert s.recording_id == "j7" and list(s.frame_steps) == [1, 2, 3, 4, 5, 6]
+    assert read_index(path).final and read_index(path).length == path.stat().st_size
+
+
+def test_a_torn_tail_is_cut_before_the_next_segment(tmp_path):
+    """A writer killed in the middle of a write leaves bytes past the committed length:
+    they were never served, and are cut before the next segment, so the file stays valid."""
+    path = tmp_path / "recording.rrd"
+    rec = JobRecording("j8", path)
+    rec.log_frame(codec.decode_frame(frame("j8", 1, 0.0)))
+    rec.commit()
+    committed = read_index(path).length
+    rec._file.close(final=False)
+    with open(path, "ab") as f:
+        f.write(b"\x52\x52\x46\x32 half a message")
+    rec = JobRecording("j8", path)
+    assert path.stat().st_size == committed
+    rec.log_frame(codec.decode_frame(frame("j8", 2, 1e-3)))
+    rec.close()
+    verify(path)
+    assert list(readback.summarize(path).frame_steps) == [1, 2]
+
+
+def test_a_second_recorder_writes_its_own_file(tmp_path):
+    jdir = tmp_path / "jobs" / "j9"
+    held = AppendOnlyRrd(jdir / "recording.rrd")
+    with pytest.raises(RecordingBusy):
+        AppendOnlyRrd(jdir / "recording.rrd")
+    rec = open_recording("j9", jdir)
+    assert rec.path.name == "recording.1.rrd" and index_path(rec.path).name == "recording.1.json"
+    rec.log_frame(codec.decode_frame(frame("j9", 1, 0.0)))
+    rec.close()
+    held.close(final=True)
+    assert list(readback.summarize(rec.path).frame_steps) == [1]
 
 
 def test_job_document_read_when_it_appears(tmp_path):
@@ -157,3 +228,22 @@ def test_blueprint_builds_without_warnings():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         layout.default_blueprint(1.5)
+
+
+def test_a_recording_from_rerun_s_own_file_sink_gains_a_segment(tmp_path):
+    """A recording written whole by an older recorder (rerun's file sink, no index)."""
+    import rerun as rr
+    path = tmp_path / "recording.rrd"
+    old = rr.RecordingStream(layout.APPLICATION_ID, recording_id="j10")
+    old.save(str(path))
+    old.set_time(layout.TIMELINE_STEP, sequence=1)
+    old.set_time(layout.TIMELINE_TIME, duration=0.0)
+    old.log(layout.PARTICLES, rr.Points3D([[0.0, 0.0, 0.0]]))
+    old.flush(blocking=True)
+    old.disconnect()
+    rec = JobRecording("j10", path)
+    assert rec.segments == 2
+    rec.log_frame(codec.decode_frame(frame("j10", 2, 1e-3)))
+    rec.close()
+    verify(path)
+    assert list(readback.summarize(path).frame_steps) == [1, 2]

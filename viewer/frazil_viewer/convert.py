@@ -50,7 +50,10 @@ def convert(result: pathlib.Path, out: pathlib.Path, *, recording_id: Optional[s
         step_col = series["step"].astype(np.int64)
         names = [n for n in series if n not in layout.INDEX_NAMES]
 
-        rec = JobRecording(rid, out, connect=connect, speed_max=speed_max)
+        # Written beside OUT and renamed over it at the end: OUT is never half a recording.
+        out = pathlib.Path(out)
+        partial = out.with_name(f".{out.name}.partial")
+        rec = JobRecording(rid, partial, connect=connect, speed_max=speed_max, append=False)
         rec.log_job(job)
         rec.note(f"converted from {result.name} (engine {_text(f.attrs.get('engine_version', '?'))}, "
                  f"{int(f.attrs.get('particles', 0))} particles, {int(f.attrs.get('steps', 0))} steps)")
@@ -80,4 +83,5 @@ def convert(result: pathlib.Path, out: pathlib.Path, *, recording_id: Optional[s
             row += 1
         rec.log_status(codec.Status(rid, codec.JobState.Finished, progress=1.0))
         rec.close()
+        partial.replace(out)
     return {"recording_id": rid, "frames": rec.frames, "stats": rec.stats, "series": names}

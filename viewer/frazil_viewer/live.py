@@ -5,15 +5,20 @@ caller of `run`) decodes, opens and closes recordings and logs. Frames are the o
 droppable message (keys.md): when more than `max_pending_frames` of one job wait in the
 queue the newest is dropped and counted; statistics and status are never dropped.
 
-A job's recording opens at its first message: DATA/jobs/{id}/recording.rrd (an older file of
-that name is kept as recording.1.rrd, .2, ...). Before anything else the recorder asks the
+A job's recording opens at its first message: DATA/jobs/{id}/recording.rrd, written
+append-only with its index recording.json (frazil_proto.recording_index): every few tenths
+of a second what has been logged is committed, and a reader takes the committed prefix, a
+valid .rrd at any moment. A recording that exists already (the recorder restarted, the job
+was re-queued, or it resumes on another worker) gains a new segment; nothing committed is
+ever dropped. Where another live recorder holds recording.rrd, this one writes
+recording.1.rrd (.2, ...) instead. Before anything else the recorder asks the
 engine for `latest_frame` (its reply carries radii) and logs it, so a recorder that joins
 mid-run draws at once. A frame without radii for particles whose radii were never seen
 makes it send `SendRadii` on the job's control key (at most once a second). The job
 document comes from DATA/jobs/{id}/job.json, which the engine writes as it starts; it is
 polled until it appears. A Finished, Failed or Cancelled status closes the file once no
 message of the job has come for `linger_s` (frames may arrive after the status: ordering
-holds per key only); the file is then flushed and complete.
+holds per key only); the file is then flushed, complete, and its index says final.
 """
 from __future__ import annotations
 
@@ -27,14 +32,16 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 from frazil_proto import codec, keys
+from frazil_proto.recording_index import RECORDING_NAME, complete_length
 
 from . import colormap
 from .recording import JobRecording
+from .rrd_file import RecordingBusy
 
 log = logging.getLogger("frazil_viewer")
 
 TOPICS = ("frames", "stats", "status")
-RECORDING_NAME = "recording.rrd"
+MAX_PARALLEL_RECORDINGS = 8                # recording.rrd, recording.1.rrd, ... of one job
 
 
 @dataclass(frozen=True)
@@ -89,15 +96,22 @@ class Counters:
     late: dict = field(default_factory=dict)   # job id -> messages after its file was closed
 
 
-def rotate(path: pathlib.Path) -> Optional[pathlib.Path]:
-    """Moves an existing recording aside (recording.1.rrd, .2, ...); returns where it went."""
-    if not path.exists():
-        return None
-    n = 1
-    while (target := path.with_name(f"{path.stem}.{n}{path.suffix}")).exists():
-        n += 1
-    path.rename(target)
-    return target
+def open_recording(job_id: str, jdir: pathlib.Path, **kw) -> JobRecording:
+    """The job's recording.rrd, or recording.N.rrd while another recorder holds the first."""
+    for n in range(MAX_PARALLEL_RECORDINGS):
+        name = RECORDING_NAME if n == 0 else RECORDING_NAME.replace(".rrd", f".{n}.rrd")
+        try:
+            return JobRecording(job_id, jdir / name, **kw)
+        except RecordingBusy as exc:
+            log.warning("job %s: %s; trying the next name", job_id, exc)
+    raise RecordingBusy(f"job {job_id}: {MAX_PARALLEL_RECORDINGS} recorders already write its recordings")
+
+
+def _is_final(path: pathlib.Path) -> bool:
+    try:
+        return complete_length(path, path.stat().st_size)[1]
+    except (OSError, ValueError):
+        return False
 
 
 class LiveRecorder:
@@ -263,21 +277,22 @@ class LiveRecorder:
         path = jdir / RECORDING_NAME
         terminal = is_status and msg.state in (codec.JobState.Finished, codec.JobState.Failed,
                                                codec.JobState.Cancelled)
-        if terminal and path.exists():
+        if terminal and path.exists() and _is_final(path):
             # A finished job announced again (e.g. re-sent to a worker that found its result):
             # its recording is already complete, keep it.
-            log.info("job %s: %s, and %s exists: kept", job_id, msg.state_name, path)
+            log.info("job %s: %s, and %s is final: kept", job_id, msg.state_name, path)
             self.closed[job_id] = path
             return None
-        moved = rotate(path)
-        if moved is not None:
-            log.info("job %s: earlier recording kept as %s", job_id, moved.name)
-        rec = JobRecording(job_id, path, connect=self.connect, speed_max=self.speed_max)
+        try:
+            rec = open_recording(job_id, jdir, connect=self.connect, speed_max=self.speed_max)
+        except (RecordingBusy, OSError, ValueError) as exc:
+            self._skip(f"job {job_id}: cannot open its recording: {exc}")
+            return None
         job = _Job(rec=rec, dir=jdir, opened=now, last_message=now)
         self.jobs[job_id] = job
         self.closed.pop(job_id, None)
         self.counters.opened += 1
-        log.info("job %s: recording to %s", job_id, path)
+        log.info("job %s: recording to %s (segment %d)", job_id, rec.path, rec.segments)
         self._load_job_doc(job_id, job, now)
         latest = self.query_latest_frame(job_id)
         if latest is not None and latest.job_id == job_id:
@@ -310,16 +325,22 @@ class LiveRecorder:
                 self._load_job_doc(job_id, job, now)
             if job.terminal_at is not None and now - max(job.terminal_at, job.last_message) >= self.linger_s:
                 self.close_job(job_id)
+            else:
+                job.rec.commit()
 
     def close_job(self, job_id: str) -> None:
+        """Closes a job's recording: final if the job ended, else (the recorder stops while
+        it runs) open for the next recorder to append to."""
         job = self.jobs.pop(job_id)
         if not job.doc_loaded:
             self._load_job_doc(job_id, job, time.monotonic())
-        job.rec.close()
+        final = job.terminal_at is not None
+        job.rec.close(final=final)
         self.closed[job_id] = job.rec.path
         self.counters.closed += 1
-        log.info("job %s: closed %s (%d frames, %d statistics, status %s)", job_id, job.rec.path,
-                 job.rec.frames, job.rec.stats, job.rec.status_text or "none")
+        log.info("job %s: closed %s (%d frames, %d statistics, status %s, %s)", job_id, job.rec.path,
+                 job.rec.frames, job.rec.stats, job.rec.status_text or "none",
+                 "final" if final else "not final: the job may still run")
 
     def run(self, stop: threading.Event, idle_s: float = 0.1) -> None:
         """Processes messages until `stop` is set; then drains what is queued."""

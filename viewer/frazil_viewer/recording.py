@@ -2,9 +2,12 @@
 
 `JobRecording` takes decoded v1 messages (`frazil_proto.codec.Frame`, `Stats`, `Status`)
 and the job document, and logs them to one or two RecordingStreams (application id
-"frazil", recording id = the job id): a file sink (the .rrd) and, with `connect`, a gRPC
-sink to a remote viewer. Rerun 0.23 gives a stream one sink, so the two are separate
-streams fed the same calls.
+"frazil", recording id = the job id): one whose binary stream goes to the .rrd (an
+`AppendOnlyRrd`: readers see only whole messages, and an existing recording gains a segment
+instead of being replaced) and, with `connect`, a gRPC sink to a remote viewer. Rerun 0.23
+gives a stream one sink, so the two are separate streams fed the same calls. `commit`
+moves what has been logged into the file; the recorder calls it every few tenths of a
+second, and `close` calls it last.
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ from frazil_proto import codec
 from frazil_proto import restitution as cor
 
 from . import colormap, layout
+from .rrd_file import AppendOnlyRrd
 
 log = logging.getLogger("frazil_viewer")
 
@@ -69,17 +73,27 @@ class JobRecording:
     """Everything one job logs; see layout.py for the entity paths."""
 
     def __init__(self, job_id: str, path: Optional[pathlib.Path] = None, *, connect: Optional[str] = None,
-                 speed_max: float = colormap.SPEED_MAX, streams=None, series_batch_s: float = SERIES_BATCH_S):
+                 speed_max: float = colormap.SPEED_MAX, streams=None, series_batch_s: float = SERIES_BATCH_S,
+                 append: bool = True):
+        """`append`: path is a job's live recording (AppendOnlyRrd); False: a file written
+        whole in one go by rerun's own sink (convert, which renames it into place)."""
         self.job_id = job_id
         self.path = pathlib.Path(path) if path is not None else None
         self.speed_max = float(speed_max)
         blueprint = layout.default_blueprint(self.speed_max)
+        self._file: Optional[AppendOnlyRrd] = None
+        self._file_bytes = None
         if streams is None:
             streams = []
             if self.path is not None:
-                self.path.parent.mkdir(parents=True, exist_ok=True)
+                if append:
+                    self._file = AppendOnlyRrd(self.path)   # may raise RecordingBusy: nothing logged yet
                 rec = rr.RecordingStream(layout.APPLICATION_ID, recording_id=job_id)
-                rec.save(str(self.path))
+                if append:
+                    self._file_bytes = rec.binary_stream()
+                else:
+                    self.path.parent.mkdir(parents=True, exist_ok=True)
+                    rec.save(str(self.path))
                 streams.append(rec)
             if connect:
                 live = rr.RecordingStream(layout.APPLICATION_ID, recording_id=job_id)
@@ -325,11 +339,38 @@ class JobRecording:
     def finished(self) -> bool:
         return self.state in TERMINAL_STATES
 
+    def commit(self) -> int:
+        """Writes what has been logged to the file as whole messages; returns the bytes added.
+        Statistics still waiting for their batch stay queued (send_series sends them)."""
+        if self._file is None or self._file.closed:
+            return 0
+        data = self._file_bytes.read(flush=True)
+        if not data:
+            return 0
+        self._file.append(data)
+        return len(data)
+
+    @property
+    def committed_bytes(self) -> int:
+        return self._file.length if self._file is not None else 0
+
+    @property
+    def segments(self) -> int:
+        """Rerun streams in the file, this one included (1 for a new recording)."""
+        return self._file.segments if self._file is not None else 0
+
     def flush(self) -> None:
         self.send_series()
         self.out.flush()
+        self.commit()
 
-    def close(self) -> None:
-        """Flushes and closes the file (complete and readable when this returns)."""
+    def close(self, final: bool = True) -> None:
+        """Flushes and closes the file, complete and readable when this returns. `final`:
+        the job's recording is over (False when the recorder stops while the job runs)."""
         self.send_series()
+        self.out.flush()
+        self.commit()
         self.out.close()
+        if self._file is not None:
+            self.commit()             # whatever the stream wrote as it disconnected
+            self._file.close(final)

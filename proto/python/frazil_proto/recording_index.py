@@ -1,0 +1,89 @@
+"""A job's recording on disk: `DATA/jobs/{id}/recording.rrd` and its index `recording.json`.
+
+The recorder (viewer/) writes the .rrd append-only and, after each append, the index:
+
+    {"format": "frazil-recording-index", "version": 1,
+     "length": 123456,      # bytes of recording.rrd that are complete: whole Rerun messages
+     "final": false,        # true once the recorder closed the job's recording
+     "segments": 2}         # Rerun streams in the file (one per time a recorder opened it)
+
+Readers (the service) serve `recording.rrd[0:length]`: a prefix that is always a valid
+.rrd, however far the recorder has got with the bytes after it. The index is replaced by
+rename, so a reader sees an old index or a new one, never a half-written one; it is written
+before the bytes it could describe (with the old length) and after them (with the new), so
+`length` never counts a byte that is not yet on disk. A file without an index (written whole
+by an older recorder, or by `frazil-record convert`) is complete at its current size.
+
+Each segment is a complete Rerun stream (its own header, blueprint and static data) with the
+same application and recording id: Rerun reads concatenated streams as one recording.
+"""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import tempfile
+from dataclasses import dataclass
+from typing import Optional
+
+RECORDING_NAME = "recording.rrd"
+INDEX_NAME = "recording.json"
+FORMAT = "frazil-recording-index"
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class RecordingIndex:
+    length: int
+    final: bool
+    segments: int
+
+
+def index_path(recording: pathlib.Path) -> pathlib.Path:
+    """recording.rrd -> recording.json (recording.2.rrd -> recording.2.json)."""
+    recording = pathlib.Path(recording)
+    return recording.with_suffix(".json")
+
+
+def read_index(recording: pathlib.Path) -> Optional[RecordingIndex]:
+    """The index of a recording; None when there is none. A malformed index raises ValueError."""
+    try:
+        doc = json.loads(index_path(recording).read_text())
+    except FileNotFoundError:
+        return None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise ValueError(f"{index_path(recording)}: not a {FORMAT} document")
+    if doc.get("version") != VERSION:
+        raise ValueError(f"{index_path(recording)}: version {doc.get('version')!r}, this code reads {VERSION}")
+    length, final, segments = doc.get("length"), doc.get("final"), doc.get("segments")
+    if not (isinstance(length, int) and length >= 0 and isinstance(final, bool)
+            and isinstance(segments, int) and segments >= 0):
+        raise ValueError(f"{index_path(recording)}: bad fields {doc!r}")
+    return RecordingIndex(length, final, segments)
+
+
+def write_index(recording: pathlib.Path, index: RecordingIndex) -> None:
+    """Replaces the index atomically (a unique temporary file in the same folder, then rename)."""
+    target = index_path(recording)
+    doc = {"format": FORMAT, "version": VERSION, "length": int(index.length), "final": bool(index.final),
+           "segments": int(index.segments)}
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(doc, f)
+        os.replace(tmp, target)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def complete_length(recording: pathlib.Path, size: int) -> tuple[int, bool]:
+    """How many of a recording's `size` bytes on disk a reader may take, and whether the
+    recording is final: (index length, index final), or (size, True) without an index."""
+    index = read_index(recording)
+    if index is None:
+        return size, True
+    return min(index.length, size), index.final
