@@ -141,6 +141,39 @@ class WorkerProc:
                 self.proc.wait()
 
 
+def record_argv() -> list[str]:
+    exe = ROOT / ".venv" / "bin" / "frazil-record"
+    if exe.is_file():
+        return [str(exe)]
+    return [sys.executable, "-m", "frazil_viewer"]
+
+
+class RecorderProc:
+    """frazil-record --all as its own process, as a lab runs it beside the service."""
+
+    def __init__(self, service: ServiceProc, name: str = "recorder"):
+        self.log = service.data / f"{name}-{free_port()}.log"
+        argv = [*record_argv(), "--zenoh", str(service.client_config()), "--all", "--data", str(service.data)]
+        self.proc = subprocess.Popen(argv, stdout=open(self.log, "a"), stderr=subprocess.STDOUT,
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+    def wait_line(self, text: str, timeout: float = 30.0) -> None:
+        def seen():
+            if self.proc.poll() is not None:
+                raise AssertionError(f"frazil-record exited rc={self.proc.returncode}:\n{self.log.read_text()}")
+            return text in self.log.read_text()
+        assert wait_for(seen, timeout), f"no {text!r} from frazil-record:\n{self.log.read_text()[-3000:]}"
+
+    def kill(self, sig=signal.SIGKILL):
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
 class Cluster:
     def __init__(self, tmp: pathlib.Path, real_worker: bool, env: Optional[dict] = None):
         self.data = tmp / "data"
@@ -148,6 +181,7 @@ class Cluster:
         self.real_worker = real_worker
         self.service = ServiceProc(self.data, env)
         self.workers: dict[str, WorkerProc] = {}
+        self.recorders: list[RecorderProc] = []
         self._clients: list[httpx.Client] = []
 
     def start(self):
@@ -162,6 +196,12 @@ class Cluster:
             assert wait_for(lambda: engine_id in [e["engine_id"] for e in c.get("/v1/engines").json()], 30), \
                 f"worker {engine_id} not seen:\n{w.log.read_text()[-2000:] if w.log.exists() else ''}"
         return w
+
+    def add_recorder(self) -> RecorderProc:
+        r = RecorderProc(self.service, f"recorder{len(self.recorders) + 1}")
+        self.recorders.append(r)
+        r.wait_line("subscribed to")
+        return r
 
     def client(self, token: Optional[str] = None) -> httpx.Client:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
@@ -191,6 +231,8 @@ class Cluster:
         out = [f"--- service\n{self.service.log.read_text()[-4000:] if self.service.log.exists() else ''}"]
         for w in self.workers.values():
             out.append(f"--- {w.engine_id}\n{w.log.read_text()[-2000:] if w.log.exists() else ''}")
+        for r in self.recorders:
+            out.append(f"--- {r.log.name}\n{r.log.read_text()[-2000:] if r.log.exists() else ''}")
         return "\n".join(out)
 
     def close(self):
@@ -198,6 +240,8 @@ class Cluster:
             c.close()
         for w in self.workers.values():
             w.kill(signal.SIGTERM)
+        for r in self.recorders:
+            r.kill(signal.SIGTERM)
         self.service.kill(signal.SIGTERM)
 
 
