@@ -26,8 +26,9 @@ _RANGE = re.compile(r"^bytes=(\d*)-(\d*)$")
 
 
 class FileSnapshot(Response):
-    def __init__(self, path: pathlib.Path, *, media_type: str, filename: Optional[str] = None,
-                 length: Optional[int] = None, headers: Optional[dict] = None):
+    def __init__(self, path: pathlib.Path, status_code: int = 200, *, media_type: str = "application/octet-stream",
+                 filename: Optional[str] = None, length: Optional[int] = None, headers: Optional[dict] = None):
+        self.fd = -1                                   # for __del__ when the open fails
         self.fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
         try:
             st = os.fstat(self.fd)
@@ -35,7 +36,7 @@ class FileSnapshot(Response):
             os.close(self.fd)
             raise
         self.length = st.st_size if length is None else max(0, min(int(length), st.st_size))
-        super().__init__(content=None, media_type=media_type, headers=headers)
+        super().__init__(content=None, status_code=status_code, media_type=media_type, headers=headers)
         self.headers["content-length"] = str(self.length)
         self.headers["accept-ranges"] = "bytes"
         self.headers["last-modified"] = formatdate(st.st_mtime, usegmt=True)
