@@ -30,6 +30,7 @@ from typing import Optional
 from sqlalchemy import select, update
 
 from . import queue as q
+from .announce import declare_announcer
 from .db import Database, Job
 from .results import clean, result_summary
 from .settings import Settings
@@ -91,6 +92,7 @@ class Dispatcher:
             s.declare_subscriber(keys.job_wildcard("stats"), self._on_stats),
             s.liveliness().declare_subscriber(keys.ENGINES_WILDCARD, self._on_liveliness, history=True),
             s.declare_queryable(keys.WORK_REQUEST, self._on_work),
+            declare_announcer(s, self.db),
         ]
         for target in (self._initial_engines, self._flush_loop, self._maintenance_loop):
             t = threading.Thread(target=target, name=f"frazil-{target.__name__}", daemon=True)

@@ -31,3 +31,20 @@ def test_parse():
     assert keys.parse_engine_key("frazil/v1/engines/e1/jobs") == "e1"
     with pytest.raises(ValueError):
         keys.parse_job_key("frazil/v1/jobs/j/unknown")
+
+
+def test_announce_keys_and_payload():
+    from frazil_proto import announce
+    assert keys.announce("job-1") == "frazil/v1/announce/jobs/job-1"
+    assert keys.ANNOUNCE_WILDCARD == "frazil/v1/announce/jobs/*"
+    assert keys.parse_announce_key("frazil/v1/announce/jobs/st-1.02") == "st-1.02"
+    with pytest.raises(ValueError):
+        keys.parse_announce_key("frazil/v1/announce/jobs/*")
+    a = announce.Announcement("job-1", 8000, "running")
+    assert announce.decode(announce.encode(a)) == a
+    for bad in (b"[]", b"{", b'{"job_id": "a/b", "particles": 1, "state": "running"}',
+                b'{"job_id": "j", "particles": -1, "state": "running"}',
+                b'{"job_id": "j", "particles": 4294967295, "state": "running"}',
+                b'{"job_id": "j", "particles": true, "state": "running"}', b" " * 2000):
+        with pytest.raises(ValueError):
+            announce.decode(bad)

@@ -4,7 +4,9 @@ It speaks the v1 contract of proto/keys.md for one job: publishes frames (radii 
 frame and after a SendRadii control), statistics (every /series row), status (Running with
 progress, then Finished), serves `latest_frame` (always with radii; an error reply before
 the first frame), writes DATA/jobs/{id}/job.json as the engine does, and records the control
-messages it receives. Frames are the result's snapshots, float32 as on the wire.
+messages it receives. Frames are the result's snapshots, float32 as on the wire. There is no
+service in these tests, so it also answers the service's `announce` query for its job
+(`vouch_for`, which the real-worker test uses too).
 
 Used where no `frazil-engine serve` binary is built; with one, tests/viewer/test_live.py
 also records the real worker.
@@ -21,7 +23,7 @@ import h5py
 import numpy as np
 import zenoh
 
-from frazil_proto import codec, keys
+from frazil_proto import announce, codec, keys
 
 
 def peer_config(listen: Optional[str] = None, connect: Optional[str] = None) -> zenoh.Config:
@@ -70,6 +72,12 @@ class Result:
         return out
 
 
+def vouch_for(session: zenoh.Session, job_id: str, particles: int):
+    """Answers `frazil/v1/announce/jobs/{job_id}` as the service would; keep the result."""
+    payload = announce.encode(announce.Announcement(job_id, particles, "running"))
+    return session.declare_queryable(keys.announce(job_id), lambda q: q.reply(keys.announce(job_id), payload))
+
+
 class ReplayEngine:
     def __init__(self, session: zenoh.Session, job_id: str, result: Result, data_dir: pathlib.Path,
                  serve_latest: bool = True, radii_in_first_frame: bool = True):
@@ -87,6 +95,7 @@ class ReplayEngine:
         self.frames_sent = 0
         self.control_sub = session.declare_subscriber(keys.job_control(job_id), self._on_control)
         self.queryable = session.declare_queryable(keys.job_latest_frame(job_id), self._on_latest)
+        self.announcer = vouch_for(session, job_id, result.snapshots[0]["positions"].shape[0])
 
     def _on_control(self, sample):
         c = codec.decode_control(sample.payload.to_bytes())
@@ -151,7 +160,8 @@ class ReplayEngine:
         self.status(codec.JobState.Finished, 1.0)
 
     def close(self) -> None:
-        for d in (self.pub_frames, self.pub_stats, self.pub_status, self.control_sub, self.queryable):
+        for d in (self.pub_frames, self.pub_stats, self.pub_status, self.control_sub, self.queryable,
+                  self.announcer):
             try:
                 d.undeclare()
             except Exception:

@@ -20,7 +20,7 @@ import zenoh
 
 from viewer_support import (TINY_JOB, check_recording, engine_bin, expected_from_result, free_port,
                             record_cmd, rerun_cli, subprocess_env)
-from replay_engine import ReplayEngine, Result, config_json5, peer_config
+from replay_engine import ReplayEngine, Result, config_json5, peer_config, vouch_for
 
 from frazil_proto import codec, keys
 from frazil_viewer import layout, readback
@@ -238,6 +238,27 @@ def test_all_records_many_jobs_and_sigterm_closes_cleanly(tiny_result, net, reco
     engine.close()
 
 
+def test_all_records_no_job_the_service_does_not_vouch_for(tiny_result, net, recorders):
+    """Security finding 7: frames for a made-up job id opened a recording. Now they open
+    nothing, and a real job beside them is recorded whole."""
+    session, endpoint, data = net
+    rec = Recorder(endpoint, data, "--all", "--linger", "0.3")
+    recorders.append(rec)
+    rec.wait_line("subscribed to")
+    forged = codec.encode_frame("forged-0001", 1, 0.0, np.arange(2, dtype=np.uint32), np.zeros((2, 3)),
+                                np.zeros((2, 3)), radii=np.ones(2))
+    session.put(keys.job_frames("forged-0001"), forged)
+    session.put(keys.job_status("forged-0001"), codec.encode_status("forged-0001", codec.JobState.Running))
+    rec.wait_line("job forged-0001: the service does not know it")
+    engine = ReplayEngine(session, "real-0001", Result(tiny_result), data)
+    assert engine.wait_for_subscribers()
+    engine.run_all(pause_s=0)
+    rec.wait_line("job real-0001: closed")
+    check_recording(data / "jobs" / "real-0001" / "recording.rrd", tiny_result, recording_id="real-0001")
+    assert not (data / "jobs" / "forged-0001").exists()
+    engine.close()
+
+
 def test_study_scope_records_members_only(tiny_result, net, recorders):
     session, endpoint, data = net
     rec = Recorder(endpoint, data, "--study", "st-bbbb", "--linger", "0.2")
@@ -310,6 +331,7 @@ def test_records_the_real_worker(tmp_path, net, recorders):
     try:
         assert token_seen.wait(30), "the worker never declared its liveliness token"
         job_id = "worker-0001"
+        announcer = vouch_for(session, job_id, 48)          # TINY_JOB's 4 x 4 x 3 grid
         rec = Recorder(endpoint, data, "--job", job_id, "--exit-when-done")
         recorders.append(rec)
         rec.wait_line("subscribed to")
@@ -324,6 +346,7 @@ def test_records_the_real_worker(tmp_path, net, recorders):
         except subprocess.TimeoutExpired:
             worker.kill()
         liveliness.undeclare()
+        announcer.undeclare()
     result = data / "jobs" / job_id / "result.h5"
     assert result.is_file()
     rrd = data / "jobs" / job_id / "recording.rrd"

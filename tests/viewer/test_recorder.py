@@ -9,7 +9,7 @@ import warnings
 import numpy as np
 import pytest
 
-from frazil_proto import codec, keys
+from frazil_proto import announce, codec, keys
 from frazil_proto.recording_index import index_path, read_index
 from frazil_viewer import layout, readback
 from frazil_viewer.live import LiveRecorder, Scope, open_recording
@@ -29,11 +29,20 @@ def frame(job, step, t, radii=True, ids=None):
 
 
 class Fake(LiveRecorder):
-    """No Zenoh session: latest_frame finds nothing; SendRadii requests are counted."""
+    """No Zenoh session: latest_frame finds nothing; SendRadii requests are counted; the
+    service vouches for every job id in `known` (each with N particles)."""
 
-    def __init__(self, *a, **kw):
+    def __init__(self, *a, known=None, **kw):
         super().__init__(*a, **kw)
         self.sent = []
+        self.known = known
+        self.asked = []
+
+    def query_announcement(self, job_id):
+        self.asked.append(job_id)
+        if self.known is not None and job_id not in self.known:
+            return None
+        return announce.Announcement(job_id, N, "running")
 
     def send_radii_request(self, job_id):
         self.sent.append(job_id)
@@ -247,3 +256,32 @@ def test_a_recording_from_rerun_s_own_file_sink_gains_a_segment(tmp_path):
     rec.close()
     verify(path)
     assert list(readback.summarize(path).frame_steps) == [1, 2]
+
+
+def test_a_job_the_service_does_not_know_opens_no_recording(tmp_path):
+    """Finding 7 of the security review: the recorder opened a recording for any job id."""
+    r = Fake(Scope("all"), tmp_path, known={"j11"})
+    feed(r, "forged-1", "frames", frame("forged-1", 1, 0.0), now=1.0)
+    feed(r, "forged-1", "status", codec.encode_status("forged-1", "running", 0.1), now=1.5)   # not asked again
+    assert r.jobs == {} and r.counters.unannounced == 2 and r.asked == ["forged-1"]
+    assert not (tmp_path / "jobs" / "forged-1").exists()
+    feed(r, "forged-1", "frames", frame("forged-1", 2, 1e-3), now=2.6)                          # asked again
+    assert r.asked == ["forged-1", "forged-1"]
+    feed(r, "j11", "frames", frame("j11", 1, 0.0), now=3.0)                                     # the real job
+    assert "j11" in r.jobs
+    r.close()
+    assert list(readback.summarize(tmp_path / "jobs" / "j11" / "recording.rrd").frame_steps) == [1]
+
+
+def test_a_particle_id_beyond_the_job_s_count_is_skipped_not_sized_for(tmp_path):
+    """Finding 7: a frame carrying particle id 2^32-1 made the recorder allocate 16 GiB."""
+    r = Fake(Scope("all"), tmp_path)
+    feed(r, "j12", "frames", frame("j12", 1, 0.0), now=1.0)
+    feed(r, "j12", "frames", frame("j12", 2, 1e-3, ids=[0, 1, 2 ** 32 - 1]), now=1.1)
+    feed(r, "j12", "frames", frame("j12", 3, 2e-3, ids=[0, N]), now=1.2)                      # one past the end
+    assert r.counters.skipped == 2
+    rec = r.jobs["j12"].rec
+    assert rec._radius_by_id.shape[0] == N
+    feed(r, "j12", "frames", frame("j12", 4, 3e-3), now=1.3)                                   # legitimate: kept
+    r.close()
+    assert list(readback.summarize(tmp_path / "jobs" / "j12" / "recording.rrd").frame_steps) == [1, 4]

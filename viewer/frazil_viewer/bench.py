@@ -22,7 +22,7 @@ from typing import Optional
 
 import numpy as np
 
-from frazil_proto import codec, keys
+from frazil_proto import announce, codec, keys
 
 from . import colormap
 from .live import LiveRecorder, Scope
@@ -130,6 +130,7 @@ def run(particles: int = 135_000, frames: int = 100, stats_per_frame: int = 10,
                                                   "restitution": {"model": "constant", "e": 0.5}}))
     recorder = LiveRecorder(Scope("job", job_id), tmp, speed_max=speed_max, linger_s=0.0,
                             max_pending_frames=10**6 if over_zenoh else 8)
+    recorder.vouch(announce.Announcement(job_id, particles, "running"))      # the bench made the data
     if over_zenoh:
         t_logged = _over_zenoh(recorder, job_id, buffers, frames)
         t0 = time.perf_counter()

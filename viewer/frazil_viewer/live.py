@@ -5,7 +5,12 @@ caller of `run`) decodes, opens and closes recordings and logs. Frames are the o
 droppable message (keys.md): when more than `max_pending_frames` of one job wait in the
 queue the newest is dropped and counted; statistics and status are never dropped.
 
-A job's recording opens at its first message: DATA/jobs/{id}/recording.rrd, written
+A job's recording opens at its first message, once the service has vouched for the job:
+the recorder asks `frazil/v1/announce/jobs/{id}` (frazil_proto.announce) and records no job
+the service does not know (messages for an id it refused are skipped and counted, and the
+id is asked about again at most once a second). The reply's particle count bounds the
+particle ids of the job's frames: a frame with a larger id is skipped, never sized for.
+The recording is DATA/jobs/{id}/recording.rrd, written
 append-only with its index recording.json (frazil_proto.recording_index): every few tenths
 of a second what has been logged is committed, and a reader takes the committed prefix, a
 valid .rrd at any moment. A recording that exists already (the recorder restarted, the job
@@ -31,7 +36,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Optional
 
-from frazil_proto import codec, keys
+from frazil_proto import announce, codec, keys
 from frazil_proto.recording_index import RECORDING_NAME, complete_length
 
 from . import colormap
@@ -42,6 +47,8 @@ log = logging.getLogger("frazil_viewer")
 
 TOPICS = ("frames", "stats", "status")
 MAX_PARALLEL_RECORDINGS = 8                # recording.rrd, recording.1.rrd, ... of one job
+REFUSED_RETRY_S = 1.0                      # ask the service again about an id it refused
+MAX_REFUSED_IDS = 4096                     # the refused ids remembered (a flood of made-up ids)
 
 
 @dataclass(frozen=True)
@@ -75,6 +82,7 @@ class Scope:
 class _Job:
     rec: JobRecording
     dir: pathlib.Path
+    particles: int
     opened: float
     last_message: float
     terminal_at: Optional[float] = None
@@ -93,6 +101,7 @@ class Counters:
     opened: int = 0
     closed: int = 0
     radii_requests: int = 0
+    unannounced: int = 0                   # messages for jobs the service does not vouch for
     late: dict = field(default_factory=dict)   # job id -> messages after its file was closed
 
 
@@ -134,6 +143,8 @@ class LiveRecorder:
         self._pending: dict[str, int] = {}
         self._pending_lock = threading.Lock()
         self._zenoh_config = zenoh_config
+        self.announced: dict[str, announce.Announcement] = {}
+        self._refused: dict[str, float] = {}       # job id -> when the service last said no
         self.session = session
         self._own_session = session is None
         self._subs = []
@@ -187,6 +198,48 @@ class LiveRecorder:
             log.warning("job %s: latest_frame query failed: %s", job_id, exc)
         return None
 
+    def query_announcement(self, job_id: str) -> Optional[announce.Announcement]:
+        """The service's word on a job id; None if it does not know it (or cannot be asked)."""
+        if self.session is None:
+            return None
+        try:
+            for reply in self.session.get(keys.announce(job_id), timeout=self.latest_timeout_s):
+                if reply.ok is not None:
+                    a = announce.decode(reply.ok.payload.to_bytes())
+                    if a.job_id == job_id:
+                        return a
+                    self._skip(f"announce/{job_id}: the reply is for job {a.job_id!r}")
+                else:
+                    log.debug("job %s: announce: %s", job_id, reply.err.payload.to_string())
+        except ValueError as exc:
+            self._skip(f"announce/{job_id}: {exc}")
+        except Exception as exc:
+            log.warning("job %s: announce query failed: %s", job_id, exc)
+        return None
+
+    def vouch(self, a: announce.Announcement) -> None:
+        """Records a job without asking the service (the caller made the data: bench)."""
+        self.announced[a.job_id] = a
+
+    def _announcement(self, job_id: str, now: float) -> Optional[announce.Announcement]:
+        a = self.announced.get(job_id)
+        if a is not None:
+            return a
+        refused = self._refused.get(job_id)
+        if refused is not None and now - refused < REFUSED_RETRY_S:
+            return None
+        a = self.query_announcement(job_id)
+        if a is None:
+            if len(self._refused) >= MAX_REFUSED_IDS:
+                self._refused.clear()
+            if refused is None:
+                log.warning("job %s: the service does not know it: its messages are skipped", job_id)
+            self._refused[job_id] = now
+            return None
+        self._refused.pop(job_id, None)
+        self.announced[job_id] = a
+        return a
+
     def send_radii_request(self, job_id: str) -> None:
         if self.session is None:
             return
@@ -234,6 +287,8 @@ class LiveRecorder:
         if job is None:
             return
         job.last_message = now
+        if topic == "frames" and not self._ids_fit(key, job, msg):
+            return
         try:
             if topic == "frames":
                 if not job.rec.log_frame(msg):
@@ -248,6 +303,13 @@ class LiveRecorder:
                     job.terminal_at = None
         except Exception as exc:
             self._skip(f"{key}: could not log it: {type(exc).__name__}: {exc}")
+
+    def _ids_fit(self, where: str, job: _Job, frame: codec.Frame) -> bool:
+        top = int(frame.ids.max()) if frame.ids.shape[0] else -1
+        if top >= job.particles:
+            self._skip(f"{where}: particle id {top}, but job {frame.job_id} has {job.particles} particles")
+            return False
+        return True
 
     def _maybe_request_radii(self, job_id: str, job: _Job, now: float) -> None:
         if now - job.radii_requested < 1.0:
@@ -273,6 +335,10 @@ class LiveRecorder:
             if n == 1:
                 log.warning("job %s: messages after its recording was closed are skipped", job_id)
             return None
+        vouched = self._announcement(job_id, now)
+        if vouched is None:
+            self.counters.unannounced += 1
+            return None
         jdir = self.data_dir / "jobs" / job_id
         path = jdir / RECORDING_NAME
         terminal = is_status and msg.state in (codec.JobState.Finished, codec.JobState.Failed,
@@ -288,14 +354,14 @@ class LiveRecorder:
         except (RecordingBusy, OSError, ValueError) as exc:
             self._skip(f"job {job_id}: cannot open its recording: {exc}")
             return None
-        job = _Job(rec=rec, dir=jdir, opened=now, last_message=now)
+        job = _Job(rec=rec, dir=jdir, particles=vouched.particles, opened=now, last_message=now)
         self.jobs[job_id] = job
         self.closed.pop(job_id, None)
         self.counters.opened += 1
         log.info("job %s: recording to %s (segment %d)", job_id, rec.path, rec.segments)
         self._load_job_doc(job_id, job, now)
         latest = self.query_latest_frame(job_id)
-        if latest is not None and latest.job_id == job_id:
+        if latest is not None and latest.job_id == job_id and self._ids_fit("latest_frame", job, latest):
             rec.log_frame(latest)
             log.info("job %s: joined at step %d (t = %.4g s) with the latest frame", job_id, latest.step, latest.time)
         return job
@@ -336,6 +402,7 @@ class LiveRecorder:
             self._load_job_doc(job_id, job, time.monotonic())
         final = job.terminal_at is not None
         job.rec.close(final=final)
+        self.announced.pop(job_id, None)      # asked again if the job comes back
         self.closed[job_id] = job.rec.path
         self.counters.closed += 1
         log.info("job %s: closed %s (%d frames, %d statistics, status %s, %s)", job_id, job.rec.path,

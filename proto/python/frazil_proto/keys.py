@@ -76,6 +76,23 @@ def work_request_selector(engine_id: str) -> str:
     return f"{WORK_REQUEST}?engine_id={check_id(engine_id)}"
 
 
+ANNOUNCE_JOBS = f"{PREFIX}/announce/jobs"
+ANNOUNCE_WILDCARD = f"{ANNOUNCE_JOBS}/*"
+_ANNOUNCE_KEY_RE = re.compile(r"^frazil/v1/announce/jobs/([^/]+)$")
+
+
+def announce(job_id: str) -> str:
+    """The service's queryable that vouches for a job (reply: frazil_proto.announce JSON)."""
+    return f"{ANNOUNCE_JOBS}/{check_id(job_id)}"
+
+
+def parse_announce_key(key: str) -> str:
+    m = _ANNOUNCE_KEY_RE.match(str(key))
+    if not m:
+        raise ValueError(f"not a frazil v1 announce key: {key!r}")
+    return check_id(m.group(1))
+
+
 def parse_job_key(key: str) -> tuple[str, str]:
     """'frazil/v1/jobs/J/frames' -> ('J', 'frames'); raises ValueError otherwise."""
     m = _JOB_KEY_RE.match(str(key))
