@@ -62,11 +62,26 @@ def engine_has_serve() -> bool:
     return r.returncode == 0 and "zenoh" in (r.stdout + r.stderr).lower()
 
 
-def service_argv() -> list[str]:
-    exe = ROOT / ".venv" / "bin" / "frazil-service"
+def venv_command(script: str, module: str) -> list[str]:
+    """A console script of this checkout's venv, else its module under this interpreter."""
+    exe = ROOT / ".venv" / "bin" / script
     if exe.is_file():
         return [str(exe)]
-    return [sys.executable, "-m", "frazil_service"]
+    return [sys.executable, "-m", module]
+
+
+def service_argv() -> list[str]:
+    return venv_command("frazil-service", "frazil_service")
+
+
+def stop_process(proc: subprocess.Popen, sig=signal.SIGKILL, timeout: float = 20.0) -> None:
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 class ServiceProc:
@@ -132,20 +147,7 @@ class WorkerProc:
                                      env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
     def kill(self, sig=signal.SIGKILL):
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-
-
-def record_argv() -> list[str]:
-    exe = ROOT / ".venv" / "bin" / "frazil-record"
-    if exe.is_file():
-        return [str(exe)]
-    return [sys.executable, "-m", "frazil_viewer"]
+        stop_process(self.proc, sig)
 
 
 class RecorderProc:
@@ -153,7 +155,7 @@ class RecorderProc:
 
     def __init__(self, service: ServiceProc, name: str = "recorder"):
         self.log = service.data / f"{name}-{free_port()}.log"
-        argv = [*record_argv(), "--zenoh", str(service.client_config()), "--all", "--data", str(service.data)]
+        argv = [*venv_command("frazil-record", "frazil_viewer"), "--zenoh", str(service.client_config()), "--all", "--data", str(service.data)]
         self.proc = subprocess.Popen(argv, stdout=open(self.log, "a"), stderr=subprocess.STDOUT,
                                      env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
@@ -165,13 +167,7 @@ class RecorderProc:
         assert wait_for(seen, timeout), f"no {text!r} from frazil-record:\n{self.log.read_text()[-3000:]}"
 
     def kill(self, sig=signal.SIGKILL):
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        stop_process(self.proc, sig)
 
 
 class Cluster:
