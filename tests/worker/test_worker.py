@@ -98,7 +98,9 @@ def test_sigterm_checkpoints_and_another_worker_resumes_bitwise(hub, workers, tm
     data = tmp_path / "shared"
     first = workers("w-first", data)
     hub.push(first.engine_id, envelope("job-term", job))
-    wait_for(lambda: len(hub.frames.get("job-term", [])) >= 3, 60, "three frames")
+    # Statistics, not frames: frames may be dropped on a loaded machine (keys.md), and then
+    # this waited out a job that had ended before three of them came.
+    wait_for(lambda: len(hub.stats.get("job-term", [])) >= 3, 60, "three statistics")
     assert first.terminate() == 0, first.output()
     status = hub.wait_state("job-term", "queued", timeout=10)
     assert status.message.startswith("interrupted:")
