@@ -42,11 +42,20 @@ def particles(n: int, seed: int):
     return ids, radii, pos, vel, ang
 
 
-def frame_example(job_id, step, time, n, seed, with_radii, with_ang):
+# The sender and its assignment's token (proto/keys.md); examples with and without them.
+ENGINE, TOKEN = "engine-a1b2", "4f1c9e0b7a2d6e3f5b8c1d0a9e7f6b5c"
+CONTROL_TOKEN = "c0ffee00d15ea5e0b1ab0000deadbeef"
+
+
+def assigned(with_token):
+    return {"engine_id": ENGINE, "token": TOKEN} if with_token else {}
+
+
+def frame_example(job_id, step, time, n, seed, with_radii, with_ang, with_token=False):
     ids, radii, pos, vel, ang = particles(n, seed)
     data = codec.encode_frame(job_id, step, time, ids, pos, vel,
                               radii=radii if with_radii else None,
-                              angular_velocities=ang if with_ang else None)
+                              angular_velocities=ang if with_ang else None, **assigned(with_token))
     desc = {
         "type": "ParticleFrame", "file_identifier": "FZFR", "schema_version": 1,
         "job_id": job_id, "step": step, "time": time,
@@ -55,6 +64,7 @@ def frame_example(job_id, step, time, n, seed, with_radii, with_ang):
         "positions": f32_list(pos),
         "velocities": f32_list(vel),
         "angular_velocities": f32_list(ang) if with_ang else None,
+        **assigned(with_token),
     }
     return data, desc
 
@@ -62,6 +72,7 @@ def frame_example(job_id, step, time, n, seed, with_radii, with_ang):
 def examples():
     yield "frame_first", *frame_example("job-0001", 0, 0.0, 6, 1, True, True)
     yield "frame_later", *frame_example("job-0001", 2500, 0.0125, 6, 2, False, True)
+    yield "frame_assigned", *frame_example("job-0001", 2600, 0.013, 2, 5, False, True, with_token=True)
     yield "frame_no_rotation", *frame_example("job-0002", 40, 2.0e-4, 3, 3, False, False)
     yield "frame_empty", *frame_example("job-0003", 7, 3.5e-5, 0, 4, True, False)
 
@@ -88,6 +99,11 @@ def examples():
         "type": "Statistics", "file_identifier": "FZST", "schema_version": 1,
         "job_id": "job-0001", "step": 0, "time": 0.0, "values": [],
     }
+    yield "stats_assigned", codec.encode_stats("job-0001", 2500, 0.0125, stats[:2], **assigned(True)), {
+        "type": "Statistics", "file_identifier": "FZST", "schema_version": 1,
+        "job_id": "job-0001", "step": 2500, "time": 0.0125,
+        "values": [{"name": k, "value": v} for k, v in stats[:2]], **assigned(True),
+    }
 
     for name, state, progress, eta, msg in [
         ("status_queued", "queued", 0.0, -1.0, ""),
@@ -100,6 +116,10 @@ def examples():
             "type": "JobStatus", "file_identifier": "FZJS", "schema_version": 1,
             "job_id": "job-0001", "state": state, "progress": progress, "eta_s": eta, "message": msg,
         }
+    yield "status_assigned", codec.encode_status("job-0001", "running", 0.5, 10.0, "", **assigned(True)), {
+        "type": "JobStatus", "file_identifier": "FZJS", "schema_version": 1,
+        "job_id": "job-0001", "state": "running", "progress": 0.5, "eta_s": 10.0, "message": "", **assigned(True),
+    }
 
     yield "engine", codec.encode_announcement("engine-a1b2", "0.1.0+g5472268", 2, "worker-1.local"), {
         "type": "EngineAnnouncement", "file_identifier": "FZEA", "schema_version": 1,
@@ -109,6 +129,11 @@ def examples():
     yield "control_cancel", codec.encode_control("job-0001", "cancel", "cancelled by user"), {
         "type": "JobControl", "file_identifier": "FZCT", "schema_version": 1,
         "job_id": "job-0001", "command": "cancel", "reason": "cancelled by user",
+    }
+    yield "control_cancel_token", codec.encode_control("job-0001", "cancel", "cancelled by user",
+                                                       token=CONTROL_TOKEN), {
+        "type": "JobControl", "file_identifier": "FZCT", "schema_version": 1,
+        "job_id": "job-0001", "command": "cancel", "reason": "cancelled by user", "token": CONTROL_TOKEN,
     }
     yield "control_send_radii", codec.encode_control("job-0001", "send_radii", ""), {
         "type": "JobControl", "file_identifier": "FZCT", "schema_version": 1,

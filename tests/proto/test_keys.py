@@ -18,6 +18,10 @@ def test_engine_and_work_keys():
     assert keys.engine_jobs("e1") == "frazil/v1/engines/e1/jobs"
     assert keys.WORK_REQUEST == "frazil/v1/work/request"
     assert keys.work_request_selector("e1") == "frazil/v1/work/request?engine_id=e1"
+    # With the worker's secret (proto/keys.md, assignment tokens); the C++ helper matches.
+    assert keys.work_request_selector("e1", "ab12") == "frazil/v1/work/request?engine_id=e1;secret=ab12"
+    with pytest.raises(ValueError):
+        keys.work_request_selector("e1", "a;b")
 
 
 @pytest.mark.parametrize("bad", ["", "a/b", "*", "a*", "$x", "a?b", "a#b", ".hidden", "x" * 129])

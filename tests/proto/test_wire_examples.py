@@ -54,20 +54,25 @@ def check_frame(f, d):
             assert got is None
         else:
             np.testing.assert_array_equal(got.reshape(-1), f32(d[field]))
+    assert (f.engine_id, f.token) == (d.get("engine_id", ""), d.get("token", ""))
     return codec.encode_frame(f.job_id, f.step, f.time, f.ids, f.positions, f.velocities,
-                              radii=f.radii, angular_velocities=f.angular_velocities)
+                              radii=f.radii, angular_velocities=f.angular_velocities,
+                              engine_id=f.engine_id, token=f.token)
 
 
 def check_stats(s, d):
     assert (s.job_id, s.step, s.time) == (d["job_id"], d["step"], d["time"])
     assert list(s.values.items()) == [(v["name"], v["value"]) for v in d["values"]]
-    return codec.encode_stats(s.job_id, s.step, s.time, s.values)
+    assert (s.engine_id, s.token) == (d.get("engine_id", ""), d.get("token", ""))
+    return codec.encode_stats(s.job_id, s.step, s.time, s.values, engine_id=s.engine_id, token=s.token)
 
 
 def check_status(s, d):
     assert s.job_id == d["job_id"] and s.state_name == d["state"]
     assert (s.progress, s.eta_s, s.message) == (d["progress"], d["eta_s"], d["message"])
-    return codec.encode_status(s.job_id, s.state, s.progress, s.eta_s, s.message)
+    assert (s.engine_id, s.token) == (d.get("engine_id", ""), d.get("token", ""))
+    return codec.encode_status(s.job_id, s.state, s.progress, s.eta_s, s.message,
+                               engine_id=s.engine_id, token=s.token)
 
 
 def check_announcement(a, d):
@@ -78,7 +83,8 @@ def check_announcement(a, d):
 def check_control(c, d):
     assert c.job_id == d["job_id"] and codec.CONTROL_COMMAND_NAMES[c.command] == d["command"]
     assert c.reason == d["reason"]
-    return codec.encode_control(c.job_id, c.command, c.reason)
+    assert c.token == d.get("token", "")
+    return codec.encode_control(c.job_id, c.command, c.reason, token=c.token)
 
 
 CHECKS = {

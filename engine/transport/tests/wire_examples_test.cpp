@@ -41,6 +41,9 @@ std::vector<float> f32(const json& a) {
   return v;
 }
 
+// engine_id and token (added in v1 later) are optional in the .json descriptions.
+std::string opt(const json& d, const char* field) { return d.value(field, std::string()); }
+
 template <class T>
 std::vector<T> to_vec(std::span<const T> s) {
   return {s.begin(), s.end()};
@@ -69,7 +72,11 @@ std::vector<std::uint8_t> reencode_frame(const w::v1::ParticleFrame& f, const js
                   .radii = std::nullopt,
                   .positions = w::view(f.positions()),
                   .velocities = w::view(f.velocities()),
-                  .angular_velocities = std::nullopt};
+                  .angular_velocities = std::nullopt,
+                  .engine_id = w::view(f.engine_id()),
+                  .token = w::view(f.token())};
+  EXPECT_EQ(w::view(f.engine_id()), opt(d, "engine_id"));
+  EXPECT_EQ(w::view(f.token()), opt(d, "token"));
   if (f.radii()) in.radii = w::view(f.radii());
   if (f.angular_velocities()) in.angular_velocities = w::view(f.angular_velocities());
   flatbuffers::FlatBufferBuilder b;
@@ -92,7 +99,10 @@ std::vector<std::uint8_t> reencode_stats(const w::v1::Statistics& s, const json&
     EXPECT_EQ(values[i].value, d["values"][i]["value"].get<double>());
   }
   flatbuffers::FlatBufferBuilder b;
-  w::encode_stats(b, {.job_id = w::view(s.job_id()), .step = s.step(), .time = s.time(), .values = values});
+  EXPECT_EQ(w::view(s.engine_id()), opt(d, "engine_id"));
+  EXPECT_EQ(w::view(s.token()), opt(d, "token"));
+  w::encode_stats(b, {.job_id = w::view(s.job_id()), .step = s.step(), .time = s.time(), .values = values,
+                      .engine_id = w::view(s.engine_id()), .token = w::view(s.token())});
   auto out = w::bytes_of(b);
   return {out.begin(), out.end()};
 }
@@ -108,7 +118,11 @@ std::vector<std::uint8_t> reencode_status(const w::v1::JobStatus& s, const json&
                        .state = s.state(),
                        .progress = s.progress(),
                        .eta_s = s.eta_s(),
-                       .message = w::view(s.message())});
+                       .message = w::view(s.message()),
+                       .engine_id = w::view(s.engine_id()),
+                       .token = w::view(s.token())});
+  EXPECT_EQ(w::view(s.engine_id()), opt(d, "engine_id"));
+  EXPECT_EQ(w::view(s.token()), opt(d, "token"));
   auto out = w::bytes_of(b);
   return {out.begin(), out.end()};
 }
@@ -132,7 +146,9 @@ std::vector<std::uint8_t> reencode_control(const w::v1::JobControl& c, const jso
   EXPECT_EQ(w::command_name(c.command()), d["command"].get<std::string>());
   EXPECT_EQ(w::view(c.reason()), d["reason"].get<std::string>());
   flatbuffers::FlatBufferBuilder b;
-  w::encode_control(b, {.job_id = w::view(c.job_id()), .command = c.command(), .reason = w::view(c.reason())});
+  EXPECT_EQ(w::view(c.token()), opt(d, "token"));
+  w::encode_control(b, {.job_id = w::view(c.job_id()), .command = c.command(), .reason = w::view(c.reason()),
+                        .token = w::view(c.token())});
   auto out = w::bytes_of(b);
   return {out.begin(), out.end()};
 }
@@ -206,6 +222,7 @@ TEST(Keys, Grammar) {
   EXPECT_EQ(frazil::keys::job_latest_frame("job-1"), "frazil/v1/jobs/job-1/latest_frame");
   EXPECT_EQ(frazil::keys::engine_jobs("e1"), "frazil/v1/engines/e1/jobs");
   EXPECT_EQ(frazil::keys::work_request_selector("e1"), "frazil/v1/work/request?engine_id=e1");
+  EXPECT_EQ(frazil::keys::work_request_selector("e1", "ab12"), "frazil/v1/work/request?engine_id=e1;secret=ab12");
   for (const char* bad : {"", "a/b", "*", "$x", "a?b", ".x"}) {
     EXPECT_FALSE(frazil::keys::valid_id(bad)) << bad;
     EXPECT_THROW(frazil::keys::job_frames(bad), std::invalid_argument) << bad;

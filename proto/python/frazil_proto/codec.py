@@ -69,6 +69,8 @@ class Frame:
     velocities: np.ndarray                   # (N, 3) float32
     radii: Optional[np.ndarray] = None       # (N,) float32, first frame / on request only
     angular_velocities: Optional[np.ndarray] = None  # (N, 3) float32
+    engine_id: str = ""                      # the sender and its assignment's token (keys.md)
+    token: str = ""
 
     @property
     def count(self) -> int:
@@ -82,6 +84,8 @@ class Stats:
     time: float
     # Insertion order is the engine's order; names are unique by convention.
     values: dict = field(default_factory=dict)
+    engine_id: str = ""
+    token: str = ""
 
 
 @dataclass
@@ -91,6 +95,8 @@ class Status:
     progress: float = 0.0
     eta_s: float = -1.0                      # -1 = unknown
     message: str = ""
+    engine_id: str = ""
+    token: str = ""
 
     @property
     def state_name(self) -> str:
@@ -110,6 +116,7 @@ class Control:
     job_id: str
     command: int
     reason: str = ""
+    token: str = ""                          # the job's control token (a Cancel needs it)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -130,6 +137,12 @@ def _str(value: Optional[bytes]) -> str:
     return value.decode("utf-8") if value is not None else ""
 
 
+def _opt_str(b: flatbuffers.Builder, value: str):
+    # engine_id and token (added in v1) are written only when non-empty, so a message
+    # without them keeps the bytes it had before they existed (proto/README.md).
+    return b.CreateString(value) if value else None
+
+
 def _vec3(flat: np.ndarray, n: int, what: str) -> np.ndarray:
     if flat.shape[0] != 3 * n:
         raise WireError(f"{what}: {flat.shape[0]} floats for {n} particles (want 3N)")
@@ -147,7 +160,8 @@ def _f32(a, n_expected: Optional[int] = None, what: str = "") -> np.ndarray:
 # ----------------------------------------------------------------------------- frames
 
 def encode_frame(job_id: str, step: int, time: float, ids, positions, velocities,
-                 radii=None, angular_velocities=None, builder: Optional[flatbuffers.Builder] = None) -> bytes:
+                 radii=None, angular_velocities=None, builder: Optional[flatbuffers.Builder] = None,
+                 engine_id: str = "", token: str = "") -> bytes:
     ids = np.ascontiguousarray(ids, dtype="<u4").reshape(-1)
     n = ids.shape[0]
     pos = _f32(positions, 3 * n, "positions")
@@ -163,6 +177,7 @@ def encode_frame(job_id: str, step: int, time: float, ids, positions, velocities
     pos_off = b.CreateNumpyVector(pos)
     vel_off = b.CreateNumpyVector(vel)
     ang_off = b.CreateNumpyVector(ang) if ang is not None else None
+    eid_off, tok_off = _opt_str(b, engine_id), _opt_str(b, token)
     _pf.Start(b)
     _pf.AddSchemaVersion(b, SCHEMA_VERSION)
     _pf.AddJobId(b, job)
@@ -175,6 +190,10 @@ def encode_frame(job_id: str, step: int, time: float, ids, positions, velocities
     _pf.AddVelocities(b, vel_off)
     if ang_off is not None:
         _pf.AddAngularVelocities(b, ang_off)
+    if eid_off is not None:
+        _pf.AddEngineId(b, eid_off)
+    if tok_off is not None:
+        _pf.AddToken(b, tok_off)
     b.Finish(_pf.End(b), file_identifier=FRAME_ID)
     return bytes(b.Output())
 
@@ -198,13 +217,13 @@ def decode_frame(buf: Buffer) -> Frame:
         ang = _vec3(t.AngularVelocitiesAsNumpy(), n, "angular_velocities")
     return Frame(job_id=_str(t.JobId()), step=t.Step(), time=t.Time(), ids=ids,
                  positions=_vec3(pos, n, "positions"), velocities=_vec3(vel, n, "velocities"),
-                 radii=radii, angular_velocities=ang)
+                 radii=radii, angular_velocities=ang, engine_id=_str(t.EngineId()), token=_str(t.Token()))
 
 
 # ----------------------------------------------------------------------------- statistics
 
 def encode_stats(job_id: str, step: int, time: float,
-                 values: Union[Mapping[str, float], Iterable[tuple]]) -> bytes:
+                 values: Union[Mapping[str, float], Iterable[tuple]], engine_id: str = "", token: str = "") -> bytes:
     items = list(values.items()) if isinstance(values, Mapping) else list(values)
     b = flatbuffers.Builder(128 + 48 * len(items))
     job = b.CreateString(job_id)
@@ -220,12 +239,17 @@ def encode_stats(job_id: str, step: int, time: float,
     for off in reversed(offs):
         b.PrependUOffsetTRelative(off)
     values_off = b.EndVector()
+    eid_off, tok_off = _opt_str(b, engine_id), _opt_str(b, token)
     _stats.Start(b)
     _stats.AddSchemaVersion(b, SCHEMA_VERSION)
     _stats.AddJobId(b, job)
     _stats.AddStep(b, int(step))
     _stats.AddTime(b, float(time))
     _stats.AddValues(b, values_off)
+    if eid_off is not None:
+        _stats.AddEngineId(b, eid_off)
+    if tok_off is not None:
+        _stats.AddToken(b, tok_off)
     b.Finish(_stats.End(b), file_identifier=STATS_ID)
     return bytes(b.Output())
 
@@ -238,18 +262,20 @@ def decode_stats(buf: Buffer) -> Stats:
     for i in range(t.ValuesLength()):
         v = t.Values(i)
         values[_str(v.Name())] = v.Value()
-    return Stats(job_id=_str(t.JobId()), step=t.Step(), time=t.Time(), values=values)
+    return Stats(job_id=_str(t.JobId()), step=t.Step(), time=t.Time(), values=values,
+                 engine_id=_str(t.EngineId()), token=_str(t.Token()))
 
 
 # ----------------------------------------------------------------------------- job status
 
 def encode_status(job_id: str, state: int, progress: float = 0.0, eta_s: float = -1.0,
-                  message: str = "") -> bytes:
+                  message: str = "", engine_id: str = "", token: str = "") -> bytes:
     if isinstance(state, str):
         state = job_state_from_name(state)
     b = flatbuffers.Builder(128 + len(message))
     job = b.CreateString(job_id)
     msg = b.CreateString(message)
+    eid_off, tok_off = _opt_str(b, engine_id), _opt_str(b, token)
     _st.Start(b)
     _st.AddSchemaVersion(b, SCHEMA_VERSION)
     _st.AddJobId(b, job)
@@ -257,6 +283,10 @@ def encode_status(job_id: str, state: int, progress: float = 0.0, eta_s: float =
     _st.AddProgress(b, float(progress))
     _st.AddEtaS(b, float(eta_s))
     _st.AddMessage(b, msg)
+    if eid_off is not None:
+        _st.AddEngineId(b, eid_off)
+    if tok_off is not None:
+        _st.AddToken(b, tok_off)
     b.Finish(_st.End(b), file_identifier=STATUS_ID)
     return bytes(b.Output())
 
@@ -269,7 +299,7 @@ def decode_status(buf: Buffer) -> Status:
     if state not in JOB_STATE_NAMES:
         raise WireError(f"JobStatus: unknown state {state}")
     return Status(job_id=_str(t.JobId()), state=state, progress=t.Progress(), eta_s=t.EtaS(),
-                  message=_str(t.Message()))
+                  message=_str(t.Message()), engine_id=_str(t.EngineId()), token=_str(t.Token()))
 
 
 def job_state_from_name(name: str) -> int:
@@ -306,17 +336,20 @@ def decode_announcement(buf: Buffer) -> Announcement:
 
 # ----------------------------------------------------------------------------- job control
 
-def encode_control(job_id: str, command: int, reason: str = "") -> bytes:
+def encode_control(job_id: str, command: int, reason: str = "", token: str = "") -> bytes:
     if isinstance(command, str):
         command = control_command_from_name(command)
     b = flatbuffers.Builder(96 + len(reason))
     job = b.CreateString(job_id)
     rsn = b.CreateString(reason)
+    tok_off = _opt_str(b, token)
     _jc.Start(b)
     _jc.AddSchemaVersion(b, SCHEMA_VERSION)
     _jc.AddJobId(b, job)
     _jc.AddCommand(b, int(command))
     _jc.AddReason(b, rsn)
+    if tok_off is not None:
+        _jc.AddToken(b, tok_off)
     b.Finish(_jc.End(b), file_identifier=CONTROL_ID)
     return bytes(b.Output())
 
@@ -325,7 +358,7 @@ def decode_control(buf: Buffer) -> Control:
     data = _check(buf, CONTROL_ID, "JobControl")
     t = _jc.JobControl.GetRootAs(data, 0)
     _check_version(t.SchemaVersion(), "JobControl")
-    return Control(job_id=_str(t.JobId()), command=t.Command(), reason=_str(t.Reason()))
+    return Control(job_id=_str(t.JobId()), command=t.Command(), reason=_str(t.Reason()), token=_str(t.Token()))
 
 
 def control_command_from_name(name: str) -> int:

@@ -71,9 +71,12 @@ ENGINES_WILDCARD = f"{PREFIX}/engines/*"
 WORK_REQUEST = f"{PREFIX}/work/request"
 
 
-def work_request_selector(engine_id: str) -> str:
-    """The selector a worker queries to ask for a job (reply: job envelope JSON or empty)."""
-    return f"{WORK_REQUEST}?engine_id={check_id(engine_id)}"
+def work_request_selector(engine_id: str, secret: str = "") -> str:
+    """The selector a worker queries to ask for a job (reply: job envelope JSON or empty).
+    `secret` (random per worker process) lets the service tell that worker from a peer
+    asking under its id (proto/keys.md)."""
+    sel = f"{WORK_REQUEST}?engine_id={check_id(engine_id)}"
+    return f"{sel};secret={check_id(secret)}" if secret else sel
 
 
 def parse_job_key(key: str) -> tuple[str, str]:

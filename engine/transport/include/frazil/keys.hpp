@@ -49,4 +49,12 @@ inline std::string work_request_selector(std::string_view engine_id) {
   return std::string(kWorkRequest) + "?engine_id=" + checked(engine_id);
 }
 
+// With the engine's secret (random per process, hex): a later request under the same
+// engine id must repeat it before the service re-queues that engine's running job.
+inline std::string work_request_selector(std::string_view engine_id, std::string_view secret) {
+  std::string s = work_request_selector(engine_id);
+  if (!secret.empty()) s += ";secret=" + checked(secret);
+  return s;
+}
+
 }  // namespace frazil::keys

@@ -11,7 +11,9 @@
 //   2. start the table and add every present field in field order (the builder itself
 //      skips scalars equal to their default; force_defaults stays off);
 //   3. finish with the message's file identifier, not size-prefixed.
-// Strings are always written (possibly empty); ids/positions/velocities and the stats
+// Strings are always written (possibly empty), except engine_id and token of frames,
+// statistics, status and control (added in v1 later): those only when non-empty, so a
+// message without them keeps its earlier bytes. ids/positions/velocities and the stats
 // list always (possibly empty); radii and angular_velocities only when present.
 #pragma once
 
@@ -54,6 +56,8 @@ struct FrameData {
   std::span<const float> positions;                           // 3N
   std::span<const float> velocities;                          // 3N
   std::optional<std::span<const float>> angular_velocities;   // 3N; optional
+  std::string_view engine_id;                                 // sender and assignment token
+  std::string_view token;
 };
 
 struct Stat {
@@ -66,6 +70,8 @@ struct StatsData {
   std::uint64_t step = 0;
   double time = 0.0;
   std::span<const Stat> values;
+  std::string_view engine_id;
+  std::string_view token;
 };
 
 struct StatusData {
@@ -74,6 +80,8 @@ struct StatusData {
   double progress = 0.0;
   double eta_s = -1.0;  // -1 = unknown
   std::string_view message;
+  std::string_view engine_id;
+  std::string_view token;
 };
 
 struct AnnouncementData {
@@ -87,12 +95,18 @@ struct ControlData {
   std::string_view job_id;
   v1::ControlCommand command = v1::ControlCommand::None;
   std::string_view reason;
+  std::string_view token;  // the job's control token (a Cancel needs it)
 };
 
 namespace detail {
 
 inline flatbuffers::Offset<flatbuffers::String> str(flatbuffers::FlatBufferBuilder& b, std::string_view s) {
   return b.CreateString(s.data(), s.size());
+}
+
+// engine_id and token: written only when non-empty (a null offset is not added).
+inline flatbuffers::Offset<flatbuffers::String> opt_str(flatbuffers::FlatBufferBuilder& b, std::string_view s) {
+  return s.empty() ? flatbuffers::Offset<flatbuffers::String>() : str(b, s);
 }
 
 template <class T>
@@ -145,6 +159,8 @@ inline void encode_frame(flatbuffers::FlatBufferBuilder& b, const FrameData& f) 
   auto vel = detail::vec(b, f.velocities);
   flatbuffers::Offset<flatbuffers::Vector<float>> ang;
   if (f.angular_velocities) ang = detail::vec(b, *f.angular_velocities);
+  auto eid = detail::opt_str(b, f.engine_id);
+  auto tok = detail::opt_str(b, f.token);
   v1::ParticleFrameBuilder t(b);
   t.add_schema_version(kSchemaVersion);
   t.add_job_id(job);
@@ -155,6 +171,8 @@ inline void encode_frame(flatbuffers::FlatBufferBuilder& b, const FrameData& f) 
   t.add_positions(pos);
   t.add_velocities(vel);
   if (f.angular_velocities) t.add_angular_velocities(ang);
+  if (!eid.IsNull()) t.add_engine_id(eid);
+  if (!tok.IsNull()) t.add_token(tok);
   v1::FinishParticleFrameBuffer(b, t.Finish());
 }
 
@@ -171,12 +189,16 @@ inline void encode_stats(flatbuffers::FlatBufferBuilder& b, const StatsData& s) 
     items.push_back(nv.Finish());
   }
   auto values = b.CreateVector(items);
+  auto eid = detail::opt_str(b, s.engine_id);
+  auto tok = detail::opt_str(b, s.token);
   v1::StatisticsBuilder t(b);
   t.add_schema_version(kSchemaVersion);
   t.add_job_id(job);
   t.add_step(s.step);
   t.add_time(s.time);
   t.add_values(values);
+  if (!eid.IsNull()) t.add_engine_id(eid);
+  if (!tok.IsNull()) t.add_token(tok);
   v1::FinishStatisticsBuffer(b, t.Finish());
 }
 
@@ -184,6 +206,8 @@ inline void encode_status(flatbuffers::FlatBufferBuilder& b, const StatusData& s
   b.Clear();
   auto job = detail::str(b, s.job_id);
   auto msg = detail::str(b, s.message);
+  auto eid = detail::opt_str(b, s.engine_id);
+  auto tok = detail::opt_str(b, s.token);
   v1::JobStatusBuilder t(b);
   t.add_schema_version(kSchemaVersion);
   t.add_job_id(job);
@@ -191,6 +215,8 @@ inline void encode_status(flatbuffers::FlatBufferBuilder& b, const StatusData& s
   t.add_progress(s.progress);
   t.add_eta_s(s.eta_s);
   t.add_message(msg);
+  if (!eid.IsNull()) t.add_engine_id(eid);
+  if (!tok.IsNull()) t.add_token(tok);
   v1::FinishJobStatusBuffer(b, t.Finish());
 }
 
@@ -212,11 +238,13 @@ inline void encode_control(flatbuffers::FlatBufferBuilder& b, const ControlData&
   b.Clear();
   auto job = detail::str(b, c.job_id);
   auto reason = detail::str(b, c.reason);
+  auto tok = detail::opt_str(b, c.token);
   v1::JobControlBuilder t(b);
   t.add_schema_version(kSchemaVersion);
   t.add_job_id(job);
   t.add_command(c.command);
   t.add_reason(reason);
+  if (!tok.IsNull()) t.add_token(tok);
   v1::FinishJobControlBuffer(b, t.Finish());
 }
 

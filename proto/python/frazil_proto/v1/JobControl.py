@@ -56,7 +56,14 @@ class JobControl(object):
             return self._tab.String(o + self._tab.Pos)
         return None
 
-def JobControlStart(builder): builder.StartObject(4)
+    # JobControl
+    def Token(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(12))
+        if o != 0:
+            return self._tab.String(o + self._tab.Pos)
+        return None
+
+def JobControlStart(builder): builder.StartObject(5)
 def Start(builder):
     return JobControlStart(builder)
 def JobControlAddSchemaVersion(builder, schemaVersion): builder.PrependUint16Slot(0, schemaVersion, 0)
@@ -71,6 +78,9 @@ def AddCommand(builder, command):
 def JobControlAddReason(builder, reason): builder.PrependUOffsetTRelativeSlot(3, flatbuffers.number_types.UOffsetTFlags.py_type(reason), 0)
 def AddReason(builder, reason):
     return JobControlAddReason(builder, reason)
+def JobControlAddToken(builder, token): builder.PrependUOffsetTRelativeSlot(4, flatbuffers.number_types.UOffsetTFlags.py_type(token), 0)
+def AddToken(builder, token):
+    return JobControlAddToken(builder, token)
 def JobControlEnd(builder): return builder.EndObject()
 def End(builder):
     return JobControlEnd(builder)

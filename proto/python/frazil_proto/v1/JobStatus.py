@@ -70,7 +70,21 @@ class JobStatus(object):
             return self._tab.String(o + self._tab.Pos)
         return None
 
-def JobStatusStart(builder): builder.StartObject(6)
+    # JobStatus
+    def EngineId(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(16))
+        if o != 0:
+            return self._tab.String(o + self._tab.Pos)
+        return None
+
+    # JobStatus
+    def Token(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(18))
+        if o != 0:
+            return self._tab.String(o + self._tab.Pos)
+        return None
+
+def JobStatusStart(builder): builder.StartObject(8)
 def Start(builder):
     return JobStatusStart(builder)
 def JobStatusAddSchemaVersion(builder, schemaVersion): builder.PrependUint16Slot(0, schemaVersion, 0)
@@ -91,6 +105,12 @@ def AddEtaS(builder, etaS):
 def JobStatusAddMessage(builder, message): builder.PrependUOffsetTRelativeSlot(5, flatbuffers.number_types.UOffsetTFlags.py_type(message), 0)
 def AddMessage(builder, message):
     return JobStatusAddMessage(builder, message)
+def JobStatusAddEngineId(builder, engineId): builder.PrependUOffsetTRelativeSlot(6, flatbuffers.number_types.UOffsetTFlags.py_type(engineId), 0)
+def AddEngineId(builder, engineId):
+    return JobStatusAddEngineId(builder, engineId)
+def JobStatusAddToken(builder, token): builder.PrependUOffsetTRelativeSlot(7, flatbuffers.number_types.UOffsetTFlags.py_type(token), 0)
+def AddToken(builder, token):
+    return JobStatusAddToken(builder, token)
 def JobStatusEnd(builder): return builder.EndObject()
 def End(builder):
     return JobStatusEnd(builder)

@@ -191,7 +191,21 @@ class ParticleFrame(object):
         o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(20))
         return o == 0
 
-def ParticleFrameStart(builder): builder.StartObject(9)
+    # ParticleFrame
+    def EngineId(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(22))
+        if o != 0:
+            return self._tab.String(o + self._tab.Pos)
+        return None
+
+    # ParticleFrame
+    def Token(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(24))
+        if o != 0:
+            return self._tab.String(o + self._tab.Pos)
+        return None
+
+def ParticleFrameStart(builder): builder.StartObject(11)
 def Start(builder):
     return ParticleFrameStart(builder)
 def ParticleFrameAddSchemaVersion(builder, schemaVersion): builder.PrependUint16Slot(0, schemaVersion, 0)
@@ -236,6 +250,12 @@ def AddAngularVelocities(builder, angularVelocities):
 def ParticleFrameStartAngularVelocitiesVector(builder, numElems): return builder.StartVector(4, numElems, 4)
 def StartAngularVelocitiesVector(builder, numElems):
     return ParticleFrameStartAngularVelocitiesVector(builder, numElems)
+def ParticleFrameAddEngineId(builder, engineId): builder.PrependUOffsetTRelativeSlot(9, flatbuffers.number_types.UOffsetTFlags.py_type(engineId), 0)
+def AddEngineId(builder, engineId):
+    return ParticleFrameAddEngineId(builder, engineId)
+def ParticleFrameAddToken(builder, token): builder.PrependUOffsetTRelativeSlot(10, flatbuffers.number_types.UOffsetTFlags.py_type(token), 0)
+def AddToken(builder, token):
+    return ParticleFrameAddToken(builder, token)
 def ParticleFrameEnd(builder): return builder.EndObject()
 def End(builder):
     return ParticleFrameEnd(builder)

@@ -81,7 +81,21 @@ class Statistics(object):
         o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(12))
         return o == 0
 
-def StatisticsStart(builder): builder.StartObject(5)
+    # Statistics
+    def EngineId(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(14))
+        if o != 0:
+            return self._tab.String(o + self._tab.Pos)
+        return None
+
+    # Statistics
+    def Token(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(16))
+        if o != 0:
+            return self._tab.String(o + self._tab.Pos)
+        return None
+
+def StatisticsStart(builder): builder.StartObject(7)
 def Start(builder):
     return StatisticsStart(builder)
 def StatisticsAddSchemaVersion(builder, schemaVersion): builder.PrependUint16Slot(0, schemaVersion, 0)
@@ -102,6 +116,12 @@ def AddValues(builder, values):
 def StatisticsStartValuesVector(builder, numElems): return builder.StartVector(4, numElems, 4)
 def StartValuesVector(builder, numElems):
     return StatisticsStartValuesVector(builder, numElems)
+def StatisticsAddEngineId(builder, engineId): builder.PrependUOffsetTRelativeSlot(5, flatbuffers.number_types.UOffsetTFlags.py_type(engineId), 0)
+def AddEngineId(builder, engineId):
+    return StatisticsAddEngineId(builder, engineId)
+def StatisticsAddToken(builder, token): builder.PrependUOffsetTRelativeSlot(6, flatbuffers.number_types.UOffsetTFlags.py_type(token), 0)
+def AddToken(builder, token):
+    return StatisticsAddToken(builder, token)
 def StatisticsEnd(builder): return builder.EndObject()
 def End(builder):
     return StatisticsEnd(builder)
