@@ -1,6 +1,7 @@
 #include "engine_worker.hpp"
 
 #include <omp.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -10,6 +11,7 @@
 #include <filesystem>
 #include <mutex>
 #include <optional>
+#include <random>
 #include <thread>
 
 #include <frazil/keys.hpp>
@@ -47,6 +49,27 @@ std::string host_name() {
 // What a job folder holds already: nothing, an unfinished run (resume it), or a result.
 enum class JobFolder { empty, resumable, finished };
 
+// The engine's secret for its work requests (proto/keys.md): 128 random bits, hex. It
+// proves to the service that a later request under this engine id comes from this process.
+std::string random_secret() {
+  std::random_device rd;
+  static const char* hex = "0123456789abcdef";
+  std::string out;
+  for (int i = 0; i < 4; ++i) {
+    std::uint32_t v = rd();
+    for (int k = 0; k < 8; ++k, v >>= 4) out.push_back(hex[v & 15]);
+  }
+  return out;
+}
+
+// A control token compared without an early exit (its bytes should not leak by timing).
+bool same_token(std::string_view a, std::string_view b) {
+  if (a.size() != b.size()) return false;
+  unsigned char d = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) d |= static_cast<unsigned char>(a[i] ^ b[i]);
+  return d == 0;
+}
+
 JobFolder inspect(const std::string& dir) {
   const std::string ckpt = dir + "/checkpoint.h5";
   if (!fs::exists(ckpt)) return JobFolder::empty;
@@ -80,7 +103,7 @@ class JobRun {
       log("job %s failed: %s", e.job_id, e.what());
       return;
     }
-    FramePublisher pub(session_, env.job_id);
+    FramePublisher pub(session_, env.job_id, {opt_.engine_id, env.token});
     try {
       execute(env, pub);
     } catch (const JobError& e) {
@@ -108,6 +131,12 @@ class JobRun {
       try {
         const auto& c = wire::decode_control(s.payload);
         if (c.command() == wire::v1::ControlCommand::Cancel) {
+          // Only the service knows the control token (the recorder may put SendRadii on
+          // this key, docs/security.md): a Cancel without it is ignored.
+          if (!env.control_token.empty() && !same_token(wire::view(c.token()), env.control_token)) {
+            log("job %s: ignored a Cancel without the job's control token%s", env.job_id);
+            return;
+          }
           cancel = true;
           job_stop = true;
         } else if (c.command() == wire::v1::ControlCommand::SendRadii) {
@@ -199,7 +228,10 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
   if (!keys::valid_id(opt.engine_id))
     throw JobError("--engine-id", "'" + opt.engine_id + "' is not a valid id (letters, digits, '_', '.', '-')");
   if (opt.threads > 0) omp_set_num_threads(opt.threads);
+  // Results and checkpoints are the service account's only (docs/security.md).
+  umask(077);
   fs::create_directories(opt.data_dir + "/jobs");
+  const std::string secret = random_secret();
 
   z::Session session = z::Session::open(opt.zenoh_config);
   const std::string engine_key = keys::engine(opt.engine_id);
@@ -222,8 +254,9 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
       try {
         const JobEnvelope env = parse_envelope(payload);
         flatbuffers::FlatBufferBuilder b;
+        const std::string message = "engine busy: " + opt.engine_id + " runs another job";
         wire::encode_status(b, {.job_id = env.job_id, .state = JobState::Failed, .progress = 0, .eta_s = -1,
-                                .message = "engine busy: " + opt.engine_id + " runs another job"});
+                                .message = message, .engine_id = opt.engine_id, .token = env.token});
         session.put(keys::job_status(env.job_id), wire::bytes_of(b));
       } catch (const std::exception& e) {
         log("rejected a pushed job while busy: %s%s", e.what());
@@ -235,7 +268,7 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
   });
   log("engine %s serving (data %s)", opt.engine_id, opt.data_dir);
 
-  const std::string selector = keys::work_request_selector(opt.engine_id);
+  const std::string selector = keys::work_request_selector(opt.engine_id, secret);
   auto next_poll = Clock::now();
   while (!stop.load()) {
     std::optional<std::string> job;

@@ -11,8 +11,9 @@ namespace frazil::worker {
 
 namespace z = frazil::zenoh;
 
-FramePublisher::FramePublisher(const z::Session& session, std::string job_id, std::size_t max_queued_frames)
-    : job_id_(std::move(job_id)), max_frames_(std::max<std::size_t>(1, max_queued_frames)) {
+FramePublisher::FramePublisher(const z::Session& session, std::string job_id, Assignment assignment,
+                               std::size_t max_queued_frames)
+    : job_id_(std::move(job_id)), assignment_(std::move(assignment)), max_frames_(std::max<std::size_t>(1, max_queued_frames)) {
   // QoS per proto/keys.md: frames drop under congestion, stats and status block;
   // status is express so a final state is seen at once.
   frames_pub_ = session.declare_publisher(keys::job_frames(job_id_), {.congestion_block = false, .priority = 5});
@@ -35,7 +36,8 @@ FramePublisher::FramePublisher(const z::Session& session, std::string job_id, st
                            .velocities = f->velocities,
                            .angular_velocities = f->angular_velocities.empty()
                                                      ? std::nullopt
-                                                     : std::optional<std::span<const float>>(f->angular_velocities)});
+                                                     : std::optional<std::span<const float>>(f->angular_velocities),
+                           .engine_id = assignment_.engine_id, .token = assignment_.token});
     q.reply(wire::bytes_of(b));
   });
   thread_ = std::thread([this] { loop(); });
@@ -114,7 +116,8 @@ void FramePublisher::put_frame(const OwnedFrame& f, bool with_radii) {
                       .positions = f.positions, .velocities = f.velocities,
                       .angular_velocities = f.angular_velocities.empty()
                                                 ? std::nullopt
-                                                : std::optional<std::span<const float>>(f.angular_velocities)});
+                                                : std::optional<std::span<const float>>(f.angular_velocities),
+                      .engine_id = assignment_.engine_id, .token = assignment_.token});
   frames_pub_.put(wire::bytes_of(frame_builder_));
 }
 
@@ -142,14 +145,16 @@ void FramePublisher::loop() {
     try {
       for (const OwnedStatus& s : status) {
         wire::encode_status(small_builder_, {.job_id = job_id_, .state = s.state, .progress = s.progress,
-                                             .eta_s = s.eta_s, .message = s.message});
+                                             .eta_s = s.eta_s, .message = s.message,
+                                             .engine_id = assignment_.engine_id, .token = assignment_.token});
         status_pub_.put(wire::bytes_of(small_builder_));
       }
       for (const OwnedStats& s : stats) {
         std::vector<wire::Stat> values;
         values.reserve(s.values.size());
         for (const auto& [name, value] : s.values) values.push_back({name, value});
-        wire::encode_stats(small_builder_, {.job_id = job_id_, .step = s.step, .time = s.time, .values = values});
+        wire::encode_stats(small_builder_, {.job_id = job_id_, .step = s.step, .time = s.time, .values = values,
+                                            .engine_id = assignment_.engine_id, .token = assignment_.token});
         stats_pub_.put(wire::bytes_of(small_builder_));
       }
       if (frame) put_frame(*frame, frame->send_radii);

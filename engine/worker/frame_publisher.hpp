@@ -44,11 +44,18 @@ struct OwnedStatus {
   std::string message;
 };
 
+// Who sends, and the token of the assignment (the work reply's): carried by every message.
+struct Assignment {
+  std::string engine_id;
+  std::string token;
+};
+
 class FramePublisher {
  public:
   // Declares the job's frames, stats and status publishers with the QoS of proto/keys.md
   // and its latest_frame queryable, and starts the sending thread.
-  FramePublisher(const zenoh::Session& session, std::string job_id, std::size_t max_queued_frames = 4);
+  FramePublisher(const zenoh::Session& session, std::string job_id, Assignment assignment = {},
+                 std::size_t max_queued_frames = 4);
   ~FramePublisher();  // sends what is queued, then stops
   FramePublisher(const FramePublisher&) = delete;
   FramePublisher& operator=(const FramePublisher&) = delete;
@@ -68,6 +75,7 @@ class FramePublisher {
   void put_frame(const OwnedFrame& f, bool with_radii);
 
   std::string job_id_;
+  Assignment assignment_;
   zenoh::Publisher frames_pub_, stats_pub_, status_pub_;
   zenoh::Queryable latest_q_;
   std::size_t max_frames_;

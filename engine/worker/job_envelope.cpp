@@ -25,10 +25,19 @@ JobEnvelope parse_envelope(std::string_view bytes) {
   if (job == doc.end() || !job->is_object()) throw EnvelopeError(id, "job envelope: 'job' (a JSON object) is required");
   for (const auto& [key, value] : doc.items()) {
     (void)value;
-    if (key != "schema_version" && key != "job_id" && key != "job" && key != "attempt")
+    if (key != "schema_version" && key != "job_id" && key != "job" && key != "attempt" && key != "token" &&
+        key != "control_token")
       throw EnvelopeError(id, "job envelope: unknown field '" + key + "'");
   }
-  return JobEnvelope{id, *job};
+  JobEnvelope env{id, *job, "", ""};
+  for (const char* name : {"token", "control_token"}) {
+    auto it = doc.find(name);
+    if (it == doc.end()) continue;
+    if (!it->is_string() || it->get<std::string>().size() > 128)
+      throw EnvelopeError(id, std::string("job envelope: '") + name + "' must be a string of at most 128 bytes");
+    (std::string(name) == "token" ? env.token : env.control_token) = it->get<std::string>();
+  }
+  return env;
 }
 
 }  // namespace frazil::worker

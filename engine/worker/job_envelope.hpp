@@ -12,6 +12,10 @@ namespace frazil::worker {
 struct JobEnvelope {
   std::string job_id;
   nlohmann::json job;  // a proto/job.schema.json document, not yet validated
+  // The assignment (proto/keys.md): `token` goes into every status, statistic and frame
+  // of the job; a Cancel counts only with `control_token`. Empty when the sender gave none.
+  std::string token;
+  std::string control_token;
 };
 
 // An envelope that cannot be used. job_id is set when it could be read, so the failure can

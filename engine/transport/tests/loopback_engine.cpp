@@ -1,7 +1,8 @@
 // A stand-in engine worker for the C++ -> Python loopback test
 // (tests/proto/test_zenoh_loopback.py). It does what the real worker will do on the wire,
 // with synthetic particles instead of physics:
-//   1. connect (peer, explicit endpoint, no multicast), declare the liveliness token
+//   1. connect (peer, explicit endpoint, no multicast; or the Zenoh config file of
+//      --zenoh, e.g. the closed fabric's TLS client config), declare the liveliness token
 //      frazil/v1/engines/{engine} and answer gets on it with an EngineAnnouncement;
 //   2. ask frazil/v1/work/request?engine_id={engine} for a job until one arrives;
 //   3. serve frazil/v1/jobs/{job}/latest_frame, listen on .../control;
@@ -16,7 +17,9 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <fstream>
 #include <iostream>
+#include <sstream>
 #include <mutex>
 #include <string>
 #include <thread>
@@ -34,6 +37,7 @@ namespace {
 
 struct Args {
   std::string connect;
+  std::string zenoh_config;  // a Zenoh JSON5 config file; replaces --connect
   std::string engine = "loopback-engine";
   int frames = 50;
   int particles = 100000;
@@ -45,13 +49,15 @@ Args parse(int argc, char** argv) {
   for (int i = 1; i + 1 < argc; i += 2) {
     std::string k = argv[i], v = argv[i + 1];
     if (k == "--connect") a.connect = v;
+    else if (k == "--zenoh") a.zenoh_config = v;
     else if (k == "--engine") a.engine = v;
     else if (k == "--frames") a.frames = std::stoi(v);
     else if (k == "--particles") a.particles = std::stoi(v);
     else if (k == "--interval-ms") a.interval_ms = std::stoi(v);
     else throw std::invalid_argument("unknown option " + k);
   }
-  if (a.connect.empty()) throw std::invalid_argument("--connect ENDPOINT is required");
+  if (a.connect.empty() && a.zenoh_config.empty())
+    throw std::invalid_argument("--connect ENDPOINT or --zenoh CONFIG.json5 is required");
   return a;
 }
 
@@ -72,7 +78,17 @@ void put_status(const z::Publisher& pub, flatbuffers::FlatBufferBuilder& b, cons
 }
 
 int run(const Args& args) {
-  auto session = z::Session::open(z::peer_config({}, {args.connect}));
+  std::string config;
+  if (!args.zenoh_config.empty()) {
+    std::ifstream in(args.zenoh_config);
+    if (!in) throw std::runtime_error("cannot read " + args.zenoh_config);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    config = ss.str();
+  } else {
+    config = z::peer_config({}, {args.connect});
+  }
+  auto session = z::Session::open(config);
   const std::string engine_key = frazil::keys::engine(args.engine);
 
   flatbuffers::FlatBufferBuilder ab;
