@@ -9,6 +9,9 @@ Runs the same job three times on this machine, one after the other:
   3. the same with a frame every 100 steps, to see how much a subscriber can take.
 Prints the engine's wall time of each (result.h5 attribute wall_seconds), the slowdown of
 2 and 3 against 1, and the frames, MB and MB/s the subscriber received.
+
+Zenoh runs as in production: the closed fabric (docs/security.md), mutual TLS with
+certificates made by the service's own code and its access control on the listening side.
 """
 from __future__ import annotations
 
@@ -31,7 +34,10 @@ import zenoh
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "proto" / "python"))
+sys.path.insert(0, str(ROOT / "service"))
 from frazil_proto import codec, keys  # noqa: E402
+from frazil_service import fabric_config  # noqa: E402
+from frazil_service.fabric_credentials import FabricCredentials  # noqa: E402
 
 ENGINE = ROOT / "build" / "bin" / "frazil-engine"
 
@@ -73,9 +79,9 @@ def run_plain(tmp: pathlib.Path, job: dict, threads: int) -> float:
 
 
 def run_served(tmp: pathlib.Path, job: dict, threads: int, frame_interval: float | None, tag: str):
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    session = zenoh.open(zenoh.Config.from_json5(json.dumps(
-        {"mode": "peer", "listen": {"endpoints": [endpoint]}, "scouting": {"multicast": {"enabled": False}}})))
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    creds = FabricCredentials(tmp.parent / "fabric").ensure()
+    session = zenoh.open(zenoh.Config.from_json5(json.dumps(fabric_config.listening_peer(creds, [endpoint]))))
     got = {"frames": 0, "bytes": 0, "first": None, "last": None, "stats": 0}
     done = threading.Event()
 
@@ -101,8 +107,7 @@ def run_served(tmp: pathlib.Path, job: dict, threads: int, frame_interval: float
             session.declare_subscriber(keys.job_stats(job_id), on_stats),
             session.declare_subscriber(keys.job_status(job_id), on_status)]
     cfg = tmp / f"zenoh-{tag}.json5"
-    cfg.write_text(json.dumps({"mode": "peer", "connect": {"endpoints": [endpoint]},
-                               "scouting": {"multicast": {"enabled": False}}}))
+    fabric_config.write_config(cfg, fabric_config.client(creds.role("engine"), [endpoint]))
     cmd = [str(ENGINE), "serve", "--zenoh", str(cfg), "--data", str(tmp / tag), "--engine-id", f"bench-{tag}",
            "--threads", str(threads), "--poll-interval", "0.2", "--once"]
     if frame_interval:

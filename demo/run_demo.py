@@ -121,7 +121,7 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     data = out / "data"
     http_port, zenoh_port = free_port(), free_port()
-    endpoint = f"tcp/127.0.0.1:{zenoh_port}"
+    endpoint = f"tls/127.0.0.1:{zenoh_port}"  # the closed fabric (docs/security.md)
     stack = Stack(out)
     t0 = time.monotonic()
     try:
@@ -141,9 +141,8 @@ def main() -> int:
             time.sleep(0.2)
         else:
             raise SystemExit("[demo] the service did not come up; see logs/service.log")
-        cfg = out / "logs" / "zenoh-worker.json5"
-        cfg.write_text(json.dumps({"mode": "peer", "connect": {"endpoints": [endpoint]},
-                                   "scouting": {"multicast": {"enabled": False}}}))
+        # The worker config the service wrote, with the engine role's certificate.
+        cfg = data / "zenoh-engine.json5"
         for k in range(a.workers):
             stack.start(f"engine-{k}", [str(ENGINE), "serve", "--zenoh", str(cfg), "--data", str(data),
                                         "--engine-id", f"demo-engine-{k}", "--threads", str(a.threads)])

@@ -9,6 +9,7 @@ PACKAGES=(
   libeigen3-dev libhdf5-dev hdf5-tools nlohmann-json3-dev libvalijson-dev
   libcli11-dev libgtest-dev
   flatbuffers-compiler libflatbuffers-dev
+  openssl
   postgresql
   python3 python3-venv python3-dev
 )

@@ -165,9 +165,10 @@ def delete_job(job_id: str, user: UserDep, ctx=Depends(get_ctx)):
     with ctx.db.write() as s:
         job = visible_job(s, job_id, user)
         tell = job.state == q.RUNNING
+        control_token = job.control_token or ""  # the row goes; the engine needs it to stop
         s.delete(job)
     if tell and ctx.dispatcher is not None:
-        ctx.dispatcher.cancel(job_id, f"deleted by {user.name}")
+        ctx.dispatcher.cancel(job_id, f"deleted by {user.name}", control_token)
     delete_files(ctx, job_id)
     return Response(status_code=204)
 

@@ -163,15 +163,15 @@ def delete_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
     with ctx.db.write() as s:
         study = visible_study(s, study_id, user)
         members = _members(s, study_id)
-        tell = [j.id for j in members if j.state == q.RUNNING]
+        tell = [(j.id, j.control_token or "") for j in members if j.state == q.RUNNING]
         ids = [j.id for j in members]
         for j in members:
             s.delete(j)
         s.flush()
         s.delete(study)
     if ctx.dispatcher is not None:
-        for job_id in tell:
-            ctx.dispatcher.cancel(job_id, f"deleted by {user.name}")
+        for job_id, control_token in tell:
+            ctx.dispatcher.cancel(job_id, f"deleted by {user.name}", control_token)
     for job_id in ids:
         delete_files(ctx, job_id)
     import shutil

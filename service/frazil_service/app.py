@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import pathlib
 import shutil
 import subprocess
 import sys
@@ -17,7 +18,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.encoders import jsonable_encoder
 
-from . import __version__
+from . import __version__, private_data_dir
 from .auth import Authenticator
 from .db import Database
 from .dispatch import Dispatcher
@@ -101,7 +102,9 @@ class LimitsAndMetrics:
 
 
 def _die_with_parent() -> None:
-    """The recorder must not outlive a killed service (a restart would start a second one)."""
+    """The recorder must not outlive a killed service (a restart would start a second one);
+    and what it writes under DATA is private (umask 077, docs/security.md)."""
+    os.umask(private_data_dir.UMASK)
     try:
         import ctypes
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, 15)  # PR_SET_PDEATHSIG, SIGTERM
@@ -117,7 +120,7 @@ def start_recorder(settings: Settings, dispatcher: Dispatcher) -> Optional[subpr
         log.warning("recording is on but '%s' is not installed: no .rrd recordings (install the viewer package, "
                     "or set FRAZIL_RECORD=false)", settings.record_command)
         return None
-    cfg = dispatcher.client_config_path()
+    cfg = dispatcher.client_config_path("recorder")
     argv = [cmd, "--zenoh", str(cfg), "--all", "--data", str(settings.data_dir.resolve())]
     log.info("recorder: %s", " ".join(argv))
     try:
@@ -129,8 +132,10 @@ def start_recorder(settings: Settings, dispatcher: Dispatcher) -> Optional[subpr
 
 def create_app(settings: Optional[Settings] = None) -> FastAPI:
     settings = settings or Settings()
-    settings.data_dir.mkdir(parents=True, exist_ok=True)
-    settings.jobs_dir.mkdir(parents=True, exist_ok=True)
+    sqlite_file = None
+    if settings.db_url.startswith("sqlite:///") and settings.db_url.split("///", 1)[1] not in ("", ":memory:"):
+        sqlite_file = pathlib.Path(settings.db_url.split("///", 1)[1])
+    private_data_dir.prepare(settings.data_dir, sqlite_file)
     db = Database(settings.db_url)
     db.migrate()
     auth = Authenticator(db, settings.auth)
@@ -143,7 +148,8 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
         if settings.zenoh:
             ctx.dispatcher = Dispatcher(settings, db, metrics)
             ctx.dispatcher.start()
-            ctx.dispatcher.client_config_path()
+            ctx.dispatcher.client_config_path("engine")
+            ctx.dispatcher.client_config_path("recorder")
             if settings.record:
                 ctx.recorder = start_recorder(settings, ctx.dispatcher)
         try:

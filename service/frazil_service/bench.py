@@ -51,7 +51,7 @@ class _Service:
         self.data = root / f"data-{_free_port()}"
         self.port, self.zport = _free_port(), _free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        self.endpoint = f"tcp/127.0.0.1:{self.zport}"
+        self.endpoint = f"tls/127.0.0.1:{self.zport}"  # the closed fabric (docs/security.md)
         env = {**os.environ, "FRAZIL_RECORD": "false"}
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "frazil_service", "serve", "--host", "127.0.0.1", "--port", str(self.port),
@@ -67,11 +67,9 @@ class _Service:
                 time.sleep(0.1)
         raise RuntimeError("service did not start")
 
-    def worker_config(self) -> pathlib.Path:
-        p = self.data / "bench-worker.json5"
-        p.write_text(json.dumps({"mode": "peer", "connect": {"endpoints": [self.endpoint]},
-                                 "scouting": {"multicast": {"enabled": False}}}))
-        return p
+    def worker_config(self, role: str = "engine") -> pathlib.Path:
+        """The config the service wrote at start, with that role's certificate."""
+        return self.data / f"zenoh-{role}.json5"
 
     def stop(self):
         if self.proc.poll() is None:
@@ -168,9 +166,8 @@ def _latency(svc: _Service, engine: str, runs: int, poll_interval: float) -> dic
     first_frame: dict[str, float] = {}
     first_running: dict[str, float] = {}
     lock = threading.Lock()
-    conf = zenoh.Config.from_json5(json.dumps({"mode": "peer", "connect": {"endpoints": [svc.endpoint]},
-                                               "scouting": {"multicast": {"enabled": False}}}))
-    z = zenoh.open(conf)
+    # Frames and statuses, as the recorder would take them (its role may subscribe to both).
+    z = zenoh.open(zenoh.Config.from_file(str(svc.worker_config("recorder"))))
 
     def on_frame(s):
         jid = keys.parse_job_key(str(s.key_expr))[0]

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import pathlib
 import sys
 from typing import Optional
@@ -31,8 +32,10 @@ def _settings(args) -> "Settings":  # noqa: F821
 def cmd_serve(args) -> int:
     import uvicorn
 
+    from . import private_data_dir
     from .app import create_app
     settings = _settings(args)
+    os.umask(private_data_dir.UMASK)  # DATA is the service account's only (docs/security.md)
     logging.basicConfig(level=getattr(logging, args.log_level.upper(), logging.INFO),
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger("alembic").setLevel(logging.WARNING)
@@ -106,7 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     common(s)
     s.add_argument("--host", help="bind address (default 127.0.0.1)")
     s.add_argument("--port", type=int, help="HTTP port (default 8000)")
-    s.add_argument("--zenoh-listen", action="append", help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447)")
+    s.add_argument("--zenoh-listen", action="append", help="Zenoh endpoint to listen on (default tls/127.0.0.1:7447; TLS only)")
     s.add_argument("--zenoh-connect", action="append", help="Zenoh router endpoint to connect to instead")
     s.add_argument("--no-record", action="store_true", help="do not start the frazil-record recorder")
     s.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
@@ -127,6 +130,9 @@ def build_parser() -> argparse.ArgumentParser:
     ls = usub.add_parser("list", help="list users")
     common(ls)
     ls.set_defaults(fn=cmd_users_list)
+
+    from .fabric_cli import add_parser as add_fabric_parser
+    add_fabric_parser(sub, common, _settings)
 
     b = sub.add_parser("bench", help="measure jobs/s accepted, submit-to-first-frame, polling clients held")
     from .bench import add_arguments

@@ -72,6 +72,10 @@ class Job(Base):
     summary: Mapped[Optional[dict]] = mapped_column(JSON, nullable=True)  # latest statistics row
     summary_step: Mapped[int] = mapped_column(Integer, default=-1)
     wall_seconds: Mapped[Optional[float]] = mapped_column(Float, nullable=True)
+    # The running assignment (migration 0002): what an engine's messages must carry.
+    assignment_token: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
+    control_token: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
+    engine_secret_hash: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
 
     __table_args__ = (Index("ix_jobs_state_owner", "state", "owner_id"),)
 

@@ -11,6 +11,17 @@ One Zenoh session. Callbacks run on Zenoh's threads:
 - `frazil/v1/jobs/*/status`: state changes are written at once; progress and ETA, and
   the statistics of `.../stats` (the latest row is the job's summary), are coalesced in
   memory and written every `stats_flush_s`.
+- Every status and statistic is bound to its assignment (docs/security.md): it counts
+  only on its own job's key, naming the engine the job was handed to and carrying that
+  assignment's token, while the job runs. Anything else is dropped and counted in
+  `frazil_fabric_dropped_messages{reason}` (reasons: DROP_REASONS). No message deletes
+  files.
+- A work request under an engine id that still holds running jobs re-queues them only if
+  it repeats the secret that engine sent when it got them (so a peer posing as that
+  engine cannot take its job away).
+- The session is the closed fabric of fabric_config.py: mutual TLS with the role
+  certificates of fabric_credentials.py (made under DATA on first start) and the
+  access-control rules of the roles.
 - `frazil/v1/engines/*` liveliness (with history, so tokens alive at start-up are seen):
   a token that vanishes re-queues the running job of its engine, counting an attempt.
   After a restart, running jobs whose engine does not reappear within
@@ -18,10 +29,11 @@ One Zenoh session. Callbacks run on Zenoh's threads:
 """
 from __future__ import annotations
 
+import hashlib
+import hmac
 import json
 import logging
 import pathlib
-import shutil
 import threading
 import time
 from dataclasses import dataclass, field
@@ -29,12 +41,27 @@ from typing import Optional
 
 from sqlalchemy import select, update
 
+from . import fabric_config
 from . import queue as q
 from .db import Database, Job
+from .fabric_credentials import FabricCredentials
 from .results import clean, result_summary
 from .settings import Settings
 
 log = logging.getLogger("frazil.dispatch")
+
+# Why a status or statistic was dropped: the fixed label set of frazil_fabric_dropped_messages.
+DROP_REASONS = ("bad_key", "undecodable", "wrong_engine", "bad_token", "not_running")
+
+LATE = "late"  # a message of the job's own assignment after the job ended: ignored, not counted
+
+# How long a checked (job, engine, token) is trusted for statistics and progress without
+# reading the database again; the flush's update is conditional on the token anyway.
+_VERIFIED_S = 2.0
+
+
+def secret_hash(secret: str) -> Optional[str]:
+    return hashlib.sha256(secret.encode()).hexdigest() if secret else None
 
 
 @dataclass
@@ -55,6 +82,7 @@ class _Pending:
     stats: Optional[dict] = None
     step: int = -1
     at: float = field(default_factory=time.time)
+    token: Optional[str] = None   # the assignment it came with (None: a trusted in-process call)
 
 
 class Dispatcher:
@@ -72,6 +100,8 @@ class Dispatcher:
         self._decls = []
         self.started_at = time.monotonic()
         self.ready = threading.Event()
+        self._verified: dict[str, tuple[str, str, float]] = {}  # job -> (engine, token, checked at)
+        self.credentials = FabricCredentials(settings.fabric_dir)
 
     # ------------------------------------------------------------------ life cycle
 
@@ -80,10 +110,11 @@ class Dispatcher:
         from frazil_proto import keys
 
         self.started_at = time.monotonic()
+        self.credentials.ensure(self.settings.fabric_hosts or None)
         if self.settings.zenoh_config:
             conf = zenoh.Config.from_file(str(self.settings.zenoh_config))
         else:
-            conf = zenoh.Config.from_json5(json.dumps(self.settings.zenoh_config_dict()))
+            conf = zenoh.Config.from_json5(json.dumps(self.session_config()))
         self.session = zenoh.open(conf)
         s = self.session
         self._decls = [
@@ -97,7 +128,8 @@ class Dispatcher:
             t.start()
             self._threads.append(t)
         self.ready.set()
-        log.info("zenoh session open: %s", self.settings.zenoh_config or self.settings.zenoh_config_dict())
+        log.info("zenoh session open (%s): %s", "own config" if self.settings.zenoh_config else "closed fabric",
+                 self.settings.zenoh_config or self.settings.zenoh_endpoints())
 
     def stop(self) -> None:
         self._stop.set()
@@ -231,14 +263,19 @@ class Dispatcher:
             query.reply(keys.WORK_REQUEST, b"")
             return
         try:
-            payload = self.hand_out(eid)
+            payload = self.hand_out(eid, query.parameters.get("secret") or "")
         except Exception:  # noqa: BLE001 - never leave a worker without an answer
             log.exception("work request of %s", eid)
             payload = b""
         query.reply(keys.WORK_REQUEST, payload)
 
-    def hand_out(self, eid: str) -> bytes:
-        """The envelope of the next job for engine eid (now running there), or b''."""
+    def hand_out(self, eid: str, secret: str = "") -> bytes:
+        """The envelope of the next job for engine eid (now running there), or b''.
+
+        `secret` is what the engine sends with every work request (random per process):
+        jobs still running on eid are resolved as stale only when it matches the one they
+        were handed out with; otherwise the request is dropped (someone else asks under
+        eid) and answered with no work."""
         now = time.time()
         with self._lock:
             info = self.engines.get(eid)
@@ -246,12 +283,20 @@ class Dispatcher:
                 info.last_request = now
         with self._work_lock, self.db.write() as s:
             stale = s.execute(select(Job).where(Job.state == q.RUNNING, Job.engine_id == eid)).scalars().all()
+            presented = secret_hash(secret)
+            if any(not hmac.compare_digest((job.engine_secret_hash or "").encode(), (presented or "").encode())
+                   for job in stale):
+                log.warning("work request under engine id %s does not repeat that engine's secret: dropped "
+                            "(its running jobs %s stay)", eid, ", ".join(j.id for j in stale))
+                self._drop("wrong_engine")
+                return b""
             for job in stale:
                 self._resolve_stale(job, eid)
-            job = q.pick_next(s, eid, now)
+            job = q.pick_next(s, eid, now, engine_secret_hash=presented)
             if job is None:
                 return b""
-            envelope = {"schema_version": 1, "job_id": job.id, "job": job.document}
+            envelope = {"schema_version": 1, "job_id": job.id, "job": job.document,
+                        "token": job.assignment_token, "control_token": job.control_token}
             log.info("job %s -> engine %s (attempt %d)", job.id, eid, job.attempt)
         self._count("dispatched")
         with self._lock:
@@ -271,31 +316,111 @@ class Dispatcher:
 
     # ------------------------------------------------------------------ status and statistics
 
+    def _drop(self, reason: str) -> str:
+        if self.metrics is not None:
+            self.metrics.fabric_dropped.labels(reason).inc()
+        return reason
+
+    def _decode_bound(self, sample, topic: str, decode):
+        """The message of a status or stats sample, or None (dropped and counted) when its
+        key is not its own job's."""
+        from frazil_proto import codec, keys
+        key = str(sample.key_expr)
+        try:
+            key_job, key_topic = keys.parse_job_key(key)
+        except ValueError:
+            key_job, key_topic = "", ""
+        if key_topic != topic:
+            log.warning("dropped a message on %s: not a job %s key", key, topic)
+            self._drop("bad_key")
+            return None
+        try:
+            msg = decode(sample.payload.to_bytes())
+        except (codec.WireError, Exception) as e:  # noqa: BLE001
+            log.warning("dropped an undecodable %s on %s: %s", topic, key, e)
+            self._drop("undecodable")
+            return None
+        if msg.job_id != key_job:
+            log.warning("dropped a %s on %s naming job %r", topic, key, msg.job_id)
+            self._drop("bad_key")
+            return None
+        return msg
+
+    @staticmethod
+    def _mismatch(job: Optional[Job], engine_id: str, token: str) -> Optional[str]:
+        """Why (engine_id, token) does not hold job now (one of DROP_REASONS), LATE for a
+        late message of the job's own, ended assignment (ignored, not counted), or None."""
+        if job is None or not job.assignment_token:
+            return "not_running"
+        if job.engine_id != engine_id:
+            return "wrong_engine"
+        if not hmac.compare_digest(job.assignment_token.encode(), token.encode()):
+            return "bad_token"
+        if job.state != q.RUNNING:
+            return LATE
+        return None
+
+    def _holds(self, job_id: str, engine_id: str, token: str) -> Optional[str]:
+        """As _mismatch, from a recent check or the database (no write transaction)."""
+        now = time.monotonic()
+        seen = self._verified.get(job_id)
+        if seen is not None and seen[0] == engine_id and seen[1] == token and now - seen[2] < _VERIFIED_S:
+            return None
+        with self.db.read() as s:
+            row = s.execute(select(Job.state, Job.engine_id, Job.assignment_token)
+                            .where(Job.id == job_id)).first()
+        why = self._mismatch(None if row is None else Job(state=row[0], engine_id=row[1],
+                                                          assignment_token=row[2]), engine_id, token)
+        if why is None:
+            if len(self._verified) > 10000:
+                self._verified.clear()
+            self._verified[job_id] = (engine_id, token, now)
+        return why
+
     def _on_status(self, sample) -> None:
         from frazil_proto import codec
-        try:
-            st = codec.decode_status(sample.payload.to_bytes())
-        except (codec.WireError, Exception) as e:  # noqa: BLE001
-            log.warning("bad status on %s: %s", sample.key_expr, e)
+        st = self._decode_bound(sample, "status", codec.decode_status)
+        if st is None:
             return
         try:
-            self.apply_status(st.job_id, st.state_name, st.progress, st.eta_s, st.message)
+            why = self.apply_status(st.job_id, st.state_name, st.progress, st.eta_s, st.message,
+                                    engine_id=st.engine_id, token=st.token)
         except Exception:  # noqa: BLE001
             log.exception("status of %s", st.job_id)
-
-    def apply_status(self, job_id: str, state: str, progress: float, eta_s: float, message: str) -> None:
-        if state == q.RUNNING:
-            with self._pending_lock:
-                p = self._pending.setdefault(job_id, _Pending())
-                p.progress, p.eta_s = progress, eta_s
             return
+        if why == LATE:
+            log.info("job %s: late %s status of its ended assignment ignored", st.job_id, st.state_name)
+        elif why is not None:
+            log.warning("dropped a %s status of job %s from engine %r: %s", st.state_name, st.job_id,
+                        st.engine_id, why)
+
+    def apply_status(self, job_id: str, state: str, progress: float, eta_s: float, message: str,
+                     engine_id: Optional[str] = None, token: Optional[str] = None) -> Optional[str]:
+        """Applies an engine's status. With a token (every status from Zenoh) it counts only
+        when (engine_id, token) holds the running job; returns the drop reason, or None.
+        Without one it is trusted (in-process callers)."""
+        bound = token is not None
+        if state == q.RUNNING:
+            if bound:
+                why = self._holds(job_id, engine_id or "", token)
+                if why is not None:
+                    return why if why == LATE else self._drop(why)
+            with self._pending_lock:
+                p = self._pending.get(job_id)
+                if p is None or p.token != token:
+                    p = self._pending[job_id] = _Pending(token=token)
+                p.progress, p.eta_s = progress, eta_s
+            return None
         with self.db.write() as s:
             job = s.get(Job, job_id)
+            if bound:
+                why = self._mismatch(job, engine_id or "", token)
+                if why is not None:
+                    return why if why == LATE else self._drop(why)
             if job is None:
-                self._forget_files(job_id)
-                return
+                return None  # deleted here; its files are the API's to remove, never a message's
             if job.state != q.RUNNING:
-                return  # e.g. cancelled here before the engine confirmed, or re-queued
+                return None  # e.g. cancelled here before the engine confirmed, or re-queued
             if state == q.FINISHED:
                 self._finish(job, message)
                 self._count("finished")
@@ -308,7 +433,9 @@ class Dispatcher:
             elif state == q.QUEUED:
                 q.requeue(job, counted=False, reason=message or "interrupted", max_attempts=self.settings.max_attempts)
                 self._count("requeued_interrupted")
+        self._verified.pop(job_id, None)
         log.info("job %s: engine says %s %s", job_id, state, message)
+        return None
 
     def _finish(self, job: Job, message: str) -> None:
         res = self.settings.job_dir(job.id) / "result.h5"
@@ -323,29 +450,25 @@ class Dispatcher:
         with self._pending_lock:
             self._pending.pop(job.id, None)
 
-    def _forget_files(self, job_id: str) -> None:
-        """A job deleted here whose engine still wrote files (e.g. its cancel checkpoint)."""
-        from frazil_proto import keys
-        try:
-            keys.check_id(job_id)
-        except ValueError:
-            return
-        d = self.settings.job_dir(job_id)
-        if d.is_dir():
-            shutil.rmtree(d, ignore_errors=True)
-
     def _on_stats(self, sample) -> None:
         from frazil_proto import codec
-        try:
-            st = codec.decode_stats(sample.payload.to_bytes())
-        except Exception as e:  # noqa: BLE001
-            log.warning("bad stats on %s: %s", sample.key_expr, e)
+        st = self._decode_bound(sample, "stats", codec.decode_stats)
+        if st is None:
+            return
+        why = self._holds(st.job_id, st.engine_id, st.token)
+        if why == LATE:
+            return
+        if why is not None:
+            self._drop(why)
+            log.warning("dropped statistics of job %s from engine %r: %s", st.job_id, st.engine_id, why)
             return
         values = dict(st.values)
         values.setdefault("time", st.time)
         values.setdefault("step", float(st.step))
         with self._pending_lock:
-            p = self._pending.setdefault(st.job_id, _Pending())
+            p = self._pending.get(st.job_id)
+            if p is None or p.token != st.token:
+                p = self._pending[st.job_id] = _Pending(token=st.token)
             if st.step >= p.step:
                 p.stats, p.step = values, st.step
 
@@ -361,10 +484,14 @@ class Dispatcher:
                 if p.progress is not None:
                     vals["progress"] = float(p.progress)
                     vals["eta_s"] = float(p.eta_s)
+                # Only into the running assignment the messages were checked against.
+                held = [Job.id == job_id, Job.state == q.RUNNING]
+                if p.token is not None:
+                    held.append(Job.assignment_token == p.token)
                 if vals.keys() - {"updated_at"}:
-                    s.execute(update(Job).where(Job.id == job_id, Job.state == q.RUNNING).values(**vals))
+                    s.execute(update(Job).where(*held).values(**vals))
                 if p.stats is not None:
-                    s.execute(update(Job).where(Job.id == job_id, Job.summary_step <= p.step)
+                    s.execute(update(Job).where(*held, Job.summary_step <= p.step)
                               .values(summary=clean(p.stats), summary_step=p.step))
 
     def _flush_loop(self) -> None:
@@ -395,17 +522,36 @@ class Dispatcher:
 
     # ------------------------------------------------------------------ control
 
-    def cancel(self, job_id: str, reason: str = "cancelled by the user") -> None:
+    def cancel(self, job_id: str, reason: str = "cancelled by the user", control_token: Optional[str] = None) -> None:
+        """Tells the engine to stop; the Cancel carries the job's control token (the engine
+        ignores a Cancel without it). Callers that deleted the row pass the token."""
         from frazil_proto import codec, keys
         import zenoh
         if self.session is None:
             return
-        self.session.put(keys.job_control(job_id), codec.encode_control(job_id, codec.ControlCommand.Cancel, reason),
+        if control_token is None:
+            with self.db.read() as s:
+                control_token = s.execute(select(Job.control_token).where(Job.id == job_id)).scalar() or ""
+        payload = codec.encode_control(job_id, codec.ControlCommand.Cancel, reason, token=control_token)
+        self.session.put(keys.job_control(job_id), payload,
                          congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.INTERACTIVE_HIGH,
                          express=True)
 
-    def client_config_path(self) -> pathlib.Path:
-        """A Zenoh config file for workers, the recorder or a viewer (written to DATA)."""
-        path = self.settings.data_dir / "zenoh-client.json5"
-        path.write_text(json.dumps(self.settings.client_zenoh_config_dict(), indent=2) + "\n")
-        return path
+    # ------------------------------------------------------------------ fabric configs
+
+    def session_config(self) -> dict:
+        """The service's own session: the listening peer with the ACL, or (FRAZIL_ZENOH_CONNECT)
+        a client of a zenohd router that enforces the same rules."""
+        if self.settings.zenoh_connect:
+            return fabric_config.client(self.credentials.role("service"),
+                                        fabric_config.tls_endpoints(self.settings.zenoh_connect, "FRAZIL_ZENOH_CONNECT"))
+        return fabric_config.listening_peer(self.credentials,
+                                            fabric_config.tls_endpoints(self.settings.zenoh_listen, "FRAZIL_ZENOH_LISTEN"))
+
+    def client_config_path(self, role: str = "recorder") -> pathlib.Path:
+        """DATA/zenoh-ROLE.json5: the Zenoh config of a worker (role engine) or of the recorder
+        or a viewer (role recorder), with that role's certificate (0600, like DATA itself)."""
+        self.credentials.ensure(self.settings.fabric_hosts or None)
+        connect = list(self.settings.zenoh_connect) or fabric_config.default_connect(self.settings.zenoh_listen)
+        conf = fabric_config.client(self.credentials.role(role), connect)
+        return fabric_config.write_config(self.settings.data_dir / f"zenoh-{role}.json5", conf)

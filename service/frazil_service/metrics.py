@@ -37,3 +37,11 @@ class Metrics:
         self.dispatch_events = Counter("frazil_dispatch_events", "Dispatcher events", ["event"], registry=r)
         self.engines_alive = Gauge("frazil_engines_alive", "Engine workers with a liveliness token", registry=r)
         r.register(_JobStates(db))
+        # Statuses and statistics the dispatcher dropped (docs/security.md), by a fixed set of
+        # reasons, all exported from the start so a scrape can alert on any increase.
+        from .dispatch import DROP_REASONS
+        self.fabric_dropped = Counter("frazil_fabric_dropped_messages",
+                                      "Zenoh status and statistics messages dropped: wrong key, engine or token, "
+                                      "job not running, undecodable", ["reason"], registry=r)
+        for reason in DROP_REASONS:
+            self.fabric_dropped.labels(reason)

@@ -52,6 +52,13 @@ def transition(job: Job, new: str, now: Optional[float] = None, **fields) -> Non
     job.state = new
     job.updated_at = now
     if new == QUEUED:
+        # The assignment ends; the next one gets new tokens (docs/security.md). An ended
+        # job keeps its tokens: the cancel of a running job is sent after the transaction
+        # that ended it, and its engine's late messages are told from forgeries.
+        job.assignment_token = None
+        job.control_token = None
+        job.engine_secret_hash = None
+    if new == QUEUED:
         job.engine_id = None
         job.progress = job.progress if old == RUNNING else 0.0
         job.eta_s = -1.0
@@ -71,11 +78,17 @@ def new_job_id() -> str:
     return f"job-{secrets.token_hex(6)}"
 
 
+def new_token() -> str:
+    """A per-assignment secret (128 bits): it binds an engine's messages to its job."""
+    return secrets.token_hex(16)
+
+
 def new_study_id() -> str:
     return f"st-{secrets.token_hex(6)}"
 
 
-def pick_next(s: Session, engine_id: str, now: Optional[float] = None) -> Optional[Job]:
+def pick_next(s: Session, engine_id: str, now: Optional[float] = None,
+              engine_secret_hash: Optional[str] = None) -> Optional[Job]:
     """Takes the next job for engine_id (queued -> running) or returns None. Call inside a
     write transaction."""
     now = time.time() if now is None else now
@@ -93,7 +106,9 @@ def pick_next(s: Session, engine_id: str, now: Optional[float] = None) -> Option
             # that took it first leaves rowcount 0 here.
             res = s.execute(update(Job).where(Job.id == job_id, Job.state == QUEUED)
                             .values(state=RUNNING, engine_id=engine_id, started_at=now, updated_at=now,
-                                    attempt=Job.lost + 1, eta_s=-1.0, message=""))
+                                    attempt=Job.lost + 1, eta_s=-1.0, message="",
+                                    assignment_token=new_token(), control_token=new_token(),
+                                    engine_secret_hash=engine_secret_hash))
             if res.rowcount == 1:
                 s.execute(update(User).where(User.id == owner).values(last_served_at=now))
                 job = s.get(Job, job_id, populate_existing=True)

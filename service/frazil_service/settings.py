@@ -1,7 +1,8 @@
 """Configuration: environment variables FRAZIL_*, or keyword arguments in tests.
 
 Every setting has a default that needs no set-up on a laptop: SQLite under ./frazil-data,
-Zenoh listening on tcp/127.0.0.1:7447, authentication on only once a user exists.
+Zenoh listening on tls/127.0.0.1:7447 (mutual TLS with credentials the service makes under
+DATA/fabric on first start; docs/security.md), authentication on only once a user exists.
 """
 from __future__ import annotations
 
@@ -42,12 +43,18 @@ class Settings(BaseSettings):
 
     # --- Zenoh
     zenoh: bool = Field(default=True, description="Open the Zenoh session (off: REST only, nothing is dispatched).")
-    zenoh_listen: Annotated[list[str], NoDecode] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    # TLS only: the fabric is closed (mutual TLS + access control by role, docs/security.md).
+    zenoh_listen: Annotated[list[str], NoDecode] = Field(default_factory=lambda: ["tls/127.0.0.1:7447"])
     zenoh_connect: Annotated[list[str], NoDecode] = Field(default_factory=list,
                                                           description="Router endpoints; when set, the service "
                                                           "connects to them instead of listening.")
     zenoh_mode: Literal["peer", "client"] = "peer"
-    zenoh_config: Optional[pathlib.Path] = Field(default=None, description="A full Zenoh JSON5 config; overrides the above.")
+    zenoh_config: Optional[pathlib.Path] = Field(default=None, description="A full Zenoh JSON5 config; overrides the above "
+                                                 "(then its TLS and access control are the admin's).")
+    fabric_hosts: Annotated[list[str], NoDecode] = Field(default_factory=list,
+                                                         description="Host names and addresses clients use to reach "
+                                                         "the listening peer (the certificates' subjectAltName); default "
+                                                         "localhost, 127.0.0.1 and this host's name.")
 
     # --- dispatch
     max_attempts: int = Field(default=3, ge=1, description="Engine losses a job survives before it fails.")
@@ -74,7 +81,7 @@ class Settings(BaseSettings):
 
     job_schema: pathlib.Path = Field(default=REPO_ROOT / "proto" / "job.schema.json")
 
-    @field_validator("zenoh_listen", "zenoh_connect", mode="before")
+    @field_validator("zenoh_listen", "zenoh_connect", "fabric_hosts", mode="before")
     @classmethod
     def _split(cls, v):
         if isinstance(v, str):
@@ -98,18 +105,10 @@ class Settings(BaseSettings):
     def job_dir(self, job_id: str) -> pathlib.Path:
         return self.jobs_dir / job_id
 
-    def zenoh_config_dict(self) -> dict:
-        """The service's own session: listening peer (embedded) or connected to a router."""
-        conf: dict = {"mode": self.zenoh_mode, "scouting": {"multicast": {"enabled": False}}}
-        if self.zenoh_connect:
-            conf["connect"] = {"endpoints": list(self.zenoh_connect)}
-        else:
-            conf["listen"] = {"endpoints": list(self.zenoh_listen)}
-        return conf
+    @property
+    def fabric_dir(self) -> pathlib.Path:
+        """The fabric's CA and role certificates (0700; docs/security.md)."""
+        return self.data_dir / "fabric"
 
-    def client_zenoh_config_dict(self) -> dict:
-        """What a worker, the recorder or a viewer uses to reach this service's Zenoh network."""
-        endpoints = list(self.zenoh_connect) or [e.replace("0.0.0.0", "127.0.0.1") for e in self.zenoh_listen]
-        return {"mode": "peer" if not self.zenoh_connect else "client",
-                "connect": {"endpoints": endpoints},
-                "scouting": {"multicast": {"enabled": False}}}
+    def zenoh_endpoints(self) -> list[str]:
+        return list(self.zenoh_connect) or list(self.zenoh_listen)

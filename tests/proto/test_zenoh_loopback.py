@@ -25,6 +25,7 @@ import pytest
 
 zenoh = pytest.importorskip("zenoh")
 
+import fabric_testbed  # noqa: E402
 from frazil_proto import codec, keys  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -61,13 +62,9 @@ class Service:
     """The service side: one listening peer session with the job's subscriptions."""
 
     def __init__(self, job_id: str):
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        conf = zenoh.Config.from_json5(json.dumps({
-            "mode": "peer",
-            "listen": {"endpoints": [self.endpoint]},
-            "scouting": {"multicast": {"enabled": False}},
-        }))
-        self.session = zenoh.open(conf)
+        # The closed fabric (tests/fabric_testbed.py): TLS, the service's certificate and ACL.
+        self.endpoint = fabric_testbed.tls_endpoint(free_port())
+        self.session = zenoh.open(fabric_testbed.zenoh_config(fabric_testbed.listening_config(self.endpoint)))
         self.job_id = job_id
         self.frames, self.stats, self.status = [], [], []
         self.work_requests = []
@@ -108,8 +105,12 @@ class Service:
 
 class Worker:
     def __init__(self, endpoint: str, *args: str):
+        import tempfile
+        fd, self.config = tempfile.mkstemp(suffix=".json5")
+        os.close(fd)
+        fabric_testbed.write(pathlib.Path(self.config), fabric_testbed.client_config("engine", endpoint))
         self.proc = subprocess.Popen(
-            [str(loopback_bin()), "--connect", endpoint, "--engine", "loopback-engine", *args],
+            [str(loopback_bin()), "--zenoh", self.config, "--engine", "loopback-engine", *args],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
     def read_result(self, timeout=60.0) -> dict:
@@ -136,6 +137,7 @@ class Worker:
         finally:
             if self.proc.poll() is None:
                 self.proc.kill()
+            os.unlink(self.config)
 
 
 def expected_positions(n: int, step: int) -> np.ndarray:

@@ -26,6 +26,7 @@ import httpx
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "proto" / "python"))
 sys.path.insert(0, str(ROOT / "service"))
+sys.path.insert(0, str(ROOT / "tests"))  # fabric_testbed: the closed fabric's test credentials
 
 BUILD = ROOT / os.environ.get("FRAZIL_BUILD_DIR", "build")
 ENGINE = pathlib.Path(os.environ.get("FRAZIL_ENGINE_BIN", BUILD / "bin" / "frazil-engine"))
@@ -74,7 +75,7 @@ class ServiceProc:
         self.data = data
         self.http_port = free_port()
         self.zenoh_port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.zenoh_port}"
+        self.endpoint = f"tls/127.0.0.1:{self.zenoh_port}"
         self.env = {**os.environ, "FRAZIL_RECORD": "false", "FRAZIL_REATTACH_GRACE_S": "8",
                     "FRAZIL_STATS_FLUSH_S": "0.2", "PYTHONUNBUFFERED": "1", **(env or {})}
         self.proc: Optional[subprocess.Popen] = None
@@ -110,15 +111,19 @@ class ServiceProc:
                 self.proc.kill()
                 self.proc.wait()
 
-    def client_config(self) -> pathlib.Path:
-        path = self.data / f"zenoh-worker-{self.zenoh_port}.json5"
-        path.write_text(json.dumps({
-            "mode": "peer",
-            "connect": {"endpoints": [self.endpoint],
-                        "retry": {"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 1.5}},
-            "scouting": {"multicast": {"enabled": False}},
-        }))
-        return path
+    def credentials(self):
+        """The service's own fabric credentials under DATA/fabric (made now if the service has
+        not started yet: the same code, so the service keeps them)."""
+        from frazil_service.fabric_credentials import FabricCredentials
+        self.data.mkdir(parents=True, exist_ok=True)
+        return FabricCredentials(self.data / "fabric").ensure()
+
+    def client_config(self, role: str = "engine") -> pathlib.Path:
+        """A worker's (or recorder's) Zenoh config with that role's certificate, as the service
+        writes DATA/zenoh-ROLE.json5, plus a connect retry for service restarts."""
+        import fabric_testbed
+        conf = fabric_testbed.client_config(role, self.endpoint, self.credentials())
+        return fabric_testbed.write(self.data / f"zenoh-{role}-{self.zenoh_port}.json5", conf)
 
 
 class WorkerProc:

@@ -11,7 +11,7 @@ import pytest
 
 HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
-for p in (ROOT / "proto" / "python", ROOT / "viewer", HERE):
+for p in (ROOT / "proto" / "python", ROOT / "viewer", HERE, ROOT / "tests"):
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
 

@@ -24,18 +24,18 @@ import zenoh
 from frazil_proto import codec, keys
 
 
-def peer_config(listen: Optional[str] = None, connect: Optional[str] = None) -> zenoh.Config:
-    conf = {"mode": "peer", "scouting": {"multicast": {"enabled": False}}}
+def peer_config(listen: Optional[str] = None, connect: Optional[str] = None, role: str = "recorder") -> zenoh.Config:
+    """The closed fabric (tests/fabric_testbed.py): a listening side with the service's
+    certificate and access control, or a client of the given role."""
+    import fabric_testbed
     if listen:
-        conf["listen"] = {"endpoints": [listen]}
-    if connect:
-        conf["connect"] = {"endpoints": [connect]}
-    return zenoh.Config.from_json5(json.dumps(conf))
+        return fabric_testbed.zenoh_config(fabric_testbed.listening_config(listen))
+    return fabric_testbed.zenoh_config(fabric_testbed.client_config(role, connect))
 
 
-def config_json5(connect: str) -> str:
-    return json.dumps({"mode": "peer", "connect": {"endpoints": [connect]},
-                       "scouting": {"multicast": {"enabled": False}}})
+def config_json5(connect: str, role: str = "recorder") -> str:
+    import fabric_testbed
+    return json.dumps(fabric_testbed.client_config(role, connect))
 
 
 class Result:

@@ -78,7 +78,7 @@ class Recorder:
 @pytest.fixture
 def net(tmp_path):
     """A listening peer session (the 'engine side') and the data dir."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint = f"tls/127.0.0.1:{free_port()}"
     session = zenoh.open(peer_config(listen=endpoint))
     data = tmp_path / "data"
     data.mkdir()
@@ -300,7 +300,7 @@ def test_records_the_real_worker(tmp_path, net, recorders):
         pytest.skip(f"{exe} has no 'serve' command yet (the worker)")
     session, endpoint, data = net
     cfg = tmp_path / "worker.json5"
-    cfg.write_text(config_json5(endpoint))
+    cfg.write_text(config_json5(endpoint, role="engine"))
     engine_id = "viewer-test-worker"
     token_seen = threading.Event()
     liveliness = session.liveliness().declare_subscriber(keys.engine(engine_id), lambda s: token_seen.set())

@@ -1,5 +1,7 @@
 """Fixtures for the engine worker tests: a listening Zenoh peer playing the service side,
-and real `frazil-engine serve` processes connecting to it (no mocks)."""
+and real `frazil-engine serve` processes connecting to it (no mocks). The fabric is the
+closed one (tests/fabric_testbed.py): the hub listens with the service's certificate and
+access control, workers connect with the engine role's."""
 from __future__ import annotations
 
 import json
@@ -8,15 +10,18 @@ import pathlib
 import signal
 import socket
 import subprocess
+import sys
 import threading
 import time
 
 import pytest
 import zenoh
 
-from frazil_proto import codec, keys
-
 ROOT = pathlib.Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "tests"))  # fabric_testbed: the closed fabric's test credentials
+import fabric_testbed  # noqa: E402
+from frazil_proto import codec, keys  # noqa: E402
+
 STATE = {0: "queued", 1: "running", 2: "finished", 3: "failed", 4: "cancelled"}
 
 
@@ -46,13 +51,8 @@ class Hub:
     """The service side of the wire: listens, records every job's frames, stats and status."""
 
     def __init__(self, endpoint: str | None = None):
-        self.endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
-        conf = zenoh.Config.from_json5(json.dumps({
-            "mode": "peer",
-            "listen": {"endpoints": [self.endpoint]},
-            "scouting": {"multicast": {"enabled": False}},
-        }))
-        self.session = zenoh.open(conf)
+        self.endpoint = endpoint or fabric_testbed.tls_endpoint(free_port())
+        self.session = zenoh.open(fabric_testbed.zenoh_config(fabric_testbed.listening_config(self.endpoint)))
         self.lock = threading.Lock()
         self.frames: dict[str, list] = {}
         self.stats: dict[str, list] = {}
@@ -83,10 +83,8 @@ class Hub:
         self.queryable = self.session.declare_queryable(keys.WORK_REQUEST, on_work)
 
     def config_file(self, tmp: pathlib.Path) -> pathlib.Path:
-        p = tmp / f"zenoh-{free_port()}.json5"
-        p.write_text(json.dumps({"mode": "peer", "connect": {"endpoints": [self.endpoint]},
-                                 "scouting": {"multicast": {"enabled": False}}}))
-        return p
+        return fabric_testbed.write(tmp / f"zenoh-{free_port()}.json5",
+                                    fabric_testbed.client_config("engine", self.endpoint))
 
     def push(self, engine_id: str, envelope) -> None:
         data = envelope if isinstance(envelope, bytes) else json.dumps(envelope).encode()
