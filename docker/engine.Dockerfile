@@ -11,8 +11,9 @@ FROM debian:12
 RUN apt-get update -qq && apt-get install -y -qq --no-install-recommends libhdf5-103-1 libgomp1 \
     && rm -rf /var/lib/apt/lists/*
 COPY --from=build /build/bin/frazil-engine /usr/local/bin/frazil-engine
-COPY docker/zenoh-client.json5 /etc/frazil/zenoh.json5
 VOLUME /data
 # SIGTERM checkpoints the running job and hands it back to the queue (docs/engine.md).
 STOPSIGNAL SIGTERM
-ENTRYPOINT ["frazil-engine", "serve", "--zenoh", "/etc/frazil/zenoh.json5", "--data", "/data"]
+# The engine role's config and certificate, made in the data volume by compose's `fabric`
+# container (docs/security.md).
+ENTRYPOINT ["frazil-engine", "serve", "--zenoh", "/data/zenoh-engine.json5", "--data", "/data"]

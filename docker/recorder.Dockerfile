@@ -6,4 +6,5 @@ COPY . .
 RUN bash scripts/setup-system.sh && make venv
 ENV PATH=/src/.venv/bin:$PATH
 VOLUME /data
-ENTRYPOINT ["frazil-record", "--zenoh", "/src/docker/zenoh-client.json5", "--all", "--data", "/data"]
+# The recorder role's config and certificate, made in the data volume (docs/security.md).
+ENTRYPOINT ["frazil-record", "--zenoh", "/data/zenoh-recorder.json5", "--all", "--data", "/data"]

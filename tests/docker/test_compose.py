@@ -62,4 +62,19 @@ def test_the_entrypoints_are_real_commands():
     ep = (DOCKER / "engine.Dockerfile").read_text()
     for opt in re.findall(r'"(--[a-z-]+)"', ep):
         assert opt in help_text, f"engine.Dockerfile uses {opt}, which `frazil-engine serve` does not have"
-    assert (DOCKER / "zenoh-client.json5").is_file()
+    # The closed fabric (docs/security.md): TLS only, each container with its own role's config.
+    assert not (DOCKER / "zenoh-client.json5").exists()
+    text = (DOCKER / "compose.yaml").read_text()
+    assert "tcp/" not in text and "tls/zenohd:7447" in text
+    assert '"/data/zenoh-engine.json5"' in ep
+    assert '"/data/zenoh-recorder.json5"' in (DOCKER / "recorder.Dockerfile").read_text()
+    c = compose()["services"]
+    assert c["zenohd"]["command"] == ["-c", "/data/zenoh-router.json5"]
+    assert c["zenohd"]["depends_on"]["fabric"]["condition"] == "service_completed_successfully"
+    from frazil_service.cli import build_parser
+    fabric = " ".join(c["fabric"]["command"])
+    for sub in ("router-config", "configs"):
+        assert f"frazil-service fabric {sub}" in fabric
+    build_parser().parse_args(["fabric", "router-config", "--data", "/data", "--host", "zenohd", "--listen",
+                               "tls/0.0.0.0:7447", "--out", "/data/zenoh-router.json5"])
+    build_parser().parse_args(["fabric", "configs", "--data", "/data", "--zenoh-connect", "tls/zenohd:7447"])
