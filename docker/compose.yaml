@@ -14,7 +14,7 @@ services:
     entrypoint: ["sh", "-c"]
     command:
       - >-
-        frazil-service fabric router-config --data /data --host zenohd --listen tls/0.0.0.0:7447
+        frazil-service fabric router-config --data /data --name zenohd --listen tls/0.0.0.0:7447
         --out /data/zenoh-router.json5 &&
         frazil-service fabric configs --data /data --zenoh-connect tls/zenohd:7447
     environment:

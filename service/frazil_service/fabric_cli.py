@@ -39,7 +39,7 @@ def cmd_issue(args, settings_of) -> int:
     creds = _creds(settings).ensure(settings.fabric_hosts or None)
     out = pathlib.Path(args.out)
     out.mkdir(mode=0o700, parents=True, exist_ok=True)
-    files = creds.issue(args.role, out / f"{args.role}.pem", out / f"{args.role}.key", args.host or None)
+    files = creds.issue(args.role, out / f"{args.role}.pem", out / f"{args.role}.key", args.names or None)
     ca = out / "ca.pem"
     shutil.copyfile(creds.ca_certificate, ca)
     ca.chmod(0o600)
@@ -70,7 +70,7 @@ def cmd_rotate(args, settings_of) -> int:
 def cmd_router_config(args, settings_of) -> int:
     from . import fabric_config
     settings = settings_of(args)
-    creds = _creds(settings).ensure(args.host or settings.fabric_hosts or None)
+    creds = _creds(settings).ensure(args.names or settings.fabric_hosts or None)
     conf = fabric_config.router(creds, fabric_config.tls_endpoints(args.listen or ["tls/0.0.0.0:7447"], "--listen"))
     path = fabric_config.write_config(pathlib.Path(args.out), conf)
     print(path)
@@ -92,7 +92,8 @@ def add_parser(sub, common, settings_of) -> None:
     i = fsub.add_parser("issue", help="a certificate and client config for a worker, recorder or router elsewhere")
     i.add_argument("role", choices=["engine", "recorder", "router", "service"])
     i.add_argument("--out", required=True, help="folder to write ROLE.pem, ROLE.key, ca.pem, zenoh-ROLE.json5 to")
-    i.add_argument("--host", action="append", help="a name or address of that machine (router: clients use it)")
+    i.add_argument("--name", action="append", dest="names",
+                   help="a name or address of that machine (router: what clients dial); repeatable")
     i.add_argument("--connect", action="append", help="endpoint the client connects to (default: the service's)")
     i.add_argument("--listen", action="append", help="router only: its listen endpoint (default tls/0.0.0.0:7447)")
     wire(i, cmd_issue)
@@ -101,5 +102,6 @@ def add_parser(sub, common, settings_of) -> None:
     rc = fsub.add_parser("router-config", help="a zenohd config enforcing the roles (several hosts)")
     rc.add_argument("--out", required=True)
     rc.add_argument("--listen", action="append", help="default tls/0.0.0.0:7447")
-    rc.add_argument("--host", action="append", help="names and addresses clients use to reach the router")
+    rc.add_argument("--name", action="append", dest="names",
+                    help="names and addresses clients use to reach the router; repeatable")
     wire(rc, cmd_router_config)

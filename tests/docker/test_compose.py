@@ -75,6 +75,6 @@ def test_the_entrypoints_are_real_commands():
     fabric = " ".join(c["fabric"]["command"])
     for sub in ("router-config", "configs"):
         assert f"frazil-service fabric {sub}" in fabric
-    build_parser().parse_args(["fabric", "router-config", "--data", "/data", "--host", "zenohd", "--listen",
+    build_parser().parse_args(["fabric", "router-config", "--data", "/data", "--name", "zenohd", "--listen",
                                "tls/0.0.0.0:7447", "--out", "/data/zenoh-router.json5"])
     build_parser().parse_args(["fabric", "configs", "--data", "/data", "--zenoh-connect", "tls/zenohd:7447"])

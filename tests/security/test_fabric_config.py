@@ -52,3 +52,25 @@ def test_credentials_are_private_and_configs_tls_only(tmp_path):
     ca = creds.ca_certificate.read_bytes()
     assert creds.ensure().ca_certificate.read_bytes() == ca
     assert creds.rotate().ca_certificate.read_bytes() != ca
+
+
+def test_fabric_cli_issues_private_working_configs(tmp_path):
+    """`frazil-service fabric issue ROLE` (a worker or router elsewhere): key, certificate, CA and
+    a config that Zenoh accepts, all 0600, the certificate naming the machine."""
+    import subprocess
+
+    import zenoh
+    from frazil_service.cli import main
+    data, out = tmp_path / "data", tmp_path / "w7"
+    assert main(["fabric", "issue", "engine", "--data", str(data), "--out", str(out), "--name", "w7.example",
+                 "--connect", "tls/router.example:7447"]) == 0
+    assert main(["fabric", "issue", "router", "--data", str(data), "--out", str(tmp_path / "r"),
+                 "--name", "router.example"]) == 0
+    for f in [*out.iterdir(), *(tmp_path / "r").iterdir()]:
+        assert stat.S_IMODE(f.stat().st_mode) == 0o600, f
+    zenoh.Config.from_file(str(out / "zenoh-engine.json5"))
+    zenoh.Config.from_file(str(tmp_path / "r" / "zenoh-router.json5"))
+    assert json.loads((out / "zenoh-engine.json5").read_text())["connect"]["endpoints"] == ["tls/router.example:7447"]
+    text = subprocess.run(["openssl", "x509", "-in", str(tmp_path / "r" / "router.pem"), "-noout", "-subject",
+                           "-ext", "subjectAltName"], capture_output=True, text=True, check=True).stdout
+    assert "CN = frazil-router" in text and "DNS:router.example" in text
