@@ -41,6 +41,9 @@ TRAFFIC = (
     ("put", "service", ("engine",), ENGINE_JOBS),
     ("put", "service", ("engine",), CONTROL),
     ("put", "service", ("recorder",), ANNOUNCE),
+    # The recorder asks the service to vouch for a job before recording it
+    # (frazil/v1/announce/jobs/{id}, a queryable of the service).
+    ("query", "recorder", ("service",), ANNOUNCE),
     ("query", "service", ("engine",), ENGINE),
     ("query", "service", ("engine",), LATEST_FRAME),
     # the recorder (or a viewer): subscribes, asks for the latest frame, and may ask for

@@ -17,7 +17,9 @@ def test_roles_get_only_their_permissions():
     # The recorder may only subscribe, query latest_frame and put on control (SendRadii).
     assert set(rec_in) == {"declare_subscriber", "query", "put"}
     assert rec_in["put"] == {"frazil/v1/jobs/*/control"}
-    assert rec_in["query"] == {"frazil/v1/jobs/*/latest_frame"}
+    assert rec_in["query"] == {"frazil/v1/jobs/*/latest_frame", "frazil/v1/announce/**"}
+    assert perm["recorder"]["egress"]["reply"] == {"frazil/v1/jobs/*/latest_frame", "frazil/v1/announce/**"}
+    assert "frazil/v1/announce/**" in perm["service"]["ingress"]["declare_queryable"]
     assert rec_in["declare_subscriber"] == {"frazil/v1/jobs/*/frames", "frazil/v1/jobs/*/stats",
                                             "frazil/v1/jobs/*/status", "frazil/v1/announce/**"}
     # An engine may not read other jobs' data, put control or push jobs, or answer work requests.
@@ -74,3 +76,32 @@ def test_fabric_cli_issues_private_working_configs(tmp_path):
     text = subprocess.run(["openssl", "x509", "-in", str(tmp_path / "r" / "router.pem"), "-noout", "-subject",
                            "-ext", "subjectAltName"], capture_output=True, text=True, check=True).stdout
     assert "CN = frazil-router" in text and "DNS:router.example" in text
+
+
+def test_only_the_recorder_may_ask_the_service_to_vouch_for_a_job():
+    """frazil/v1/announce/jobs/{id}: the recorder's query reaches the service's queryable and
+    its answer comes back; an engine's query gets nothing."""
+    import time
+
+    import zenoh
+
+    import fabric_testbed as fb
+    ep = fb.tls_endpoint()
+    svc = zenoh.open(fb.zenoh_config(fb.listening_config(ep)))
+    try:
+        q = svc.declare_queryable("frazil/v1/announce/jobs/*", lambda q: q.reply(str(q.key_expr), b"vouched"))
+        rec = zenoh.open(fb.zenoh_config(fb.client_config("recorder", ep)))
+        eng = zenoh.open(fb.zenoh_config(fb.client_config("engine", ep)))
+        time.sleep(0.5)
+
+        def ask(s):
+            return [r.ok.payload.to_bytes() for r in s.get("frazil/v1/announce/jobs/job-1", timeout=3.0)
+                    if r.ok is not None]
+
+        assert ask(rec) == [b"vouched"]
+        assert ask(eng) == []
+        for s in (rec, eng):
+            s.close()
+        q.undeclare()
+    finally:
+        svc.close()
