@@ -50,7 +50,7 @@ class FrameCounter:
 @pytest.fixture
 def lab(cluster):
     cluster.add_worker("w1")
-    counter = FrameCounter(cluster.service.client_config())
+    counter = FrameCounter(cluster.service.client_config("recorder"))   # a viewer
     try:
         yield cluster, counter
     finally:
