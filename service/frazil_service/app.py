@@ -21,7 +21,7 @@ from . import __version__
 from .auth import Authenticator
 from .db import Database
 from .dispatch import Dispatcher
-from .metrics import Metrics
+from .metrics import Metrics, method_label, status_label
 from .settings import Settings
 
 log = logging.getLogger("frazil.service")
@@ -90,8 +90,9 @@ class LimitsAndMetrics:
         finally:
             route = scope.get("route")
             path = getattr(route, "path", "unmatched")
-            self.metrics.requests.labels(scope["method"], path, str(status["code"])).inc()
-            self.metrics.latency.labels(scope["method"], path).observe(time.perf_counter() - t0)
+            method = method_label(scope["method"])
+            self.metrics.requests.labels(method, path, status_label(status["code"])).inc()
+            self.metrics.latency.labels(method, path).observe(time.perf_counter() - t0)
 
     async def _reject(self, send):
         body = b'{"detail":"request body too large (max_request_bytes = %d)"}' % self.max_bytes

@@ -25,6 +25,27 @@ class _JobStates:
         yield g
 
 
+# The label values a request may add: a fixed set, so that no client can grow /metrics
+# (issue 15, finding 6: odd method strings each made a new series). Routes are the app's
+# own templates (or "unmatched"); statuses the service answers with are kept, any other
+# is counted by its class.
+HTTP_METHODS = ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS")
+OTHER = "other"
+
+
+def method_label(method: str) -> str:
+    return method if method in HTTP_METHODS else OTHER
+
+
+HTTP_STATUSES = frozenset({200, 201, 204, 206, 304, 400, 401, 403, 404, 405, 409, 413, 416, 422, 429, 500, 503})
+
+
+def status_label(code: int) -> str:
+    if code in HTTP_STATUSES:
+        return str(code)
+    return f"{code // 100}xx" if 100 <= code <= 599 else OTHER
+
+
 class Metrics:
     def __init__(self, db: Database):
         self.registry = CollectorRegistry()
