@@ -16,13 +16,15 @@ router = APIRouter()
 
 
 @router.get("/v1/engines", response_model=list[EngineOut], tags=["engines"],
-            summary="Engine workers alive (liveliness) and the job each runs")
+            summary="Engine workers alive (liveliness) and, for an admin, the job each runs")
 def engines(user: UserDep, ctx=Depends(get_ctx)):
     if ctx.dispatcher is None:
         return []
     alive = ctx.dispatcher.alive_engines()
-    with ctx.db.read() as s:
-        running = dict(s.execute(select(Job.engine_id, Job.id).where(Job.state == q.RUNNING)).all())
+    running: dict = {}
+    if user.is_admin:  # another user's job id is theirs to know (issue 15, finding 10)
+        with ctx.db.read() as s:
+            running = dict(s.execute(select(Job.engine_id, Job.id).where(Job.state == q.RUNNING)).all())
     return [EngineOut(engine_id=e.engine_id, alive_since=ts(e.alive_since), host=e.host, version=e.version,
                       threads=e.threads, job_id=running.get(e.engine_id), last_request=ts(e.last_request),
                       jobs_run=e.jobs_run)

@@ -11,6 +11,7 @@ Modes (setting `auth`): `on`: every /v1 request needs `Authorization: Bearer <to
 from __future__ import annotations
 
 import hashlib
+import ipaddress
 import secrets
 import threading
 import time
@@ -127,3 +128,23 @@ class Authenticator:
                 self._cache.clear()
             self._cache[h] = (now, p)
         return p
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:  # a host name: it may resolve to anything
+        return False
+
+
+def open_bind_refusal(mode: str, host: str, auth: "Authenticator") -> Optional[str]:
+    """Why `serve` must not start, or None. auto is open (everyone is the admin `local`)
+    while no user exists: fine on loopback, not on an address others reach (issue 15,
+    finding 10)."""
+    if mode != "auto" or is_loopback(host) or not auth.open_mode():
+        return None
+    return (f"refusing to serve on {host} with auth=auto while no user exists: anyone who reaches it would act "
+            "as the admin 'local'. Add a user first (frazil-service users add NAME --admin), or set FRAZIL_AUTH=on, "
+            "or bind 127.0.0.1")

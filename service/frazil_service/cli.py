@@ -37,6 +37,11 @@ def cmd_serve(args) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger("alembic").setLevel(logging.WARNING)
     app = create_app(settings)
+    from .auth import open_bind_refusal
+    refusal = open_bind_refusal(settings.auth, settings.host, app.state.ctx.auth)
+    if refusal:
+        print(f"frazil-service: {refusal}", file=sys.stderr)
+        return 2
     logging.getLogger("frazil.service").info(
         "data dir %s, database %s, http://%s:%d (docs at /docs)", settings.data_dir.resolve(),
         settings.db_url.split("@")[-1], settings.host, settings.port)

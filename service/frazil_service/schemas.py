@@ -189,7 +189,8 @@ class EngineOut(BaseModel):
     host: str
     version: str
     threads: int
-    job_id: Optional[str] = Field(None, description="The job it runs now; null when idle.")
+    job_id: Optional[str] = Field(None, description="The job it runs now; null when idle, and always null "
+                                  "for a user who is not an admin.")
     last_request: Optional[dt.datetime] = None
     jobs_run: int
 
