@@ -37,6 +37,7 @@ add_library(frazil_core STATIC
   src/contact/cor_table.cpp
   src/contact/restitution.cpp
   src/job.cpp
+  src/job_input.cpp
   src/job_schema.cpp
   src/insertion.cpp
   src/neighbor/pair_list.cpp
@@ -86,6 +87,7 @@ add_executable(frazil_tests
   tests/test_friction.cpp
   tests/test_settling.cpp
   tests/test_io.cpp
+  tests/test_bounds.cpp
 )
 target_link_libraries(frazil_tests PRIVATE frazil_core GTest::gtest_main)
 target_compile_definitions(frazil_tests PRIVATE

@@ -4,6 +4,8 @@
 #include <atomic>
 #include <csignal>
 #include <cstdio>
+#include <algorithm>
+#include <fstream>
 #include <iostream>
 
 #include <CLI/CLI.hpp>
@@ -16,6 +18,7 @@
 #include "frazil/build_info.hpp"
 #include "frazil/contact/cor_table.hpp"
 #include "frazil/impact.hpp"
+#include "frazil/insertion.hpp"
 #include "frazil/io/h5_file.hpp"
 #include "frazil/job.hpp"
 #include "frazil/run_driver.hpp"
@@ -38,6 +41,54 @@ double parse_damping(const std::string& model, double b) {
   if (model != "generalised" && !frazil::damping_exponent(model, out))
     throw frazil::JobError("--damping", "unknown model '" + model + "'");
   return out;
+}
+
+nlohmann::json read_json(std::istream& in, const std::string& what) {
+  try {
+    return nlohmann::json::parse(in);
+  } catch (const nlohmann::json::parse_error& e) {
+    throw frazil::JobError(what, std::string("not valid JSON: ") + e.what());
+  }
+}
+
+// The one implementation of the job checks, for the service too (service/frazil_service/
+// jobdoc.py runs this on every document it accepts): a verdict per document.
+int validate_batch(const std::string& path, bool with_particles, double memory_bytes) {
+  nlohmann::json docs;
+  if (path == "-") {
+    docs = read_json(std::cin, "JOB");
+  } else {
+    std::ifstream in(path);
+    if (!in) throw frazil::JobError("JOB", "cannot open '" + path + "'");
+    docs = read_json(in, "JOB");
+  }
+  if (!docs.is_array()) throw frazil::JobError("JOB", "--batch wants a JSON array of jobs");
+  nlohmann::json out = nlohmann::json::array();
+  for (const nlohmann::json& item : docs) {
+    try {
+      if (!item.is_object() || !item.contains("job"))
+        throw frazil::JobError("JOB", "--batch wants objects {\"job\": {...}, \"input\": FILE}");
+      frazil::JobConfig job = frazil::parse_job(item["job"]);
+      // The file the service staged for insertion.packing or insertion.from_job.
+      if (item.contains("input") && job.insertion.kind == frazil::InsertionSpec::Kind::hdf5 && job.insertion.path.empty())
+        job.insertion.path = item["input"].get<std::string>();
+      double n = 0, bytes = 0;
+      if (with_particles) {
+        const frazil::ParticleInit init = frazil::insert_particles(job, memory_bytes);
+        frazil::check_particles(job, init, memory_bytes);
+        n = static_cast<double>(init.size());
+        const auto [lo, hi] = std::minmax_element(init.z.begin(), init.z.end());
+        const double r_max = *std::max_element(init.radius.begin(), init.radius.end());
+        bytes = frazil::estimate_cost(n, job.sim.domain, r_max, *hi - *lo).total();
+      }
+      out.push_back({{"ok", true}, {"job", job.document}, {"particles", n}, {"steps", job.total_steps()},
+                     {"estimated_bytes", bytes}});
+    } catch (const frazil::JobError& e) {
+      out.push_back({{"ok", false}, {"field", e.field()}, {"error", e.why()}});
+    }
+  }
+  std::cout << out.dump() << "\n";
+  return 0;
 }
 
 }  // namespace
@@ -76,7 +127,17 @@ int main(int argc, char** argv) {
 
   // validate
   auto* validate = app.add_subcommand("validate", "Check a job file; prints the job with every default filled in");
-  validate->add_option("JOB", job_path, "Job file")->required();
+  validate->add_option("JOB", job_path, "Job file ('-': standard input)")->required();
+  bool with_particles = false, batch = false;
+  double memory_bytes = 0;
+  validate->add_flag("--particles", with_particles,
+                     "Also make and check the initial particles, as run does (domain, overlaps, dt, memory)");
+  validate->add_option("--memory-bytes", memory_bytes,
+                       "Memory to check the job against (default: this machine's)")->check(CLI::PositiveNumber);
+  validate->add_flag("--batch", batch,
+                     "JOB holds a JSON array of {job, input}: a job and, for insertion.packing or .from_job, the "
+                     "file it names; print one JSON array of verdicts, {ok, job, particles, steps, estimated_bytes} "
+                     "or {ok: false, field, error} (the service's validator)");
 
   // impact
   auto* impact = app.add_subcommand("impact", "Simulate one normal (or oblique) collision and print one JSON object");
@@ -141,7 +202,11 @@ int main(int argc, char** argv) {
     }
 #endif
     if (*validate) {
-      std::cout << frazil::parse_job_file(job_path).document.dump(2) << "\n";
+      if (batch) return validate_batch(job_path, with_particles, memory_bytes);
+      const frazil::JobConfig job = job_path == "-" ? frazil::parse_job(read_json(std::cin, "JOB"))
+                                                    : frazil::parse_job_file(job_path);
+      if (with_particles) frazil::check_particles(job, frazil::insert_particles(job, memory_bytes), memory_bytes);
+      std::cout << job.document.dump(2) << "\n";
       return 0;
     }
     if (*impact) {

@@ -61,6 +61,13 @@ std::string fmt(double v) {
 
 }  // namespace
 
+std::string InsertionSpec::source_field() const {
+  if (kind == Kind::grid_cloud) return grid_given ? "insertion.grid" : "insertion.count";
+  if (!packing.empty()) return "insertion.packing";
+  if (!from_job.empty()) return "insertion.from_job";
+  return "insertion.path";
+}
+
 std::int64_t JobConfig::total_steps() const {
   return static_cast<std::int64_t>(std::llround(duration / sim.dt));
 }
@@ -104,6 +111,9 @@ JobConfig parse_job(const nlohmann::json& input) {
   sim.dt = doc["time"]["dt"];
   job.duration = doc["time"]["duration"];
   job.max_dt_fraction = doc["time"]["max_dt_fraction"];
+  // total_steps() rounds to an int64: refuse counts that cannot be one (1e300 / 1e-300).
+  if (!(job.duration / sim.dt <= 1e15))
+    throw JobError("time.duration", fmt(job.duration / sim.dt) + " steps is too many");
 
   InsertionSpec& ins = job.insertion;
   const auto& in = doc["insertion"];
@@ -117,17 +127,39 @@ JobConfig parse_job(const nlohmann::json& input) {
   ins.velocity = in["velocity"];
   ins.seed = in["seed"];
   if (ins.kind == InsertionSpec::Kind::hdf5) {
-    if (!in.contains("path")) throw JobError("insertion.path", "required when insertion.kind is 'hdf5'");
-    ins.path = in["path"];
+    const int sources = int(in.contains("path")) + int(in.contains("packing")) + int(in.contains("from_job"));
+    if (sources == 0)
+      throw JobError("insertion.path", "required when insertion.kind is 'hdf5' (through the service: insertion.packing "
+                                       "or insertion.from_job)");
+    if (sources > 1) throw JobError("insertion", "give only one of insertion.path, insertion.packing, insertion.from_job");
+    ins.path = in.value("path", std::string());
+    ins.packing = in.value("packing", std::string());
+    ins.from_job = in.value("from_job", std::string());
   } else {
     if (in.contains("grid")) {
-      ins.nx = in["grid"][0];
-      ins.ny = in["grid"][1];
-      ins.nz = in["grid"][2];
+      // Checked as doubles before any integer is formed: [2147483648, 1, 1] wrapped to a
+      // negative int and passed (issue 15, finding 9).
+      ins.grid_given = true;
+      double product = 1;
+      for (int k = 0; k < 3; ++k) {
+        const double side = in["grid"][k].get<double>();
+        if (!(side >= 1 && side <= double(kMaxParticles)))
+          throw JobError("insertion.grid", "[" + std::to_string(k) + "] = " + fmt(side) + " is out of range: a grid side is 1 to " +
+                                               std::to_string(kMaxParticles));
+        product *= side;
+      }
+      if (product > double(kMaxParticles))
+        throw JobError("insertion.grid", fmt(product) + " grid nodes are more than the " + std::to_string(kMaxParticles) +
+                                             " particles a job may have; use a smaller grid");
+      ins.nx = in["grid"][0].get<int>();
+      ins.ny = in["grid"][1].get<int>();
+      ins.nz = in["grid"][2].get<int>();
       ins.count = std::int64_t(ins.nx) * ins.ny * ins.nz;
     } else {
       // Default 8,000: the reduced seed case. Smallest nx = ny >= cbrt(count), filled by layers.
       ins.count = in.value("count", std::int64_t{8000});
+      if (ins.count < 1 || ins.count > kMaxParticles)
+        throw JobError("insertion.count", "must be 1 to " + std::to_string(kMaxParticles));
       ins.nx = ins.ny = static_cast<int>(std::ceil(std::cbrt(static_cast<double>(ins.count)) - 1e-9));
       ins.nz = static_cast<int>((ins.count + std::int64_t(ins.nx) * ins.ny - 1) / (std::int64_t(ins.nx) * ins.ny));
       doc["insertion"]["count"] = ins.count;

@@ -20,6 +20,7 @@
 #include "frazil/build_info.hpp"
 #include "frazil/io/h5_file.hpp"
 #include "frazil/job.hpp"
+#include "frazil/job_input.hpp"
 #include "frazil/run_driver.hpp"
 #include "job_envelope.hpp"
 
@@ -95,7 +96,8 @@ class JobRun {
 
  private:
   void execute(const JobEnvelope& env, FramePublisher& pub) {
-    const JobConfig job = parse_job(env.job);  // JobError names the field
+    JobConfig job = parse_job(env.job);  // JobError names the field
+    resolve_job_input(job, opt_.data_dir, env.job_id);
     const std::string dir = opt_.data_dir + "/jobs/" + env.job_id;
     const JobFolder folder = inspect(dir);
     if (folder == JobFolder::finished) {

@@ -1,19 +1,37 @@
 #pragma once
-// Initial particles: the seed's grid cloud, or positions read from an HDF5 file.
+// Initial particles: the seed's grid cloud, or positions read from an HDF5 file, and the
+// checks a job must pass before anything is allocated for it (docs/engine.md, "Bounds").
 #include "frazil/job.hpp"
 
 namespace frazil {
 
+// What a run costs in memory (docs/engine.md, "Bounds"): the particles with their contact
+// lists, and the dense cell grid of the neighbour search, which grows with the domain's
+// area and the particles' height, not with their number.
+struct CostEstimate {
+  double particles = 0;
+  double cells_x = 1, cells_y = 1, cells_z = 1, cells = 1;
+  double particle_bytes = 0, grid_bytes = 0;
+  double total() const { return particle_bytes + grid_bytes; }
+};
+CostEstimate estimate_cost(double particles, const Domain& domain, double r_max, double z_extent);
+// The grid cloud's cost, from the document alone (nothing drawn yet).
+CostEstimate grid_cloud_cost(const JobConfig& job);
+// Throws JobError unless the estimate fits in 80% of memory_bytes (0: this machine's
+// physical memory) and the particle count in kMaxParticles.
+void check_cost(const JobConfig& job, const CostEstimate& cost, double memory_bytes = 0);
+double machine_memory_bytes();
+
 // SplitMix-seeded xoshiro would do as well; mt19937_64 is what the schema documents.
 // Uniform doubles are formed from the top 53 bits, so the cloud is the same on every
-// platform and standard library.
-ParticleInit insert_particles(const JobConfig& job);
+// platform and standard library. The cost is checked before the particles are made (an
+// HDF5 file's shape is read before its data); HDF5 datasets must be stored in the file
+// itself (no soft or external links, external storage or virtual datasets).
+ParticleInit insert_particles(const JobConfig& job, double memory_bytes = 0);
 
-// Checks that need the particles: inside the domain, no overlaps, dt below the stability
-// limit, fits in memory. Throws JobError naming the field.
-void check_particles(const JobConfig& job, const ParticleInit& init);
-
-// Rough bytes a run of n particles needs (state, lists, history), for the memory check.
-double estimated_bytes(std::size_t n);
+// Checks that need the particles: finite numbers, inside the domain, the cost with the
+// particles' real height, no overlaps, dt below the stability limit. Throws JobError
+// naming the field.
+void check_particles(const JobConfig& job, const ParticleInit& init, double memory_bytes = 0);
 
 }  // namespace frazil

@@ -14,12 +14,17 @@ namespace frazil {
 class JobError : public std::runtime_error {
  public:
   JobError(std::string field, const std::string& why)
-      : std::runtime_error(field + ": " + why), field_(std::move(field)) {}
+      : std::runtime_error(field + ": " + why), field_(std::move(field)), why_(why) {}
   const std::string& field() const { return field_; }
+  const std::string& why() const { return why_; }
 
  private:
-  std::string field_;
+  std::string field_, why_;
 };
+
+// The most particles a job may have: the schema's limit for insertion.count, far below
+// what the 32-bit particle and contact indices of the lists hold (~8 contacts each).
+constexpr std::int64_t kMaxParticles = 100'000'000;
 
 struct InsertionSpec {
   enum class Kind { grid_cloud, hdf5 } kind = Kind::grid_cloud;
@@ -28,7 +33,13 @@ struct InsertionSpec {
   double radius = 0.015, radius_max = 0.015, spacing = 0.036;
   double base_height = 0.14, shift = 0.1, velocity = 0.05;
   std::uint64_t seed = 1;
-  std::string path;
+  bool grid_given = false;  // insertion.grid (else insertion.count) sets the cloud
+  // hdf5: exactly one source. `path` is a local file (the engine CLI); `packing` (an
+  // upload) and `from_job` (a job's final state) are resolved by the service, which puts
+  // the file at DATA/jobs/{id}/input.h5 for the worker (proto/keys.md, job files).
+  std::string path, packing, from_job;
+  // The field that names where the particles come from, for error messages.
+  std::string source_field() const;
 };
 
 struct OutputSpec {

@@ -113,6 +113,22 @@ void write(hid_t loc, const std::string& name, const std::vector<std::uint8_t>& 
 void write(hid_t loc, const std::string& name, const std::vector<std::int64_t>& data) {
   write_typed(loc, name, data.data(), data.size(), H5T_NATIVE_INT64, {}, false);
 }
+std::vector<hsize_t> local_dataset_dims(hid_t loc, const std::string& name) {
+  H5L_info_t link;
+  check_status(H5Lget_info(loc, name.c_str(), &link, H5P_DEFAULT), "look up " + name);
+  if (link.type != H5L_TYPE_HARD) throw Error("'" + name + "' is a soft or external link; store the data in the file itself");
+  Handle ds(check(H5Dopen2(loc, name.c_str(), H5P_DEFAULT), "open dataset " + name), H5Dclose);
+  Handle dcpl(check(H5Dget_create_plist(ds), "read the layout of " + name), H5Pclose);
+  if (H5Pget_layout(dcpl) == H5D_VIRTUAL) throw Error("'" + name + "' is a virtual dataset; store the data in the file itself");
+  if (H5Pget_external_count(dcpl) != 0) throw Error("'" + name + "' keeps its data in external files; store it in the file itself");
+  Handle space(check(H5Dget_space(ds), "read the shape of " + name), H5Sclose);
+  const int rank = H5Sget_simple_extent_ndims(space);
+  if (rank < 0) throw Error("cannot read the shape of " + name);
+  std::vector<hsize_t> dims(static_cast<std::size_t>(rank));
+  H5Sget_simple_extent_dims(space, dims.data(), nullptr);
+  return dims;
+}
+
 std::vector<double> read_doubles(hid_t loc, const std::string& name, std::vector<hsize_t>* dims) {
   return read_typed<double>(loc, name, H5T_NATIVE_DOUBLE, dims);
 }

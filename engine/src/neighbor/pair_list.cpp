@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <stdexcept>
+#include <string>
 #include <omp.h>
 #if defined(__GLIBC__)
 #include <malloc.h>
@@ -28,19 +30,26 @@ std::int64_t CellGrid::cell_of(double x, double y, double z) const {
 CellGrid make_grid(const Domain& domain, double cutoff, const std::vector<double>& z) {
   CellGrid g;
   g.periodic = domain.sides == Sides::periodic;
-  g.nx = std::max(1, static_cast<int>(std::floor(domain.size_x / cutoff)));
-  g.ny = std::max(1, static_cast<int>(std::floor(domain.size_y / cutoff)));
-  g.wx = domain.size_x / g.nx;
-  g.wy = domain.size_y / g.ny;
   double zmin = 0, zmax = 0;
   if (!z.empty()) {
     const auto [lo, hi] = std::minmax_element(z.begin(), z.end());
     zmin = *lo;
     zmax = *hi;
   }
+  // Counted as doubles before any int is formed; check_cost (insertion.cpp) refuses such
+  // jobs with a message long before, this only keeps a bad call from wrapping around.
+  const double fx = std::floor(domain.size_x / cutoff), fy = std::floor(domain.size_y / cutoff);
+  const double fz = std::floor((zmax - zmin) / cutoff) + 1;
+  if (!(fx < 2147483647.0 && fy < 2147483647.0 && fz < 2147483647.0 && fx * fy * fz < 1e13))
+    throw std::length_error("cell grid of " + std::to_string(fx) + " x " + std::to_string(fy) + " x " +
+                            std::to_string(fz) + " cells");
+  g.nx = std::max(1, static_cast<int>(fx));
+  g.ny = std::max(1, static_cast<int>(fy));
+  g.wx = domain.size_x / g.nx;
+  g.wy = domain.size_y / g.ny;
   g.z0 = zmin;
   g.wz = cutoff;
-  g.nz = static_cast<int>(std::floor((zmax - zmin) / cutoff)) + 1;
+  g.nz = static_cast<int>(fz);
   return g;
 }
 

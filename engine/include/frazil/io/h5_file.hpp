@@ -45,6 +45,10 @@ void write(hid_t loc, const std::string& name, const std::vector<float>& data, s
 void write(hid_t loc, const std::string& name, const std::vector<std::uint32_t>& data);
 void write(hid_t loc, const std::string& name, const std::vector<std::uint8_t>& data);
 void write(hid_t loc, const std::string& name, const std::vector<std::int64_t>& data);
+// The shape of a dataset that is stored in this file itself: a hard link, no external
+// raw-data files, not a virtual dataset (each of those reads another file, which an input
+// must never do: issue 15, finding 4). Throws Error naming what is wrong.
+std::vector<hsize_t> local_dataset_dims(hid_t loc, const std::string& name);
 std::vector<double> read_doubles(hid_t loc, const std::string& name, std::vector<hsize_t>* dims = nullptr);
 std::vector<std::uint32_t> read_u32(hid_t loc, const std::string& name);
 std::vector<std::uint8_t> read_u8(hid_t loc, const std::string& name);
