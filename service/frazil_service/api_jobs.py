@@ -1,6 +1,7 @@
 """/v1/jobs: submit, list, get, cancel, delete; results, series, plots, recording."""
 from __future__ import annotations
 
+import contextlib
 import pathlib
 import shutil
 import time
@@ -18,6 +19,7 @@ from .auth import Principal
 from .db import Job, User
 from .deps import UserDep, analyse_or_422, get_ctx, owner_names, visible_job
 from .jobdoc import JobFacts, restitution_with_defaults
+from .packings import place_input
 from .results import NoResult, read_series, series_csv, series_file, series_json
 from .schemas import (JobCreate, JobDetail, JobPage, JobPublic, PlotName, SeriesFormat, SeriesOut, State, ts)
 
@@ -76,16 +78,36 @@ def new_job(user: Principal, facts: JobFacts, priority: int, now: float, job_id:
                summary=None, summary_step=-1)
 
 
+@contextlib.contextmanager
+def placed_inputs(ctx, jobs: list[tuple[str, JobFacts]]):
+    """Puts each job's staged input at DATA/jobs/{id}/input.h5 before its row is committed
+    (a worker may take it at once), and takes the folders away again if the commit fails."""
+    placed = []
+    try:
+        for job_id, facts in jobs:
+            if facts.input_file is not None:
+                place_input(ctx.settings, job_id, facts.input_file)
+                placed.append(job_id)
+        yield
+    except BaseException:
+        for job_id in placed:
+            delete_files(ctx, job_id)
+        raise
+
+
 @router.post("", status_code=201, response_model=JobDetail, summary="Submit a job",
              responses={422: {"description": "Invalid job document: detail[0].field names the field"},
                         429: {"description": "Quota exceeded"}, 413: {"description": "Request too large"}})
 def create_job(body: JobCreate, user: UserDep, ctx=Depends(get_ctx)):
-    facts = analyse_or_422(body.job, ctx.settings, ("body", "job"))
+    facts = analyse_or_422(ctx, user, body.job, ("body", "job"))
     now = time.time()
+    job_id = q.new_job_id()
     with ctx.db.write() as s:
         check_quota(s, user, ctx.settings, [facts])
-        job = new_job(user, facts, body.priority, now)
-        s.add(job)
+        job = new_job(user, facts, body.priority, now, job_id=job_id)
+        with placed_inputs(ctx, [(job_id, facts)]):
+            s.add(job)
+            s.flush()
     ctx.metrics.jobs_submitted.inc()
     return job_out(job, user.name, detail=True)
 

@@ -13,9 +13,9 @@ from typing_extensions import Annotated
 from . import plots
 from . import queue as q
 from . import studies as st
-from .api_jobs import _cached_png, check_quota, delete_files, new_job
+from .api_jobs import _cached_png, check_quota, delete_files, new_job, placed_inputs
 from .db import Job, Study
-from .deps import UserDep, analyse_or_422, get_ctx, owner_names, visible_study
+from .deps import UserDep, analyse_all_or_422, get_ctx, owner_names, visible_study
 from .jobdoc import restitution_with_defaults
 from .results import NoResult, read_series, series_file
 from .schemas import (PlotName, Preset, SeriesFormat, StudyCreate, StudyDetail, StudyMember, StudyPage,
@@ -97,7 +97,8 @@ def create_study(body: StudyCreate, user: UserDep, ctx=Depends(get_ctx)):
         members = st.expand(spec["base"], spec["axes"])
     except st.StudyError as e:
         raise RequestValidationError([{"type": "study", "loc": tuple(e.loc), "msg": e.msg, "input": None}]) from None
-    facts = [analyse_or_422(m.document, ctx.settings, ("body", "members", m.index)) for m in members]
+    facts = analyse_all_or_422(ctx, user, [m.document for m in members],
+                               [("body", "members", m.index) for m in members])
     now = time.time()
     study_id = q.new_study_id()
     with ctx.db.write() as s:
@@ -112,8 +113,10 @@ def create_study(body: StudyCreate, user: UserDep, ctx=Depends(get_ctx)):
             job = new_job(user, f, body.priority, now + m.index * 1e-6,
                           job_id=st.member_id(study_id, m.index, len(members)), study_id=study_id, index=m.index,
                           label=m.label, name=st.job_name(name, m.label))
-            s.add(job)
             jobs.append(job)
+        with placed_inputs(ctx, [(j.id, f) for j, f in zip(jobs, facts)]):
+            s.add_all(jobs)
+            s.flush()
     ctx.metrics.jobs_submitted.inc(len(jobs))
     return _study_out(study, user.name, jobs, detail=True)
 

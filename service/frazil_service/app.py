@@ -45,20 +45,24 @@ class BodyTooLarge(Exception):
 class LimitsAndMetrics:
     """ASGI middleware: request body limit (413) and per-route request metrics."""
 
-    def __init__(self, app, max_bytes: int, metrics: Metrics):
+    def __init__(self, app, max_bytes: int, metrics: Metrics, upload_bytes: int = 0):
         self.app, self.max_bytes, self.metrics = app, max_bytes, metrics
+        self.upload_bytes = max(upload_bytes, max_bytes)
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
+        # A packing upload is a file, not a JSON request: its own limit.
+        upload = scope["method"] == "POST" and scope.get("path") == "/v1/packings"
+        limit = self.upload_bytes if upload else self.max_bytes
         for name, value in scope.get("headers", ()):
             if name == b"content-length":
                 try:
-                    too_big = int(value) > self.max_bytes
+                    too_big = int(value) > limit
                 except ValueError:
                     too_big = False
                 if too_big:
-                    return await self._reject(send)
+                    return await self._reject(send, limit)
         seen = 0
 
         async def limited():
@@ -66,7 +70,7 @@ class LimitsAndMetrics:
             msg = await receive()
             if msg["type"] == "http.request":
                 seen += len(msg.get("body", b""))
-                if seen > self.max_bytes:
+                if seen > limit:
                     raise BodyTooLarge()
             return msg
 
@@ -85,7 +89,7 @@ class LimitsAndMetrics:
             await self.app(scope, limited, tracked)
         except BodyTooLarge:
             if not started:
-                await self._reject(send)
+                await self._reject(send, limit)
             status["code"] = 413
         finally:
             route = scope.get("route")
@@ -94,8 +98,9 @@ class LimitsAndMetrics:
             self.metrics.requests.labels(method, path, status_label(status["code"])).inc()
             self.metrics.latency.labels(method, path).observe(time.perf_counter() - t0)
 
-    async def _reject(self, send):
-        body = b'{"detail":"request body too large (max_request_bytes = %d)"}' % self.max_bytes
+    async def _reject(self, send, limit: int):
+        name = b"max_upload_bytes" if limit != self.max_bytes else b"max_request_bytes"
+        body = b'{"detail":"request body too large (%s = %d)"}' % (name, limit)
         await send({"type": "http.response.start", "status": 413,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
         await send({"type": "http.response.body", "body": body})
@@ -176,9 +181,12 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
 
     from .api_jobs import router as jobs_router
     from .api_misc import router as misc_router
+    from .api_packings import router as packings_router
     from .api_studies import router as studies_router
     app.include_router(jobs_router)
     app.include_router(studies_router)
     app.include_router(misc_router)
-    app.add_middleware(LimitsAndMetrics, max_bytes=settings.max_request_bytes, metrics=metrics)
+    app.include_router(packings_router)
+    app.add_middleware(LimitsAndMetrics, max_bytes=settings.max_request_bytes, metrics=metrics,
+                       upload_bytes=settings.max_upload_bytes)
     return app

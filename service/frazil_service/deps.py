@@ -12,7 +12,7 @@ from typing_extensions import Annotated
 
 from .auth import Principal
 from .db import Job, Study, User
-from .jobdoc import JobDocumentError, JobFacts, analyse
+from .jobdoc import JobDocumentError, JobFacts, ValidatorUnavailable, analyse_many
 
 bearer = HTTPBearer(auto_error=False, description="API token from `frazil-service users add NAME`.")
 
@@ -62,14 +62,36 @@ def owner_names(s: Session, ids) -> dict[int, str]:
     return dict(s.execute(select(User.id, User.name).where(User.id.in_(ids))).all())
 
 
-def analyse_or_422(doc, settings, loc_prefix: tuple) -> JobFacts:
+def _invalid(e: JobDocumentError, loc_prefix: tuple) -> RequestValidationError:
+    return RequestValidationError([{
+        "type": "job_document",
+        "loc": (*loc_prefix, *e.loc),
+        "msg": e.why,
+        "input": None,
+        "field": e.field,
+    }])
+
+
+def analyse_all_or_422(ctx, user: Principal, docs: list, loc_prefixes: list[tuple]) -> list[JobFacts]:
+    """Stages each job's input file (insertion.packing, insertion.from_job: this user's
+    only), then validates all of them with one run of the engine's validator; a 422 names
+    the first bad document's field, a 503 says the validator could not run."""
+    settings = ctx.settings
+    from .packings import stage_input
+    items = []
+    with ctx.db.read() as s:
+        for doc, prefix in zip(docs, loc_prefixes):
+            try:
+                items.append((doc, stage_input(settings, s, user, doc)))
+            except JobDocumentError as e:
+                raise _invalid(e, prefix) from None
     try:
-        return analyse(doc, str(settings.job_schema), settings.worker_memory_bytes)
+        return analyse_many(items, str(settings.job_schema), settings.engine_command(), settings.worker_memory_bytes)
     except JobDocumentError as e:
-        raise RequestValidationError([{
-            "type": "job_document",
-            "loc": (*loc_prefix, *e.loc),
-            "msg": e.why,
-            "input": None,
-            "field": e.field,
-        }]) from None
+        raise _invalid(e, loc_prefixes[e.index]) from None
+    except ValidatorUnavailable as e:
+        raise HTTPException(503, f"cannot check jobs now: {e}") from None
+
+
+def analyse_or_422(ctx, user: Principal, doc, loc_prefix: tuple) -> JobFacts:
+    return analyse_all_or_422(ctx, user, [doc], [loc_prefix])[0]

@@ -1,11 +1,12 @@
-"""The job document: validation against proto/job.schema.json, the engine's semantic
-checks, defaults, cost (particles x steps) and the restitution profile e(v0).
+"""The job document: validation against proto/job.schema.json, the engine's checks,
+defaults, cost (particles x steps) and the restitution profile e(v0).
 
 Validation is the schema itself (jsonschema, draft 7), so the service accepts exactly the
-documents the schema accepts, followed by the checks the engine makes before it runs
-(engine/src/job.cpp and insertion.cpp, ported: spacing, domain, memory, time step). The
-error names the field the way the engine does (`material.colour`, `restitution.points[1]`):
-the most specific (deepest) schema error wins.
+documents the schema accepts, followed by the checks the engine makes before it runs,
+made by the engine itself (`frazil-engine validate --batch --particles`: spacing, domain,
+bounds, memory with the cell grid, time step), never a copy of them that could drift
+(issue 15). The error names the field the way the engine does (`material.colour`,
+`restitution.points[1]`): the most specific (deepest) schema error wins.
 """
 from __future__ import annotations
 
@@ -14,8 +15,9 @@ import functools
 import json
 import math
 import pathlib
+import subprocess
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Optional
 
 import jsonschema
 import numpy as np
@@ -27,6 +29,7 @@ class JobDocumentError(ValueError):
         super().__init__(f"{field}: {why}")
         self.field = field
         self.why = why
+        self.index = 0  # which document of a batch
 
     @property
     def loc(self) -> list:
@@ -203,165 +206,87 @@ def restitution_with_defaults(model: dict, schema_path: str) -> dict:
     return with_defaults({"restitution": model}, schema_path)["restitution"]
 
 
-# ----------------------------------------------------------------------------- semantic checks
+# ----------------------------------------------------------------------------- the engine's checks
 
 @dataclass
 class JobFacts:
     """What the service needs to know about a valid job."""
     document: dict          # as submitted
-    full: dict              # with defaults (wall filled from the particles)
+    full: dict              # with defaults, as the engine reads it
     particles: int
     steps: int
+    input_file: Optional[pathlib.Path] = None  # the staged HDF5 input (packing or from_job)
 
     @property
     def particle_steps(self) -> float:
         return float(self.particles) * float(self.steps)
 
 
-def _fmt(v: float) -> str:
-    return f"{v:.3g}"
+class ValidatorUnavailable(RuntimeError):
+    """The engine's validator could not be run: a server fault (503), not the user's."""
 
 
-def _check_restitution(r: dict, where: str) -> None:
-    if r["model"] == "constant" and r["e"] < r["e_min"]:
-        raise JobDocumentError(f"{where}.e", f"e = {r['e']} is below the floor e_min = {r['e_min']}; lower e_min")
-    if r["model"] == "table":
-        pts = r["points"]
-        for k in range(1, len(pts)):
-            if not pts[k][0] > pts[k - 1][0]:
-                raise JobDocumentError(f"{where}.points[{k}]",
-                                       f"speeds must increase strictly, but point {k} has v = {pts[k][0]} "
-                                       f"after v = {pts[k - 1][0]}")
+SERVER_PATH_REFUSED = ("the service reads no file of the server: upload the file (POST /v1/packings) and give "
+                       "insertion.packing, or start from a finished job with insertion.from_job")
 
 
-def _mix_e_star(a: dict, b: dict) -> float:
-    return 1.0 / ((1 - a["poisson_ratio"] ** 2) / a["youngs_modulus"] + (1 - b["poisson_ratio"] ** 2) / b["youngs_modulus"])
+def refuse_server_paths(doc: dict) -> None:
+    """insertion.path names a file of the server: refused before any filesystem access, with
+    one message whatever the path is (issue 15, finding 4)."""
+    ins = doc.get("insertion")
+    if isinstance(ins, dict) and "path" in ins:
+        raise JobDocumentError("insertion.path", SERVER_PATH_REFUSED)
 
 
-def estimated_bytes(n: int) -> float:
-    # The engine's estimate: ~210 B of particle state and ~8 listed pairs of ~140 B each.
-    return float(n) * (210.0 + 8 * 140.0)
-
-
-def _hdf5_count(path: str) -> int:
+def engine_verdicts(items: list[tuple[dict, Optional[pathlib.Path]]], engine_bin: str,
+                    worker_memory_bytes: int, timeout_s: float = 300.0) -> list[dict]:
+    """The engine's own checks (`frazil-engine validate --batch --particles`: the one
+    implementation of the semantic checks, bounds and memory estimate; docs/engine.md
+    "Bounds") for documents that passed the schema. `input` is a file the service staged
+    itself (a packing or a job's final state), never one named by the user."""
+    batch = [{"job": doc, **({"input": str(path)} if path is not None else {})} for doc, path in items]
+    argv = [engine_bin, "validate", "-", "--batch", "--particles", "--memory-bytes", str(int(worker_memory_bytes))]
     try:
-        import h5py
-        with h5py.File(path, "r") as f:
-            return int(f["positions"].shape[0])
-    except Exception as e:  # noqa: BLE001 - any unreadable file is the user's input error
-        raise JobDocumentError("insertion.path", f"the service cannot read '{path}': {e}") from None
+        r = subprocess.run(argv, input=json.dumps(batch), capture_output=True, text=True, timeout=timeout_s)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        raise ValidatorUnavailable(f"cannot run the engine's validator {engine_bin}: {e}") from None
+    if r.returncode != 0:
+        raise ValidatorUnavailable(f"the engine's validator failed (rc {r.returncode}): {r.stderr.strip()[-500:]}")
+    try:
+        out = json.loads(r.stdout)
+    except ValueError:
+        raise ValidatorUnavailable("the engine's validator printed no verdicts") from None
+    if not isinstance(out, list) or len(out) != len(items):
+        raise ValidatorUnavailable("the engine's validator gave the wrong number of verdicts")
+    return out
 
 
-def analyse(doc: Any, schema_path: str, worker_memory_bytes: int) -> JobFacts:
-    """Validates a job document; returns its facts or raises JobDocumentError."""
-    validate_schema(doc, schema_path)
-    full = with_defaults(doc, schema_path)
-    _check_restitution(full["restitution"], "restitution")
-    wall = copy.deepcopy(doc.get("wall", {}))
-    wall_mat = {**full["material"], **wall.get("material", {})}
-    wall_res = restitution_with_defaults(wall["restitution"], schema_path) if "restitution" in wall else full["restitution"]
-    if "restitution" in wall:
-        _check_restitution(wall_res, "wall.restitution")
-    full["wall"] = {"material": wall_mat, "restitution": wall_res}
-
-    damping = full["contact"]["damping"]
-    if damping["model"] == "generalised" and "b" not in damping:
-        raise JobDocumentError("contact.damping.b", "required when contact.damping.model is 'generalised'")
-    if damping["model"] != "generalised" and "b" in damping:
-        raise JobDocumentError("contact.damping.b",
-                               f"only allowed with model 'generalised' (model '{damping['model']}' fixes b)")
-
-    ins = full["insertion"]
-    radius = ins["radius"]
-    radius_max = ins.get("radius_max", radius)
-    if radius_max < radius:
-        raise JobDocumentError("insertion.radius_max", f"must be at least insertion.radius ({_fmt(radius)} m)")
-    grid = ins["kind"] == "grid_cloud"
-    nx = ny = nz = 0
-    if not grid:
-        if "path" not in ins:
-            raise JobDocumentError("insertion.path", "required when insertion.kind is 'hdf5'")
-    else:
-        if "grid" in ins:
-            nx, ny, nz = (int(v) for v in ins["grid"])
-            count = nx * ny * nz
-        else:
-            count = int(ins.get("count", 8000))
-            nx = ny = int(math.ceil(count ** (1.0 / 3.0) - 1e-9))
-            nz = (count + nx * ny - 1) // (nx * ny)
-            ins["count"] = count
-        if count > 10 ** 12:  # far past any memory; keeps the float arithmetic below finite
-            field = "insertion.grid" if "grid" in ins else "insertion.count"
-            raise JobDocumentError(field, f"{count} particles need about {estimated_bytes(10 ** 12) / (1 << 30):.3g}+ GiB; "
-                                   "use fewer particles")
-        spacing = ins.get("spacing", 2.4 * radius_max)
-        ins["spacing"] = spacing
-        if not spacing > 2 * radius_max:
-            raise JobDocumentError("insertion.spacing", f"{_fmt(spacing)} m must exceed 2 x radius_max = "
-                                   f"{_fmt(2 * radius_max)} m, or the grid spheres overlap")
-
-    dom = full["domain"]
-    if not grid:
-        for side in ("size_x", "size_y"):
-            if side not in dom:
-                raise JobDocumentError(f"domain.{side}", "required when insertion.kind is 'hdf5'")
-    size_x = dom.get("size_x", nx * ins.get("spacing", 0) if grid else 1.0)
-    size_y = dom.get("size_y", ny * ins.get("spacing", 0) if grid else 1.0)
-    dom["size_x"], dom["size_y"] = size_x, size_y
-    skin = full["neighbor"]["skin"]
-    min_side = 2 * (2 * radius_max + skin * radius_max)
-    for name, size in (("domain.size_x", size_x), ("domain.size_y", size_y)):
-        if size < min_side:
-            raise JobDocumentError(name, f"{_fmt(size)} m is too small: a side must be at least {_fmt(min_side)} m "
-                                   "(two neighbour-search cells)")
-    if grid:
-        s = ins["spacing"]
-        if nx * s > size_x * (1 + 1e-12):
-            raise JobDocumentError("domain.size_x", f"{_fmt(size_x)} m cannot hold {nx} grid nodes at spacing {_fmt(s)} m")
-        if ny * s > size_y * (1 + 1e-12):
-            raise JobDocumentError("domain.size_y", f"{_fmt(size_y)} m cannot hold {ny} grid nodes at spacing {_fmt(s)} m")
-        if ins["base_height"] < radius_max:
-            raise JobDocumentError("insertion.base_height", f"{_fmt(ins['base_height'])} m puts the lowest spheres "
-                                   f"into the ground; use at least radius_max = {_fmt(radius_max)} m")
-
-    particles = count if grid else _hdf5_count(ins["path"])
-    field = "insertion.count" if grid else "insertion.path"
-    if particles < 1:
-        raise JobDocumentError(field, "no particles to simulate")
-    need = estimated_bytes(particles)
-    if need > 0.8 * worker_memory_bytes:
-        raise JobDocumentError(field, f"{particles} particles need about {need / (1 << 30):.3g} GiB, more than 80% "
-                               f"of a worker's {worker_memory_bytes / (1 << 30):.3g} GiB; use fewer particles")
-
-    t = full["time"]
-    dt, duration = t["dt"], t["duration"]
-    if grid:
-        # The engine checks against the drawn cloud; the service uses the undisturbed grid top
-        # and the largest initial speed (sqrt 3 x velocity). The engine's check is final.
-        top = ins["base_height"] + (nz - 1) * ins["spacing"]
-        impact = math.sqrt(2 * full["gravity"] * top) + math.sqrt(3) * ins["velocity"]
-        limit = stable_dt_limit(full, radius, impact)
-        if dt > limit * (1 + 1e-9):
-            raise JobDocumentError("time.dt", f"{dt:.3g} s exceeds the stability limit {limit:.3g} s; use dt <= {limit:.3g}")
-    steps_f = duration / dt
-    if not math.isfinite(steps_f) or steps_f > 1e15:
-        raise JobDocumentError("time.duration", f"{_fmt(steps_f)} steps is too many")
-    steps = max(int(round(steps_f)), 0)
-    return JobFacts(document=doc, full=full, particles=int(particles), steps=steps)
+def analyse_many(items: list[tuple[dict, Optional[pathlib.Path]]], schema_path: str, engine_bin: str,
+                 worker_memory_bytes: int) -> list[JobFacts]:
+    """Validates job documents (each with its staged input file, or None): the schema here,
+    everything else by the engine. Raises JobDocumentError (with .index) for the first bad one."""
+    for k, (doc, _) in enumerate(items):
+        try:
+            validate_schema(doc, schema_path)
+            refuse_server_paths(doc)
+        except JobDocumentError as e:
+            e.index = k
+            raise
+    facts = []
+    for k, ((doc, path), v) in enumerate(zip(items, engine_verdicts(items, engine_bin, worker_memory_bytes))):
+        if not v.get("ok"):
+            e = JobDocumentError(str(v.get("field", "(document)")), str(v.get("error", "rejected by the engine")))
+            e.index = k
+            raise e
+        facts.append(JobFacts(document=doc, full=v["job"], particles=int(v["particles"]), steps=int(v["steps"]),
+                              input_file=path))
+    return facts
 
 
-def stable_dt_limit(full: dict, r_min: float, impact_speed: float) -> float:
-    m = full["material"]
-    g_mod = m["youngs_modulus"] / (2.0 * (1.0 + m["poisson_ratio"]))
-    t_r = math.pi * r_min * math.sqrt(m["density"] / g_mod) / (0.1631 * m["poisson_ratio"] + 0.8766)
-    mass = m["density"] * 4.0 / 3.0 * math.pi * r_min ** 3
-    v = max(impact_speed, 1e-3)
-
-    def t_c(m_star, r_star, e_star):
-        return 2.87 * (m_star * m_star / (r_star * e_star * e_star * v)) ** 0.2
-
-    tc = min(t_c(mass / 2, r_min / 2, _mix_e_star(m, m)), t_c(mass, r_min, _mix_e_star(m, full["wall"]["material"])))
-    return full["time"]["max_dt_fraction"] * min(t_r, tc)
+def analyse(doc: Any, schema_path: str, engine_bin: str, worker_memory_bytes: int,
+            input_file: Optional[pathlib.Path] = None) -> JobFacts:
+    """Validates one job document; returns its facts or raises JobDocumentError."""
+    return analyse_many([(doc, input_file)], schema_path, engine_bin, worker_memory_bytes)[0]
 
 
 # ----------------------------------------------------------------------------- restitution profile

@@ -73,6 +73,12 @@ class Settings(BaseSettings):
                                      description="Memory of one worker machine: jobs needing more than 80% are rejected.")
 
     job_schema: pathlib.Path = Field(default=REPO_ROOT / "proto" / "job.schema.json")
+    engine_bin: Optional[pathlib.Path] = Field(default=None, description="frazil-engine, whose `validate` makes every "
+                                               "check of a job beyond the schema; default: on PATH, else build/bin.")
+
+    # --- uploaded packings (POST /v1/packings)
+    max_upload_bytes: int = Field(default=256 << 20, description="Largest packing upload (413 above).")
+    max_packing_particles: int = Field(default=10_000_000, ge=1, description="Most particles in one packing.")
 
     @field_validator("zenoh_listen", "zenoh_connect", mode="before")
     @classmethod
@@ -90,6 +96,16 @@ class Settings(BaseSettings):
         if self.database_url:
             return self.database_url
         return f"sqlite:///{(self.data_dir / 'frazil.db').resolve()}"
+
+    def engine_command(self) -> str:
+        if self.engine_bin is not None:
+            return str(self.engine_bin)
+        import shutil
+        return shutil.which("frazil-engine") or str(REPO_ROOT / "build" / "bin" / "frazil-engine")
+
+    @property
+    def packings_dir(self) -> pathlib.Path:
+        return self.data_dir / "packings"
 
     @property
     def jobs_dir(self) -> pathlib.Path:

@@ -65,7 +65,8 @@ def test_the_examples_match_the_engine(shared_client):
 
 @pytest.mark.parametrize("doc,field", [
     ({"time": {"duration": float("nan")}}, "time.duration"),
-    ({"insertion": {"grid": [10 ** 30, 2, 2]}}, "insertion.grid"),
+    ({"insertion": {"grid": [10 ** 30, 2, 2]}}, "insertion.grid[0]"),  # past int64: a JSON number, not an integer
+    ({"insertion": {"grid": [2147483648, 1, 1]}}, "insertion.grid"),  # wrapped to a negative count before
     ({"time": {"duration": 1e300, "dt": 1e-300}}, "time.duration"),
     ({"contact": {"damping": {"model": "generalised"}}}, "contact.damping.b"),
     ({"contact": {"damping": {"model": "tsuji", "b": 0.3}}}, "contact.damping.b"),

@@ -1,0 +1,241 @@
+"""Uploaded packings and "start from my job X": the only ways a service job gets initial
+particles from a file (issue 15, finding 4: insertion.path named any file of the server).
+
+Layout (no database table): DATA/packings/{owner id}/{packing id}.h5 and its
+{packing id}.json, each written under a temporary name and renamed into place. A job's
+final state is cached at DATA/packings/{owner id}/from-job/{job id}.h5. A job that uses
+either gets its own copy (a hard link) at DATA/jobs/{job id}/input.h5, which is where the
+worker reads it (proto/keys.md, "Job files"); deleting the packing later leaves the job
+intact.
+
+An upload is checked before it is kept: the datasets `positions` (N x 3), optional
+`radii` (N) and `velocities` (N x 3), each stored in the file itself (no soft or
+external links, no external storage, no virtual datasets), real numbers, finite, radii
+positive, N at most max_packing_particles, every shape read before any data. The file
+kept is a new one holding just those datasets, so nothing else of the upload (links,
+attributes, other objects) ever reaches the engine.
+"""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import re
+import secrets
+import shutil
+import time
+from typing import Optional
+
+import numpy as np
+
+from .jobdoc import JobDocumentError
+
+JOB_INPUT_FILE = "input.h5"  # proto/keys.md, "Job files"
+PACKING_ID = re.compile(r"^pk-[0-9a-f]{16}$")
+DATASETS = {"positions": 3, "radii": 0, "velocities": 3}  # name -> columns (0: one-dimensional)
+
+
+class PackingError(ValueError):
+    """An upload that is not a usable packing: the message says what is wrong."""
+
+
+def new_packing_id() -> str:
+    return f"pk-{secrets.token_hex(8)}"
+
+
+def owner_dir(settings, owner_id: int) -> pathlib.Path:
+    return settings.packings_dir / str(int(owner_id))
+
+
+def _write_json_atomically(path: pathlib.Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    with open(tmp, "w") as f:
+        json.dump(data, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _write_packing(path: pathlib.Path, arrays: dict[str, np.ndarray]) -> None:
+    import h5py
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    try:
+        with h5py.File(tmp, "w") as f:
+            for name, a in arrays.items():
+                f.create_dataset(name, data=a)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def read_upload(path: pathlib.Path, max_particles: int) -> dict[str, np.ndarray]:
+    """The checked arrays of an uploaded HDF5 file, or PackingError."""
+    import h5py
+    try:
+        f = h5py.File(path, "r")
+    except OSError:
+        raise PackingError("not an HDF5 file") from None
+    with f:
+        if "positions" not in f.keys():
+            raise PackingError("no dataset 'positions' (N x 3, m)")
+        shapes: dict[str, tuple] = {}
+        for name in DATASETS:
+            if name not in f.keys():
+                continue
+            link = f.get(name, getlink=True)
+            if not isinstance(link, h5py.HardLink):
+                raise PackingError(f"'{name}' is a soft or external link; store the data in the file itself")
+            ds = f[name]
+            if not isinstance(ds, h5py.Dataset):
+                raise PackingError(f"'{name}' must be a dataset")
+            if ds.is_virtual or ds.external:
+                raise PackingError(f"'{name}' keeps its data in other files; store it in the file itself")
+            if ds.dtype.kind not in "fiu":
+                raise PackingError(f"'{name}' must hold real numbers, not {ds.dtype}")
+            shapes[name] = ds.shape
+        n = shapes["positions"][0] if len(shapes["positions"]) == 2 else -1
+        if len(shapes["positions"]) != 2 or shapes["positions"][1] != 3:
+            raise PackingError(f"dataset 'positions' must be N x 3, not {' x '.join(map(str, shapes['positions']))}")
+        if n < 1:
+            raise PackingError("dataset 'positions' holds no particles")
+        if n > max_particles:
+            raise PackingError(f"{n} particles are more than max_packing_particles = {max_particles}")
+        if "radii" in shapes and shapes["radii"] != (n,):
+            raise PackingError(f"dataset 'radii' must have N = {n} entries")
+        if "velocities" in shapes and shapes["velocities"] != (n, 3):
+            raise PackingError(f"dataset 'velocities' must be N x 3 with N = {n}")
+        arrays = {name: np.asarray(f[name][()], dtype=np.float64) for name in shapes}
+    for name, a in arrays.items():
+        bad = np.flatnonzero(~np.isfinite(a).reshape(n, -1).all(axis=1))
+        if bad.size:
+            raise PackingError(f"'{name}' of particle {int(bad[0])} is not a finite number")
+    if "radii" in arrays:
+        bad = np.flatnonzero(~(arrays["radii"] > 0))
+        if bad.size:
+            raise PackingError(f"particle {int(bad[0])} has a non-positive radius")
+    return arrays
+
+
+def meta_of(arrays: dict[str, np.ndarray], packing_id: str, name: str, source: str) -> dict:
+    return {"id": packing_id, "name": name, "particles": int(arrays["positions"].shape[0]),
+            "datasets": sorted(arrays), "source": source, "created_at": time.time()}
+
+
+def store_upload(settings, owner_id: int, upload: pathlib.Path, name: str) -> dict:
+    """Checks an upload and keeps it; returns its meta data. The upload file is removed."""
+    try:
+        arrays = read_upload(upload, settings.max_packing_particles)
+    finally:
+        upload.unlink(missing_ok=True)
+    d = owner_dir(settings, owner_id)
+    d.mkdir(parents=True, exist_ok=True)
+    pid = new_packing_id()
+    meta = meta_of(arrays, pid, name, "upload")
+    _write_packing(d / f"{pid}.h5", arrays)
+    meta["bytes"] = (d / f"{pid}.h5").stat().st_size
+    _write_json_atomically(d / f"{pid}.json", meta)
+    return meta
+
+
+def upload_path(settings, owner_id: int) -> pathlib.Path:
+    d = owner_dir(settings, owner_id)
+    d.mkdir(parents=True, exist_ok=True)
+    return d / f".upload-{secrets.token_hex(8)}"
+
+
+def get_meta(settings, owner_id: int, packing_id: str) -> Optional[dict]:
+    if not PACKING_ID.match(packing_id):
+        return None
+    path = owner_dir(settings, owner_id) / f"{packing_id}.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def list_meta(settings, owner_id: int) -> list[dict]:
+    d = owner_dir(settings, owner_id)
+    out = []
+    for p in sorted(d.glob("pk-*.json")) if d.is_dir() else []:
+        try:
+            out.append(json.loads(p.read_text()))
+        except (OSError, ValueError):
+            continue
+    return sorted(out, key=lambda m: (m.get("created_at", 0), m.get("id", "")))
+
+
+def delete(settings, owner_id: int, packing_id: str) -> bool:
+    if get_meta(settings, owner_id, packing_id) is None:
+        return False
+    d = owner_dir(settings, owner_id)
+    (d / f"{packing_id}.json").unlink(missing_ok=True)
+    (d / f"{packing_id}.h5").unlink(missing_ok=True)
+    return True
+
+
+def final_state(result: pathlib.Path) -> dict[str, np.ndarray]:
+    """positions, radii, velocities of the last snapshot of a result.h5 (docs/engine.md)."""
+    import h5py
+    with h5py.File(result, "r") as f:
+        snaps = f["snapshots"]
+        last = max(snaps.keys(), key=int)
+        g = snaps[last]
+        return {name: np.asarray(g[name][()], dtype=np.float64) for name in DATASETS if name in g}
+
+
+def from_job_file(settings, owner_id: int, job_id: str, result: pathlib.Path) -> pathlib.Path:
+    """The final state of a finished job as a checked packing (cached per job)."""
+    d = owner_dir(settings, owner_id) / "from-job"
+    path = d / f"{job_id}.h5"
+    if path.is_file():
+        return path
+    d.mkdir(parents=True, exist_ok=True)
+    tmp = d / f".{job_id}.{secrets.token_hex(4)}.src"
+    _write_packing(tmp, final_state(result))
+    # The engine wrote it, but it goes through the same checks as an upload.
+    arrays = read_upload(tmp, max(settings.max_packing_particles, 1))
+    tmp.unlink(missing_ok=True)
+    _write_packing(path, arrays)
+    return path
+
+
+def stage_input(settings, session, user, doc: dict) -> Optional[pathlib.Path]:
+    """The file a job's insertion.packing or insertion.from_job names, for this user, or
+    None; JobDocumentError if it names nothing of theirs."""
+    from . import queue as q
+    from .db import Job
+    ins = doc.get("insertion") if isinstance(doc, dict) else None
+    if not isinstance(ins, dict) or ins.get("kind") != "hdf5":
+        return None
+    if "packing" in ins:
+        pid = ins["packing"]
+        if not isinstance(pid, str) or get_meta(settings, user.id, pid) is None:
+            raise JobDocumentError("insertion.packing", f"you have no packing '{pid}' (POST /v1/packings uploads one)")
+        return owner_dir(settings, user.id) / f"{pid}.h5"
+    if "from_job" in ins:
+        jid = ins["from_job"]
+        job = session.get(Job, jid) if isinstance(jid, str) else None
+        if job is None or (not user.is_admin and job.owner_id != user.id):
+            raise JobDocumentError("insertion.from_job", f"you have no job '{jid}'")
+        result = settings.job_dir(jid) / "result.h5"
+        if job.state != q.FINISHED or not result.is_file():
+            raise JobDocumentError("insertion.from_job", f"job '{jid}' has not finished (state {job.state})")
+        try:
+            return from_job_file(settings, job.owner_id, jid, result)
+        except (PackingError, OSError, KeyError, ValueError) as e:
+            raise JobDocumentError("insertion.from_job", f"the final state of job '{jid}' is not usable: {e}") from None
+    return None
+
+
+def place_input(settings, job_id: str, source: pathlib.Path) -> None:
+    """DATA/jobs/{job_id}/input.h5: a hard link to the staged file (a copy across filesystems)."""
+    d = settings.job_dir(job_id)
+    d.mkdir(parents=True, exist_ok=True)
+    target = d / JOB_INPUT_FILE
+    target.unlink(missing_ok=True)
+    try:
+        os.link(source, target)
+    except OSError:
+        shutil.copyfile(source, target)
