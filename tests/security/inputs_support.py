@@ -61,32 +61,18 @@ def upload(client, path: pathlib.Path, name: str = "bed"):
                        headers={"Content-Type": "application/octet-stream"})
 
 
-def engine(*args: str, stdin: str | None = None, timeout: float = 300):
-    """Runs the real engine binary; returns (rc, stdout, stderr, its own peak RSS in MB),
-    the peak from wait4, so it is this process's alone."""
-    import os
-    import tempfile
-    import threading
-    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
-        p = subprocess.Popen([str(ENGINE), *args], stdin=subprocess.PIPE if stdin is not None else subprocess.DEVNULL,
-                             stdout=out, stderr=err, text=True)
-        if stdin is not None:
-            p.stdin.write(stdin)
-            p.stdin.close()
-        timer = threading.Timer(timeout, p.kill)
-        timer.start()
-        try:
-            _, status, usage = os.wait4(p.pid, 0)
-        finally:
-            timer.cancel()
-        p.returncode = os.waitstatus_to_exitcode(status)
-        out.seek(0)
-        err.seek(0)
-        return p.returncode, out.read(), err.read(), usage.ru_maxrss / 1024.0
+def engine(*args: str, stdin: str | None = None, timeout: float = 300, address_space_mb: int | None = None):
+    """Runs the real engine binary; returns (rc, stdout, stderr). With address_space_mb the
+    engine runs under that RLIMIT_AS (ulimit -v): an allocation past it is bad_alloc."""
+    argv = [str(ENGINE), *args]
+    if address_space_mb is not None:
+        argv = ["bash", "-c", f'ulimit -v {int(address_space_mb) * 1024} && exec "$0" "$@"', *argv]
+    r = subprocess.run(argv, input=stdin, capture_output=True, text=True, timeout=timeout)
+    return r.returncode, r.stdout, r.stderr
 
 
 def validate_batch(docs: list[dict], memory_bytes: float) -> list[dict]:
-    rc, out, err, _ = engine("validate", "-", "--batch", "--particles", "--memory-bytes", str(int(memory_bytes)),
+    rc, out, err = engine("validate", "-", "--batch", "--particles", "--memory-bytes", str(int(memory_bytes)),
                              stdin=json.dumps([{"job": d} for d in docs]))
     assert rc == 0, err
     return json.loads(out)

@@ -25,14 +25,18 @@ def test_a_huge_domain_is_refused_before_the_engine_allocates(cluster, tmp_path)
     assert r.status_code == 422, r.text
     err = r.json()["detail"][0]
     assert err["field"] == "domain.size_x" and "cells" in err["msg"], err
-    # The engine itself refuses it (exit 2, one line) before making the grid: its peak
-    # memory stays that of an idle process (bad_alloc before).
+    # The engine itself refuses it (exit 2, one line) before making the grid: under a
+    # 2 GiB address space it says why instead of dying of bad_alloc (exit 1 before).
     job = tmp_path / "far.json"
     job.write_text(json.dumps(far_domain(30000)))  # refused on any machine (8 TB of cells)
-    rc, _, err_text, peak_mb = engine("run", str(job), "--out", str(tmp_path / "out"), "--quiet")
-    assert rc == 2 and "domain.size_x" in err_text, err_text
-    assert peak_mb < 200, peak_mb
+    rc, _, err_text = engine("run", str(job), "--out", str(tmp_path / "out"), "--quiet", address_space_mb=2048)
+    assert rc == 2 and "domain.size_x" in err_text and "bad_alloc" not in err_text, err_text
     assert not (tmp_path / "out").exists()
+    # The same limit lets a legitimate small job run.
+    ok = tmp_path / "ok.json"
+    ok.write_text(json.dumps(TINY_JOB))
+    rc, _, err_text = engine("run", str(ok), "--out", str(tmp_path / "ok"), "--quiet", address_space_mb=2048)
+    assert rc == 0 and (tmp_path / "ok" / "result.h5").is_file(), err_text
     # Legitimate: the paper's bed of 135,000 particles is still accepted, counted right.
     paper = {"name": "paper-bed", "insertion": {"count": 135000}, "time": {"duration": 0.01}}
     r = c.post("/v1/jobs", json={"job": paper})
@@ -51,7 +55,7 @@ def test_grid_sides_cannot_overflow(cluster):
         r = c.post("/v1/jobs", json={"job": {"insertion": {"grid": grid}}})
         assert r.status_code == 422, (grid, r.text)
         assert r.json()["detail"][0]["field"].startswith("insertion.grid"), r.json()
-    rc, _, err, _ = engine("validate", "-", stdin=json.dumps({"insertion": {"grid": [2147483648, 1, 1]}}))
+    rc, _, err = engine("validate", "-", stdin=json.dumps({"insertion": {"grid": [2147483648, 1, 1]}}))
     assert rc == 2 and err.startswith("error: insertion.grid"), err
     # Legitimate grids are counted exactly.
     r = c.post("/v1/jobs", json={"job": TINY_JOB})
@@ -78,12 +82,12 @@ def test_non_finite_and_far_out_hdf5_positions_are_refused(cluster, tmp_path):
     job = tmp_path / "nan.json"
     job.write_text(json.dumps({"insertion": {"kind": "hdf5", "path": str(tmp_path / "nan.h5")},
                                "domain": {"size_x": 0.2, "size_y": 0.2}}))
-    rc, _, err, _ = engine("validate", str(job), "--particles")
+    rc, _, err = engine("validate", str(job), "--particles")
     assert rc == 2 and "insertion.path" in err and "not a finite number" in err, err
     # Legitimate: the same lattice without the NaN is accepted both ways.
     good = tmp_path / "good.json"
     good.write_text(json.dumps({"insertion": {"kind": "hdf5", "path": str(pos)}, "domain": {"size_x": 0.2, "size_y": 0.2}}))
-    rc, _, err, _ = engine("validate", str(good), "--particles")
+    rc, _, err = engine("validate", str(good), "--particles")
     assert rc == 0, err
     pid = upload(c, pos).json()["id"]
     assert c.post("/v1/jobs", json={"job": packing_job(pid)}).status_code == 201
