@@ -270,6 +270,7 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
   });
   log("engine %s serving (data %s)", opt.engine_id, opt.data_dir);
 
+  constexpr long kWorkReplyTimeoutMs = 5000;
   const std::string selector = keys::work_request_selector(opt.engine_id, secret);
   auto next_poll = Clock::now();
   while (!stop.load()) {
@@ -284,7 +285,10 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
     if (!job && Clock::now() >= next_poll) {
       next_poll = Clock::now() + std::chrono::milliseconds(static_cast<long>(opt.poll_interval * 1000));
       try {
-        for (const z::Reply& r : session.get(selector, std::chrono::milliseconds(1000))) {
+        // Generous: a hand-out whose reply comes after the worker gave up stays assigned to
+        // it until its next request re-queues it (proto/keys.md), and a loaded service can
+        // take over a second to answer. With no service the get returns at once.
+        for (const z::Reply& r : session.get(selector, std::chrono::milliseconds(kWorkReplyTimeoutMs))) {
           if (!r.is_error && !r.payload.empty()) {
             job = std::string(r.payload.begin(), r.payload.end());
             break;

@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 import re
-import time
+
+from svc_harness import wait_for
 
 # About a minute of simulated settling on one core: long enough to attack while it runs;
 # every test cancels it (over REST) when done, which is itself legitimate traffic.
@@ -27,16 +28,6 @@ def dropped(c) -> dict[str, float]:
     return out
 
 
-def wait_until(pred, timeout=30.0, interval=0.1):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(interval)
-    return pred()
-
-
 def running(cluster, c, job_id: str) -> dict:
     return cluster.wait_state(c, job_id, ("running",), timeout=60)
 
@@ -44,4 +35,4 @@ def running(cluster, c, job_id: str) -> dict:
 def progress_advances(c, job_id: str, timeout=30.0) -> bool:
     """The job's own engine keeps reporting: its progress grows."""
     first = c.get(f"/v1/jobs/{job_id}").json()["progress"]
-    return bool(wait_until(lambda: c.get(f"/v1/jobs/{job_id}").json()["progress"] > first, timeout))
+    return bool(wait_for(lambda: c.get(f"/v1/jobs/{job_id}").json()["progress"] > first, timeout))

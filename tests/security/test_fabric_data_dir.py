@@ -93,7 +93,7 @@ def test_a_certificate_of_another_ca_cannot_join(cluster):
         cluster.add_worker("w1")
         job_id = submit(c, TINY_JOB)
         cluster.wait_state(c, job_id, timeout=120)
-        from fabric_attacks import wait_until
-        assert wait_until(lambda: "finished" in states, 10), states
+        from svc_harness import wait_for
+        assert wait_for(lambda: "finished" in states, 10), states
     finally:
         own.close()

@@ -7,9 +7,9 @@ import time
 
 import zenoh
 
-from fabric_attacks import LONG_JOB, dropped, progress_advances, running, submit, wait_until
+from fabric_attacks import LONG_JOB, dropped, progress_advances, running, submit
 from frazil_proto import codec, keys
-from svc_harness import TINY_JOB
+from svc_harness import TINY_JOB, wait_for
 
 
 def put(s, key, payload):
@@ -52,7 +52,7 @@ def test_forged_status_and_statistics_with_engine_credentials_change_nothing(clu
                                                           engine_id="w1", token="0" * 32))
 
     want = {"bad_key": 1, "bad_token": 2, "wrong_engine": 2, "not_running": 1, "undecodable": 1}
-    got = wait_until(lambda: (lambda d: d if all(d[k] >= v for k, v in want.items()) else None)(dropped(c)), 30)
+    got = wait_for(lambda: (lambda d: d if all(d[k] >= v for k, v in want.items()) else None)(dropped(c)), 30)
     assert got, f"dropped counter {dropped(c)}, want at least {want}\n{cluster.logs()}"
     time.sleep(1.0)  # let anything else arrive (it must not)
     assert dropped(c) == {**{k: 0.0 for k in counts0}, **{k: float(v) for k, v in want.items()}}, dropped(c)
@@ -67,7 +67,7 @@ def test_forged_status_and_statistics_with_engine_credentials_change_nothing(clu
     # Legitimate traffic still flows: the real engine's progress and statistics count, the
     # user's cancel reaches it (the Cancel carries the control token), and it takes the next job.
     assert progress_advances(c, victim)
-    assert wait_until(lambda: (c.get(f"/v1/jobs/{victim}").json()["summary"] or {}).get("kinetic_energy") is not None)
+    assert wait_for(lambda: (c.get(f"/v1/jobs/{victim}").json()["summary"] or {}).get("kinetic_energy") is not None)
     assert c.post(f"/v1/jobs/{victim}/cancel").status_code == 200
     nxt = submit(c, TINY_JOB)
     done = cluster.wait_state(c, nxt, timeout=120)
@@ -79,7 +79,7 @@ def test_forged_status_and_statistics_with_engine_credentials_change_nothing(clu
     bad_token = dropped(c)["bad_token"]
     put(evil, keys.job_stats(nxt), codec.encode_stats(nxt, 2 ** 63 - 1, 1.0, {"kinetic_energy": 123.0},
                                                       engine_id="w1", token="0" * 32))
-    assert wait_until(lambda: dropped(c)["bad_token"] == bad_token + 1, 20), dropped(c)
+    assert wait_for(lambda: dropped(c)["bad_token"] == bad_token + 1, 20), dropped(c)
     assert c.get(f"/v1/jobs/{nxt}").json()["summary"] == summary
     assert "job-ghost0000001" not in c.get("/v1/jobs").text
 

@@ -10,9 +10,9 @@ import pytest
 import zenoh
 
 import fabric_testbed
-from fabric_attacks import LONG_JOB, dropped, progress_advances, running, submit, wait_until
+from fabric_attacks import LONG_JOB, dropped, progress_advances, running, submit
 from frazil_proto import keys
-from svc_harness import TINY_JOB
+from svc_harness import TINY_JOB, wait_for
 
 
 def ask(session, selector: str) -> list[bytes]:
@@ -46,7 +46,7 @@ def test_engine_credentials_under_a_real_engines_id_do_not_requeue_its_job(clust
                      keys.work_request_selector("w1", "deadbeef")):
         for _ in range(2):
             assert ask(evil, selector) == [b""]  # "no work", and nothing changed
-    assert wait_until(lambda: dropped(c)["wrong_engine"] == wrong0 + 6, 10), dropped(c)
+    assert wait_for(lambda: dropped(c)["wrong_engine"] == wrong0 + 6, 10), dropped(c)
     j = c.get(f"/v1/jobs/{victim}").json()
     assert (j["state"], j["engine_id"], j["attempt"], j["lost"]) == ("running", "w1", before["attempt"], 0), j
     assert "asked for work" not in j["message"]
@@ -73,7 +73,7 @@ def test_a_work_reply_carries_the_assignment_and_binds_it(cluster, attacker):
     evil.put(keys.job_status(victim), codec.encode_status(victim, "failed", 0, -1, "x", engine_id="w1",
                                                           token=env["token"]),
              congestion_control=zenoh.CongestionControl.BLOCK)
-    assert wait_until(lambda: dropped(c)["bad_token"] == bad0 + 1, 10), dropped(c)
+    assert wait_for(lambda: dropped(c)["bad_token"] == bad0 + 1, 10), dropped(c)
     assert c.get(f"/v1/jobs/{victim}").json()["state"] == "running"
     # Its own job, with its own token, it may report on (that is what an engine is for).
     evil.put(keys.job_status(mine), codec.encode_status(mine, "failed", 0, -1, "evil-1 gave up",

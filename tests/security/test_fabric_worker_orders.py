@@ -9,9 +9,9 @@ import time
 
 import zenoh
 
-from fabric_attacks import LONG_JOB, dropped, progress_advances, running, submit, wait_until
+from fabric_attacks import LONG_JOB, dropped, progress_advances, running, submit
 from frazil_proto import codec, keys
-from svc_harness import TINY_JOB
+from svc_harness import TINY_JOB, wait_for
 
 
 def envelope(job_id: str, job: dict) -> bytes:
@@ -86,7 +86,7 @@ def test_cancel_needs_the_service_and_its_control_token(cluster, attacker):
     # The owner's cancel (from the service, with the token) stops it; the worker confirms.
     assert c.post(f"/v1/jobs/{victim}/cancel").status_code == 200
     log = cluster.workers["w1"].log
-    assert wait_until(lambda: f"job {victim}: cancelled" in log.read_text(), 60), log.read_text()[-2000:]
+    assert wait_for(lambda: f"job {victim}: cancelled" in log.read_text(), 60), log.read_text()[-2000:]
     assert "ignored a Cancel without the job's control token" in log.read_text()
     assert dropped(c)["bad_token"] == 0
 
@@ -101,7 +101,7 @@ def test_latest_frame_only_for_the_recorder_role(cluster, attacker):
     def latest(s):
         return [r.ok for r in s.get(keys.job_latest_frame(victim), timeout=5.0) if r.ok is not None]
 
-    assert wait_until(lambda: latest(rec), 30), "the recorder role gets the latest frame"
+    assert wait_for(lambda: latest(rec), 30), "the recorder role gets the latest frame"
     got = codec.decode_frame(latest(rec)[0].payload.to_bytes())
     assert got.job_id == victim and got.engine_id == "w1" and got.count == 800
     assert latest(evil) == []  # an engine may not read another job's particles

@@ -29,7 +29,7 @@ def test_engines_show_job_ids_to_admins_only(cluster):
 
 def _serve(data, host: str, port: int):
     return subprocess.Popen([*svc_harness.service_argv(), "serve", "--host", host, "--port", str(port), "--data",
-                             str(data), "--no-record", "--zenoh-listen", f"tcp/127.0.0.1:{svc_harness.free_port()}"],
+                             str(data), "--no-record", "--zenoh-listen", f"tls/127.0.0.1:{svc_harness.free_port()}"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env={**os.environ, "FRAZIL_AUTH": "auto"})
 
