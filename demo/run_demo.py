@@ -199,15 +199,20 @@ def main() -> int:
             case = out / "cases" / slug(j.get("label") or j["id"])
             figure2(data / "jobs" / j["id"] / "result.h5", case, j.get("label") or j["id"])
             rrd = None
-            # The recorder closes a job's file when the job ends: give it a moment, once.
-            for _ in range(50 if recordings_seen is None else 1):
-                rrd = api.get(f"/v1/jobs/{j['id']}/recording.rrd")
-                if rrd.status_code == 200:
+            # The recorder closes a job's file a moment after the job ends (its index then
+            # says final); until then a download is the part complete so far. Wait for
+            # final, the first time up to 10 s, then a second per job.
+            for _ in range(50 if recordings_seen is None else 5):
+                state = api.get(f"/v1/jobs/{j['id']}").json().get("recording") or {}
+                if state.get("final"):
                     break
                 time.sleep(0.2)
-            recordings_seen = rrd is not None and rrd.status_code == 200
+            rrd = api.get(f"/v1/jobs/{j['id']}/recording.rrd")
+            recordings_seen = rrd.status_code == 200
             if recordings_seen:
                 (case / "recording.rrd").write_bytes(rrd.content)
+                if rrd.headers.get("x-frazil-recording-final") != "true":
+                    say(f"the recording of {j['id']} was not final yet: copied its complete part")
             else:
                 say(f"no recording for {j['id']} (HTTP {rrd.status_code if rrd else '-'}); see logs/service.log")
         finished = [(j.get("label") or j["id"], data / "jobs" / j["id"] / "result.h5") for j in jobs
