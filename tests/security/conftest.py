@@ -13,17 +13,12 @@ import pytest
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "service"))
 
-from svc_harness import ENGINE, Cluster, engine_has_serve  # noqa: E402
+from svc_harness import engine_has_serve, started_cluster  # noqa: E402
 
 
 @pytest.fixture
 def cluster(tmp_path):
-    assert engine_has_serve(), f"{ENGINE} with a 'serve' command is needed: run `make build`"
-    c = Cluster(tmp_path, True)
-    try:
-        yield c.start()
-    finally:
-        c.close()
+    yield from started_cluster(tmp_path, engine_has_serve())
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ import sys
 import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-from svc_harness import ENGINE, Cluster, engine_has_serve  # noqa: E402
+from svc_harness import engine_has_serve, started_cluster  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -17,13 +17,7 @@ def real_worker() -> bool:
 
 @pytest.fixture
 def cluster(tmp_path, real_worker):
-    # The real worker or nothing: a missing engine is a failure, not a skip.
-    assert real_worker, f"{ENGINE} with a 'serve' command is needed: run `make build`"
-    c = Cluster(tmp_path, real_worker)
-    try:
-        yield c.start()
-    finally:
-        c.close()
+    yield from started_cluster(tmp_path, real_worker)
 
 
 @pytest.fixture

@@ -247,3 +247,12 @@ class Cluster:
         self.service.kill(signal.SIGTERM)
 
 
+def started_cluster(tmp: pathlib.Path, real_worker: bool):
+    """What every `cluster` fixture yields: the real worker or nothing (a missing engine is a
+    failure, not a skip), the cluster started, and closed at teardown."""
+    assert real_worker, f"{ENGINE} with a 'serve' command is needed: run `make build`"
+    c = Cluster(tmp, real_worker)
+    try:
+        yield c.start()
+    finally:
+        c.close()
