@@ -6,7 +6,7 @@ JOBS ?= $(shell nproc)
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: setup setup-system venv build test test-engine test-python bench demo clean
+.PHONY: setup setup-system venv build zenohd test test-engine test-python bench demo clean
 
 setup: setup-system venv
 
@@ -27,12 +27,25 @@ build: setup-system
 	cmake -S engine -B $(BUILD_DIR) -G Ninja -DCMAKE_BUILD_TYPE=$(BUILD_TYPE)
 	cmake --build $(BUILD_DIR) -j $(JOBS)
 
+# The Zenoh router of several-host labs (tests/multihost): the official zenohd of the
+# same release as the engine's zenoh crate, from crates.io with its own Cargo.lock, only
+# the TCP and TLS transports (the fabric is TLS only). Built once into the build dir.
+ZENOHD_VERSION := 1.10.2
+ZENOHD := $(BUILD_DIR)/zenohd/bin/zenohd
+zenohd: $(ZENOHD)
+$(ZENOHD): | setup-system
+	PATH="$$HOME/.cargo/bin:$$PATH" cargo install zenohd --version $(ZENOHD_VERSION) --locked --quiet \
+	  --no-default-features --features zenoh/transport_tcp,zenoh/transport_tls \
+	  --root $(abspath $(BUILD_DIR))/zenohd --target-dir $(abspath $(BUILD_DIR))/zenohd/target -j $(JOBS)
+	rm -rf $(BUILD_DIR)/zenohd/target
+
 test-engine: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS)
 
 # The binaries are required here (not skipped): a test that cannot find them fails.
-test-python: build venv
+test-python: build venv zenohd
 	FRAZIL_ENGINE_BIN=$(abspath $(BUILD_DIR))/bin/frazil-engine \
+	FRAZIL_ZENOHD_BIN=$(abspath $(ZENOHD)) \
 	FRAZIL_LOOPBACK_BIN=$(abspath $(BUILD_DIR))/bin/frazil-zenoh-loopback \
 	$(PY) -m pytest -q tests
 

@@ -66,9 +66,13 @@ if(FRAZIL_WITH_ZENOH)
     worker/job_envelope.cpp
     worker/frame_publisher.cpp
     worker/engine_worker.cpp
+    worker/file_shelf.cpp
+    worker/input_fetch.cpp
+    worker/sha256.cpp
   )
   target_include_directories(frazil_worker PUBLIC worker)
-  target_link_libraries(frazil_worker PUBLIC frazil_core frazil::zenoh frazil::proto)
+  find_package(OpenSSL REQUIRED)  # SHA-256 of the files that travel over the fabric
+  target_link_libraries(frazil_worker PUBLIC frazil_core frazil::zenoh frazil::proto OpenSSL::Crypto)
   target_compile_options(frazil_worker PRIVATE -Wall -Wextra)
   target_sources(frazil-engine PRIVATE apps/serve_command.cpp)
   target_compile_definitions(frazil-engine PRIVATE FRAZIL_WITH_ZENOH=1)

@@ -9,7 +9,7 @@ PACKAGES=(
   libeigen3-dev libhdf5-dev hdf5-tools nlohmann-json3-dev libvalijson-dev
   libcli11-dev libgtest-dev
   flatbuffers-compiler libflatbuffers-dev
-  openssl
+  openssl libssl-dev iproute2
   postgresql
   python3 python3-venv python3-dev
 )

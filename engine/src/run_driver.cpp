@@ -67,10 +67,16 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
       series.append(d);
       if (opt.on_diagnostics) opt.on_diagnostics(sim, d);
     }
-    if ((snap_every && k % snap_every == 0) || k == total) writer.write_snapshot(sim);
+    if ((snap_every && k % snap_every == 0) || k == total) {
+      writer.write_snapshot(sim);
+      if (opt.on_file) opt.on_file(ResultWriter::snapshot_name(k));
+    }
     if (k == opt.crash_at_step) std::_Exit(137);
     const bool stop = (opt.stop && opt.stop->load()) || k == opt.stop_at_step;
-    if ((ckpt_every && k % ckpt_every == 0 && k != total) || stop) write_checkpoint(ckpt, job, sim, series, false);
+    if ((ckpt_every && k % ckpt_every == 0 && k != total) || stop) {
+      write_checkpoint(ckpt, job, sim, series, false);
+      if (opt.on_file) opt.on_file("checkpoint.h5");
+    }
     if (stop) {
       if (opt.progress)
         std::fprintf(stderr, "[frazil] stopped at step %lld; checkpoint written. Continue with: frazil-engine resume %s\n",
@@ -88,6 +94,10 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
   const double wall = wall_before + elapsed();
   writer.finish(series, sim, wall);
   write_checkpoint(ckpt, job, sim, series, true);
+  if (opt.on_file) {
+    opt.on_file("result.h5");
+    opt.on_file("result.xdmf");
+  }
   if (opt.progress)
     std::fprintf(stderr, "[frazil] finished %lld steps of %.0f particles in %s (%.2f M particle-steps/s); results in %s\n",
                  static_cast<long long>(total), n, duration_text(elapsed()).c_str(),
@@ -120,6 +130,7 @@ RunOutcome run_job(const JobConfig& job, const RunOptions& opt) {
   series.append(d0);
   if (opt.on_diagnostics) opt.on_diagnostics(sim, d0);
   writer.write_snapshot(sim);
+  if (opt.on_file) opt.on_file(ResultWriter::snapshot_name(sim.step_index()));
   if (opt.progress)
     std::fprintf(stderr, "[frazil] %s: %zu particles, %lld steps of %.3g s\n", job.name.c_str(), init.size(),
                  static_cast<long long>(job.total_steps()), job.sim.dt);

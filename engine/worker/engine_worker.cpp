@@ -18,6 +18,7 @@
 #include <frazil/wire.hpp>
 #include <frazil/zenoh.hpp>
 
+#include "file_shelf.hpp"
 #include "frame_publisher.hpp"
 #include "frazil/build_info.hpp"
 #include "frazil/io/h5_file.hpp"
@@ -83,11 +84,32 @@ JobFolder inspect(const std::string& dir) {
   return JobFolder::resumable;
 }
 
+// DIR/data-id, written by the service into its DATA: a worker that finds the same one in
+// its data dir shares the service's files, and says so in its work requests (proto/keys.md).
+std::string read_data_id(const std::string& data_dir) {
+  std::FILE* f = std::fopen((data_dir + "/data-id").c_str(), "r");
+  if (!f) return "";
+  char buf[130] = {0};
+  const std::size_t n = std::fread(buf, 1, sizeof buf - 1, f);
+  std::fclose(f);
+  std::string id(buf, n);
+  while (!id.empty() && (id.back() == '\n' || id.back() == ' ')) id.pop_back();
+  return keys::valid_id(id) ? id : "";
+}
+
+// How long an interrupted job waits for the service to fetch its last checkpoint before
+// the worker gives the job back (the service fetches only while the job runs there).
+constexpr auto kCheckpointHandOver = std::chrono::seconds(20);
+
 // One job from envelope to final status.
 class JobRun {
  public:
-  JobRun(const z::Session& session, const WorkerOptions& opt, const std::atomic<bool>& stop)
-      : session_(session), opt_(opt), stop_(stop) {}
+  JobRun(const z::Session& session, const WorkerOptions& opt, const std::atomic<bool>& stop, FileShelf& shelf)
+      : session_(session), opt_(opt), stop_(stop), shelf_(shelf) {}
+
+  // The job, and whether it finished with its result offered over the fabric.
+  const std::string& job_id() const { return job_id_; }
+  bool finished_over_fabric() const { return finished_over_fabric_; }
 
   void run(const std::string& payload) {
     JobEnvelope env;
@@ -104,6 +126,7 @@ class JobRun {
       log("job %s failed: %s", e.job_id, e.what());
       return;
     }
+    job_id_ = env.job_id;
     FramePublisher pub(session_, env.job_id, {opt_.engine_id, env.token});
     try {
       execute(env, pub);
@@ -120,8 +143,25 @@ class JobRun {
  private:
   void execute(const JobEnvelope& env, FramePublisher& pub) {
     JobConfig job = parse_job(env.job);  // JobError names the field
-    resolve_job_input(job, opt_.data_dir, env.job_id);
     const std::string dir = opt_.data_dir + "/jobs/" + env.job_id;
+    if (env.over_fabric && !read_data_id(opt_.data_dir).empty())
+      throw JobError("--data", "'" + opt_.data_dir + "' holds the data-id of another service's DATA; give this "
+                                                     "worker a data dir of its own (docs/service.md, several hosts)");
+    if (env.over_fabric) {
+      // The service's copy is the job's state: whatever an earlier attempt left here goes,
+      // and the inputs (a packing, the checkpoint and snapshots to resume from) come first.
+      fs::remove_all(dir);
+      fs::create_directories(dir);
+      if (!env.files.empty()) {
+        pub.status({JobState::Running, 0, -1, "fetching " + std::to_string(env.files.size()) + " input files"});
+        try {
+          fetch_inputs(session_, env.job_id, opt_.engine_id, env.token, env.files, dir);
+        } catch (const std::runtime_error& e) {
+          throw JobError("files", e.what());
+        }
+      }
+    }
+    resolve_job_input(job, opt_.data_dir, env.job_id);
     const JobFolder folder = inspect(dir);
     if (folder == JobFolder::finished) {
       pub.status({JobState::Finished, 1, 0, "already finished"});
@@ -159,6 +199,7 @@ class JobRun {
     const auto run_start = Clock::now();
     RunOptions ro;
     ro.out_dir = dir;
+    if (env.over_fabric) ro.on_file = [&](const std::string& name) { shelf_.offer(env.job_id, env.token, name); };
     ro.progress = false;
     ro.stop = &job_stop;
     ro.on_step_every = frame_every;  // frames on their steps; status and the stop flag after every advance
@@ -197,7 +238,15 @@ class JobRun {
                   "%.3f s on the publisher thread",
                   static_cast<unsigned long long>(pub.frames_sent()), static_cast<unsigned long long>(pub.frames_dropped()),
                   loop_publish_s, run_s, 100 * loop_publish_s / std::max(run_s, 1e-9), pub.busy_seconds());
+    if (env.over_fabric) {
+      // The service counts the job finished once it holds result.h5 (it fetches while the
+      // job still runs here); an interrupted job's last checkpoint is handed over first.
+      shelf_.flush();
+      if (outcome != RunOutcome::finished && !shelf_.wait_fetched(env.job_id, kCheckpointHandOver))
+        log("job %s: the service did not fetch the last checkpoint in time%s", env.job_id);
+    }
     if (outcome == RunOutcome::finished) {
+      finished_over_fabric_ = env.over_fabric;
       pub.status({JobState::Finished, 1, 0, ""});
       log("job %s: finished; %s", env.job_id, cost);
     } else if (cancel) {
@@ -213,6 +262,9 @@ class JobRun {
   const z::Session& session_;
   const WorkerOptions& opt_;
   const std::atomic<bool>& stop_;
+  FileShelf& shelf_;
+  std::string job_id_;
+  bool finished_over_fabric_ = false;
 };
 
 }  // namespace
@@ -244,6 +296,8 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
   const std::vector<std::uint8_t> announcement(wire::bytes_of(ab).begin(), wire::bytes_of(ab).end());
   z::Queryable announce_q = session.declare_queryable(engine_key, [&](const z::Query& q) { q.reply(announcement); });
   session.put(engine_key, announcement);
+  // Files of jobs that travel over the fabric, offered for as long as this worker runs.
+  FileShelf shelf(session, opt.engine_id, opt.data_dir);
 
   // Pushed jobs wait here; a worker runs one job at a time.
   std::mutex inbox_mu;
@@ -271,8 +325,8 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
   log("engine %s serving (data %s)", opt.engine_id, opt.data_dir);
 
   constexpr long kWorkReplyTimeoutMs = 5000;
-  const std::string selector = keys::work_request_selector(opt.engine_id, secret);
   auto next_poll = Clock::now();
+  std::vector<std::string> finished_over_fabric;
   while (!stop.load()) {
     std::optional<std::string> job;
     {
@@ -285,6 +339,9 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
     if (!job && Clock::now() >= next_poll) {
       next_poll = Clock::now() + std::chrono::milliseconds(static_cast<long>(opt.poll_interval * 1000));
       try {
+        // Read at every request: the service writes DATA/data-id when it starts, which may be
+        // after this worker did.
+        const std::string selector = keys::work_request_selector(opt.engine_id, secret, read_data_id(opt.data_dir));
         // Generous: a hand-out whose reply comes after the worker gave up stays assigned to
         // it until its next request re-queues it (proto/keys.md), and a loaded service can
         // take over a second to answer. With no service the get returns at once.
@@ -303,10 +360,18 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
       continue;
     }
     busy = true;
-    JobRun(session, opt, stop).run(*job);
+    JobRun run(session, opt, stop, shelf);
+    run.run(*job);
+    if (run.finished_over_fabric()) finished_over_fabric.push_back(run.job_id());
     busy = false;
     if (opt.once) break;
   }
+  // A result the service has not fetched yet would be lost with this process (the job
+  // would run again elsewhere): give it a minute.
+  const auto give_up = Clock::now() + std::chrono::seconds(60);
+  for (const std::string& id : finished_over_fabric)
+    if (!shelf.wait_fetched(id, std::chrono::duration_cast<std::chrono::milliseconds>(give_up - Clock::now())))
+      log("job %s: stopping before the service fetched its result%s", id);
   log("engine %s stopping", opt.engine_id);
   return 0;
 }

@@ -7,6 +7,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "input_fetch.hpp"
+
 namespace frazil::worker {
 
 struct JobEnvelope {
@@ -16,6 +18,11 @@ struct JobEnvelope {
   // of the job; a Cancel counts only with `control_token`. Empty when the sender gave none.
   std::string token;
   std::string control_token;
+  // How the job's files travel (proto/keys.md, "Files over the fabric"): "shared" (the
+  // worker's data dir is the service's DATA; also when the field is absent) or "fabric"
+  // (the worker fetches `files` first and offers what it writes).
+  bool over_fabric = false;
+  std::vector<InputFile> files;
 };
 
 // An envelope that cannot be used. job_id is set when it could be read, so the failure can

@@ -22,6 +22,12 @@ One Zenoh session. Callbacks run on Zenoh's threads:
 - The session is the closed fabric of fabric_config.py: mutual TLS with the role
   certificates of fabric_credentials.py (made under DATA on first start) and the
   access-control rules of the roles.
+- Workers that do not share DATA (their work requests carry no matching `data_id`) get
+  their inputs and send their files over the fabric (file_transfer.py); such a job counts
+  as finished once its result.h5 and result.xdmf are here.
+- A job taken from an engine (lost, cut off) is revoked there: should that engine speak
+  for it again, it gets a Cancel with the old assignment's control token, which the new
+  engine's assignment does not share.
 - `frazil/v1/engines/*` liveliness (with history, so tokens alive at start-up are seen):
   a token that vanishes re-queues the running job of its engine, counting an attempt.
   After a restart, running jobs whose engine does not reappear within
@@ -33,6 +39,7 @@ import hashlib
 import hmac
 import json
 import logging
+import os
 import pathlib
 import threading
 import time
@@ -46,6 +53,7 @@ from . import queue as q
 from .announce import declare_announcer
 from .db import Database, Job
 from .fabric_credentials import FabricCredentials
+from .file_transfer import FileTransfers
 from .results import clean, result_summary
 from .settings import Settings
 
@@ -59,6 +67,25 @@ LATE = "late"  # a message of the job's own assignment after the job ended: igno
 # How long a checked (job, engine, token) is trusted for statistics and progress without
 # reading the database again; the flush's update is conditional on the token anyway.
 _VERIFIED_S = 2.0
+
+
+def ensure_data_id(data_dir: pathlib.Path) -> str:
+    """DATA/data-id: random, made once. A worker whose data dir holds the same one shares
+    this DATA (proto/keys.md, files over the fabric)."""
+    import secrets
+    from frazil_proto.file_transfer import DATA_ID_FILE
+    path = pathlib.Path(data_dir) / DATA_ID_FILE
+    try:
+        return path.read_text().strip()
+    except FileNotFoundError:
+        tmp = path.with_name(path.name + f".{secrets.token_hex(4)}.tmp")
+        tmp.write_text(secrets.token_hex(16) + "\n")
+        try:
+            os.link(tmp, path)  # never replaces one another process made first
+        except FileExistsError:
+            pass
+        tmp.unlink()
+        return path.read_text().strip()
 
 
 def secret_hash(secret: str) -> Optional[str]:
@@ -103,6 +130,10 @@ class Dispatcher:
         self.ready = threading.Event()
         self._verified: dict[str, tuple[str, str, float]] = {}  # job -> (engine, token, checked at)
         self.credentials = FabricCredentials(settings.fabric_dir)
+        self.transfers = FileTransfers(self)
+        self.data_id = ""
+        # (job, token) of assignments taken from their engine -> (control token, last Cancel sent)
+        self._revoked: dict[tuple[str, str], list] = {}
 
     # ------------------------------------------------------------------ life cycle
 
@@ -112,6 +143,7 @@ class Dispatcher:
 
         self.started_at = time.monotonic()
         self.credentials.ensure(self.settings.fabric_hosts or None)
+        self.data_id = ensure_data_id(self.settings.data_dir)
         if self.settings.zenoh_config:
             conf = zenoh.Config.from_file(str(self.settings.zenoh_config))
         else:
@@ -124,7 +156,9 @@ class Dispatcher:
             s.liveliness().declare_subscriber(keys.ENGINES_WILDCARD, self._on_liveliness, history=True),
             s.declare_queryable(keys.WORK_REQUEST, self._on_work),
             declare_announcer(s, self.db),
+            *self.transfers.declarations(s),
         ]
+        self.transfers.start()
         for target in (self._initial_engines, self._flush_loop, self._maintenance_loop):
             t = threading.Thread(target=target, name=f"frazil-{target.__name__}", daemon=True)
             t.start()
@@ -135,6 +169,7 @@ class Dispatcher:
 
     def stop(self) -> None:
         self._stop.set()
+        self.transfers.stop()
         for t in self._threads:
             t.join(timeout=5)
         self._flush()
@@ -243,6 +278,8 @@ class Dispatcher:
         with self.db.write() as s:
             jobs = s.execute(select(Job).where(Job.state == q.RUNNING, Job.engine_id == eid)).scalars().all()
             for job in jobs:
+                self._revoke(job)
+                self.transfers.forget(job.id)
                 new = q.requeue(job, counted=True, reason=reason, max_attempts=self.settings.max_attempts)
                 log.warning("job %s: %s -> %s", job.id, reason, new)
                 self._count("requeued" if new == q.QUEUED else "failed_lost")
@@ -265,19 +302,21 @@ class Dispatcher:
             query.reply(keys.WORK_REQUEST, b"")
             return
         try:
-            payload = self.hand_out(eid, query.parameters.get("secret") or "")
+            payload = self.hand_out(eid, query.parameters.get("secret") or "", query.parameters.get("data_id") or "")
         except Exception:  # noqa: BLE001 - never leave a worker without an answer
             log.exception("work request of %s", eid)
             payload = b""
         query.reply(keys.WORK_REQUEST, payload)
 
-    def hand_out(self, eid: str, secret: str = "") -> bytes:
+    def hand_out(self, eid: str, secret: str = "", data_id: str = "") -> bytes:
         """The envelope of the next job for engine eid (now running there), or b''.
 
         `secret` is what the engine sends with every work request (random per process):
         jobs still running on eid are resolved as stale only when it matches the one they
         were handed out with; otherwise the request is dropped (someone else asks under
-        eid) and answered with no work."""
+        eid) and answered with no work. `data_id` is what the engine found in its data dir's
+        data-id: this DATA's means a shared DATA, anything else that files travel over the
+        fabric (the envelope then lists the job's inputs)."""
         now = time.time()
         with self._lock:
             info = self.engines.get(eid)
@@ -299,6 +338,11 @@ class Dispatcher:
                 return b""
             envelope = {"schema_version": 1, "job_id": job.id, "job": job.document,
                         "token": job.assignment_token, "control_token": job.control_token}
+            # A new assignment: what an earlier one had begun to send is void.
+            self.transfers.forget(job.id)
+            if not (self.data_id and hmac.compare_digest(data_id.encode(), self.data_id.encode())):
+                envelope["transfer"] = "fabric"
+                envelope["files"] = self.transfers.input_files(job.id)
             log.info("job %s -> engine %s (attempt %d)", job.id, eid, job.attempt)
         self._count("dispatched")
         with self._lock:
@@ -307,6 +351,8 @@ class Dispatcher:
         return json.dumps(envelope, separators=(",", ":")).encode()
 
     def _resolve_stale(self, job: Job, eid: str) -> None:
+        if self.transfers.finishing(job.id):
+            return  # finished there; its result is on its way (file_transfer.py)
         res = self.settings.job_dir(job.id) / "result.h5"
         if res.is_file():
             self._finish(job, "")
@@ -393,6 +439,7 @@ class Dispatcher:
         if why == LATE:
             log.info("job %s: late %s status of its ended assignment ignored", st.job_id, st.state_name)
         elif why is not None:
+            self.revoke_if_stale(st.job_id, st.token)
             log.warning("dropped a %s status of job %s from engine %r: %s", st.state_name, st.job_id,
                         st.engine_id, why)
 
@@ -413,6 +460,7 @@ class Dispatcher:
                     p = self._pending[job_id] = _Pending(token=token)
                 p.progress, p.eta_s = progress, eta_s
             return None
+        deferred = False
         with self.db.write() as s:
             job = s.get(Job, job_id)
             if bound:
@@ -424,8 +472,13 @@ class Dispatcher:
             if job.state != q.RUNNING:
                 return None  # e.g. cancelled here before the engine confirmed, or re-queued
             if state == q.FINISHED:
-                self._finish(job, message)
-                self._count("finished")
+                if bound and not (self.settings.job_dir(job_id) / "result.h5").is_file():
+                    # A worker without DATA: finished once its result files are here (after
+                    # this transaction: finishing writes one of its own).
+                    deferred = True
+                else:
+                    self._finish(job, message)
+                    self._count("finished")
             elif state == q.FAILED:
                 q.transition(job, q.FAILED, message=message or "failed")
                 self._count("failed")
@@ -433,11 +486,49 @@ class Dispatcher:
                 q.transition(job, q.CANCELLED, message=message or "cancelled by the engine")
                 self._count("cancelled")
             elif state == q.QUEUED:
+                if bound:
+                    self.transfers.interrupted(job_id, token)
                 q.requeue(job, counted=False, reason=message or "interrupted", max_attempts=self.settings.max_attempts)
                 self._count("requeued_interrupted")
+        if deferred:
+            log.info("job %s: engine says finished; fetching its result", job_id)
+            self.transfers.finish_after_transfer(job_id, engine_id or "", token, message)
+            return None
         self._verified.pop(job_id, None)
         log.info("job %s: engine says %s %s", job_id, state, message)
         return None
+
+    def finish_transferred(self, job_id: str, engine_id: str, token: str, message: str) -> bool:
+        """The result of a worker without DATA is here: the job is finished, if that
+        assignment still holds it."""
+        with self.db.write() as s:
+            job = s.get(Job, job_id)
+            if self._mismatch(job, engine_id, token) is not None:
+                return False
+            self._finish(job, message)
+        self._verified.pop(job_id, None)
+        self._count("finished")
+        log.info("job %s: result fetched from engine %s; finished", job_id, engine_id)
+        return True
+
+    def _revoke(self, job: Job) -> None:
+        if job.assignment_token and job.control_token:
+            if len(self._revoked) > 10000:
+                self._revoked.pop(next(iter(self._revoked)))
+            self._revoked[(job.id, job.assignment_token)] = [job.control_token, 0.0]
+
+    def revoke_if_stale(self, job_id: str, token: str) -> None:
+        """A message of an assignment taken from its engine: tell that engine to stop the
+        job (a Cancel with the old control token; the job's new engine ignores it)."""
+        entry = self._revoked.get((job_id, token))
+        if entry is None or time.monotonic() - entry[1] < 2.0:
+            return
+        entry[1] = time.monotonic()
+        log.warning("job %s: its former engine still runs it; sending that assignment a Cancel", job_id)
+        try:
+            self.cancel(job_id, reason="revoked: the job was given to another engine", control_token=entry[0])
+        except Exception as e:  # noqa: BLE001
+            log.debug("revoking %s: %s", job_id, e)
 
     def _finish(self, job: Job, message: str) -> None:
         res = self.settings.job_dir(job.id) / "result.h5"
@@ -462,6 +553,7 @@ class Dispatcher:
             return
         if why is not None:
             self._drop(why)
+            self.revoke_if_stale(st.job_id, st.token)
             log.warning("dropped statistics of job %s from engine %r: %s", st.job_id, st.engine_id, why)
             return
         values = dict(st.values)

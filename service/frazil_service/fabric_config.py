@@ -27,6 +27,7 @@ STATUS, STATS, FRAMES = keys.job_wildcard("status"), keys.job_wildcard("stats"),
 CONTROL, LATEST_FRAME = keys.job_wildcard("control"), keys.job_wildcard("latest_frame")
 ENGINE, ENGINE_JOBS = keys.ENGINES_WILDCARD, f"{P}/engines/*/jobs"
 ANNOUNCE = f"{P}/announce/**"
+FILES, INPUTS, ENGINE_FILES = keys.job_wildcard("files"), keys.job_wildcard("inputs"), f"{P}/engines/*/files"
 
 # (kind, sender, receivers, key expression)
 TRAFFIC = (
@@ -37,6 +38,11 @@ TRAFFIC = (
     ("put", "engine", ("service",), ENGINE),
     ("liveliness", "engine", ("service",), ENGINE),
     ("query", "engine", ("service",), keys.WORK_REQUEST),
+    # files over the fabric (workers without the service's DATA): offers, the service's
+    # fetches from the worker, and the worker's fetches of a job's inputs
+    ("put", "engine", ("service",), FILES),
+    ("query", "service", ("engine",), ENGINE_FILES),
+    ("query", "engine", ("service",), INPUTS),
     # the service: pushed jobs, control, announcements, and the engines' announcements
     ("put", "service", ("engine",), ENGINE_JOBS),
     ("put", "service", ("engine",), CONTROL),

@@ -65,6 +65,8 @@ class Settings(BaseSettings):
                                 description="After an engine's token vanishes, how long a last status may take to "
                                 "arrive before its running job is re-queued as lost.")
     stats_flush_s: float = Field(default=0.5, gt=0, description="Progress and statistics are written at most this often.")
+    transfer_rate: float = Field(default=0, ge=0, description="Bytes/s at most that the service fetches from workers "
+                                 "without DATA (0: no limit beyond one chunk in flight at background priority).")
 
     # --- recording (viewer package)
     record: bool = True

@@ -142,11 +142,16 @@ class ServiceProc:
 
 
 class WorkerProc:
-    def __init__(self, service: ServiceProc, engine_id: str, real: bool):
+    """A worker on the service's DATA, or (data=) on a data dir of its own, whose files then
+    travel over the fabric."""
+
+    def __init__(self, service: ServiceProc, engine_id: str, real: bool, data: Optional[pathlib.Path] = None):
         self.engine_id = engine_id
-        self.log = service.data / f"worker-{engine_id}.log"
+        self.data = data or service.data
+        self.data.mkdir(parents=True, exist_ok=True)
+        self.log = self.data / f"worker-{engine_id}.log"
         cfg = service.client_config()
-        argv = [str(ENGINE), "serve", "--zenoh", str(cfg), "--data", str(service.data), "--engine-id", engine_id,
+        argv = [str(ENGINE), "serve", "--zenoh", str(cfg), "--data", str(self.data), "--engine-id", engine_id,
                 "--threads", "1", "--poll-interval", "0.2"]
         self.proc = subprocess.Popen(argv, stdout=open(self.log, "a"), stderr=subprocess.STDOUT,
                                      env={**os.environ, "PYTHONUNBUFFERED": "1"})
@@ -190,8 +195,9 @@ class Cluster:
         self.service.start()
         return self
 
-    def add_worker(self, engine_id: str, wait=True, client: Optional[httpx.Client] = None) -> WorkerProc:
-        w = WorkerProc(self.service, engine_id, self.real_worker)
+    def add_worker(self, engine_id: str, wait=True, client: Optional[httpx.Client] = None,
+                   data: Optional[pathlib.Path] = None) -> WorkerProc:
+        w = WorkerProc(self.service, engine_id, self.real_worker, data)
         self.workers[engine_id] = w
         if wait:
             c = client or self.client()

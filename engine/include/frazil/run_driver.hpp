@@ -26,6 +26,10 @@ struct RunOptions {
   // step, so one step per sweep).
   std::function<void(const Simulation&, const ProgressMeter&)> on_step;
   std::int64_t on_step_every = 1;
+  // Called after each file of the run is in place, with its name relative to out_dir:
+  // every snapshot, every checkpoint but the final one, then result.h5 and result.xdmf.
+  // (The worker offers them over the fabric; the final checkpoint only marks the run done.)
+  std::function<void(const std::string& name)> on_file;
 };
 
 // Fresh run into out_dir (which must not hold a run yet). Throws JobError on bad input.

@@ -33,11 +33,13 @@ ResultWriter::ResultWriter(std::string out_dir, const JobConfig& job) : out_dir_
   fs::create_directories(out_dir_ + "/snapshots");
 }
 
-std::string ResultWriter::snapshot_path(std::int64_t step) const {
+std::string ResultWriter::snapshot_name(std::int64_t step) {
   char name[64];
-  std::snprintf(name, sizeof name, "/snapshots/step_%012lld.h5", static_cast<long long>(step));
-  return out_dir_ + name;
+  std::snprintf(name, sizeof name, "snapshots/step_%012lld.h5", static_cast<long long>(step));
+  return name;
 }
+
+std::string ResultWriter::snapshot_path(std::int64_t step) const { return out_dir_ + "/" + snapshot_name(step); }
 
 void ResultWriter::write_snapshot(const Simulation& sim) {
   const ParticleState& s = sim.state();

@@ -13,10 +13,12 @@ PREFIX = "frazil/v1"
 ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 
 # Every key below frazil/v1/jobs/{id}/ that carries a message; latest_frame is a queryable.
-JOB_TOPICS = ("frames", "stats", "status", "control", "latest_frame")
+# `files` carries a worker's file offers and `inputs` is the service's queryable of a job's
+# input files (proto/keys.md, "Files over the fabric").
+JOB_TOPICS = ("frames", "stats", "status", "control", "latest_frame", "files", "inputs")
 
 _JOB_KEY_RE = re.compile(r"^frazil/v1/jobs/([^/]+)/([^/]+)$")
-_ENGINE_KEY_RE = re.compile(r"^frazil/v1/engines/([^/]+)(/jobs)?$")
+_ENGINE_KEY_RE = re.compile(r"^frazil/v1/engines/([^/]+)(/jobs|/files)?$")
 
 
 def check_id(value: str) -> str:
@@ -52,6 +54,14 @@ def job_latest_frame(job_id: str) -> str:
     return job(job_id, "latest_frame")
 
 
+def job_files(job_id: str) -> str:
+    return job(job_id, "files")
+
+
+def job_inputs(job_id: str) -> str:
+    return job(job_id, "inputs")
+
+
 def job_wildcard(topic: str) -> str:
     """Subscribe to one topic of every job, e.g. the service watching all statuses."""
     if topic not in JOB_TOPICS:
@@ -67,16 +77,26 @@ def engine_jobs(engine_id: str) -> str:
     return f"{engine(engine_id)}/jobs"
 
 
+def engine_files(engine_id: str) -> str:
+    """The worker's queryable of the files it offered (proto/keys.md, "Files over the fabric")."""
+    return f"{engine(engine_id)}/files"
+
+
 ENGINES_WILDCARD = f"{PREFIX}/engines/*"
 WORK_REQUEST = f"{PREFIX}/work/request"
 
 
-def work_request_selector(engine_id: str, secret: str = "") -> str:
+def work_request_selector(engine_id: str, secret: str = "", data_id: str = "") -> str:
     """The selector a worker queries to ask for a job (reply: job envelope JSON or empty).
     `secret` (random per worker process) lets the service tell that worker from a peer
-    asking under its id (proto/keys.md)."""
+    asking under its id; `data_id` is the content of DIR/data-id when the worker's data dir
+    has one, so the service sees a shared DATA (proto/keys.md)."""
     sel = f"{WORK_REQUEST}?engine_id={check_id(engine_id)}"
-    return f"{sel};secret={check_id(secret)}" if secret else sel
+    if secret:
+        sel += f";secret={check_id(secret)}"
+    if data_id:
+        sel += f";data_id={check_id(data_id)}"
+    return sel
 
 
 ANNOUNCE_JOBS = f"{PREFIX}/announce/jobs"

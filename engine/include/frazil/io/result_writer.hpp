@@ -29,6 +29,8 @@ class ResultWriter {
   // result.h5 (with every snapshot and the series) and result.xdmf.
   void finish(const Series& series, const Simulation& sim, double wall_seconds);
   std::string result_path() const { return out_dir_ + "/result.h5"; }
+  // The snapshot of a step, relative to the run's folder: snapshots/step_NNNNNNNNNNNN.h5.
+  static std::string snapshot_name(std::int64_t step);
 
  private:
   std::string snapshot_path(std::int64_t step) const;

@@ -38,11 +38,14 @@ inline std::string job_stats(std::string_view id) { return job(id, "stats"); }
 inline std::string job_status(std::string_view id) { return job(id, "status"); }
 inline std::string job_control(std::string_view id) { return job(id, "control"); }
 inline std::string job_latest_frame(std::string_view id) { return job(id, "latest_frame"); }
+inline std::string job_files(std::string_view id) { return job(id, "files"); }
+inline std::string job_inputs(std::string_view id) { return job(id, "inputs"); }
 
 inline std::string engine(std::string_view engine_id) {
   return std::string(kPrefix) + "/engines/" + checked(engine_id);
 }
 inline std::string engine_jobs(std::string_view engine_id) { return engine(engine_id) + "/jobs"; }
+inline std::string engine_files(std::string_view engine_id) { return engine(engine_id) + "/files"; }
 
 // The selector a worker queries to ask the service for a job.
 inline std::string work_request_selector(std::string_view engine_id) {
@@ -51,9 +54,13 @@ inline std::string work_request_selector(std::string_view engine_id) {
 
 // With the engine's secret (random per process, hex): a later request under the same
 // engine id must repeat it before the service re-queues that engine's running job.
-inline std::string work_request_selector(std::string_view engine_id, std::string_view secret) {
+// With the content of DIR/data-id, when the worker's data dir has one: the service then
+// sees that the worker shares its DATA and sends no files (proto/keys.md).
+inline std::string work_request_selector(std::string_view engine_id, std::string_view secret,
+                                         std::string_view data_id = {}) {
   std::string s = work_request_selector(engine_id);
   if (!secret.empty()) s += ";secret=" + checked(secret);
+  if (!data_id.empty()) s += ";data_id=" + checked(data_id);
   return s;
 }
 
