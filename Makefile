@@ -28,16 +28,12 @@ build: setup-system
 	cmake --build $(BUILD_DIR) -j $(JOBS)
 
 # The Zenoh router of several-host labs (tests/multihost): the official zenohd of the
-# same release as the engine's zenoh crate, from crates.io with its own Cargo.lock, only
-# the TCP and TLS transports (the fabric is TLS only). Built once into the build dir.
-ZENOHD_VERSION := 1.10.2
-ZENOHD := $(BUILD_DIR)/zenohd/bin/zenohd
-zenohd: $(ZENOHD)
-$(ZENOHD): | setup-system
-	PATH="$$HOME/.cargo/bin:$$PATH" cargo install zenohd --version $(ZENOHD_VERSION) --locked --quiet \
-	  --no-default-features --features zenoh/transport_tcp,zenoh/transport_tls \
-	  --root $(abspath $(BUILD_DIR))/zenohd --target-dir $(abspath $(BUILD_DIR))/zenohd/target -j $(JOBS)
-	rm -rf $(BUILD_DIR)/zenohd/target
+# engine's zenoh release, built from engine/transport's Cargo.lock into the same target
+# dir, so it shares the engine's zenoh build (engine/transport/Cargo.toml says how).
+ZENOHD := $(BUILD_DIR)/transport/cargo/release/zenohd
+zenohd: build
+	PATH="$$HOME/.cargo/bin:$$PATH" cargo build --release --locked --quiet -p zenohd -j $(JOBS) \
+	  --manifest-path engine/transport/Cargo.toml --target-dir $(abspath $(BUILD_DIR))/transport/cargo
 
 test-engine: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS)

@@ -362,7 +362,13 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
     busy = true;
     JobRun run(session, opt, stop, shelf);
     run.run(*job);
-    if (run.finished_over_fabric()) finished_over_fabric.push_back(run.job_id());
+    if (run.finished_over_fabric()) {
+      // The next work request waits for the service to have fetched this result: asked
+      // earlier, it could overtake the Finished status and find no result in DATA.
+      finished_over_fabric.push_back(run.job_id());
+      if (!shelf.wait_fetched(run.job_id(), std::chrono::seconds(60)))
+        log("job %s: the service has not fetched its result in a minute; serving on%s", run.job_id());
+    }
     busy = false;
     if (opt.once) break;
   }

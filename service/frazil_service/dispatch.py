@@ -144,6 +144,7 @@ class Dispatcher:
         self.started_at = time.monotonic()
         self.credentials.ensure(self.settings.fabric_hosts or None)
         self.data_id = ensure_data_id(self.settings.data_dir)
+        self.transfers.load()
         if self.settings.zenoh_config:
             conf = zenoh.Config.from_file(str(self.settings.zenoh_config))
         else:

@@ -11,6 +11,9 @@ import json
 import pathlib
 import shutil
 
+# A router listens on QUIC (mutual TLS as well): fabric_config.SECURE_SCHEMES says why.
+ROUTER_LISTEN = "quic/0.0.0.0:7447"
+
 
 def _creds(settings):
     from . import private_data_dir
@@ -46,7 +49,7 @@ def cmd_issue(args, settings_of) -> int:
     files = type(files)(files.role, files.certificate, files.private_key, ca)
     connect = args.connect or list(settings.zenoh_connect) or fabric_config.default_connect(settings.zenoh_listen)
     if args.role == "router":
-        conf = fabric_config.router(creds, args.listen or ["tls/0.0.0.0:7447"])
+        conf = fabric_config.router(creds, fabric_config.tls_endpoints(args.listen or [ROUTER_LISTEN], "--listen"))
         conf["transport"]["link"]["tls"].update({"root_ca_certificate": str(ca.resolve()),
                                                  "listen_certificate": str(files.certificate.resolve()),
                                                  "listen_private_key": str(files.private_key.resolve())})
@@ -71,7 +74,7 @@ def cmd_router_config(args, settings_of) -> int:
     from . import fabric_config
     settings = settings_of(args)
     creds = _creds(settings).ensure(args.names or settings.fabric_hosts or None)
-    conf = fabric_config.router(creds, fabric_config.tls_endpoints(args.listen or ["tls/0.0.0.0:7447"], "--listen"))
+    conf = fabric_config.router(creds, fabric_config.tls_endpoints(args.listen or [ROUTER_LISTEN], "--listen"))
     path = fabric_config.write_config(pathlib.Path(args.out), conf)
     print(path)
     return 0
@@ -95,13 +98,13 @@ def add_parser(sub, common, settings_of) -> None:
     i.add_argument("--name", action="append", dest="names",
                    help="a name or address of that machine (router: what clients dial); repeatable")
     i.add_argument("--connect", action="append", help="endpoint the client connects to (default: the service's)")
-    i.add_argument("--listen", action="append", help="router only: its listen endpoint (default tls/0.0.0.0:7447)")
+    i.add_argument("--listen", action="append", help=f"router only: its listen endpoint (default {ROUTER_LISTEN})")
     wire(i, cmd_issue)
     r = fsub.add_parser("rotate", help="a new CA and new certificates for every role")
     wire(r, cmd_rotate)
     rc = fsub.add_parser("router-config", help="a zenohd config enforcing the roles (several hosts)")
     rc.add_argument("--out", required=True)
-    rc.add_argument("--listen", action="append", help="default tls/0.0.0.0:7447")
+    rc.add_argument("--listen", action="append", help=f"default {ROUTER_LISTEN}")
     rc.add_argument("--name", action="append", dest="names",
                     help="names and addresses clients use to reach the router; repeatable")
     wire(rc, cmd_router_config)

@@ -168,10 +168,19 @@ def write_config(path: pathlib.Path, conf: dict) -> pathlib.Path:
     return path
 
 
+# Both are mutual TLS with the same certificates and access control. QUIC is what a router
+# (several hosts) listens on: zenoh's TLS link reads and writes one rustls stream from two
+# tasks at once (eclipse-zenoh/zenoh#2557, open), which under heavy two-way traffic (file
+# transfers through a router) corrupted a worker's TLS state here; QUIC keeps separate
+# streams for each direction. docs/security.md.
+SECURE_SCHEMES = ("tls/", "quic/")
+
+
 def tls_endpoints(endpoints: list[str], what: str) -> list[str]:
-    bad = [e for e in endpoints if not e.startswith("tls/")]
+    bad = [e for e in endpoints if not e.startswith(SECURE_SCHEMES)]
     if bad:
-        raise ValueError(f"{what}: {', '.join(bad)}: the fabric is TLS only (use tls/HOST:PORT; see docs/security.md)")
+        raise ValueError(f"{what}: {', '.join(bad)}: the fabric is mutual TLS only (use tls/HOST:PORT or "
+                         "quic/HOST:PORT; see docs/security.md)")
     return endpoints
 
 

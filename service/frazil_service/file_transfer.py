@@ -56,6 +56,7 @@ class FileTransfers:
         self._thread: Optional[threading.Thread] = None
         self._sha_cache: dict[str, tuple[int, int, str]] = {}  # path -> (size, mtime_ns, sha256)
         self._ended: dict[str, str] = {}  # job -> token of the interrupted assignment that gave it back
+        self._inflight: dict[tuple[str, str], int] = {}  # (job, name) -> offers queued or being fetched
         self.bytes_fetched = 0
 
     # ------------------------------------------------------------------ life cycle
@@ -65,8 +66,12 @@ class FileTransfers:
         return [session.declare_subscriber(keys.job_wildcard("files"), self._on_offer),
                 session.declare_queryable(keys.job_wildcard("inputs"), self._on_input_query)]
 
-    def start(self) -> None:
+    def load(self) -> None:
+        """What a previous service process had begun: before any work request is answered,
+        so a finished job whose result is on its way is not taken for a lost one."""
         self._resume_from_disk()
+
+    def start(self) -> None:
         self._thread = threading.Thread(target=self._loop, name="frazil-transfers", daemon=True)
         self._thread.start()
 
@@ -145,6 +150,7 @@ class FileTransfers:
             if o.seq >= self._newest.get(k, -1):
                 self._newest[k] = o.seq
             self._queue.append(o)
+            self._inflight[k] = self._inflight.get(k, 0) + 1
             self._cv.notify_all()
 
     def _part(self, o: ft.Offer) -> pathlib.Path:
@@ -160,12 +166,17 @@ class FileTransfers:
                     return
                 o = self._queue.popleft()
                 superseded = self._newest.get((o.job_id, o.name), -1) > o.seq
-            if superseded:
-                continue
             try:
-                self._fetch(o)
+                if not superseded:
+                    self._fetch(o)
             except Exception:  # noqa: BLE001 - one bad transfer must not stop the others
                 log.exception("job %s: transfer of %s", o.job_id, o.name)
+            finally:
+                with self._cv:
+                    k = (o.job_id, o.name)
+                    self._inflight[k] -= 1
+                    if not self._inflight[k]:
+                        del self._inflight[k]
 
     def interrupted(self, job_id: str, token: str) -> None:
         """The job's assignment ended with an interruption (status Queued): its last
@@ -287,8 +298,10 @@ class FileTransfers:
         self._maybe_finish(job_id)
 
     def finishing(self, job_id: str) -> bool:
+        """Whether the job's run is done on its worker and its result is here or on its way
+        (a Finished status, or a result offer being fetched)."""
         with self._cv:
-            return job_id in self._finishing
+            return job_id in self._finishing or any(self._inflight.get((job_id, n)) for n in ft.RESULT_FILES)
 
     def _maybe_finish(self, job_id: str) -> None:
         with self._cv:

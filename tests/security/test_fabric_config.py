@@ -43,7 +43,7 @@ def test_credentials_are_private_and_configs_tls_only(tmp_path):
         assert stat.S_IMODE(p.stat().st_mode) == 0o600, p
     conf = fabric_config.listening_peer(creds, ["tls/127.0.0.1:7447"])
     assert conf["transport"]["link"]["tls"]["enable_mtls"] is True
-    with pytest.raises(ValueError, match="TLS only"):
+    with pytest.raises(ValueError, match="mutual TLS only"):
         fabric_config.tls_endpoints(["tcp/127.0.0.1:7447"], "FRAZIL_ZENOH_LISTEN")
     path = fabric_config.write_config(tmp_path / "c.json5", fabric_config.client(creds.role("engine"),
                                                                                  ["tls/127.0.0.1:7447"]))

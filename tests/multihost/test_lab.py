@@ -1,0 +1,187 @@
+"""Workers on other hosts (docs/service.md, "Several hosts"): a zenohd 1.10.2 router, the
+service and two workers in network namespaces of their own (lab.py), no shared
+filesystem. Each test starts a fresh lab and shows one thing a lab must survive."""
+from __future__ import annotations
+
+import copy
+import json
+import signal
+import subprocess
+import time
+
+import h5py
+import pytest
+
+import lab as lab_mod
+from lab import ENGINE, sha256, wait_for
+
+# A job that runs for a few seconds on one thread, with checkpoints to resume from.
+SLOW = {"name": "lab", "insertion": {"grid": [8, 8, 6], "base_height": 0.03}, "time": {"duration": 1.0},
+        "output": {"diagnostics_every": 500, "snapshot_interval": 0.1, "checkpoint_interval": 0.05}}
+QUICK = {"name": "lab-quick", "insertion": {"grid": [6, 6, 4], "base_height": 0.03}, "time": {"duration": 0.25},
+         "output": {"diagnostics_every": 200, "snapshot_interval": 0.05, "checkpoint_interval": 0.05}}
+
+
+def submit(c, job) -> str:
+    r = c.post("/v1/jobs", json={"job": job})
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+def running_on(lab, c, job_id, timeout=60):
+    def on():
+        j = c.get(f"/v1/jobs/{job_id}").json()
+        return j["engine_id"] if j["state"] == "running" and j["engine_id"] else None
+    eid = wait_for(on, timeout, 0.1)
+    assert eid, f"job {job_id} never ran:\n{lab.logs()}"
+    return eid
+
+
+def node(lab, name):
+    return next(w for w in lab.workers if w.name == name)
+
+
+def same_run(a_path, b_path):
+    """Every series and every snapshot bitwise equal (the attributes that name the run's
+    wall time and date are not physics)."""
+    with h5py.File(a_path, "r") as a, h5py.File(b_path, "r") as b:
+        assert sorted(a["series"]) == sorted(b["series"])
+        for name in a["series"]:
+            assert a["series"][name][:].tobytes() == b["series"][name][:].tobytes(), name
+        assert sorted(a["snapshots"], key=int) == sorted(b["snapshots"], key=int)
+        for step in a["snapshots"]:
+            for ds in ("positions", "velocities", "angular_velocities", "radii"):
+                assert a[f"snapshots/{step}/{ds}"][:].tobytes() == b[f"snapshots/{step}/{ds}"][:].tobytes(), (step, ds)
+
+
+def straight_run(tmp_path, job):
+    """The same job, uninterrupted, by the CLI (no fabric at all)."""
+    f = tmp_path / "straight.json"
+    f.write_text(json.dumps(job))
+    subprocess.run([str(ENGINE), "run", str(f), "--out", str(tmp_path / "straight"), "--threads", "1", "--quiet"],
+                   check=True, timeout=300)
+    return tmp_path / "straight" / "result.h5"
+
+
+def test_study_runs_on_both_workers_and_every_result_is_the_workers_own(lab):
+    # Nobody shares files: each worker's data dir is its own, and it cannot see the
+    # service's DATA (covered in its mount namespace).
+    for w in lab.workers:
+        pid = lab.worker_procs[w.name].pid
+        seen = subprocess.run(["nsenter", "-t", str(pid), "-m", "ls", "-A", str(lab.service_data)],
+                              capture_output=True, text=True)
+        assert seen.stdout.strip() == "", f"{w.name} sees the service's DATA: {seen.stdout}"
+        assert not (w.dir / "data" / "data-id").exists()
+    with lab.http() as c:
+        base = copy.deepcopy(SLOW)
+        base["time"]["duration"] = 0.3
+        r = c.post("/v1/studies", json={"name": "lab", "base": base,
+                                        "axes": [{"field": "material.friction", "values": [0, 0.1, 0.2, 0.3, 0.4, 0.5]}]})
+        assert r.status_code == 201, r.text
+        members = [m["id"] for m in r.json()["members"]]
+        assert len(members) == 6
+        engines = {}
+        for j in members:
+            engines[j] = lab.wait_state(c, j, timeout=240)["engine_id"]
+        assert set(engines.values()) == {"w1", "w2"}, engines
+        for j, eid in engines.items():
+            body = c.get(f"/v1/jobs/{j}/result.h5")
+            assert body.status_code == 200
+            import hashlib
+            assert hashlib.sha256(body.content).hexdigest() == sha256(lab.worker_file(node(lab, eid), j)), j
+            # Each job's files are on the worker that ran it and nowhere else but the service.
+            other = next(w for w in lab.workers if w.name != eid)
+            assert not lab.worker_file(other, j).exists()
+
+
+def test_sigkill_of_a_worker_resumes_on_the_other_from_the_shipped_checkpoint(lab, tmp_path):
+    with lab.http() as c:
+        job_id = submit(c, SLOW)
+        first = running_on(lab, c, job_id)
+        # The service holds a checkpoint of this run (shipped from the worker).
+        assert wait_for(lambda: lab.service_file(job_id, "checkpoint.h5").exists()
+                        and c.get(f"/v1/jobs/{job_id}").json()["progress"] > 0.3, 120, 0.05), lab.logs()
+        lab.worker_procs[first].send_signal(signal.SIGKILL)
+        j = lab.wait_state(c, job_id, timeout=240)
+        second = j["engine_id"]
+        assert second != first and j["lost"] == 1, j
+        log = (node(lab, second).dir / "worker.log").read_text()
+        assert f"job {job_id}: resuming" in log, log
+        served = lab.service_file(job_id)
+        assert sha256(served) == sha256(lab.worker_file(node(lab, second), job_id))
+    same_run(served, straight_run(tmp_path, SLOW))
+
+
+def test_a_worker_cut_off_past_the_grace_finds_its_job_elsewhere_and_stops_it(lab):
+    job = copy.deepcopy(SLOW)
+    job["time"]["duration"] = 3.0
+    with lab.http() as c:
+        job_id = submit(c, job)
+        first = running_on(lab, c, job_id)
+        assert wait_for(lambda: lab.service_file(job_id, "checkpoint.h5").exists(), 120, 0.05), lab.logs()
+        dropped_before = lab.metric(c, "frazil_fabric_dropped_messages_total")
+        cut = node(lab, first)
+        cut.link(False)
+        try:
+            # Past the lease the router drops the worker, its token goes, the job moves.
+            second = wait_for(lambda: (c.get(f"/v1/jobs/{job_id}").json().get("engine_id") or first) != first
+                              and c.get(f"/v1/jobs/{job_id}").json()["engine_id"], 60, 0.2)
+            assert second and second != first, lab.logs()
+        finally:
+            cut.link(True)
+        j = lab.wait_state(c, job_id, timeout=300)
+        assert j["engine_id"] == second
+        # The old worker's late statuses were dropped, and it was told to stop.
+        assert wait_for(lambda: lab.metric(c, "frazil_fabric_dropped_messages_total") > dropped_before, 30, 0.2)
+        old_log = cut.dir / "worker.log"
+        assert wait_for(lambda: f"job {job_id}: cancelled" in old_log.read_text(), 60, 0.2), old_log.read_text()
+        # Exactly one result: the second worker's; the first never finished it.
+        assert not lab.worker_file(cut, job_id).exists()
+        assert sha256(lab.service_file(job_id)) == sha256(lab.worker_file(node(lab, second), job_id))
+        events = c.get(f"/v1/jobs/{job_id}").json()
+        assert events["state"] == "finished"
+
+
+# Transfers paced at 150 kB/s, so that the result (about a megabyte) is still on its way
+# when the service is killed.
+@pytest.mark.parametrize("lab", [{"FRAZIL_TRANSFER_RATE": "150000"}], indirect=True)
+def test_a_service_restart_in_the_middle_of_a_transfer_resumes_it(lab):
+    job = {"name": "lab-big", "insertion": {"grid": [14, 14, 8], "base_height": 0.03}, "time": {"duration": 0.02},
+           "output": {"diagnostics_every": 500, "snapshot_interval": 0.005, "checkpoint_interval": 0.0}}
+    with lab.http() as c:
+        job_id = submit(c, job)
+        running_on(lab, c, job_id)
+        tdir = lab.service_data / "jobs" / job_id / ".transfer"
+
+        def mid_result():
+            parts = list(tdir.glob("result.h5.*.part")) if tdir.is_dir() else []
+            return parts and 0 < parts[0].stat().st_size
+        assert wait_for(mid_result, 180, 0.02), lab.logs()
+        part = list(tdir.glob("result.h5.*.part"))[0]
+        size_at_kill = part.stat().st_size
+        lab.stop_service(signal.SIGKILL)
+        assert c.get  # the client's sockets stay in the service's namespace
+    lab.start_service()
+    with lab.http() as c:
+        j = lab.wait_state(c, job_id, timeout=180)
+        w = node(lab, j["engine_id"])
+        assert sha256(lab.service_file(job_id)) == sha256(lab.worker_file(w, job_id))
+    log = lab.service_log.read_text()
+    assert f"job {job_id}: resuming the transfer of result.h5 ({size_at_kill}" in log or \
+        f"job {job_id}: resuming the transfer of result.h5" in log, log[-3000:]
+    assert j["lost"] == 0 and j["attempt"] == 1, j  # not run again
+
+
+def test_a_router_restart_is_survived_by_the_workers_the_service_and_their_jobs(lab):
+    with lab.http() as c:
+        jobs = [submit(c, SLOW), submit(c, SLOW)]
+        for j in jobs:
+            running_on(lab, c, j)
+        lab.stop_router()
+        time.sleep(2.0)
+        lab.start_router()
+        engines = {j: lab.wait_state(c, j, timeout=300)["engine_id"] for j in jobs}
+        for j, eid in engines.items():
+            assert sha256(lab.service_file(j)) == sha256(lab.worker_file(node(lab, eid), j))
+        # Both workers are back on the fabric.
+        assert wait_for(lambda: {"w1", "w2"} <= {e["engine_id"] for e in c.get("/v1/engines").json()}, 60, 0.2)
