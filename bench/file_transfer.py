@@ -57,11 +57,18 @@ def loop_seconds(log: pathlib.Path, job_id: str) -> float:
     return float(m[-1])
 
 
+def offer_cost(log: pathlib.Path, job_id: str) -> tuple[int, float]:
+    m = re.findall(rf"job {re.escape(job_id)}: finished; .* ([0-9]+) files offered in ([0-9.]+) s of the time loop",
+                   log.read_text())
+    return int(m[-1][0]), float(m[-1][1])
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--grid", type=int, nargs=3, default=[60, 75, 30])
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--skip-result", action="store_true", help="only the time-loop comparison")
     args = ap.parse_args()
     why = lab_mod.have_root_and_netns()
     if why:
@@ -76,6 +83,10 @@ def main() -> int:
         lab.start_service()
         w = lab.workers[0]
         shared_log = lab.service.dir / "shared-worker.log"
+        # The shared worker's own engine credentials, in the service's folder, dialling the
+        # router from the service's namespace.
+        shared_fabric = lab.service.dir / "shared-engine"
+        lab.service_cli("fabric", "issue", "engine", "--out", str(shared_fabric), "--connect", lab.service.endpoint)
 
         def only(name):
             """One worker at a time, so each job runs where the figure needs it."""
@@ -87,7 +98,7 @@ def main() -> int:
                 eid = "w1"
             else:  # in the service's namespace, on DATA itself: nothing is shipped
                 lab.worker_procs["shared"] = lab.service.popen(
-                    [str(lab_mod.ENGINE), "serve", "--zenoh", str(w.dir / "fabric" / "zenoh-engine.json5"),
+                    [str(lab_mod.ENGINE), "serve", "--zenoh", str(shared_fabric / "zenoh-engine.json5"),
                      "--data", str(lab.service_data), "--engine-id", "shared", "--threads", str(args.threads),
                      "--poll-interval", "0.2"], shared_log)
                 eid = "shared"
@@ -117,6 +128,10 @@ def main() -> int:
                     jid = c.post("/v1/jobs", json={"job": probe}).json()["id"]
                     lab.wait_state(c, jid, timeout=1800)
                     loops[mode].append(loop_seconds(shared_log if mode == "shared" else w.dir / "worker.log", jid))
+                    if mode == "fabric":
+                        files, secs = offer_cost(w.dir / "worker.log", jid)
+                        print(f"fabric run: {files} files offered, {secs * 1e3:.2f} ms of its time loop "
+                              f"({100 * secs / loops[mode][-1]:.3f} %)")
             for mode, xs in loops.items():
                 print(f"time loop, a checkpoint every 0.0002 s of simulated time, {mode:6s}: "
                       + ", ".join(f"{x:.2f}" for x in xs) + " s")

@@ -199,7 +199,17 @@ class JobRun {
     const auto run_start = Clock::now();
     RunOptions ro;
     ro.out_dir = dir;
-    if (env.over_fabric) ro.on_file = [&](const std::string& name) { shelf_.offer(env.job_id, env.token, name); };
+    // What offering files costs the time loop itself (opening each; hashing and sending
+    // are the shelf's and Zenoh's threads').
+    double loop_offer_s = 0;
+    std::uint64_t offered = 0;
+    if (env.over_fabric)
+      ro.on_file = [&](const std::string& name) {
+        const auto t = Clock::now();
+        shelf_.offer(env.job_id, env.token, name);
+        loop_offer_s += std::chrono::duration<double>(Clock::now() - t).count();
+        ++offered;
+      };
     ro.progress = false;
     ro.stop = &job_stop;
     ro.on_step_every = frame_every;  // frames on their steps; status and the stop flag after every advance
@@ -233,11 +243,12 @@ class JobRun {
     const RunOutcome outcome = folder == JobFolder::resumable ? resume_job(ro) : run_job(job, ro);
     pub.flush();  // the last frames and statistics before the final status
     const double run_s = std::chrono::duration<double>(Clock::now() - run_start).count();
-    char cost[200];
+    char cost[320];
     std::snprintf(cost, sizeof cost, "%llu frames sent, %llu dropped; publishing took %.3f s of the time loop's %.1f s (%.2f %%), "
-                  "%.3f s on the publisher thread",
+                  "%.3f s on the publisher thread; %llu files offered in %.4f s of the time loop",
                   static_cast<unsigned long long>(pub.frames_sent()), static_cast<unsigned long long>(pub.frames_dropped()),
-                  loop_publish_s, run_s, 100 * loop_publish_s / std::max(run_s, 1e-9), pub.busy_seconds());
+                  loop_publish_s, run_s, 100 * loop_publish_s / std::max(run_s, 1e-9), pub.busy_seconds(),
+                  static_cast<unsigned long long>(offered), loop_offer_s);
     if (env.over_fabric) {
       // The service counts the job finished once it holds result.h5 (it fetches while the
       // job still runs here); an interrupted job's last checkpoint is handed over first.
