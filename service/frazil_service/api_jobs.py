@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import pathlib
 import shutil
@@ -9,7 +10,7 @@ import tempfile
 import time
 from typing import Optional
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Response
+from fastapi import APIRouter, Depends, Header, HTTPException, Query, Response
 from sqlalchemy import bindparam, func, select
 from sqlalchemy.orm import Session
 from typing_extensions import Annotated
@@ -25,7 +26,7 @@ from .file_snapshot import FileSnapshot
 from .jobdoc import JobFacts, restitution_with_defaults
 from .packings import place_input
 from .results import NoResult, read_series, series_csv, series_file, series_json
-from .schemas import (JobCreate, JobDetail, JobPage, JobPublic, PlotName, RecordingState, SeriesFormat, SeriesOut,
+from .schemas import (CLASSIC_PLOTS, JobCreate, JobDetail, JobPage, JobPublic, PlotName, RecordingState, SeriesFormat, SeriesOut,
                       State, ts)
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -37,7 +38,8 @@ def job_links(job_id: str) -> dict[str, str]:
     base = f"/v1/jobs/{job_id}"
     return {"self": base, "result": f"{base}/result.h5", "series": f"{base}/series",
             "series_csv": f"{base}/series.csv", "recording": f"{base}/recording.rrd",
-            **{f"plot_{p.value}": f"{base}/plots/{p.value}.png" for p in PlotName}}
+            "plots": f"{base}/plots/{{name}}.png",
+            **{f"plot_{p}": f"{base}/plots/{p}.png" for p in CLASSIC_PLOTS}}
 
 
 def recording_state(job_id: str, job_dir: pathlib.Path) -> Optional[RecordingState]:
@@ -109,10 +111,10 @@ def placed_inputs(ctx, jobs: list[tuple[str, JobFacts]]):
         raise
 
 
-@router.post("", status_code=201, response_model=JobDetail, summary="Submit a job",
+@router.post("", operation_id="create_job", status_code=201, response_model=JobDetail, summary="Submit a job",
              responses={422: {"description": "Invalid job document: detail[0].field names the field"},
                         429: {"description": "Quota exceeded"}, 413: {"description": "Request too large"}})
-def create_job(body: JobCreate, user: UserDep, ctx=Depends(get_ctx)):
+def create_job(body: JobCreate, user: UserDep, response: Response, ctx=Depends(get_ctx)):
     facts = analyse_or_422(ctx, user, body.job, ("body", "job"))
     now = time.time()
     job_id = q.new_job_id()
@@ -123,10 +125,11 @@ def create_job(body: JobCreate, user: UserDep, ctx=Depends(get_ctx)):
             s.add(job)
             s.flush()
     ctx.metrics.jobs_submitted.inc()
+    response.headers["Location"] = job_links(job_id)["self"]
     return job_out(job, user.name, detail=True)
 
 
-@router.get("", response_model=JobPage, summary="List jobs (yours; an admin sees all)")
+@router.get("", operation_id="list_jobs", response_model=JobPage, summary="List jobs (yours; an admin sees all)")
 def list_jobs(user: UserDep, ctx=Depends(get_ctx),
               state: Annotated[Optional[list[State]], Query(description="Filter; repeat for several")] = None,
               owner: Annotated[Optional[str], Query(max_length=64)] = None,
@@ -152,8 +155,13 @@ def list_jobs(user: UserDep, ctx=Depends(get_ctx),
     return JobPage(total=total, limit=limit, offset=offset, items=items)
 
 
-@router.get("/{job_id}", response_model=JobDetail, summary="A job: state, progress, ETA, engine, attempt, summary")
-async def get_job(job_id: str, user: UserDep, ctx=Depends(get_ctx)):
+@router.get("/{job_id}", operation_id="get_job", response_model=JobDetail,
+            summary="A job: state, progress, ETA, engine, attempt, summary",
+            description="Answers with an `ETag`; a poll sending it back as `If-None-Match` gets 304 and no body "
+                        "while the job is unchanged.",
+            responses={304: {"description": "Not modified (If-None-Match matched the ETag)"}})
+async def get_job(job_id: str, user: UserDep, ctx=Depends(get_ctx),
+                  if_none_match: Annotated[Optional[str], Header(max_length=1000)] = None):
     # The status-polling hot path: a short indexed read done inline (no thread hop), and
     # the model serialised once (a returned Response skips FastAPI's re-validation).
     with ctx.db.engine.connect() as conn:
@@ -161,7 +169,18 @@ async def get_job(job_id: str, user: UserDep, ctx=Depends(get_ctx)):
     if row is None or (not user.is_admin and row.owner_id != user.id):
         raise HTTPException(404, f"no job '{job_id}'")
     out = job_out(row, row.owner_name, detail=True, job_dir=ctx.settings.job_dir(row.id))
-    return Response(out.model_dump_json(), media_type="application/json")
+    body = out.model_dump_json().encode()
+    etag = '"' + hashlib.blake2b(body, digest_size=12).hexdigest() + '"'
+    headers = {"ETag": etag, "Cache-Control": "no-cache"}
+    if if_none_match is not None and etag_matches(if_none_match, etag):
+        return Response(status_code=304, headers=headers)
+    return Response(body, media_type="application/json", headers=headers)
+
+
+def etag_matches(if_none_match: str, etag: str) -> bool:
+    """RFC 9110 13.1.2: weak comparison against a list of tags, or *."""
+    tags = [t.strip() for t in if_none_match.split(",")]
+    return "*" in tags or any(t.removeprefix("W/") == etag for t in tags)
 
 
 # Core (not ORM) select of one job with its owner's name: a third of the ORM's cost.
@@ -176,7 +195,7 @@ def cancel_job_row(ctx, job: Job, reason: str) -> bool:
     return was == q.RUNNING
 
 
-@router.post("/{job_id}/cancel", response_model=JobDetail, summary="Cancel a queued or running job",
+@router.post("/{job_id}/cancel", operation_id="cancel_job", response_model=JobDetail, summary="Cancel a queued or running job",
              responses={409: {"description": "The job has already ended"}})
 def cancel_job(job_id: str, user: UserDep, ctx=Depends(get_ctx)):
     with ctx.db.write() as s:
@@ -197,7 +216,7 @@ def delete_files(ctx, job_id: str) -> None:
         shutil.rmtree(d, ignore_errors=True)
 
 
-@router.delete("/{job_id}", status_code=204, summary="Delete a job and its files (a running job is cancelled first)")
+@router.delete("/{job_id}", operation_id="delete_job", status_code=204, summary="Delete a job and its files (a running job is cancelled first)")
 def delete_job(job_id: str, user: UserDep, ctx=Depends(get_ctx)):
     with ctx.db.write() as s:
         job = visible_job(s, job_id, user)
@@ -219,7 +238,7 @@ def _job_and_dir(ctx, job_id: str, user: Principal) -> tuple[Job, pathlib.Path]:
     return job, ctx.settings.job_dir(job_id)
 
 
-@router.get("/{job_id}/result.h5", summary="Download result.h5 (layout: docs/engine.md)",
+@router.get("/{job_id}/result.h5", operation_id="get_job_result", summary="Download result.h5 (layout: docs/engine.md)",
             response_class=FileSnapshot, responses={200: {"content": {"application/x-hdf5": {}}}})
 def download_result(job_id: str, user: UserDep, ctx=Depends(get_ctx)):
     job, d = _job_and_dir(ctx, job_id, user)
@@ -245,7 +264,7 @@ def _series(ctx, job_id: str, user: Principal, names: Optional[str]):
     return job, path, data
 
 
-@router.get("/{job_id}/series", response_model=SeriesOut,
+@router.get("/{job_id}/series", operation_id="get_job_series", response_model=SeriesOut,
             summary="Diagnostics over time (result.h5 /series; while running: the last checkpoint)",
             responses={200: {"content": {"text/csv": {}}}})
 def get_series(job_id: str, user: UserDep, ctx=Depends(get_ctx),
@@ -260,7 +279,7 @@ def get_series(job_id: str, user: UserDep, ctx=Depends(get_ctx),
                      series=series_json(data))
 
 
-@router.get("/{job_id}/series.csv", summary="Diagnostics over time as CSV", response_class=Response,
+@router.get("/{job_id}/series.csv", operation_id="get_job_series_csv", summary="Diagnostics over time as CSV", response_class=Response,
             responses={200: {"content": {"text/csv": {}}}})
 def get_series_csv(job_id: str, user: UserDep, ctx=Depends(get_ctx),
                    names: Annotated[Optional[str], Query(max_length=2000)] = None):
@@ -291,8 +310,8 @@ def _cached_png(path: Optional[pathlib.Path], source_mtime: Optional[float], ren
     return png
 
 
-@router.get("/{job_id}/plots/{name}.png", response_class=Response, responses={200: PNG},
-            summary="Kinetic energy (log), mean speed, packing fraction over time, or the COR profile used")
+@router.get("/{job_id}/plots/{name}.png", operation_id="get_job_plot", response_class=Response, responses={200: PNG},
+            summary="Any series over time (proto/diagnostics.json; kinetic energies on a log axis), or the COR profile used")
 def job_plot(job_id: str, name: PlotName, user: UserDep, ctx=Depends(get_ctx)):
     job, d = _job_and_dir(ctx, job_id, user)
     label = job.label or job.name
@@ -314,12 +333,12 @@ def job_plot(job_id: str, name: PlotName, user: UserDep, ctx=Depends(get_ctx)):
             data = read_series(path)
         except NoResult as e:
             raise HTTPException(404, str(e)) from None
-        return plots.series_plot(name.value, [(label, data)], title=f"{job_id}: {plots.TITLES[name.value][0]}")
+        return plots.series_plot(name.value, [(label, data)], title=f"{job_id}: {plots.series_title(name.value)[0]}")
 
     return Response(_cached_png(cache, path.stat().st_mtime if cache else None, render), media_type="image/png")
 
 
-@router.get("/{job_id}/recording.rrd", summary="The Rerun recording made by the viewer bridge",
+@router.get("/{job_id}/recording.rrd", operation_id="get_job_recording", summary="The Rerun recording made by the viewer bridge",
             description="While the recorder still writes it, the part complete at this moment (a valid "
                         ".rrd); header `X-Frazil-Recording-Final` says whether more will come.",
             response_class=FileSnapshot, responses={200: {"content": {"application/octet-stream": {}}}})

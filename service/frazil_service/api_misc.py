@@ -15,7 +15,7 @@ from .schemas import EngineOut, Health, Me, ts
 router = APIRouter()
 
 
-@router.get("/v1/engines", response_model=list[EngineOut], tags=["engines"],
+@router.get("/v1/engines", operation_id="list_engines", response_model=list[EngineOut], tags=["engines"],
             summary="Engine workers alive (liveliness) and, for an admin, the job each runs")
 def engines(user: UserDep, ctx=Depends(get_ctx)):
     if ctx.dispatcher is None:
@@ -31,7 +31,7 @@ def engines(user: UserDep, ctx=Depends(get_ctx)):
             for e in sorted(alive, key=lambda e: e.engine_id)]
 
 
-@router.get("/v1/me", response_model=Me, tags=["users"], summary="Who the token belongs to, and quota use")
+@router.get("/v1/me", operation_id="get_me", response_model=Me, tags=["users"], summary="Who the token belongs to, and quota use")
 def me(user: UserDep, ctx=Depends(get_ctx)):
     with ctx.db.read() as s:
         n, cost = active_load(s, user.id)
@@ -42,7 +42,7 @@ def me(user: UserDep, ctx=Depends(get_ctx)):
               quota_particle_steps=ctx.settings.max_particle_steps if quota else None)
 
 
-@router.get("/healthz", response_model=Health, tags=["service"], summary="Liveness: database and Zenoh")
+@router.get("/healthz", operation_id="get_health", response_model=Health, tags=["service"], summary="Liveness: database and Zenoh")
 def healthz(ctx=Depends(get_ctx)):
     try:
         with ctx.db.read() as s:
@@ -59,7 +59,7 @@ def healthz(ctx=Depends(get_ctx)):
     return body
 
 
-@router.get("/metrics", tags=["service"], summary="Prometheus metrics", response_class=Response,
+@router.get("/metrics", operation_id="get_metrics", tags=["service"], summary="Prometheus metrics", response_class=Response,
             responses={200: {"content": {"text/plain": {}}}})
 def metrics(ctx=Depends(get_ctx)):
     return Response(generate_latest(ctx.metrics.registry), media_type=CONTENT_TYPE_LATEST)

@@ -11,6 +11,7 @@ from typing_extensions import Annotated
 
 from . import packings
 from .deps import UserDep, get_ctx
+from .errors import FieldError
 
 router = APIRouter(prefix="/v1/packings", tags=["packings"])
 
@@ -30,12 +31,12 @@ def _out(meta: dict) -> PackingOut:
                       created_at=dt.datetime.fromtimestamp(meta.get("created_at", 0), dt.timezone.utc))
 
 
-@router.post("", status_code=201, response_model=PackingOut, summary="Upload a packing (the body is the HDF5 file itself)",
+@router.post("", operation_id="upload_packing", status_code=201, response_model=PackingOut, summary="Upload a packing (the body is the HDF5 file itself)",
              openapi_extra={"requestBody": {"required": True, "content": {
                  "application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}}},
              responses={422: {"description": "Not a usable packing: the message says why"},
                         413: {"description": "Larger than max_upload_bytes"}})
-async def upload_packing(request: Request, user: UserDep, ctx=Depends(get_ctx),
+async def upload_packing(request: Request, user: UserDep, response: Response, ctx=Depends(get_ctx),
                          name: Annotated[str, Query(max_length=200)] = "packing"):
     path = packings.upload_path(ctx.settings, user.id)
     try:
@@ -44,18 +45,20 @@ async def upload_packing(request: Request, user: UserDep, ctx=Depends(get_ctx),
                 f.write(chunk)
         meta = await run_in_threadpool(packings.store_upload, ctx.settings, user.id, path, name)
     except packings.PackingError as e:
-        raise HTTPException(422, f"not a usable packing: {e}") from None
+        raise FieldError(422, f"not a usable packing: {e}", loc=["body"], kind="packing") from None
     finally:
         path.unlink(missing_ok=True)
-    return _out(meta)
+    out = _out(meta)
+    response.headers["Location"] = f"/v1/packings/{out.id}"
+    return out
 
 
-@router.get("", response_model=list[PackingOut], summary="Your packings")
+@router.get("", operation_id="list_packings", response_model=list[PackingOut], summary="Your packings")
 def list_packings(user: UserDep, ctx=Depends(get_ctx)):
     return [_out(m) for m in packings.list_meta(ctx.settings, user.id)]
 
 
-@router.get("/{packing_id}", response_model=PackingOut, summary="One of your packings")
+@router.get("/{packing_id}", operation_id="get_packing", response_model=PackingOut, summary="One of your packings")
 def get_packing(packing_id: str, user: UserDep, ctx=Depends(get_ctx)):
     meta = packings.get_meta(ctx.settings, user.id, packing_id)
     if meta is None:
@@ -63,7 +66,7 @@ def get_packing(packing_id: str, user: UserDep, ctx=Depends(get_ctx)):
     return _out(meta)
 
 
-@router.delete("/{packing_id}", status_code=204, summary="Delete a packing (jobs that use it keep their copy)")
+@router.delete("/{packing_id}", operation_id="delete_packing", status_code=204, summary="Delete a packing (jobs that use it keep their copy)")
 def delete_packing(packing_id: str, user: UserDep, ctx=Depends(get_ctx)):
     if not packings.delete(ctx.settings, user.id, packing_id):
         raise HTTPException(404, f"no packing '{packing_id}'")

@@ -18,7 +18,7 @@ from .db import Job, Study
 from .deps import UserDep, analyse_all_or_422, get_ctx, owner_names, visible_study
 from .jobdoc import restitution_with_defaults
 from .results import NoResult, read_series, series_file
-from .schemas import (PlotName, Preset, SeriesFormat, StudyCreate, StudyDetail, StudyMember, StudyPage,
+from .schemas import (CLASSIC_PLOTS, PlotName, Preset, SeriesFormat, StudyCreate, StudyDetail, StudyMember, StudyPage,
                       StudyPublic, StudySummary, SummaryRow, ts)
 
 router = APIRouter(prefix="/v1/studies", tags=["studies"])
@@ -29,7 +29,8 @@ def study_links(study_id: str) -> dict[str, str]:
     base = f"/v1/studies/{study_id}"
     return {"self": base, "summary": f"{base}/summary", "summary_csv": f"{base}/summary?format=csv",
             "jobs": f"/v1/jobs?study={study_id}",
-            **{f"plot_{p.value}": f"{base}/plots/{p.value}.png" for p in PlotName}}
+            "plots": f"{base}/plots/{{name}}.png",
+            **{f"plot_{p}": f"{base}/plots/{p}.png" for p in CLASSIC_PLOTS}}
 
 
 def _study_out(study: Study, owner: str, members: list[Job], detail: bool = False):
@@ -66,16 +67,16 @@ def member_styles(spec: dict, members: list[Job]) -> dict[str, dict]:
     return out
 
 
-@router.get("/presets", response_model=list[Preset], summary="Named studies (the founding paper's) and their sizes")
+@router.get("/presets", operation_id="list_study_presets", response_model=list[Preset], summary="Named studies (the founding paper's) and their sizes")
 def presets(user: UserDep):
     return [Preset(name=name, jobs=len(st.PAPER_RESTITUTION) * len(st.PAPER_FRICTION), **p)
             for name, p in st.PRESETS.items()]
 
 
-@router.post("", status_code=201, response_model=StudyDetail, summary="Create a study: expand base x axes into jobs",
+@router.post("", operation_id="create_study", status_code=201, response_model=StudyDetail, summary="Create a study: expand base x axes into jobs",
              responses={422: {"description": "Invalid spec or member document (detail names member and field)"},
                         429: {"description": "Quota exceeded"}})
-def create_study(body: StudyCreate, user: UserDep, ctx=Depends(get_ctx)):
+def create_study(body: StudyCreate, user: UserDep, response: Response, ctx=Depends(get_ctx)):
     try:
         if body.preset is not None:
             if body.base is not None or body.axes:
@@ -118,10 +119,11 @@ def create_study(body: StudyCreate, user: UserDep, ctx=Depends(get_ctx)):
             s.add_all(jobs)
             s.flush()
     ctx.metrics.jobs_submitted.inc(len(jobs))
+    response.headers["Location"] = study_links(study_id)["self"]
     return _study_out(study, user.name, jobs, detail=True)
 
 
-@router.get("", response_model=StudyPage, summary="List studies (yours; an admin sees all)")
+@router.get("", operation_id="list_studies", response_model=StudyPage, summary="List studies (yours; an admin sees all)")
 def list_studies(user: UserDep, ctx=Depends(get_ctx),
                  limit: Annotated[int, Query(ge=1, le=500)] = 50,
                  offset: Annotated[int, Query(ge=0, le=10 ** 9)] = 0):
@@ -135,7 +137,7 @@ def list_studies(user: UserDep, ctx=Depends(get_ctx),
     return StudyPage(total=total, limit=limit, offset=offset, items=items)
 
 
-@router.get("/{study_id}", response_model=StudyDetail, summary="Study status and its member jobs")
+@router.get("/{study_id}", operation_id="get_study", response_model=StudyDetail, summary="Study status and its member jobs")
 def get_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
     with ctx.db.read() as s:
         study = visible_study(s, study_id, user)
@@ -143,7 +145,7 @@ def get_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
                           detail=True)
 
 
-@router.post("/{study_id}/cancel", response_model=StudyDetail, summary="Cancel every queued or running member")
+@router.post("/{study_id}/cancel", operation_id="cancel_study", response_model=StudyDetail, summary="Cancel every queued or running member")
 def cancel_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
     tell = []
     with ctx.db.write() as s:
@@ -161,7 +163,7 @@ def cancel_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
     return out
 
 
-@router.delete("/{study_id}", status_code=204, summary="Delete a study, its jobs and their files")
+@router.delete("/{study_id}", operation_id="delete_study", status_code=204, summary="Delete a study, its jobs and their files")
 def delete_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
     with ctx.db.write() as s:
         study = visible_study(s, study_id, user)
@@ -182,7 +184,7 @@ def delete_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
     return Response(status_code=204)
 
 
-@router.get("/{study_id}/summary", response_model=StudySummary,
+@router.get("/{study_id}/summary", operation_id="get_study_summary", response_model=StudySummary,
             summary="Per job: final kinetic energy, mean speed, packing fraction, coordination, wall time",
             responses={200: {"content": {"text/csv": {}}}})
 def study_summary(study_id: str, user: UserDep, ctx=Depends(get_ctx), format: SeriesFormat = SeriesFormat.json):
@@ -204,7 +206,7 @@ def study_summary(study_id: str, user: UserDep, ctx=Depends(get_ctx), format: Se
     return StudySummary(study_id=study_id, name=name, rows=[SummaryRow(**r) for r in rows])
 
 
-@router.get("/{study_id}/plots/{name}.png", response_class=Response, responses={200: PNG},
+@router.get("/{study_id}/plots/{name}.png", operation_id="get_study_plot", response_class=Response, responses={200: PNG},
             summary="Comparison plot overlaying every member (the paper's Figure 1 panels)")
 def study_plot(study_id: str, name: PlotName, user: UserDep, ctx=Depends(get_ctx)):
     with ctx.db.read() as s:
@@ -212,7 +214,7 @@ def study_plot(study_id: str, name: PlotName, user: UserDep, ctx=Depends(get_ctx
         members = _members(s, study_id)
         for j in members:
             s.expunge(j)
-        title = f"{study.name}: {plots.TITLES[name.value][0]}"
+        title = f"{study.name}: {plots.series_title(name.value)[0]}"
     schema = str(ctx.settings.job_schema)
     if name == PlotName.cor_profile:
         entries = []
@@ -237,7 +239,7 @@ def study_plot(study_id: str, name: PlotName, user: UserDep, ctx=Depends(get_ctx
         data = []
         for j, p in sources:
             try:
-                data.append((j.label or j.id, read_series(p, ["kinetic_energy", "mean_speed", "packing_fraction"]),
+                data.append((j.label or j.id, read_series(p, [name.value]),
                              styles.get(j.id, {})))
             except NoResult:
                 continue

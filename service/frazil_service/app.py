@@ -13,12 +13,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Optional
 
-from fastapi import FastAPI, Request
-from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
-from fastapi.encoders import jsonable_encoder
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
 
-from . import __version__, private_data_dir
+from . import __version__, errors, private_data_dir
 from .auth import Authenticator
 from .db import Database
 from .dispatch import Dispatcher
@@ -63,7 +61,7 @@ class LimitsAndMetrics:
                 except ValueError:
                     too_big = False
                 if too_big:
-                    return await self._reject(send, limit)
+                    return await self._reject(send, limit, scope.get("path"))
         seen = 0
 
         async def limited():
@@ -90,7 +88,7 @@ class LimitsAndMetrics:
             await self.app(scope, limited, tracked)
         except BodyTooLarge:
             if not started:
-                await self._reject(send, limit)
+                await self._reject(send, limit, scope.get("path"))
             status["code"] = 413
         finally:
             route = scope.get("route")
@@ -99,11 +97,12 @@ class LimitsAndMetrics:
             self.metrics.requests.labels(method, path, status_label(status["code"])).inc()
             self.metrics.latency.labels(method, path).observe(time.perf_counter() - t0)
 
-    async def _reject(self, send, limit: int):
-        name = b"max_upload_bytes" if limit != self.max_bytes else b"max_request_bytes"
-        body = b'{"detail":"request body too large (%s = %d)"}' % (name, limit)
+    async def _reject(self, send, limit: int, path: str):
+        name = "max_upload_bytes" if limit != self.max_bytes else "max_request_bytes"
+        body = errors.problem_bytes(413, f"request body too large ({name} = {limit})", path)
         await send({"type": "http.response.start", "status": 413,
-                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+                    "headers": [(b"content-type", errors.PROBLEM_JSON.encode()),
+                                (b"content-length", str(len(body)).encode())]})
         await send({"type": "http.response.body", "body": body})
 
 
@@ -180,10 +179,16 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
         lifespan=lifespan,
     )
     app.state.ctx = ctx
+    errors.install(app)
 
-    @app.exception_handler(RequestValidationError)
-    async def _validation(request: Request, exc: RequestValidationError):
-        return JSONResponse(status_code=422, content=jsonable_encoder({"detail": exc.errors()}))
+    def openapi() -> dict:
+        # Every error is problem details (errors.py): the schema says so for every operation.
+        if app.openapi_schema is None:
+            app.openapi_schema = errors.openapi_problem_responses(get_openapi(
+                title=app.title, version=app.version, description=app.description, routes=app.routes))
+        return app.openapi_schema
+
+    app.openapi = openapi
 
     from .api_jobs import router as jobs_router
     from .api_misc import router as misc_router

@@ -17,6 +17,8 @@ import numpy as np  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from frazil_proto import diagnostics  # noqa: E402
+
 from .jobdoc import cor_profile, restitution_label  # noqa: E402
 
 PLOTS = ("kinetic_energy", "mean_speed", "packing_fraction", "cor_profile")
@@ -26,6 +28,15 @@ TITLES = {
     "packing_fraction": ("packing fraction", "1"),
     "cor_profile": ("coefficient of restitution e(v0)", "1"),
 }
+
+def series_title(name: str) -> tuple[str, str]:
+    """(what, unit) of a series: the paper's four as before, the rest from proto/diagnostics.json."""
+    if name in TITLES:
+        return TITLES[name]
+    s = diagnostics.series().get(name)
+    return (s.description, s.unit) if s else (name.replace("_", " "), "?")
+
+
 _lock = threading.Lock()  # font cache and mathtext are shared state
 
 
@@ -54,7 +65,7 @@ def series_plot(name: str, members: Iterable[tuple[str, dict]], title: Optional[
     """members: (label, series dict) or (label, series dict, line style kwargs) tuples; one
     line per member (two for packing fraction of a single job: max height and p99)."""
     members = [(m[0], m[1], m[2] if len(m) > 2 else {}) for m in members]
-    what, unit = TITLES[name]
+    what, unit = series_title(name)
     with _lock:
         fig, ax = _new(title or what)
         single = len(members) == 1
@@ -63,8 +74,8 @@ def series_plot(name: str, members: Iterable[tuple[str, dict]], title: Optional[
             t = s.get("time")
             if t is None or len(t) == 0:
                 continue
-            if name == "kinetic_energy":
-                ax.plot(t, _positive(s.get("kinetic_energy", np.full_like(t, np.nan))), label=label, **style)
+            if name.startswith("kinetic_energy"):
+                ax.plot(t, _positive(s.get(name, np.full_like(t, np.nan))), label=label, **style)
             elif name == "mean_speed":
                 ax.plot(t, s.get("mean_speed", np.full_like(t, np.nan)), label=label, **style)
             elif name == "packing_fraction":
@@ -73,8 +84,10 @@ def series_plot(name: str, members: Iterable[tuple[str, dict]], title: Optional[
                 if "packing_fraction_p99" in s:
                     ax.plot(t, s["packing_fraction_p99"], linestyle="--", color=line.get_color(),
                             label=f"{label}: p99 height" if single else None)
+            else:
+                ax.plot(t, s.get(name, np.full_like(t, np.nan)), label=label, **style)
             drawn += 1
-        if name == "kinetic_energy":
+        if name.startswith("kinetic_energy"):
             ax.set_yscale("log")
         ax.set_xlabel("time (s)")
         ax.set_ylabel(f"{what} ({unit})")

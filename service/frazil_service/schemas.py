@@ -10,6 +10,8 @@ from typing import Any, Optional
 from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
 from typing_extensions import Annotated
 
+from frazil_proto import diagnostics
+
 from .jobdoc import openapi_schema
 from .settings import REPO_ROOT
 
@@ -34,11 +36,11 @@ class State(str, enum.Enum):
     cancelled = "cancelled"
 
 
-class PlotName(str, enum.Enum):
-    kinetic_energy = "kinetic_energy"
-    mean_speed = "mean_speed"
-    packing_fraction = "packing_fraction"
-    cor_profile = "cor_profile"
+# A plot for every series of result.h5 (proto/diagnostics.json) over time, and the
+# restitution profile e(v0) of the job's model.
+PlotName = enum.Enum("PlotName", {n: n for n in [*(k for k in diagnostics.series() if k != "time"), "cor_profile"]},
+                     type=str, module=__name__)
+CLASSIC_PLOTS = ("kinetic_energy", "mean_speed", "packing_fraction", "cor_profile")  # the paper's Figure 1 panels
 
 
 class SeriesFormat(str, enum.Enum):

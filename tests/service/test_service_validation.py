@@ -33,9 +33,12 @@ def test_invalid_examples_are_rejected_naming_the_field(shared_client, path):
     doc = json.loads(path.read_text())
     r = shared_client.post("/v1/jobs", json={"job": doc})
     assert r.status_code == 422, r.text
-    err = r.json()["detail"][0]
+    assert r.headers["content-type"] == "application/problem+json", r.headers
+    problem = r.json()
+    err = problem["errors"][0]
     want = EXPECTED[path.name]
-    assert err["field"] == want["field"], err
+    assert err["field"] == want["field"] == problem["field"], problem
+    assert problem["detail"].startswith(f"{want['field']}: ") and problem["status"] == 422, problem
     assert want["contains"] in err["msg"], err
     # loc is pydantic style: body, job, then the path of the field
     from frazil_service.jobdoc import JobDocumentError
@@ -47,7 +50,7 @@ def test_invalid_examples_are_rejected_as_study_base(shared_client, path):
     r = shared_client.post("/v1/studies", json={"base": json.loads(path.read_text()),
                                               "axes": [{"field": "name", "values": ["a", "b"]}]})
     assert r.status_code == 422, r.text
-    assert r.json()["detail"][0]["field"] == EXPECTED[path.name]["field"]
+    assert r.json()["field"] == r.json()["errors"][0]["field"] == EXPECTED[path.name]["field"]
 
 
 def test_the_examples_match_the_engine(shared_client):
@@ -85,7 +88,7 @@ def test_engine_checks(shared_client, doc, field):
     body = json.dumps({"job": doc}, allow_nan=True)
     r = shared_client.post("/v1/jobs", content=body, headers={"content-type": "application/json"})
     assert r.status_code == 422, r.text
-    got = r.json()["detail"][0]
+    got = r.json()["errors"][0]
     assert got.get("field") == field or (math.isnan(doc.get("time", {}).get("duration", 0) or 0)), got
 
 
@@ -102,7 +105,8 @@ def test_request_size_limit(app_factory):
     assert r.status_code == 201
     r = client.post("/v1/jobs", content=b'{"job": {"name": "' + b"x" * 5000 + b'"}}',
                     headers={"content-type": "application/json"})
-    assert r.status_code == 413
+    assert r.status_code == 413 and r.headers["content-type"] == "application/problem+json"
+    assert r.json()["detail"] == "request body too large (max_request_bytes = 2000)" and r.json()["status"] == 413
 
 
 def test_openapi_carries_the_job_schema(shared_client):
