@@ -15,7 +15,7 @@ setup-system:
 
 # Python environment from the lockfile, plus the project's own packages (editable, no
 # dependencies of their own beyond the lockfile); re-made when either changes.
-LOCAL_PKGS := $(wildcard proto/python/pyproject.toml service/pyproject.toml viewer/pyproject.toml)
+LOCAL_PKGS := $(wildcard proto/python/pyproject.toml service/pyproject.toml viewer/pyproject.toml client/pyproject.toml)
 venv: $(VENV)/.stamp
 $(VENV)/.stamp: requirements.lock $(LOCAL_PKGS)
 	python3 -m venv $(VENV)

@@ -1,0 +1,445 @@
+"""The typed Python API of the Frazil service.
+
+The response models are the service's own (`frazil_service.schemas`): one definition,
+so the client cannot drift from what the service sends. Every error the service answers
+(RFC 9457 problem details) becomes a `FrazilError` that names the field at fault and says
+what to do.
+"""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import tempfile
+import time
+from typing import TYPE_CHECKING, Any, Iterable, Mapping, Optional, Sequence, Union
+
+import httpx
+from frazil_service.schemas import (JobDetail, JobPage, Me, Preset, SeriesOut, StudyDetail, StudyMember,
+                                    StudyPage, StudySummary)
+
+from .config import ConfigError, Settings, config_path, load_settings
+
+if TYPE_CHECKING:  # heavy imports only where used
+    import h5py
+    import pandas
+
+__all__ = ["Client", "Job", "Study", "FrazilError", "JobFailed", "TERMINAL", "STUDY_TERMINAL"]
+
+TERMINAL = ("finished", "failed", "cancelled")
+STUDY_TERMINAL = ("finished", "failed", "cancelled", "finished_partly", "empty")
+USER_AGENT = "frazil-client/0.1.0"
+JobInput = Union[Mapping[str, Any], str, os.PathLike]
+
+
+class FrazilError(Exception):
+    """An error from the service, or from reaching it. `status` is the HTTP status (0 when
+    the service could not be reached), `field` the offending field when there is one,
+    `hint` what to do."""
+
+    def __init__(self, message: str, status: int = 0, field: Optional[str] = None, hint: Optional[str] = None,
+                 problem: Optional[dict] = None):
+        self.message, self.status, self.field, self.hint = message, status, field, hint
+        self.problem = problem or {}
+        super().__init__(f"{message}\n  {hint}" if hint else message)
+
+
+class JobFailed(FrazilError):
+    """A waited-for job ended failed or cancelled; `.job` is its last state."""
+
+    def __init__(self, job: "Job"):
+        info = job.info
+        super().__init__(f"job {info.id} {info.state.value}" + (f": {info.message}" if info.message else ""),
+                         status=0)
+        self.job = job
+
+
+def _problem_message(r: httpx.Response) -> tuple[str, Optional[str], dict]:
+    """(message, field, body) of an error answer: problem details, or any older shape."""
+    try:
+        body = r.json()
+    except ValueError:
+        text = r.text.strip()
+        return (text[:500] or r.reason_phrase or f"HTTP {r.status_code}"), None, {}
+    if not isinstance(body, dict):
+        return str(body)[:500], None, {}
+    field = body.get("field")
+    detail = body.get("detail")
+    if isinstance(detail, list) and detail:  # FastAPI's own validation shape
+        first = detail[0] if isinstance(detail[0], dict) else {"msg": str(detail[0])}
+        field = field or first.get("field") or ".".join(str(p) for p in first.get("loc", ())[1:])
+        detail = first.get("msg")
+    msg = str(detail or body.get("title") or f"HTTP {r.status_code}")
+    if field and field not in msg:
+        msg = f"{field}: {msg}"
+    return msg, field, body
+
+
+class Client:
+    """A connection to one Frazil service.
+
+    `url` and `token` default to `FRAZIL_URL` and `FRAZIL_TOKEN`, then to the config file
+    (`frazil_client.config`), then to `http://127.0.0.1:8000` without a token."""
+
+    def __init__(self, url: Optional[str] = None, token: Optional[str] = None, *, timeout: float = 30.0,
+                 settings: Optional[Settings] = None):
+        try:
+            self.settings = settings or load_settings(url, token)
+        except ConfigError as e:
+            raise FrazilError(str(e)) from None
+        headers = {"User-Agent": USER_AGENT, "Accept": "application/json, application/problem+json"}
+        if self.settings.token:
+            headers["Authorization"] = f"Bearer {self.settings.token}"
+        self.url = self.settings.url
+        self._http = httpx.Client(base_url=self.url, headers=headers, timeout=timeout)
+
+    # ------------------------------------------------------------------ plumbing
+    def close(self) -> None:
+        self._http.close()
+
+    def __enter__(self) -> "Client":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _hint(self, status: int) -> Optional[str]:
+        where = f"FRAZIL_TOKEN, or token in {config_path()}"
+        if status == 401:
+            if self.settings.token:
+                return (f"the service does not know this token: set the right one in {where} "
+                        f"(an admin prints a new one with `frazil-service users token NAME`)")
+            return (f"this service wants a token: set {where} "
+                    f"(an admin makes one with `frazil-service users add NAME`)")
+        if status == 404:
+            return "`frazil list` shows your jobs and studies"
+        if status == 413:
+            return "the request is larger than the service's max_request_bytes"
+        if status == 429:
+            return "wait for some of your jobs to finish, or cancel some (`frazil list`, `frazil cancel ID`)"
+        if status == 503:
+            return "the service cannot do this now; try again later, or ask its operator"
+        return None
+
+    def request(self, method: str, path: str, *, expect: Sequence[int] = (200,), **kw) -> httpx.Response:
+        try:
+            r = self._http.request(method, path, **kw)
+        except httpx.TransportError as e:
+            raise FrazilError(
+                f"cannot reach the Frazil service at {self.url} ({type(e).__name__}: {e})",
+                hint=f"is it running (`frazil-service serve`)? The URL comes from {self.settings.source}; "
+                     f"set FRAZIL_URL or url in {config_path()}") from None
+        if r.status_code not in expect:
+            msg, field, body = _problem_message(r)
+            raise FrazilError(msg, status=r.status_code, field=field, hint=self._hint(r.status_code), problem=body)
+        return r
+
+    def _json(self, method: str, path: str, **kw) -> Any:
+        return self.request(method, path, **kw).json()
+
+    def download(self, path: str, dest: Union[str, os.PathLike]) -> pathlib.Path:
+        """Streams `path` into `dest` (written under a temporary name, then renamed)."""
+        dest = pathlib.Path(dest)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", dir=dest.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                try:
+                    with self._http.stream("GET", path, timeout=httpx.Timeout(30.0, read=None)) as r:
+                        if r.status_code != 200:
+                            r.read()
+                            msg, field, body = _problem_message(r)
+                            raise FrazilError(msg, status=r.status_code, field=field, hint=self._hint(r.status_code),
+                                              problem=body)
+                        for chunk in r.iter_bytes(1 << 20):
+                            f.write(chunk)
+                except httpx.TransportError as e:
+                    raise FrazilError(f"download of {path} from {self.url} broke off ({e})",
+                                      hint="try again; a download always starts over") from None
+            os.replace(tmp, dest)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+        return dest
+
+    # ------------------------------------------------------------------ jobs
+    def submit(self, job: JobInput, priority: int = 0) -> "Job":
+        """Submits one job document (a dict, or the path of a JSON file); returns its Job."""
+        doc = load_document(job)
+        r = self.request("POST", "/v1/jobs", json={"job": doc, "priority": priority}, expect=(201,))
+        return Job(self, JobDetail.model_validate_json(r.content), etag=r.headers.get("etag"))
+
+    def job(self, job_id: str) -> "Job":
+        j = Job(self, None, job_id=job_id)
+        j.refresh()
+        return j
+
+    def jobs(self, state: Optional[Iterable[str]] = None, study: Optional[str] = None, limit: int = 50,
+             offset: int = 0) -> JobPage:
+        params: dict[str, Any] = {"limit": limit, "offset": offset}
+        if state:
+            params["state"] = list(state)
+        if study:
+            params["study"] = study
+        return JobPage.model_validate(self._json("GET", "/v1/jobs", params=params))
+
+    # ------------------------------------------------------------------ studies
+    def study(self, preset: Optional[str] = None, size: Optional[str] = None, *,
+              base: Optional[JobInput] = None, axes: Union[Mapping[str, Sequence], Sequence[Mapping], None] = None,
+              name: Optional[str] = None, priority: int = 0) -> "Study":
+        """Creates a study: a preset (`study("paper", "reduced")`), or a base job swept over
+        axes (`study(base=doc, axes={"material.friction": [0, 0.1, 0.3]})`, first axis
+        outermost). Returns the Study with its members."""
+        body: dict[str, Any] = {"priority": priority}
+        if name is not None:
+            body["name"] = name
+        if preset is not None:
+            body["preset"] = preset
+            if size is not None:
+                body["size"] = size
+        if base is not None:
+            body["base"] = load_document(base)
+        if axes is not None:
+            body["axes"] = ([{"field": k, "values": list(v)} for k, v in axes.items()] if isinstance(axes, Mapping)
+                            else [dict(a) for a in axes])
+        if preset is None and size is not None:
+            body["size"] = size  # the service says that size needs a preset
+        r = self.request("POST", "/v1/studies", json=body, expect=(201,))
+        return Study(self, StudyDetail.model_validate_json(r.content))
+
+    def get_study(self, study_id: str) -> "Study":
+        return Study(self, StudyDetail.model_validate(self._json("GET", f"/v1/studies/{study_id}")))
+
+    def studies(self, limit: int = 50, offset: int = 0) -> StudyPage:
+        return StudyPage.model_validate(self._json("GET", "/v1/studies", params={"limit": limit, "offset": offset}))
+
+    def presets(self) -> list[Preset]:
+        return [Preset.model_validate(p) for p in self._json("GET", "/v1/studies/presets")]
+
+    def me(self) -> Me:
+        return Me.model_validate(self._json("GET", "/v1/me"))
+
+    def get(self, any_id: str) -> Union["Job", "Study"]:
+        """A job or a study, by id (study ids are `st-…` without a member suffix)."""
+        return self.get_study(any_id) if is_study_id(any_id) else self.job(any_id)
+
+
+def is_study_id(any_id: str) -> bool:
+    return any_id.startswith("st-") and "." not in any_id
+
+
+def load_document(job: JobInput) -> dict:
+    if isinstance(job, Mapping):
+        return dict(job)
+    path = pathlib.Path(job)
+    try:
+        text = sys_stdin_text() if str(job) == "-" else path.read_text()
+    except OSError as e:
+        raise FrazilError(f"cannot read the job file {path}: {e.strerror}",
+                          hint="give the path of a JSON job document (proto/examples/valid/ has some)") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise FrazilError(f"{path} is not JSON: line {e.lineno}, column {e.colno}: {e.msg}",
+                          hint="a job document is one JSON object (docs/job-reference.md)") from None
+    if not isinstance(doc, dict):
+        raise FrazilError(f"{path} holds a JSON {type(doc).__name__}, not a job document (a JSON object)")
+    return doc
+
+
+def sys_stdin_text() -> str:
+    import sys
+    return sys.stdin.read()
+
+
+def _cache_dir() -> pathlib.Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(pathlib.Path.home() / ".cache")
+    return pathlib.Path(base) / "frazil"
+
+
+def _frame(series: SeriesOut) -> "pandas.DataFrame":
+    import numpy as np
+    import pandas as pd
+    data = {k: np.array([np.nan if x is None else x for x in v], dtype=float) for k, v in series.series.items()}
+    df = pd.DataFrame(data)
+    if "step" in df:
+        df["step"] = df["step"].astype("int64")
+    if "time" in df:
+        df = df.set_index("time")
+    df.attrs["source"] = series.source
+    df.attrs["job_id"] = series.job_id
+    return df
+
+
+class Job:
+    """One job of the service. `info` is the service's JobDetail as last read."""
+
+    def __init__(self, client: Client, info: Optional[JobDetail], job_id: Optional[str] = None,
+                 etag: Optional[str] = None):
+        self.client = client
+        self.info = info
+        self.id = info.id if info is not None else job_id
+        self._etag = etag
+
+    def __repr__(self) -> str:
+        if self.info is None:
+            return f"Job({self.id!r})"
+        return f"Job({self.id!r}, state={self.info.state.value!r}, progress={self.info.progress:.2f})"
+
+    @property
+    def state(self) -> str:
+        return self.info.state.value
+
+    @property
+    def done(self) -> bool:
+        return self.state in TERMINAL
+
+    def refresh(self) -> JobDetail:
+        """Reads the job again; an unchanged job costs the service a 304 (ETag)."""
+        headers = {"If-None-Match": self._etag} if self._etag and self.info is not None else {}
+        r = self.client.request("GET", f"/v1/jobs/{self.id}", headers=headers, expect=(200, 304))
+        if r.status_code == 200:
+            self.info = JobDetail.model_validate_json(r.content)
+            self._etag = r.headers.get("etag")
+        return self.info
+
+    def wait(self, progress: bool = False, timeout: Optional[float] = None, poll: float = 1.0,
+             check: bool = True) -> "Job":
+        """Waits until the job has ended, with a progress bar (rich) if `progress`. Raises
+        JobFailed if it ended failed or cancelled (unless `check` is False), TimeoutError
+        after `timeout` seconds."""
+        from .progress import watch
+        watch([self], progress=progress, timeout=timeout, poll=poll)
+        if check and self.state != "finished":
+            raise JobFailed(self)
+        return self
+
+    def cancel(self) -> JobDetail:
+        r = self.client.request("POST", f"/v1/jobs/{self.id}/cancel")
+        self.info = JobDetail.model_validate_json(r.content)
+        return self.info
+
+    def delete(self) -> None:
+        self.client.request("DELETE", f"/v1/jobs/{self.id}", expect=(204,))
+
+    def series(self, names: Optional[Sequence[str]] = None) -> "pandas.DataFrame":
+        """The diagnostics over time as a DataFrame indexed by `time` (s); while the job runs,
+        those of its last checkpoint (`df.attrs["source"] == "checkpoint"`)."""
+        params = {"names": ",".join(names)} if names else {}
+        return _frame(SeriesOut.model_validate(self.client._json("GET", f"/v1/jobs/{self.id}/series", params=params)))
+
+    def result(self, path: Union[str, os.PathLike, None] = None) -> "h5py.File":
+        """result.h5 (downloaded to `path`, default the user's cache), opened read-only."""
+        import h5py
+        dest = pathlib.Path(path) if path else _cache_dir() / "jobs" / self.id / "result.h5"
+        self.client.download(f"/v1/jobs/{self.id}/result.h5", dest)
+        return h5py.File(dest, "r")
+
+    def plot(self, name: str) -> bytes:
+        """The service's PNG of one series over time (or `cor_profile`)."""
+        return self.client.request("GET", f"/v1/jobs/{self.id}/plots/{name}.png").content
+
+    def recording(self, path: Union[str, os.PathLike, None] = None) -> pathlib.Path:
+        """Downloads the Rerun recording (`rerun FILE` opens it)."""
+        dest = pathlib.Path(path) if path else _cache_dir() / "jobs" / self.id / "recording.rrd"
+        return self.client.download(f"/v1/jobs/{self.id}/recording.rrd", dest)
+
+    def fetch(self, out: Union[str, os.PathLike]) -> list[pathlib.Path]:
+        """Everything the job has into folder `out`: job.json, series.csv, result.h5 and the
+        recording (each once it exists). Returns the files written."""
+        out = pathlib.Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        info = self.refresh()
+        written = [out / "job.json"]
+        written[0].write_text(json.dumps(info.model_dump(mode="json"), indent=2) + "\n")
+        parts = [("series.csv", f"/v1/jobs/{self.id}/series.csv")]
+        if info.state.value == "finished":
+            parts.append(("result.h5", f"/v1/jobs/{self.id}/result.h5"))
+        if info.recording is not None:
+            parts.append(("recording.rrd", f"/v1/jobs/{self.id}/recording.rrd"))
+        for name, route in parts:
+            try:
+                written.append(self.client.download(route, out / name))
+            except FrazilError as e:
+                if e.status != 404 or name == "result.h5":
+                    raise
+        return written
+
+
+class Study:
+    """A parameter study. `info` is the service's StudyDetail as last read; `members` its jobs."""
+
+    def __init__(self, client: Client, info: StudyDetail):
+        self.client = client
+        self.info = info
+        self.id = info.id
+
+    def __repr__(self) -> str:
+        return f"Study({self.id!r}, state={self.info.state!r}, jobs={self.info.jobs}, progress={self.info.progress:.2f})"
+
+    @property
+    def state(self) -> str:
+        return self.info.state
+
+    @property
+    def done(self) -> bool:
+        return self.state in STUDY_TERMINAL
+
+    @property
+    def members(self) -> list[StudyMember]:
+        return list(self.info.members)
+
+    def jobs(self) -> list[Job]:
+        """Each member as a Job (one request each)."""
+        return [self.client.job(m.id) for m in self.info.members]
+
+    def refresh(self) -> StudyDetail:
+        self.info = StudyDetail.model_validate(self.client._json("GET", f"/v1/studies/{self.id}"))
+        return self.info
+
+    def wait(self, progress: bool = False, timeout: Optional[float] = None, poll: float = 1.0) -> "Study":
+        """Waits until every member has ended (a bar for the study and one per member)."""
+        from .progress import watch
+        watch([self], progress=progress, timeout=timeout, poll=poll)
+        return self
+
+    def cancel(self) -> StudyDetail:
+        self.info = StudyDetail.model_validate(self.client._json("POST", f"/v1/studies/{self.id}/cancel"))
+        return self.info
+
+    def delete(self) -> None:
+        self.client.request("DELETE", f"/v1/studies/{self.id}", expect=(204,))
+
+    def summary(self) -> "pandas.DataFrame":
+        import pandas as pd
+        s = StudySummary.model_validate(self.client._json("GET", f"/v1/studies/{self.id}/summary"))
+        return pd.DataFrame([r.model_dump(mode="json") for r in s.rows]).set_index("job_id")
+
+    def series(self, names: Optional[Sequence[str]] = None) -> dict[str, "pandas.DataFrame"]:
+        """Each member's series, by label (its id where it has none); members without
+        series yet are left out."""
+        out = {}
+        for m in self.info.members:
+            try:
+                out[m.label or m.id] = Job(self.client, None, job_id=m.id).series(names)
+            except FrazilError as e:
+                if e.status != 404:
+                    raise
+        return out
+
+    def plot(self, name: str) -> bytes:
+        return self.client.request("GET", f"/v1/studies/{self.id}/plots/{name}.png").content
+
+    def fetch(self, out: Union[str, os.PathLike]) -> list[pathlib.Path]:
+        """summary.csv and study.json, and each member's files in a folder of its own."""
+        out = pathlib.Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        info = self.refresh()
+        (out / "study.json").write_text(json.dumps(info.model_dump(mode="json"), indent=2) + "\n")
+        written = [out / "study.json", self.client.download(f"/v1/studies/{self.id}/summary?format=csv",
+                                                            out / "summary.csv")]
+        for m in info.members:
+            if m.state.value == "finished":
+                written += Job(self.client, None, job_id=m.id).fetch(out / m.id)
+        return written

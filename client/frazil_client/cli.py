@@ -1,0 +1,281 @@
+"""`frazil`: the command line of the Frazil client.
+
+    frazil submit JOB.json [--watch]            frazil watch ID        (a job or a study)
+    frazil study paper --size reduced [--watch] frazil list [--studies]
+    frazil study sweep BASE.json --axis material.friction=0,0.1,0.3
+    frazil cancel ID...   frazil fetch ID [--out DIR]   frazil plot ID SERIES...   frazil open ID
+
+The service and the token come from --url/--token, FRAZIL_URL/FRAZIL_TOKEN or the config
+file (frazil_client/config.py). Exit status: 0 done, 1 a watched job or study did not
+finish, 2 an error (the message says what to do).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import shlex
+import shutil
+import subprocess
+import sys
+from typing import Any, Optional
+
+from rich.console import Console
+from rich.table import Table
+
+from .api import Client, FrazilError, Job, Study, is_study_id
+
+out = Console(highlight=False, soft_wrap=True)
+err = Console(stderr=True, highlight=False, soft_wrap=True)
+
+
+class UsageError(FrazilError):
+    pass
+
+
+def parse_axis(text: str) -> dict:
+    """FIELD=V1,V2,...: each value JSON (0.3, true, {"model": "constant", "e": 0.5}), else a string."""
+    field, eq, rhs = text.partition("=")
+    if not eq or not field or not rhs:
+        raise UsageError(f"--axis {text!r}: want FIELD=V1,V2,... e.g. --axis material.friction=0,0.1,0.3")
+    try:
+        values = json.loads(f"[{rhs}]")
+    except json.JSONDecodeError:
+        values = []
+        for part in rhs.split(","):
+            try:
+                values.append(json.loads(part))
+            except json.JSONDecodeError:
+                values.append(part)
+    return {"field": field.strip(), "values": values}
+
+
+def show_job(j: Job) -> None:
+    i = j.info
+    line = f"{i.id} {i.state.value}"
+    if i.state.value == "finished" and i.wall_seconds is not None:
+        line += f" ({i.steps} steps, {i.particles} particles, {i.wall_seconds:.1f} s)"
+    elif i.message:
+        line += f": {i.message}"
+    out.print(line)
+
+
+def show_study(s: Study) -> None:
+    i = s.info
+    counts = ", ".join(f"{k} {v}" for k, v in i.counts.items() if v)
+    out.print(f"{i.id} {i.state} ({i.jobs} jobs: {counts})")
+
+
+def watch_and_report(c: Client, item, poll: float) -> int:
+    from .progress import watch
+    watch([item], progress=True, poll=poll, console=err)
+    if isinstance(item, Study):
+        show_study(item)
+        return 0 if item.state == "finished" else 1
+    show_job(item)
+    return 0 if item.state == "finished" else 1
+
+
+def cmd_submit(c: Client, a) -> int:
+    j = c.submit(a.job, priority=a.priority)
+    out.print(j.id)
+    return watch_and_report(c, j, a.poll) if a.watch else 0
+
+
+def cmd_study(c: Client, a) -> int:
+    if a.kind == "sweep":
+        if not a.base:
+            raise UsageError("frazil study sweep needs the base job: frazil study sweep BASE.json --axis FIELD=V1,V2")
+        if not a.axis:
+            raise UsageError("frazil study sweep needs at least one --axis FIELD=V1,V2,...")
+        s = c.study(base=a.base, axes=[parse_axis(x) for x in a.axis], name=a.name, priority=a.priority,
+                    size=a.size)
+    else:
+        if a.axis or a.base:
+            raise UsageError(f"the preset study {a.kind!r} takes no base or --axis (use frazil study sweep)")
+        s = c.study(preset=a.kind, size=a.size, name=a.name, priority=a.priority)
+    out.print(s.id)
+    if a.verbose:
+        for m in s.members:
+            out.print(f"  {m.id} {m.label or ''}")
+    return watch_and_report(c, s, a.poll) if a.watch else 0
+
+
+def cmd_watch(c: Client, a) -> int:
+    return watch_and_report(c, c.get(a.id), a.poll)
+
+
+def cmd_list(c: Client, a) -> int:
+    if a.studies:
+        page = c.studies(limit=a.limit)
+        t = Table("id", "name", "state", "jobs", "progress", "created", box=None)
+        for s in page.items:
+            t.add_row(s.id, s.name, s.state, str(s.jobs), f"{s.progress:.0%}", f"{s.created_at:%Y-%m-%d %H:%M}")
+        out.print(t)
+        return 0
+    page = c.jobs(state=a.state, study=a.study, limit=a.limit)
+    t = Table("id", "name", "state", "progress", "eta", "engine", "created", box=None)
+    for j in page.items:
+        eta = "" if j.eta_s is None or j.state.value != "running" else f"{j.eta_s:.0f} s"
+        t.add_row(j.id, j.label or j.name, j.state.value, f"{j.progress:.0%}", eta, j.engine_id or "",
+                  f"{j.created_at:%Y-%m-%d %H:%M}")
+    out.print(t)
+    if page.total > len(page.items):
+        err.print(f"{len(page.items)} of {page.total} shown (--limit N for more)")
+    return 0
+
+
+def cmd_cancel(c: Client, a) -> int:
+    for i in a.ids:
+        item = c.get(i)
+        item.cancel()
+        if isinstance(item, Study):
+            show_study(item)
+        else:
+            show_job(item)
+    return 0
+
+
+def cmd_fetch(c: Client, a) -> int:
+    dest = pathlib.Path(a.out or a.id)
+    for p in c.get(a.id).fetch(dest):
+        out.print(str(p))
+    return 0
+
+
+def cmd_plot(c: Client, a) -> int:
+    item = c.get(a.id)
+    dest = pathlib.Path(a.out)
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in a.series:
+        p = dest / f"{a.id}-{name}.png"
+        p.write_bytes(item.plot(name))
+        out.print(str(p))
+    return 0
+
+
+def rerun_command() -> list[str]:
+    if os.environ.get("FRAZIL_RERUN"):
+        return shlex.split(os.environ["FRAZIL_RERUN"])
+    exe = shutil.which("rerun") or shutil.which("rerun", path=os.path.dirname(sys.executable))
+    if exe is None:
+        raise UsageError("no `rerun` viewer found: pip install rerun-sdk (the version in requirements.lock), "
+                         "or set FRAZIL_RERUN to the viewer's command")
+    return [exe]
+
+
+def cmd_open(c: Client, a) -> int:
+    if is_study_id(a.id):
+        raise UsageError(f"{a.id} is a study: open one of its jobs (frazil watch {a.id} lists them)")
+    job = c.job(a.id)
+    path = job.recording(a.out)
+    out.print(str(path))
+    if a.no_viewer:
+        return 0
+    argv = [*rerun_command(), str(path)]
+    try:
+        return subprocess.run(argv).returncode
+    except OSError as e:
+        raise UsageError(f"cannot start the viewer {argv[0]}: {e.strerror}; set FRAZIL_RERUN") from None
+
+
+def cmd_show(c: Client, a) -> int:
+    item = c.get(a.id)
+    out.print_json(json.dumps(item.info.model_dump(mode="json")))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="frazil", description="Frazil client: jobs and studies on a Frazil service.",
+                                epilog="Settings: --url/--token, else FRAZIL_URL/FRAZIL_TOKEN, else the config file "
+                                       "($FRAZIL_CONFIG or ~/.config/frazil/client.toml: url = \"...\", "
+                                       "token = \"...\").")
+    p.add_argument("--url", help="the service (default: FRAZIL_URL, the config file, http://127.0.0.1:8000)")
+    p.add_argument("--token", help="API token (default: FRAZIL_TOKEN, the config file)")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def watched(sp):
+        sp.add_argument("--poll", type=float, default=1.0, help="seconds between status reads (default 1)")
+
+    s = sub.add_parser("submit", help="submit a job document (JSON file, - for stdin)")
+    s.add_argument("job", metavar="JOB.json")
+    s.add_argument("--priority", type=int, default=0, help="-10..10, orders your own jobs")
+    s.add_argument("--watch", action="store_true", help="follow it to the end with a progress bar")
+    watched(s)
+    s.set_defaults(fn=cmd_submit)
+
+    s = sub.add_parser("study", help="a preset study (frazil study paper --size reduced) or a sweep "
+                                     "(frazil study sweep BASE.json --axis material.friction=0,0.1,0.3)")
+    s.add_argument("kind", metavar="PRESET|sweep", help="a preset's name (paper) or sweep")
+    s.add_argument("base", nargs="?", metavar="BASE.json", help="sweep: the base job document")
+    s.add_argument("--axis", action="append", metavar="FIELD=V1,V2,...",
+                   help="sweep: a field and its values (JSON each); repeat for more axes, first outermost")
+    s.add_argument("--size", help="preset size: tiny, reduced or paper")
+    s.add_argument("--name")
+    s.add_argument("--priority", type=int, default=0)
+    s.add_argument("--watch", action="store_true")
+    s.add_argument("-v", "--verbose", action="store_true", help="list the member jobs")
+    watched(s)
+    s.set_defaults(fn=cmd_study)
+
+    s = sub.add_parser("watch", help="a progress bar with ETA for a job or a whole study, until it ends")
+    s.add_argument("id")
+    watched(s)
+    s.set_defaults(fn=cmd_watch)
+
+    s = sub.add_parser("list", help="your jobs (newest first), or --studies")
+    s.add_argument("--state", action="append", choices=["queued", "running", "finished", "failed", "cancelled"])
+    s.add_argument("--study", help="only this study's members")
+    s.add_argument("--studies", action="store_true", help="list studies instead of jobs")
+    s.add_argument("--limit", type=int, default=50)
+    s.set_defaults(fn=cmd_list)
+
+    s = sub.add_parser("cancel", help="cancel jobs or studies")
+    s.add_argument("ids", nargs="+", metavar="ID")
+    s.set_defaults(fn=cmd_cancel)
+
+    s = sub.add_parser("fetch", help="download a job's files (job.json, series.csv, result.h5, recording.rrd), "
+                                     "or a study's with each member's")
+    s.add_argument("id")
+    s.add_argument("--out", metavar="DIR", help="default: ./ID")
+    s.set_defaults(fn=cmd_fetch)
+
+    s = sub.add_parser("plot", help="PNG plots of series over time (kinetic_energy, mean_speed, ..., cor_profile)")
+    s.add_argument("id")
+    s.add_argument("series", nargs="+", metavar="SERIES")
+    s.add_argument("--out", default=".", metavar="DIR", help="where ID-SERIES.png go (default .)")
+    s.set_defaults(fn=cmd_plot)
+
+    s = sub.add_parser("open", help="download a job's recording and open it in Rerun (FRAZIL_RERUN: the viewer)")
+    s.add_argument("id")
+    s.add_argument("--out", metavar="FILE", help="where the .rrd goes (default: the cache)")
+    s.add_argument("--no-viewer", action="store_true", help="only download it")
+    s.set_defaults(fn=cmd_open)
+
+    s = sub.add_parser("show", help="a job's or study's full state as JSON")
+    s.add_argument("id")
+    s.set_defaults(fn=cmd_show)
+    return p
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    a = build_parser().parse_args(argv)
+    try:
+        with Client(a.url, a.token) as c:
+            return a.fn(c, a)
+    except FrazilError as e:
+        err.print(f"frazil: error: {e.message}", markup=False)
+        if e.hint:
+            err.print(f"  {e.hint}", markup=False)
+        return 2
+    except TimeoutError as e:
+        err.print(f"frazil: {e}", markup=False)
+        return 1
+    except KeyboardInterrupt:
+        err.print("frazil: interrupted (the job goes on; frazil watch ID follows it again)")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
