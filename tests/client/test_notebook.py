@@ -1,0 +1,40 @@
+"""docs/notebooks/paper_study.ipynb run end to end (nbclient, a real kernel) against a real
+service and a real engine worker: the tiny paper study submitted, watched, Figure 1 drawn
+from its series and a slice shown."""
+from __future__ import annotations
+
+import pathlib
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+NOTEBOOK = pathlib.Path(__file__).resolve().parents[2] / "docs" / "notebooks" / "paper_study.ipynb"
+
+
+def outputs(cell, kind: str) -> list:
+    return [o for o in cell.get("outputs", []) if kind in o.get("data", {})]
+
+
+def test_paper_study_notebook_runs_end_to_end(lab, tmp_path, monkeypatch):
+    for k, v in lab.env().items():
+        if k.startswith("FRAZIL_"):
+            monkeypatch.setenv(k, v)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    nb = nbformat.read(NOTEBOOK, as_version=4)
+    assert nb.cells[1].metadata["tags"] == ["parameters"] and 'SIZE = "tiny"' in nb.cells[1].source
+    NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
+    nbformat.write(nb, tmp_path / "paper_study.executed.ipynb")  # to look at when this fails
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert not [o for c in code for o in c.outputs if o.get("output_type") == "error"]
+    summary = code[2].outputs[-1]["data"]["text/plain"]
+    assert summary.count("finished") == 10 and "Higa" in summary, summary
+    assert outputs(code[3], "image/png"), "the COR profile"
+    assert len(outputs(code[4], "image/png")) == 1, "Figure 1, once"
+    assert outputs(code[5], "image/png"), "the slice"
+    # the study the notebook made is on the service, finished
+    with lab.client() as c:
+        (study,) = [s for s in c.studies().items if s.preset == "paper"]
+        assert study.state == "finished" and study.size == "tiny"
+    # the slice came from the member's real result.h5 (downloaded into the cache)
+    assert list((tmp_path / "cache" / "frazil" / "jobs").glob("*/result.h5"))
