@@ -45,14 +45,6 @@ def app_factory(tmp_path):
         c.__exit__(None, None, None)
 
 
-def pytest_collection_modifyitems(config, items):
-    here = pathlib.Path(__file__).parent
-    for item in items:
-        if here in pathlib.Path(str(item.fspath)).parents:
-            # matplotlib 3.9 uses pyparsing names that newer pyparsing deprecates
-            item.add_marker(pytest.mark.filterwarnings("ignore::DeprecationWarning"))
-
-
 @pytest.fixture(scope="module")
 def shared_client(tmp_path_factory):
     """One in-process app for a whole module (tests that need no fresh database)."""

@@ -26,7 +26,6 @@ schema = schemathesis.openapi.from_asgi("/openapi.json", app)
 PROBLEM_KEYS = {"type", "title", "status", "detail", "instance", "field", "errors"}
 
 
-@pytest.mark.filterwarnings("ignore")
 @schema.parametrize()
 @settings(max_examples=30, deadline=None, derandomize=True, database=None,
           suppress_health_check=list(HealthCheck))

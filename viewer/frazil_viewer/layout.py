@@ -20,25 +20,8 @@ from __future__ import annotations
 
 import re
 
-import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
-
-
-def _numpy1_compat() -> None:
-    """rerun-sdk 0.23's Range1D.__array__ passes `copy=` to numpy.asarray, which NumPy 1
-    lacks: the visual bounds of the 2D views would be dropped with a warning. Under NumPy 1
-    only, give that one method the NumPy 1 signature."""
-    if int(np.__version__.split(".")[0]) >= 2:
-        return
-
-    def __array__(self, dtype=None, copy=None):
-        return np.asarray(self.range, dtype=dtype)
-
-    rr.datatypes.Range1D.__array__ = __array__
-
-
-_numpy1_compat()
 
 APPLICATION_ID = "frazil"
 TIMELINE_TIME = "sim_time"
