@@ -15,6 +15,7 @@ import time
 from typing import TYPE_CHECKING, Any, Iterable, Mapping, Optional, Sequence, Union
 
 import httpx
+from frazil_proto import codec
 from frazil_service.schemas import (JobDetail, JobPage, Me, Preset, SeriesOut, StudyDetail, StudyMember,
                                     StudyPage, StudySummary)
 
@@ -26,8 +27,10 @@ if TYPE_CHECKING:  # heavy imports only where used
 
 __all__ = ["Client", "Job", "Study", "FrazilError", "JobFailed", "TERMINAL", "STUDY_TERMINAL"]
 
-TERMINAL = ("finished", "failed", "cancelled")
-STUDY_TERMINAL = ("finished", "failed", "cancelled", "finished_partly", "empty")
+# Job states are proto's (common.fbs JobState); a study also ends finished_partly or empty.
+TERMINAL = tuple(codec.JOB_STATE_NAMES[s] for s in (codec.JobState.Finished, codec.JobState.Failed,
+                                                    codec.JobState.Cancelled))
+STUDY_TERMINAL = (*TERMINAL, "finished_partly", "empty")
 USER_AGENT = "frazil-client/0.1.0"
 JobInput = Union[Mapping[str, Any], str, os.PathLike]
 

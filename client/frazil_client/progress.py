@@ -12,13 +12,15 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, ProgressColumn, TaskProgressColumn, TextColumn
 from rich.text import Text
 
+from .api import TERMINAL
+
 
 class EtaColumn(ProgressColumn):
     def render(self, task) -> Text:
         eta = task.fields.get("eta")
         if eta is None and task.fields.get("estimate"):
             eta = task.time_remaining
-        if task.finished or task.fields.get("state") in ("finished", "failed", "cancelled"):
+        if task.finished or task.fields.get("state") in TERMINAL:
             return Text(task.fields.get("state", ""), style="progress.remaining")
         if eta is None:
             return Text(f"{task.fields.get('state', '')} eta -:--:--", style="progress.remaining")

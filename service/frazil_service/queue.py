@@ -21,13 +21,18 @@ import secrets
 import time
 from typing import Optional
 
+from frazil_proto import codec
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from .db import Job, User
 
-QUEUED, RUNNING, FINISHED, FAILED, CANCELLED = "queued", "running", "finished", "failed", "cancelled"
-STATES = (QUEUED, RUNNING, FINISHED, FAILED, CANCELLED)
+# The states of proto/v1/common.fbs (JobState), by their JSON names.
+_N = codec.JOB_STATE_NAMES
+QUEUED, RUNNING, FINISHED, FAILED, CANCELLED = (_N[codec.JobState.Queued], _N[codec.JobState.Running],
+                                                _N[codec.JobState.Finished], _N[codec.JobState.Failed],
+                                                _N[codec.JobState.Cancelled])
+STATES = codec.JOB_STATES
 ACTIVE = (QUEUED, RUNNING)
 TERMINAL = (FINISHED, FAILED, CANCELLED)
 

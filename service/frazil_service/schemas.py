@@ -10,7 +10,7 @@ from typing import Any, Optional
 from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
 from typing_extensions import Annotated
 
-from frazil_proto import diagnostics
+from frazil_proto import codec, diagnostics
 
 from .jobdoc import openapi_schema
 from .settings import REPO_ROOT
@@ -28,12 +28,8 @@ JobDocument = Annotated[dict[str, Any], WithJsonSchema(_JOB_SCHEMA)]
 MAX_PRIORITY = 10
 
 
-class State(str, enum.Enum):
-    queued = "queued"
-    running = "running"
-    finished = "finished"
-    failed = "failed"
-    cancelled = "cancelled"
+# A job's state: the JobState enum of proto/v1/common.fbs, by its JSON names.
+State = enum.Enum("State", {n: n for n in codec.JOB_STATES}, type=str, module=__name__)
 
 
 # A plot for every series of result.h5 (proto/diagnostics.json) over time, and the

@@ -23,6 +23,8 @@ import re
 import rerun as rr
 import rerun.blueprint as rrb
 
+from frazil_proto import diagnostics
+
 APPLICATION_ID = "frazil"
 TIMELINE_TIME = "sim_time"
 TIMELINE_STEP = "step"
@@ -40,18 +42,8 @@ SLICE_PLANE = "domain/slice_plane"
 # Statistics that are the timelines themselves, not series.
 INDEX_NAMES = ("time", "step")
 
-# Units of the engine's diagnostics (docs/engine.md, /series of result.h5), for labels.
-UNITS = {
-    "kinetic_energy_translational": "J", "kinetic_energy_rotational": "J", "kinetic_energy": "J",
-    "potential_energy": "J", "elastic_energy_normal": "J", "elastic_energy_tangential": "J",
-    "total_energy": "J", "mean_speed": "m/s", "max_speed": "m/s", "bed_height_max": "m",
-    "bed_height_p99": "m", "packing_fraction": "1", "packing_fraction_p99": "1", "contacts": "1",
-    "wall_contacts": "1", "coordination_number": "1", "max_overlap": "m", "max_overlap_relative": "1",
-    "ground_force": "N", "weight": "N", "work_gravity": "J", "dissipated_normal_damping": "J",
-    "dissipated_tangential_damping": "J", "dissipated_friction_slip": "J",
-    "dissipated_tangential_stiffness": "J", "dissipated_rolling": "J", "energy_residual": "J",
-    "energy_residual_relative": "1", "neighbor_rebuilds": "1", "pairs_listed": "1",
-}
+# Units of the engine's diagnostics, for labels: proto/diagnostics.json, the one list.
+UNITS = {name: s.unit for name, s in diagnostics.series().items() if name not in INDEX_NAMES}
 
 # The time-series panels of the default blueprint: title, series shown.
 PANELS = (

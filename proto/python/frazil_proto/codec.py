@@ -36,14 +36,13 @@ CONTROL_ID = b"FZCT"
 JobState = _js.JobState
 ControlCommand = _cc.ControlCommand
 
-# Names used in JSON (job API, examples) <-> enum values; keep in step with common.fbs.
-JOB_STATE_NAMES = {
-    JobState.Queued: "queued",
-    JobState.Running: "running",
-    JobState.Finished: "finished",
-    JobState.Failed: "failed",
-    JobState.Cancelled: "cancelled",
-}
+# The job states are defined once, by the JobState enum of common.fbs (generated into
+# v1/JobState.py and the engine's headers); their JSON names (job API, service database,
+# examples) are the enum names in lower case, in enum order.
+JOB_STATE_NAMES = {value: name.lower() for name, value in sorted(
+    ((k, v) for k, v in vars(JobState).items() if not k.startswith("_") and isinstance(v, int)),
+    key=lambda kv: kv[1])}
+JOB_STATES = tuple(JOB_STATE_NAMES.values())
 CONTROL_COMMAND_NAMES = {
     ControlCommand.None_: "none",
     ControlCommand.Cancel: "cancel",

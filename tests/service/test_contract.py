@@ -1,0 +1,67 @@
+"""One contract: the job states and the diagnostics are defined once in proto/, and the
+engine, the service, the viewer, the client and the demo all use those definitions."""
+from __future__ import annotations
+
+import json
+import pathlib
+import re
+import subprocess
+
+import h5py
+
+from frazil_proto import codec, diagnostics
+from svc_harness import ENGINE, TINY_JOB
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def fbs_enum(path: pathlib.Path, name: str) -> list[str]:
+    body = re.search(rf"enum {name}\s*:\s*\w+\s*{{([^}}]*)}}", path.read_text()).group(1)
+    return [m.group(1) for m in re.finditer(r"^\s*(\w+)\s*=\s*\d+", body, re.M)]
+
+
+def test_job_states_are_common_fbs_everywhere(shared_client):
+    from frazil_client.api import STUDY_TERMINAL, TERMINAL
+    from frazil_service import queue, schemas
+    names = [n.lower() for n in fbs_enum(ROOT / "proto" / "v1" / "common.fbs", "JobState")]
+    assert names == ["queued", "running", "finished", "failed", "cancelled"]
+    assert list(codec.JOB_STATES) == names
+    assert list(queue.STATES) == [s.value for s in schemas.State] == names
+    assert set(queue.TERMINAL) == set(TERMINAL) == {"finished", "failed", "cancelled"}
+    assert set(STUDY_TERMINAL) > set(TERMINAL)
+    spec = shared_client.get("/openapi.json").json()
+    assert spec["components"]["schemas"]["State"]["enum"] == names
+
+
+def test_the_engine_writes_exactly_the_diagnostics_of_proto(tmp_path):
+    job = tmp_path / "job.json"
+    job.write_text(json.dumps(TINY_JOB))
+    r = subprocess.run([str(ENGINE), "run", str(job), "--out", str(tmp_path / "run")], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    with h5py.File(tmp_path / "run" / "result.h5", "r") as f:
+        written = set(f["series"])
+        rows = {len(f["series"][k]) for k in written}
+    listed = diagnostics.series()
+    assert written == set(listed), (written ^ set(listed))
+    assert len(rows) == 1  # one row per diagnostics step in every dataset
+    for s in listed.values():
+        assert s.unit in {"s", "1", "J", "m", "m/s", "N"} and s.description, s
+
+
+def test_service_viewer_and_demo_use_the_listed_names():
+    from frazil_service import plots, results, schemas
+    from frazil_viewer import layout
+    listed = set(diagnostics.series())
+    assert {p.value for p in schemas.PlotName} == (listed - {"time"}) | {"cor_profile"}
+    assert set(results.SUMMARY_FIELDS) <= listed
+    assert set(plots.TITLES) - {"cor_profile"} <= listed
+    assert set(layout.UNITS) == listed - set(layout.INDEX_NAMES)
+    assert {n for _, names in layout.PANELS for n in names} <= listed
+    # Every series name the demo reads is one the engine writes.
+    prefixes = ("kinetic_", "potential_", "elastic_", "total_", "mean_", "max_", "bed_", "packing_", "contacts",
+                "wall_contacts", "coordination", "ground_", "work_", "dissipated_", "energy_", "neighbor_", "pairs_")
+    for src in ("paper_study.py", "run_demo.py"):
+        text = (ROOT / "demo" / src).read_text()
+        used = {m.group(1) for m in re.finditer(r"[\"'](\w+)[\"']", text) if m.group(1).startswith(prefixes)}
+        assert used and used <= listed | {"cor_profile"}, (src, used - listed)
