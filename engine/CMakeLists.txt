@@ -12,7 +12,8 @@ set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 find_package(OpenMP REQUIRED)
-find_package(HDF5 REQUIRED COMPONENTS C)
+# HL: the dimension scales of result.h5's /series (H5DS, src/io/result_writer.cpp).
+find_package(HDF5 REQUIRED COMPONENTS C HL)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(CLI11 CONFIG QUIET)
@@ -52,7 +53,7 @@ add_library(frazil_core STATIC
 )
 target_include_directories(frazil_core PUBLIC include PRIVATE src)
 target_link_libraries(frazil_core PUBLIC OpenMP::OpenMP_CXX nlohmann_json::nlohmann_json
-  Eigen3::Eigen ${HDF5_C_LIBRARIES})
+  Eigen3::Eigen ${HDF5_C_HL_LIBRARIES} ${HDF5_C_LIBRARIES})
 target_include_directories(frazil_core PUBLIC ${HDF5_C_INCLUDE_DIRS})
 target_compile_options(frazil_core PRIVATE -Wall -Wextra)
 

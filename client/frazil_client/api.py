@@ -24,6 +24,7 @@ from .config import ConfigError, Settings, config_path, load_settings
 if TYPE_CHECKING:  # heavy imports only where used
     import h5py
     import pandas
+    import xarray
 
 __all__ = ["Client", "Job", "Study", "FrazilError", "JobFailed", "TERMINAL", "STUDY_TERMINAL"]
 
@@ -338,6 +339,15 @@ class Job:
         dest = pathlib.Path(path) if path else _cache_dir() / "jobs" / self.id / "result.h5"
         self.client.download(f"/v1/jobs/{self.id}/result.h5", dest)
         return h5py.File(dest, "r")
+
+    def dataset(self, path: Union[str, os.PathLike, None] = None) -> "xarray.Dataset":
+        """The series of result.h5 as an xarray Dataset with time as its coordinate (the
+        engine writes /series/time as an HDF5 dimension scale; read with h5netcdf)."""
+        import xarray as xr
+        dest = pathlib.Path(path) if path else _cache_dir() / "jobs" / self.id / "result.h5"
+        self.client.download(f"/v1/jobs/{self.id}/result.h5", dest)
+        with xr.open_dataset(dest, engine="h5netcdf", group="series", phony_dims="access") as ds:
+            return ds.load()
 
     def plot(self, name: str) -> bytes:
         """The service's PNG of one series over time (or `cor_profile`)."""

@@ -25,6 +25,11 @@ def test_submit_wait_series_result(lab, tmp_path):
             assert isinstance(f, h5py.File)
             np.testing.assert_array_equal(f["series/time"][:], df.index.to_numpy())
             np.testing.assert_array_equal(f["series/kinetic_energy"][:], df["kinetic_energy"].to_numpy())
+        ds = job.dataset(tmp_path / "d.h5")  # xarray (h5netcdf): time is the coordinate of every series
+        assert list(ds.coords) == ["time"] and ds["kinetic_energy"].dims == ("time",)
+        assert set(ds.data_vars) == set(df.columns)
+        np.testing.assert_array_equal(ds["time"].to_numpy(), df.index.to_numpy())
+        np.testing.assert_array_equal(ds["mean_speed"].to_numpy(), df["mean_speed"].to_numpy())
         only = job.series(["kinetic_energy"])
         assert list(only.columns) == ["step", "kinetic_energy"]
         assert job.plot("mean_speed").startswith(b"\x89PNG")

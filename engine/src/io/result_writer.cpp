@@ -6,6 +6,9 @@
 #include <ctime>
 #include <filesystem>
 
+#include <hdf5.h>
+#include <hdf5_hl.h>
+
 #include "frazil/build_info.hpp"
 #include "frazil/io/h5_file.hpp"
 
@@ -82,6 +85,21 @@ void ResultWriter::discard_snapshots_after(std::int64_t step) {
   }
 }
 
+// /series/time becomes an HDF5 dimension scale attached to dimension 0 of every other
+// series, so netCDF readers (xarray with h5netcdf) take time as the coordinate of all of
+// them; h5py and the rest read the datasets as before.
+static void attach_time_scale(hid_t series_group, const std::vector<std::string>& names) {
+  if (std::find(names.begin(), names.end(), "time") == names.end()) return;
+  h5::Handle time(H5Dopen2(series_group, "time", H5P_DEFAULT), H5Dclose);
+  if (time < 0 || H5DSset_scale(time, "time") < 0) throw h5::Error("HDF5: cannot make /series/time a dimension scale");
+  for (const std::string& name : names) {
+    if (name == "time") continue;
+    h5::Handle set(H5Dopen2(series_group, name.c_str(), H5P_DEFAULT), H5Dclose);
+    if (set < 0 || H5DSattach_scale(set, time, 0) < 0)
+      throw h5::Error("HDF5: cannot attach the time scale to /series/" + name);
+  }
+}
+
 void ResultWriter::finish(const Series& series, const Simulation& sim, double wall_seconds) {
   const std::string path = result_path(), tmp = path + ".tmp";
   std::vector<std::string> snaps;
@@ -107,6 +125,7 @@ void ResultWriter::finish(const Series& series, const Simulation& sim, double wa
     h5::set_attr(f, "created", std::string(stamp));
     h5::Handle g = h5::create_group(f, "series");
     for (std::size_t k = 0; k < series.names.size(); ++k) h5::write(g, series.names[k], series.columns[k], {}, true);
+    attach_time_scale(g, series.names);
     h5::Handle sg = h5::create_group(f, "snapshots");
     for (const std::string& sp : snaps) {
       h5::Handle src = h5::open_file(sp);
