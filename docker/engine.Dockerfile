@@ -8,7 +8,7 @@ COPY . .
 RUN bash scripts/setup-system.sh && make build BUILD_DIR=/build
 
 FROM debian:12
-RUN apt-get update -qq && apt-get install -y -qq --no-install-recommends libhdf5-103-1 libgomp1 \
+RUN apt-get update -qq && apt-get install -y -qq --no-install-recommends libhdf5-103-1 libhdf5-hl-100 libgomp1 \
     && rm -rf /var/lib/apt/lists/*
 COPY --from=build /build/bin/frazil-engine /usr/local/bin/frazil-engine
 VOLUME /data
