@@ -1,11 +1,15 @@
 # A shared lab server: a Zenoh router, PostgreSQL, the service, N engine workers and the
-# recorder, sharing one data volume (workers write results there; the service serves them).
+# recorder. Only the service and the recorder have the data volume; each worker has a
+# volume of its own (the image's /data), and its files travel over the fabric
+# (docs/service.md, "Several hosts"), as they would from another machine.
 #   docker compose --env-file docker/frazil.env -f docker/compose.yaml up -d --scale engine=4
 #   docker compose -f docker/compose.yaml exec service frazil-service users add alice
 # The Zenoh fabric is closed (docs/security.md): the one-shot `fabric` container makes the
 # CA and the role certificates in the volume (0600), the router's config with the roles'
-# access control, and the engine and recorder configs; the router listens on TLS only and
-# every other container joins with its own role's certificate. Rotate with
+# access control (in a volume of the router's own), the engines' certificate (in another,
+# read-only to the engines), and the recorder's config; the router listens on QUIC
+# (mutual TLS; docs/security.md says why QUIC) and every other container joins with
+# its own role's certificate. Rotate with
 #   docker compose -f docker/compose.yaml run --rm fabric frazil-service fabric rotate --data /data
 # Secrets come from docker/frazil.env (copy docker/frazil.env.example, set a password,
 # chmod 600); FRAZIL_ENGINE_THREADS there (read through --env-file) is each engine
@@ -17,18 +21,21 @@ services:
     entrypoint: ["sh", "-c"]
     command:
       - >-
-        frazil-service fabric router-config --data /data --name zenohd --listen tls/0.0.0.0:7447
-        --out /data/zenoh-router.json5 &&
-        frazil-service fabric configs --data /data --zenoh-connect tls/zenohd:7447
+        frazil-service fabric issue router --data /data --out /fabric/router --name zenohd
+        --listen quic/0.0.0.0:7447 &&
+        frazil-service fabric issue engine --data /data --out /fabric/engine --connect quic/zenohd:7447 &&
+        frazil-service fabric configs --data /data --zenoh-connect quic/zenohd:7447
     environment:
       FRAZIL_FABRIC_HOSTS: zenohd
     volumes:
       - results:/data
+      - router-fabric:/fabric/router
+      - engine-fabric:/fabric/engine
   zenohd:
     image: eclipse/zenoh:1.10.2
-    command: ["-c", "/data/zenoh-router.json5"]
+    command: ["-c", "/fabric/router/zenoh-router.json5"]
     volumes:
-      - results:/data:ro
+      - router-fabric:/fabric/router:ro
     depends_on:
       fabric: {condition: service_completed_successfully}
     restart: unless-stopped
@@ -47,7 +54,7 @@ services:
     build: {context: .., dockerfile: docker/service.Dockerfile}
     env_file: [frazil.env]  # FRAZIL_DATABASE_URL (with the password)
     environment:
-      FRAZIL_ZENOH_CONNECT: tls/zenohd:7447
+      FRAZIL_ZENOH_CONNECT: quic/zenohd:7447
       FRAZIL_FABRIC_HOSTS: zenohd
       FRAZIL_AUTH: "on"
       FRAZIL_RECORD: "off"  # the recorder runs as its own container below
@@ -67,8 +74,9 @@ services:
   engine:
     build: {context: .., dockerfile: docker/engine.Dockerfile}
     command: ["--threads", "${FRAZIL_ENGINE_THREADS:-1}"]
+    # No results volume: /data is the image's VOLUME, one per replica.
     volumes:
-      - results:/data
+      - engine-fabric:/fabric/engine:ro
     depends_on:
       service: {condition: service_healthy}
     stop_grace_period: 60s
@@ -85,3 +93,5 @@ services:
 volumes:
   results:
   pgdata:
+  router-fabric:
+  engine-fabric:

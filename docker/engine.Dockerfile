@@ -14,6 +14,7 @@ COPY --from=build /build/bin/frazil-engine /usr/local/bin/frazil-engine
 VOLUME /data
 # SIGTERM checkpoints the running job and hands it back to the queue (docs/engine.md).
 STOPSIGNAL SIGTERM
-# The engine role's config and certificate, made in the data volume by compose's `fabric`
-# container (docs/security.md).
-ENTRYPOINT ["frazil-engine", "serve", "--zenoh", "/data/zenoh-engine.json5", "--data", "/data"]
+# /data is this worker's own (no shared DATA: its files travel over the fabric). The engine
+# role's certificate and config come from compose's `fabric` container, in a volume
+# mounted read-only at /fabric/engine (docs/security.md).
+ENTRYPOINT ["frazil-engine", "serve", "--zenoh", "/fabric/engine/zenoh-engine.json5", "--data", "/data"]

@@ -32,9 +32,13 @@ def test_compose_has_the_lab_server_stack():
             assert named in c["volumes"], f"{name}: volume {named} not declared"
         for dep in svc.get("depends_on", []):
             assert dep in services, f"{name} depends on unknown {dep}"
-    # Workers and the recorder share the results volume with the service.
+    # The recorder shares the results volume with the service; workers have volumes of
+    # their own (files over the fabric) and only the engines' credentials, read-only.
     mounts = {n: {v.split(":")[0] for v in s.get("volumes", [])} for n, s in services.items()}
-    assert "results" in mounts["service"] & mounts["engine"] & mounts["recorder"]
+    assert "results" in mounts["service"] & mounts["recorder"]
+    assert mounts["engine"] == {"engine-fabric"} and all(v.endswith(":ro") for v in services["engine"]["volumes"])
+    assert mounts["zenohd"] == {"router-fabric"}
+    assert "VOLUME /data" in (DOCKER / "engine.Dockerfile").read_text()
     # The router version matches the zenoh crate and eclipse-zenoh (1.10 line).
     assert services["zenohd"]["image"].endswith(":1.10.2")
     lock = (ROOT / "requirements.lock").read_text()
@@ -62,19 +66,22 @@ def test_the_entrypoints_are_real_commands():
     ep = (DOCKER / "engine.Dockerfile").read_text()
     for opt in re.findall(r'"(--[a-z-]+)"', ep):
         assert opt in help_text, f"engine.Dockerfile uses {opt}, which `frazil-engine serve` does not have"
-    # The closed fabric (docs/security.md): TLS only, each container with its own role's config.
+    # The closed fabric (docs/security.md): mutual TLS over QUIC through the router, each
+    # container with its own role's config.
     assert not (DOCKER / "zenoh-client.json5").exists()
     text = (DOCKER / "compose.yaml").read_text()
-    assert "tcp/" not in text and "tls/zenohd:7447" in text
-    assert '"/data/zenoh-engine.json5"' in ep
+    assert "tcp/" not in text and "tls/" not in text and "quic/zenohd:7447" in text
+    assert '"/fabric/engine/zenoh-engine.json5"' in ep
     assert '"/data/zenoh-recorder.json5"' in (DOCKER / "recorder.Dockerfile").read_text()
     c = compose()["services"]
-    assert c["zenohd"]["command"] == ["-c", "/data/zenoh-router.json5"]
+    assert c["zenohd"]["command"] == ["-c", "/fabric/router/zenoh-router.json5"]
     assert c["zenohd"]["depends_on"]["fabric"]["condition"] == "service_completed_successfully"
     from frazil_service.cli import build_parser
     fabric = " ".join(c["fabric"]["command"])
-    for sub in ("router-config", "configs"):
+    for sub in ("issue router", "issue engine", "configs"):
         assert f"frazil-service fabric {sub}" in fabric
-    build_parser().parse_args(["fabric", "router-config", "--data", "/data", "--name", "zenohd", "--listen",
-                               "tls/0.0.0.0:7447", "--out", "/data/zenoh-router.json5"])
-    build_parser().parse_args(["fabric", "configs", "--data", "/data", "--zenoh-connect", "tls/zenohd:7447"])
+    # Each command of the fabric container parses as the CLI's own (split at the &&s).
+    for command in fabric.split("&&"):
+        words = command.split()
+        assert words[:2] == ["frazil-service", "fabric"], command
+        build_parser().parse_args(words[1:])

@@ -23,7 +23,7 @@ def test_a_huge_domain_is_refused_before_the_engine_allocates(cluster, tmp_path)
     # Attack: four particles in 3 km x 3 km (accepted before, 201; the engine hit bad_alloc).
     r = c.post("/v1/jobs", json={"job": far_domain(3000)})
     assert r.status_code == 422, r.text
-    err = r.json()["detail"][0]
+    err = r.json()["errors"][0]
     assert err["field"] == "domain.size_x" and "cells" in err["msg"], err
     # The engine itself refuses it (exit 2, one line) before making the grid: under a
     # 2 GiB address space it says why instead of dying of bad_alloc (exit 1 before).
@@ -54,7 +54,7 @@ def test_grid_sides_cannot_overflow(cluster):
     for grid in ([2147483648, 1, 1], [4294967297, 1, 1], [100000, 100000, 100000]):
         r = c.post("/v1/jobs", json={"job": {"insertion": {"grid": grid}}})
         assert r.status_code == 422, (grid, r.text)
-        assert r.json()["detail"][0]["field"].startswith("insertion.grid"), r.json()
+        assert r.json()["errors"][0]["field"].startswith("insertion.grid"), r.json()
     rc, _, err = engine("validate", "-", stdin=json.dumps({"insertion": {"grid": [2147483648, 1, 1]}}))
     assert rc == 2 and err.startswith("error: insertion.grid"), err
     # Legitimate grids are counted exactly.
@@ -77,7 +77,7 @@ def test_non_finite_and_far_out_hdf5_positions_are_refused(cluster, tmp_path):
     pid = upload(c, write_packing(tmp_path / "far.h5", far)).json()["id"]
     r = c.post("/v1/jobs", json={"job": packing_job(pid)})
     assert r.status_code == 422, r.text
-    assert r.json()["detail"][0]["field"] == "insertion.packing" and "height" in r.json()["detail"][0]["msg"], r.text
+    assert r.json()["errors"][0]["field"] == "insertion.packing" and "height" in r.json()["errors"][0]["msg"], r.text
     # The engine command line (a local user's own file) refuses NaN too, naming the file.
     job = tmp_path / "nan.json"
     job.write_text(json.dumps({"insertion": {"kind": "hdf5", "path": str(tmp_path / "nan.h5")},

@@ -14,11 +14,14 @@ def test_odd_methods_and_paths_add_no_series(cluster):
     before = c.get("/metrics").text
     with httpx.Client(base_url=cluster.service.url, timeout=30) as raw:
         for k in range(300):
+            # httptools (uvicorn[standard]) refuses a made-up method with a 400 before the app
+            # sees it; a real method outside the seven (PROPFIND) reaches the app as "other".
             raw.request(f"X{k:04d}WITHALONGMETHODNAME", f"/v1/jobs/nothing-{k}?q={k}")
+            raw.request("PROPFIND", f"/v1/jobs/nothing-{k}?q={k}")
             raw.get(f"/no/such/route/{k}")
     after = c.get("/metrics").text
     assert "X0001WITHALONGMETHODNAME" not in after and "nothing-1" not in after and "/no/such" not in after
-    # Bounded: the 600 requests add a handful of series (method "other", route
+    # Bounded: the 900 requests add a handful of series (method "other", route
     # "unmatched"), not one per request.
     series = lambda text: {l.split(" ")[0] for l in text.splitlines() if l and not l.startswith("#")}  # noqa: E731
     grown = series(after) - series(before)

@@ -27,7 +27,7 @@ def test_server_paths_are_refused_alike_and_never_opened(cluster, tmp_path):
         doc = {"insertion": {"kind": "hdf5", "path": p}, "domain": {"size_x": 0.2, "size_y": 0.2}}
         r = c.post("/v1/jobs", json={"job": doc})
         assert r.status_code == 422, (p, r.text)
-        err = r.json()["detail"][0]
+        err = r.json()["errors"][0]
         assert err["field"] == "insertion.path", err
         messages.add(err["msg"])
     # One message for all: nothing tells "no such file", "a directory" or "not HDF5" apart.
@@ -110,7 +110,7 @@ def test_uploads_that_reach_other_files_or_break_bounds_are_refused(cluster, tmp
     assert b.get(f"/v1/packings/{meta['id']}").status_code == 404
     assert b.delete(f"/v1/packings/{meta['id']}").status_code == 404
     r = b.post("/v1/jobs", json={"job": packing_job(meta["id"])})
-    assert r.status_code == 422 and r.json()["detail"][0]["field"] == "insertion.packing", r.text
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "insertion.packing", r.text
     r = a.post("/v1/jobs", json={"job": packing_job(meta["id"])})
     assert r.status_code == 201, r.text
     ja = r.json()["id"]
@@ -134,11 +134,11 @@ def test_from_job_starts_from_my_finished_job_only(cluster, tmp_path):
             "time": {"duration": 0.01}, "output": {"snapshot_interval": 0.01, "checkpoint_interval": 0.01}}
     # Not finished yet (or never): refused, saying so.
     r = a.post("/v1/jobs", json={"job": {**cont, "insertion": {"kind": "hdf5", "from_job": "job-000000000000"}}})
-    assert r.status_code == 422 and r.json()["detail"][0]["field"] == "insertion.from_job", r.text
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "insertion.from_job", r.text
     cluster.wait_state(a, j1)
     # Another user's job does not exist for bob.
     r = b.post("/v1/jobs", json={"job": cont})
-    assert r.status_code == 422 and "no job" in r.json()["detail"][0]["msg"], r.text
+    assert r.status_code == 422 and "no job" in r.json()["errors"][0]["msg"], r.text
     # Legitimate: alice continues from her job's final state.
     r = a.post("/v1/jobs", json={"job": cont})
     assert r.status_code == 201, r.text
