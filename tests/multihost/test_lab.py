@@ -185,3 +185,33 @@ def test_a_router_restart_is_survived_by_the_workers_the_service_and_their_jobs(
             assert sha256(lab.service_file(j)) == sha256(lab.worker_file(node(lab, eid), j))
         # Both workers are back on the fabric.
         assert wait_for(lambda: {"w1", "w2"} <= {e["engine_id"] for e in c.get("/v1/engines").json()}, 60, 0.2)
+
+
+def test_a_recorder_on_another_host_records_from_the_fabric_alone(lab):
+    """The recorder needs only the router: here it runs on a worker's host, with a data dir
+    of its own, and records a job that runs on the other worker."""
+    import sys as _sys
+    from frazil_proto import recording_index
+    host = lab.workers[1]
+    conf = json.loads((lab.root / "recorder" / "zenoh-recorder.json5").read_text())
+    conf["connect"]["endpoints"] = [host.endpoint]
+    (host.dir / "recorder.json5").write_text(json.dumps(conf))
+    out = host.dir / "recordings"
+    out.mkdir()
+    lab.workers[1].popen([_sys.executable, "-m", "frazil_viewer", "--zenoh", str(host.dir / "recorder.json5"),
+                          "--all", "--data", str(out)], host.dir / "recorder.log")
+    assert wait_for(lambda: "subscribed to" in (host.dir / "recorder.log").read_text(), 60, 0.2), \
+        (host.dir / "recorder.log").read_text()
+    with lab.http() as c:
+        job_id = submit(c, QUICK)
+        lab.wait_state(c, job_id, timeout=180)
+    recording = out / "jobs" / job_id / "recording.rrd"
+
+    def final():
+        try:
+            index = recording_index.read_index(recording)
+        except ValueError:
+            return False
+        return index is not None and index.final
+    assert wait_for(final, 60, 0.2), (host.dir / "recorder.log").read_text()[-3000:]
+    assert recording.stat().st_size > 1000
