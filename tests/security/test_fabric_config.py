@@ -24,7 +24,13 @@ def test_roles_get_only_their_permissions():
                                             "frazil/v1/jobs/*/status", "frazil/v1/announce/**"}
     # An engine may not read other jobs' data, put control or push jobs, or answer work requests.
     assert "frazil/v1/jobs/*/frames" not in eng_in["declare_subscriber"]
-    assert "query" in eng_in and eng_in["query"] == {"frazil/v1/work/request"}
+    # It may ask for work and for its own job's inputs (the service checks the assignment's
+    # token), never for another worker's files.
+    assert "query" in eng_in and eng_in["query"] == {"frazil/v1/work/request", "frazil/v1/jobs/*/inputs"}
+    assert "frazil/v1/engines/*/files" not in eng_in["query"] | rec_in["query"]
+    assert perm["service"]["ingress"]["query"] >= {"frazil/v1/engines/*/files"}
+    # Offers are the service's to read: not the recorder's.
+    assert "frazil/v1/jobs/*/files" not in rec_in["declare_subscriber"]
     assert not {"frazil/v1/jobs/*/control", "frazil/v1/engines/*/jobs"} & eng_in["put"]
     assert "frazil/v1/work/request" not in eng_in.get("declare_queryable", set())
     assert "frazil/v1/work/request" not in eng_in.get("reply", set())
