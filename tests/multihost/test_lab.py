@@ -114,7 +114,7 @@ def test_sigkill_of_a_worker_resumes_on_the_other_from_the_shipped_checkpoint(la
 
 def test_a_worker_cut_off_past_the_grace_finds_its_job_elsewhere_and_stops_it(lab):
     job = copy.deepcopy(SLOW)
-    job["time"]["duration"] = 3.0
+    job["time"]["duration"] = 5.0  # long enough to outlast the cut on a fast machine
     with lab.http() as c:
         job_id = submit(c, job)
         first = running_on(lab, c, job_id)
