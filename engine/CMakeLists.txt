@@ -9,12 +9,15 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 # No -ffast-math: results must be bitwise reproducible and IEEE-exact across thread counts.
 set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+# No contraction into FMA on any path (GCC contracts by default in C++): every
+# instruction-set path rounds each operation as the scalar one does (docs/engine.md).
+# -Wno-psabi: the kernels pass vector values between always-inline functions only.
+add_compile_options(-ffp-contract=off -Wno-psabi)
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 find_package(OpenMP REQUIRED)
 find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(nlohmann_json 3.10 REQUIRED)
-find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(CLI11 CONFIG QUIET)
 find_package(GTest REQUIRED)
 # The Zenoh worker (`frazil-engine serve`). OFF builds the core, the CLI and its tests only
@@ -43,6 +46,9 @@ add_library(frazil_core STATIC
   src/neighbor/pair_list.cpp
   src/state.cpp
   src/simulation.cpp
+  src/simd/dispatch.cpp
+  src/pair_lanes.cpp
+  src/integration.cpp
   src/impact.cpp
   src/io/h5_file.cpp
   src/io/result_writer.cpp
@@ -52,7 +58,7 @@ add_library(frazil_core STATIC
 )
 target_include_directories(frazil_core PUBLIC include PRIVATE src)
 target_link_libraries(frazil_core PUBLIC OpenMP::OpenMP_CXX nlohmann_json::nlohmann_json
-  Eigen3::Eigen ${HDF5_C_LIBRARIES})
+  ${HDF5_C_LIBRARIES})
 target_include_directories(frazil_core PUBLIC ${HDF5_C_INCLUDE_DIRS})
 target_compile_options(frazil_core PRIVATE -Wall -Wextra)
 
@@ -88,6 +94,7 @@ add_executable(frazil_tests
   tests/test_settling.cpp
   tests/test_io.cpp
   tests/test_bounds.cpp
+  tests/test_contact_lanes.cpp
 )
 target_link_libraries(frazil_tests PRIVATE frazil_core GTest::gtest_main)
 target_compile_definitions(frazil_tests PRIVATE
@@ -95,3 +102,16 @@ target_compile_definitions(frazil_tests PRIVATE
   FRAZIL_ENGINE_BIN="${CMAKE_BINARY_DIR}/bin/frazil-engine")
 include(GoogleTest)
 gtest_discover_tests(frazil_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+
+# The mutation check of ContactLanes.EveryPathGivesTheBitsOfContactForce: the same test
+# against a law whose 4-wide (AVX2) instantiation has its normal force one ulp off
+# (FRAZIL_MUTATE_LANES in contact_kernels.hpp). It passes only if the test reports the
+# difference (or, on a CPU without AVX2, says there is no such path to mutate).
+add_executable(frazil_mutation_tests tests/test_contact_lanes.cpp src/pair_lanes.cpp)
+target_include_directories(frazil_mutation_tests PRIVATE src)
+target_compile_definitions(frazil_mutation_tests PRIVATE FRAZIL_MUTATE_LANES=4)
+target_link_libraries(frazil_mutation_tests PRIVATE frazil_core GTest::gtest_main)
+add_test(NAME ContactLanes.MutationIsCaught
+  COMMAND frazil_mutation_tests --gtest_filter=ContactLanes.EveryPathGivesTheBitsOfContactForce)
+set_tests_properties(ContactLanes.MutationIsCaught PROPERTIES
+  PASS_REGULAR_EXPRESSION "differs from contact_force on the avx2 path;no avx2 path on this CPU")

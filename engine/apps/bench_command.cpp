@@ -107,11 +107,11 @@ RunResult run_one(const std::string& name, int threads) {
   const Diagnostics d = sim->diagnostics();
   std::fprintf(stderr, "# %s: %s; setup+run %.2f s; contacts %.0f (coordination %.3f), pairs listed %.0f, "
                "traffic %.0f B/particle-step = %.2f GB/s at this rate; %lld of %lld steps in groups "
-               "(up to %d steps per sweep, 0: automatic), lists late %lld times\n",
+               "(up to %d steps per sweep, 0: automatic), lists late %lld times; simd %s\n",
                name.c_str(), c.what.c_str(), wall, d.get("contacts"), d.get("coordination_number"),
                d.get("pairs_listed"), tr.bytes / n, tr.bytes * c.steps / seconds / 1e9,
                static_cast<long long>(sim->grouped_steps()), static_cast<long long>(c.steps),
-               Simulation::steps_per_sweep(), static_cast<long long>(sim->late_lists()));
+               Simulation::steps_per_sweep(), static_cast<long long>(sim->late_lists()), simd_name(sim->simd_path()));
   if (!opt.save_final.empty()) {
     bench::Bed bed;
     const ParticleState& s = sim->state();

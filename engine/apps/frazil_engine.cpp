@@ -100,6 +100,10 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   int threads = 0;
   int steps_per_sweep = 0;
+  std::string simd = "automatic";
+  const std::string simd_help =
+      "Instruction-set path of the hot loops: automatic (the widest the CPU has; env FRAZIL_SIMD sets it) | "
+      "scalar | avx2 | avx512; results are bitwise the same on every path";
   const std::string sweep_help =
       "Most steps one sweep over the slabs may run (default: 3 on beds larger than the cache, else 1); "
       "results are bitwise the same for any value";
@@ -116,6 +120,7 @@ int main(int argc, char** argv) {
   run->add_option("--crash-at-step", crash_at, "Die abruptly at this step, without a checkpoint (for testing crash safety)");
   run->add_option("--steps-per-sweep", steps_per_sweep, sweep_help)->check(CLI::Range(1, frazil::Simulation::kMaxStepsPerSweep));
   run->add_flag("--quiet", quiet, "No progress lines on stderr");
+  run->add_option("--simd", simd, simd_help)->check(CLI::IsMember({"automatic", "scalar", "avx2", "avx512"}));
 
   // resume
   auto* resume = app.add_subcommand("resume", "Continue a stopped or crashed run from its last checkpoint");
@@ -124,6 +129,7 @@ int main(int argc, char** argv) {
   resume->add_option("--stop-at-step", stop_at, "Checkpoint and stop at this step (testing)");
   resume->add_option("--steps-per-sweep", steps_per_sweep, sweep_help)->check(CLI::Range(1, frazil::Simulation::kMaxStepsPerSweep));
   resume->add_flag("--quiet", quiet, "No progress lines on stderr");
+  resume->add_option("--simd", simd, simd_help)->check(CLI::IsMember({"automatic", "scalar", "avx2", "avx512"}));
 
   // validate
   auto* validate = app.add_subcommand("validate", "Check a job file; prints the job with every default filled in");
@@ -167,6 +173,7 @@ int main(int argc, char** argv) {
   cor->add_option("--rule", rule, "cut | keep")->check(CLI::IsMember({"cut", "keep"}));
 
   CLI::App* bench = frazil::apps::add_bench_command(app);
+  bench->add_option("--simd", simd, simd_help)->check(CLI::IsMember({"automatic", "scalar", "avx2", "avx512"}));
 #ifdef FRAZIL_WITH_ZENOH
   CLI::App* serve = frazil::apps::add_serve_command(app);
 #endif
@@ -178,6 +185,13 @@ int main(int argc, char** argv) {
   }
   if (threads > 0) omp_set_num_threads(threads);
   if (steps_per_sweep > 0) frazil::Simulation::set_steps_per_sweep(steps_per_sweep);
+  try {
+    frazil::set_simd_default(frazil::parse_simd_path(simd));
+    (void)frazil::simd_default();  // a bad FRAZIL_SIMD is bad input too
+  } catch (const std::exception& err) {
+    std::cerr << "error: " << err.what() << "\n";
+    return kBadInput;
+  }
 
   try {
     if (*run || *resume) {

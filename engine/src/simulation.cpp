@@ -14,6 +14,9 @@
 #include <stdexcept>
 #include <thread>
 
+#include "integration.hpp"
+#include "pair_lanes.hpp"
+
 namespace frazil {
 
 double Diagnostics::get(const std::string& name) const {
@@ -51,234 +54,8 @@ inline void wall_normal(int k, double x, double y, double z, double r, const Dom
   }
 }
 
-// Squared distance from the list position that the next opening half kick and drift
-// give a particle, with the very operations open_range does (v + h f / m, then x + dt v),
-// so that the rebuild decided from it is the one a drift-then-check would take.
-[[gnu::always_inline]] inline double next_move2(double x, double y, double z, double vx, double vy, double vz,
-                                                double fx, double fy, double fz, double m, double xr, double yr,
-                                                double zr, double dt, double h) {
-  const double dx = (x + dt * (vx + h * fx * m)) - xr;
-  const double dy = (y + dt * (vy + h * fy * m)) - yr;
-  const double dz = (z + dt * (vz + h * fz * m)) - zr;
-  return dx * dx + dy * dy + dz * dz;
-}
-
 }  // namespace
 
-// ---------------------------------------------------------------------------------------
-// Lanes of particle-particle contacts: gathered per group of owners into a small buffer
-// (in cache), computed by pair_lanes (8 at a time with AVX-512 where the CPU has it), then
-// scattered to the particles in list order.
-
-namespace lanes {
-
-constexpr int kChunk = 256;         // contacts per group, about
-constexpr int kCap = kChunk + 256;  // room for the last owner's row
-
-struct LaneInputs {
-  const double *x, *y, *z, *vx, *vy, *vz, *wx, *wy, *wz, *rad;
-  const std::uint32_t *owner, *partner;
-  double *hd, *ho, *hfx, *hfy, *hfz, *hsx, *hsy, *hsz;
-  bool periodic;
-  double lx, ly, hx, hy;
-};
-
-// Each array padded by three cache lines: at kCap doubles (4 KiB) apart all ten would
-// sit at the same page offset, in the same L1 set, and the owner sums (reading ten
-// streams) would evict their own lines and 4K-alias the lanes' stores.
-constexpr int kStride = kCap + 24;
-struct alignas(64) LaneOut {
-  alignas(64) double Fx[kStride], Fy[kStride], Fz[kStride], ax[kStride], ay[kStride], az[kStride];
-  alignas(64) double dn[kStride], dtg[kStride], dsl[kStride], dst[kStride];
-};
-
-struct LaneParams {
-  double k43, k8g, mu, ratio_t, dt;
-  bool cut;
-};
-
-namespace scalar {
-using V = double;
-using M = bool;
-constexpr int kWidth = 1;
-[[gnu::always_inline]] inline V splat(double x) { return x; }
-[[gnu::always_inline]] inline V vsqrt(V x) { return fsqrt(x); }
-[[gnu::always_inline]] inline V sel(M m, V a, V b) { return m ? a : b; }
-[[gnu::always_inline]] inline M mand(M a, M b) { return a && b; }
-[[gnu::always_inline]] inline M mnot(M a) { return !a; }
-[[gnu::always_inline]] inline bool any(M a) { return a; }
-[[gnu::always_inline]] inline bool lane_on(M a, int) { return a; }
-[[gnu::always_inline]] inline double lane(V v, int) { return v; }
-[[gnu::always_inline]] inline void set_lane(V& v, int, double x) { v = x; }
-[[gnu::always_inline]] inline V load(const double* p) { return *p; }
-[[gnu::always_inline]] inline void store(double* p, V v) { *p = v; }
-[[gnu::always_inline]] inline V gather(const double* base, const std::uint32_t* idx) { return base[*idx]; }
-using Owners = std::uint32_t;
-[[gnu::always_inline]] inline Owners owners(const std::uint32_t* idx) { return *idx; }
-[[gnu::always_inline]] inline V gather_owner(const double* base, Owners i) { return base[i]; }
-#include "contact/pair_lanes.inc"
-}  // namespace scalar
-
-#if defined(__x86_64__) && defined(__GNUC__)
-#define FRAZIL_AVX512_LANES 1
-#pragma GCC push_options
-#pragma GCC target("avx512f,avx512dq,avx512vl")
-// No fused multiply-add: the lanes must round exactly as the plain-double copy does.
-#pragma GCC optimize("fp-contract=off")
-namespace avx512 {
-typedef double V __attribute__((vector_size(64)));
-typedef long long M __attribute__((vector_size(64)));
-constexpr int kWidth = 8;
-[[gnu::always_inline]] inline V splat(double x) { return V{x, x, x, x, x, x, x, x}; }
-[[gnu::always_inline]] inline V vsqrt(V x) { return (V)_mm512_sqrt_pd((__m512d)x); }
-[[gnu::always_inline]] inline V sel(M m, V a, V b) { return m ? a : b; }
-[[gnu::always_inline]] inline M mand(M a, M b) { return a & b; }
-[[gnu::always_inline]] inline M mnot(M a) { return ~a; }
-[[gnu::always_inline]] inline bool any(M a) { return _mm512_movepi64_mask((__m512i)a) != 0; }
-[[gnu::always_inline]] inline bool lane_on(M a, int l) { return a[l] != 0; }
-[[gnu::always_inline]] inline double lane(V v, int l) { return v[l]; }
-[[gnu::always_inline]] inline void set_lane(V& v, int l, double x) { v[l] = x; }
-[[gnu::always_inline]] inline V load(const double* p) {
-  return (V)_mm512_loadu_pd(p);
-}
-[[gnu::always_inline]] inline void store(double* p, V v) { _mm512_storeu_pd(p, (__m512d)v); }
-[[gnu::always_inline]] inline V gather(const double* base, const std::uint32_t* idx) {
-  return (V)_mm512_i32gather_pd(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(idx)), base, 8);
-}
-// The owners of 8 consecutive contacts are sorted and mostly span fewer than 8 particles
-// (a bed lists 3 contacts per owner): their data is then one contiguous load (masked, so
-// nothing past the span is read) and a permute, about a third of a gather's cost on
-// Zen 4; the same values, so the same bits. Otherwise a gather.
-struct Owners {
-  const std::uint32_t* idx;
-  std::uint32_t first;
-  bool span8;
-  __mmask8 mask;
-  __m512i perm;
-};
-[[gnu::always_inline]] inline Owners owners(const std::uint32_t* idx) {
-  Owners o;
-  o.idx = idx;
-  o.first = idx[0];
-  const std::uint32_t span = idx[7] - idx[0];
-  o.span8 = span < 8;
-  o.mask = static_cast<__mmask8>((2u << (span & 7)) - 1);
-  const __m256i rel = _mm256_sub_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(idx)),
-                                       _mm256_set1_epi32(static_cast<int>(o.first)));
-  o.perm = _mm512_cvtepu32_epi64(rel);
-  return o;
-}
-[[gnu::always_inline]] inline V gather_owner(const double* base, const Owners& o) {
-  if (o.span8) return (V)_mm512_permutexvar_pd(o.perm, _mm512_maskz_loadu_pd(o.mask, base + o.first));
-  return gather(base, o.idx);
-}
-#include "contact/pair_lanes.inc"
-template <bool kT, class FT>
-void run(const LaneInputs& in, std::uint32_t c0, int k_end, LaneOut& out, const LaneParams& P, FT& ft) {
-  pair_lanes<kT>(in, c0, 0, k_end, out, P, ft);
-}
-}  // namespace avx512
-#pragma GCC pop_options
-#endif
-
-bool& vector_switch() {
-  static bool on = true;
-  return on;
-}
-
-bool have_avx512() {
-#ifdef FRAZIL_AVX512_LANES
-  static const bool yes = __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
-                          __builtin_cpu_supports("avx512vl");
-  return yes;
-#else
-  return false;
-#endif
-}
-
-// Whether the AVX-512 copies (lanes and Verlet loops) run: the CPU has it and the switch
-// (Simulation::set_vector_kernels) is on.
-bool use_avx512() { return vector_switch() && have_avx512(); }
-
-// Contacts [c0, c0 + count): whole groups of 8 in AVX-512 where available, the rest (or
-// all) with the same code on plain doubles.
-template <bool kT, class FT>
-void run(const LaneInputs& in, std::uint32_t c0, int count, LaneOut& out, const LaneParams& P, FT& ft) {
-  int done = 0;
-#ifdef FRAZIL_AVX512_LANES
-  if (use_avx512()) {
-    done = count / 8 * 8;
-    if (done > 0) avx512::run<kT>(in, c0, done, out, P, ft);
-  }
-#endif
-  if (done < count) scalar::pair_lanes<kT>(in, c0, done, count, out, P, ft);
-}
-
-}  // namespace lanes
-
-// ---------------------------------------------------------------------------------------
-// The per-particle Verlet loops, in a baseline copy and an AVX-512 copy of the same source
-// (verlet_loops.inc), chosen like the lanes.
-
-namespace verlet {
-
-struct VerletArrays {
-  double *x, *y, *z, *vx, *vy, *vz, *fx, *fy, *fz;
-  const double *im, *xr, *yr, *zr;
-  double *wx = nullptr, *wy = nullptr, *wz = nullptr, *tx = nullptr, *ty = nullptr, *tz = nullptr;
-  const double* ii = nullptr;  // with wx: spins are kicked too
-};
-
-namespace scalar {
-#include "verlet_loops.inc"
-}  // namespace scalar
-
-#ifdef FRAZIL_AVX512_LANES
-#pragma GCC push_options
-#pragma GCC target("avx512f,avx512dq,avx512vl")
-#pragma GCC optimize("fp-contract=off")
-namespace avx512 {
-#include "verlet_loops.inc"
-double kick_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double h, double& a2) {
-  return kick(p, a, b, h, a2);
-}
-double next_moves_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h) {
-  return next_moves(p, a, b, dt, h);
-}
-template <bool kClear>
-void open_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h, double g) {
-  open<kClear>(p, a, b, dt, h, g);
-}
-}  // namespace avx512
-#pragma GCC pop_options
-#endif
-
-double kick_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double h, double& a2) {
-#ifdef FRAZIL_AVX512_LANES
-  if (lanes::use_avx512()) return avx512::kick_range(p, a, b, h, a2);
-#endif
-  return scalar::kick(p, a, b, h, a2);
-}
-
-double next_moves_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h) {
-#ifdef FRAZIL_AVX512_LANES
-  if (lanes::use_avx512()) return avx512::next_moves_range(p, a, b, dt, h);
-#endif
-  return scalar::next_moves(p, a, b, dt, h);
-}
-
-template <bool kClear>
-void open_range(const VerletArrays& p, std::uint32_t a, std::uint32_t b, double dt, double h, double g) {
-#ifdef FRAZIL_AVX512_LANES
-  if (lanes::use_avx512()) return avx512::open_range<kClear>(p, a, b, dt, h, g);
-#endif
-  scalar::open<kClear>(p, a, b, dt, h, g);
-}
-
-}  // namespace verlet
-
-bool Simulation::vector_kernels() { return lanes::use_avx512(); }
-void Simulation::set_vector_kernels(bool on) { lanes::vector_switch() = on; }
 
 Simulation::Simulation(const SimConfig& config) : config_(config) {
   pair_params_ = make_params(config_, config_.particle_material, config_.particle_material,
@@ -288,7 +65,8 @@ Simulation::Simulation(const SimConfig& config) : config_(config) {
   tangential_pairs_ = has_tangential(pair_params_);
   tangential_walls_ = has_tangential(wall_params_);
   torques_ = tangential_pairs_ || tangential_walls_ || config_.rolling == RollingModel::constant_torque;
-  lanes_ok_ = pair_params_.damping.is_tsuji() && config_.rolling == RollingModel::none;
+  rolling_ = config_.rolling == RollingModel::constant_torque;
+  simd_ = simd_resolve(config_.simd);
 }
 
 Simulation::Simulation(const SimConfig& config, const ParticleInit& init) : Simulation(config) {
@@ -419,14 +197,14 @@ void Simulation::kick_slab(int slab, bool steps_behind) {
   const verlet::VerletArrays p = verlet_arrays();
   double& reach = slab_reach_[slab];
   double a2 = 0;
-  const double speed = std::sqrt(verlet::kick_range(p, a, b, h, a2));
+  const double speed = std::sqrt(verlet::kick_range(simd_, p, a, b, h, a2));
   reach += dt * speed;
   slab_speed_[slab] = speed;
   slab_accel_[slab] = std::sqrt(a2);
   // 0.999: the bound is exact arithmetic, and a drift rounds by some 1e-15 m; a million
   // drifts stay far inside the margin (0.4 um of a 0.4 mm half skin).
   const double half_skin = 0.5 * skin_abs_;
-  slab_disp2_[slab] = reach < 0.999 * half_skin ? 0.0 : verlet::next_moves_range(p, a, b, dt, h);
+  slab_disp2_[slab] = reach < 0.999 * half_skin ? 0.0 : verlet::next_moves_range(simd_, p, a, b, dt, h);
   // Later steps of a group have begun behind this one on the lists of this build, which
   // group_fits promised would hold. Record where the promise failed.
   if (steps_behind && slab_disp2_[slab] > half_skin * half_skin) late_list_[slab] = 1;
@@ -442,7 +220,7 @@ void Simulation::open_slab(int slab) {
 
 template <bool kClear>
 void Simulation::open_range(std::uint32_t a, std::uint32_t b, double dt, double h) {
-  verlet::open_range<kClear>(verlet_arrays(), a, b, dt, h, config_.gravity);
+  verlet::open_range<kClear>(simd_, verlet_arrays(), a, b, dt, h, config_.gravity);
 }
 
 verlet::VerletArrays Simulation::verlet_arrays() {
@@ -470,7 +248,7 @@ void Simulation::predict_rebuild() {
   const double dt = config_.dt, h = 0.5 * dt;
   const verlet::VerletArrays p = verlet_arrays();
   for (int k = 0; k < list_.slabs.count; ++k) {
-    const double r2 = verlet::next_moves_range(p, list_.slabs.start[k], list_.slabs.start[k + 1], dt, h);
+    const double r2 = verlet::next_moves_range(simd_, p, list_.slabs.start[k], list_.slabs.start[k + 1], dt, h);
     slab_reach_[static_cast<std::size_t>(k)] = std::sqrt(r2);
     slab_disp2_[static_cast<std::size_t>(k)] = r2;
   }
@@ -483,13 +261,6 @@ void Simulation::decide_rebuild() {
   double d2max = 0;
   for (const double d2 : slab_disp2_) d2max = d2max > d2 ? d2max : d2;
   rebuild_due_ = d2max > half_skin * half_skin;
-}
-
-// The contacts owned by the particles of one slab: forces and torques go to the owner
-// and to its partner (in this slab or the next), dissipation to the owner.
-template <bool kT>
-void Simulation::slab_forces(int slab) {
-  owner_forces<kT>(list_.slabs.start[slab], list_.slabs.start[slab + 1]);
 }
 
 // Particle i's wall contacts (the wall is body j: R -> inf, m -> inf), added to its sums
@@ -696,6 +467,7 @@ void Simulation::slab_forces_lanes(int slab) {
   lanes::LaneInputs in;
   in.x = x; in.y = y; in.z = z; in.vx = vx; in.vy = vy; in.vz = vz; in.wx = wx; in.wy = wy; in.wz = wz;
   in.rad = rad;
+  in.inv_mass = im;
   in.owner = list_.owner.data();
   in.partner = partner;
   in.hd = H.damping.data(); in.ho = H.overlap.data();
@@ -703,22 +475,11 @@ void Simulation::slab_forces_lanes(int slab) {
   in.hsx = H.sx.data(); in.hsy = H.sy.data(); in.hsz = H.sz.data();
   in.periodic = dom.sides == Sides::periodic;
   in.lx = dom.size_x; in.ly = dom.size_y; in.hx = 0.5 * dom.size_x; in.hy = 0.5 * dom.size_y;
+  in.params = &pp;
   lanes::LaneOut& b = *static_cast<lanes::LaneOut*>(lane_scratch_[omp_get_thread_num()].get());
-  lanes::LaneParams P;
-  P.k43 = 4.0 / 3.0 * pp.material.e_star;
-  P.k8g = 8.0 * pp.material.g_star;
-  P.mu = pp.material.friction;
-  P.ratio_t = pp.tangential_damping_ratio;
-  P.dt = dt;
-  P.cut = pp.rule == ForceRule::cut;
-  // First touch: the damping coefficient from the approach speed (rare; scalar).
-  auto first_touch = [&](double v_n, double r_star, std::uint32_t i, std::uint32_t j) {
-    ContactGeometry g;
-    g.v_n = v_n;
-    g.r_star = r_star;
-    g.m_star = 1.0 / (im[i] + im[j]);
-    return first_touch_damping(pp, g) / fsqrt(fsqrt(r_star));
-  };
+  const LawParams P = law_params(pp, dt);
+  const bool roll = P.rolling;
+  const SimdPath path = simd_;
 
   // Owners [oa, ob) whose contacts are [row[oa], row[ob]): lanes, then one flat pass over
   // the contacts, then the owners' walls. Summing per owner in registers first (a loop of
@@ -754,7 +515,8 @@ void Simulation::slab_forces_lanes(int slab) {
       __builtin_prefetch(d_s + oa, 1, 3);
       __builtin_prefetch(d_k + oa, 1, 3);
     }
-    lanes::run<kT>(in, c0, static_cast<int>(c1 - c0), b, P, first_touch);
+    if (roll) lanes::run<kT, true>(path, in, c0, static_cast<int>(c1 - c0), b, P);
+    else lanes::run<kT, false>(path, in, c0, static_cast<int>(c1 - c0), b, P);
     OwnerSums g{Vec3{}, Vec3{}, 0.0, 0.0, 0.0, 0.0, 0.0};  // the group's dissipation
     for (std::uint32_t c = c0; c < c1; ++c) {
       const std::uint32_t k = c - c0, i = owner[c], j = partner[c];
@@ -766,7 +528,17 @@ void Simulation::slab_forces_lanes(int slab) {
       fy[j] += Fy;
       fz[j] += Fz;
       g.dn += b.dn[k];
-      if constexpr (kT) {
+      if (roll) {  // the scalar pass's order: -R_i n x F_t + M_r on i, -R_j n x F_t - M_r on j
+        const double ax = kT ? b.ax[k] : 0.0, ay = kT ? b.ay[k] : 0.0, az = kT ? b.az[k] : 0.0;
+        const double rx = b.rx[k], ry = b.ry[k], rz = b.rz[k], ri = rad[i], rj = rad[j];
+        tx[i] += -ri * ax + rx;
+        ty[i] += -ri * ay + ry;
+        tz[i] += -ri * az + rz;
+        tx[j] += -rj * ax - rx;
+        ty[j] += -rj * ay - ry;
+        tz[j] += -rj * az - rz;
+        g.drl += b.drl[k];
+      } else if constexpr (kT) {
         const double ax = b.ax[k], ay = b.ay[k], az = b.az[k], ri = rad[i], rj = rad[j];
         tx[i] += -ri * ax;
         ty[i] += -ri * ay;
@@ -774,6 +546,8 @@ void Simulation::slab_forces_lanes(int slab) {
         tx[j] += -rj * ax;
         ty[j] += -rj * ay;
         tz[j] += -rj * az;
+      }
+      if constexpr (kT) {
         g.dtg += b.dtg[k];
         g.dsl += b.dsl[k];
         g.dst += b.dst[k];
@@ -862,8 +636,7 @@ void Simulation::force_sweep(bool kick, bool open) {
     else init_forces(s);
   };
   auto contacts = [&](int s) {
-    if (lanes_ok_) slab_forces_lanes<kT>(s);
-    else slab_forces<kT>(s);
+    slab_forces_lanes<kT>(s);
   };
   auto head = [&](int j) {
     const int b = first(j);
@@ -918,7 +691,6 @@ void Simulation::start_pass() {
 }
 
 void Simulation::ensure_scratch() {
-  if (!lanes_ok_) return;
   const std::size_t threads = static_cast<std::size_t>(omp_get_max_threads());
   while (lane_scratch_.size() < threads) lane_scratch_.push_back(std::make_shared<lanes::LaneOut>());
 }
@@ -971,8 +743,7 @@ void Simulation::force_sweep_group(int levels) {
     return f.load(std::memory_order_acquire) >= base + level;
   };
   auto contacts = [&](int s) {
-    if (lanes_ok_) slab_forces_lanes<kT>(s);
-    else slab_forces<kT>(s);
+    slab_forces_lanes<kT>(s);
   };
   auto kick = [&](int s, int level) {
     kick_slab(s, level < levels);
@@ -1282,13 +1053,12 @@ StepTraffic Simulation::traffic() const {
   // list rows for the contacts; forces and torques the contacts add are in cache, and so
   // is the slab at its closing kick (its list positions are read only near a rebuild,
   // kick_slab), so they are not counted again. Dissipation: the lane pass books a group's
-  // to one particle (nothing per particle); the scalar pass adds to each owner.
-  const double diss = tangential_pairs_ || tangential_walls_ ? 4 : 1;
+  // to one particle (nothing per particle).
   tr.bytes += n * 8 * ((3 + 3 + 3 + 1) + (3 + 3 + 3) + (t ? 7 + 6 : 0) + 1);
-  tr.bytes += n * (lanes_ok_ ? 8 : 16 * diss + 8);
+  tr.bytes += n * 8;
   // Per listed contact: partner and owner index, history read and written (lanes load and
   // store every listed contact's history; one apart and was apart keeps its zeros).
-  tr.bytes += np * (4 + (lanes_ok_ ? 4 : 0) + 16 * hist) + nw * (1 + 16 * hist);
+  tr.bytes += np * (4 + 4 + 16 * hist) + nw * (1 + 16 * hist);
   return tr;
 }
 

@@ -1,12 +1,12 @@
-// The per-particle loops of velocity Verlet (included twice by simulation.cpp: once for
-// the baseline x86-64 target, once compiled for AVX-512). The same source, no fused
+// The per-particle loops of velocity Verlet (included by integration.cpp: once for
+// the baseline x86-64 target, once each compiled for AVX2 and AVX-512). The same source, no fused
 // multiply-add and no reordering, so both give the same bits; the AVX-512 copy only lets
 // the compiler use 8-wide registers (the baseline build has SSE2, and GCC left the
 // closing kick's max-reduction scalar there: a quarter of the dilute cloud's time).
 // The loop index is std::size_t: with a 32-bit index GCC cannot rule out wrap-around and
 // vectorised the kick with gathers and scatters, slower than the scalar loop.
 //
-// Needs VerletArrays and next_move2 (simulation.cpp).
+// Needs VerletArrays and next_move2 (integration.hpp).
 
 // Half kick of the spins of particles [a, b) (when p.wx is set); with kClear the torques
 // are then zeroed for the force pass that follows.

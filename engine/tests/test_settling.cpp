@@ -317,20 +317,35 @@ TEST(Settling, DampedBouncesBookTheirLossExactly) {
   test::figure("check7.bounce_ledger_residual", d.get("energy_residual_relative"));
 }
 
-// The particle-particle contacts run 8 at a time where the CPU has AVX-512; the same lane
-// code on plain doubles must give the same bits (frictional and frictionless).
-TEST(VectorKernels, SameBitsAsScalar) {
-  if (!Simulation::vector_kernels()) GTEST_SKIP() << "no AVX-512 on this CPU";
-  for (double mu : {0.3, 0.0}) {
-    const JobConfig job = low_cloud({{"material", {{"friction", mu}}}});
+// Every instruction-set path the CPU has gives the bits of the scalar path: a short
+// frictional settle (and a frictionless one, and one with rolling resistance and
+// Kuwabara-Kono damping) on walls and periodic sides, the final state compared bitwise.
+TEST(SimdPaths, SettleGivesTheSameBitsOnEveryPath) {
+  const std::vector<std::pair<std::string, nlohmann::json>> cases = {
+      {"frictional, periodic", {{"material", {{"friction", 0.3}}}}},
+      {"frictional, walls", {{"material", {{"friction", 0.3}}}, {"domain", {{"sides", "walls"}}}}},
+      {"frictionless", {{"material", {{"friction", 0.0}}}}},
+      {"rolling, kuwabara-kono",
+       {{"material", {{"friction", 0.4}, {"rolling_friction", 0.05}}},
+        {"contact", {{"rolling", {{"model", "constant_torque"}}}, {"damping", {{"model", "kuwabara_kono"}}}}}}},
+  };
+  for (const auto& [name, extra] : cases) {
+    JobConfig job = low_cloud(extra);
     const ParticleInit init = insert_particles(job);
-    const Simulation vec = run_on(job, init, 2, 20000);
-    Simulation::set_vector_kernels(false);
-    const Simulation plain = run_on(job, init, 2, 20000);
-    Simulation::set_vector_kernels(true);
-    const std::string what = "mu " + std::to_string(mu);
-    EXPECT_GT(vec.diagnostics().get("contacts"), 5) << what;
-    expect_same_state(vec, plain, what);
-    EXPECT_TRUE(same_bits(vec.state().diss_normal, plain.state().diss_normal)) << what;
+    job.sim.simd = SimdPath::scalar;
+    const Simulation plain = run_on(job, init, 2, 12000);
+    EXPECT_EQ(plain.simd_path(), SimdPath::scalar);
+    EXPECT_GT(plain.diagnostics().get("contacts"), 5) << name;
+    for (SimdPath path : simd_paths()) {
+      job.sim.simd = path;
+      const Simulation vec = run_on(job, init, 2, 12000);
+      const std::string what = name + ", " + simd_name(path);
+      EXPECT_EQ(vec.simd_path(), path) << what;
+      expect_same_state(vec, plain, what);
+      EXPECT_TRUE(same_bits(vec.state().diss_normal, plain.state().diss_normal)) << what;
+      EXPECT_TRUE(same_bits(vec.state().wz, plain.state().wz)) << what;
+      EXPECT_TRUE(same_bits(vec.contacts().history.sx, plain.contacts().history.sx)) << what;
+      EXPECT_TRUE(same_bits(vec.contacts().wall_history.fz, plain.contacts().wall_history.fz)) << what;
+    }
   }
 }

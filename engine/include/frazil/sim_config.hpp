@@ -1,6 +1,7 @@
 #pragma once
 // The physical set-up of a simulation, after validation (see job.hpp for the document).
 #include "frazil/contact/contact_law.hpp"
+#include "frazil/simd.hpp"
 
 namespace frazil {
 
@@ -26,6 +27,9 @@ struct SimConfig {
   Domain domain;
   double dt = 5e-6;        // s
   double skin = 0.05;      // Verlet skin, fraction of the largest radius (sized by measurement: docs/performance.md)
+  // Which instruction-set path runs the hot loops (simd.hpp): an engine option, not
+  // physics; every path gives the same bits.
+  SimdPath simd = SimdPath::automatic;
 };
 
 // The initial particles, in id order.

@@ -65,10 +65,9 @@ class Simulation {
   std::int64_t grouped_steps() const { return grouped_steps_; }  // steps run in groups
   double initial_energy() const { return initial_energy_; }
 
-  // Whether particle-particle contacts run 8 at a time (AVX-512, where the CPU has it);
-  // off, the same lane code runs on plain doubles and gives the same bits (for tests).
-  static bool vector_kernels();
-  static void set_vector_kernels(bool on);
+  // The instruction-set path this simulation's hot loops run on (SimConfig::simd resolved:
+  // every path gives the same bits).
+  SimdPath simd_path() const { return simd_; }
   // How many steps run() may sweep at once: 0 (the default) lets it choose (3 on beds
   // larger than the cache, else 1); 1 makes every step its own sweep (the same bits).
   static constexpr int kMaxStepsPerSweep = 4;
@@ -117,8 +116,6 @@ class Simulation {
   // count when it grows).
   void start_pass();
   template <bool kTangential>
-  void slab_forces(int slab);
-  template <bool kTangential>
   void owner_forces(std::uint32_t first, std::uint32_t last);
   template <bool kTangential>
   void slab_forces_lanes(int slab);
@@ -151,7 +148,8 @@ class Simulation {
   std::vector<std::vector<double>> permute_buffer_;  // one per thread
   std::vector<std::uint32_t> list_scratch_;
   std::size_t list_bytes_seen_ = 0;  // the lists' largest capacity so far
-  bool lanes_ok_ = false;  // Tsuji damping, no rolling resistance: pairs can run in lanes
+  bool rolling_ = false;
+  SimdPath simd_ = SimdPath::scalar;
   std::vector<std::shared_ptr<void>> lane_scratch_;  // one lane buffer per thread
   double skin_abs_ = 0, r_max_ = 0;
   // Per slab, the largest squared move from the list positions that the next drift will

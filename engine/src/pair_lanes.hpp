@@ -1,0 +1,42 @@
+#pragma once
+// The lane pass of particle-particle contacts (Simulation::slab_forces_lanes): a group of
+// consecutive listed contacts, gathered per lane, through contact_law (the kernels of
+// contact_kernels.hpp) on the chosen instruction-set path, into a small buffer in cache
+// that the caller scatters to the particles in list order.
+#include <cstdint>
+
+#include "frazil/contact/contact_law.hpp"
+#include "frazil/simd.hpp"
+
+namespace frazil::lanes {
+
+constexpr int kChunk = 256;         // contacts per group, about
+constexpr int kCap = kChunk + 256;  // room for the last owner's row
+
+struct LaneInputs {
+  const double *x, *y, *z, *vx, *vy, *vz, *wx, *wy, *wz, *rad, *inv_mass;
+  const std::uint32_t *owner, *partner;
+  double *hd, *ho, *hfx, *hfy, *hfz, *hsx, *hsy, *hsz;
+  bool periodic;
+  double lx, ly, hx, hy;
+  const ContactParams* params;  // for the damping coefficient at a first touch
+};
+
+// Each array padded by three cache lines: at kCap doubles (4 KiB) apart all of them would
+// sit at the same page offset, in the same L1 set, and the owner sums (reading ten
+// streams) would evict their own lines and 4K-alias the lanes' stores.
+constexpr int kStride = kCap + 24;
+struct alignas(64) LaneOut {
+  // Per contact k of the group: the force on the partner, the torque arm n x F_t, the
+  // rolling torque on the owner, and the dissipation by channel.
+  alignas(64) double Fx[kStride], Fy[kStride], Fz[kStride], ax[kStride], ay[kStride], az[kStride];
+  alignas(64) double dn[kStride], dtg[kStride], dsl[kStride], dst[kStride];
+  alignas(64) double rx[kStride], ry[kStride], rz[kStride], drl[kStride];
+};
+
+// Contacts [c0, c0 + count) into out[0, count): whole lanes of the path's width, the rest
+// on plain doubles (the same bits). kT: Mindlin tangential; kR: rolling resistance.
+template <bool kT, bool kR>
+void run(SimdPath path, const LaneInputs& in, std::uint32_t c0, int count, LaneOut& out, const LawParams& P);
+
+}  // namespace frazil::lanes
