@@ -333,12 +333,12 @@ TEST(SimdPaths, SettleGivesTheSameBitsOnEveryPath) {
     JobConfig job = low_cloud(extra);
     const ParticleInit init = insert_particles(job);
     job.sim.simd = SimdPath::scalar;
-    const Simulation plain = run_on(job, init, 2, 12000);
+    const Simulation plain = run_on(job, init, 2, 20000);
     EXPECT_EQ(plain.simd_path(), SimdPath::scalar);
     EXPECT_GT(plain.diagnostics().get("contacts"), 5) << name;
     for (SimdPath path : simd_paths()) {
       job.sim.simd = path;
-      const Simulation vec = run_on(job, init, 2, 12000);
+      const Simulation vec = run_on(job, init, 2, 20000);
       const std::string what = name + ", " + simd_name(path);
       EXPECT_EQ(vec.simd_path(), path) << what;
       expect_same_state(vec, plain, what);
