@@ -46,6 +46,10 @@ add_library(frazil_core STATIC
   src/neighbor/pair_list.cpp
   src/state.cpp
   src/simulation.cpp
+  src/slab_sweep.cpp
+  src/pair_forces.cpp
+  src/skin_monitor.cpp
+  src/diagnostics.cpp
   src/simd/dispatch.cpp
   src/pair_lanes.cpp
   src/integration.cpp

@@ -4,6 +4,8 @@
 // quarter of the dilute cloud's time); no contraction, so the same bits.
 #include "integration.hpp"
 
+#include "frazil/simulation.hpp"
+
 namespace frazil::verlet {
 
 namespace scalar {
@@ -80,3 +82,64 @@ template void open_range<true>(SimdPath, const VerletArrays&, std::uint32_t, std
 template void open_range<false>(SimdPath, const VerletArrays&, std::uint32_t, std::uint32_t, double, double, double);
 
 }  // namespace frazil::verlet
+
+namespace frazil {
+
+// Simulation's side: the arrays the loops run on, and the per-slab opening kick and drift
+// the force sweep calls.
+
+void Simulation::init_forces(int slab) {
+  ParticleState& s = state_;
+  const double g = config_.gravity;
+  const std::uint32_t a = list_.slabs.start[slab], b = list_.slabs.start[slab + 1];
+  double* fx = s.fx.data();
+  double* fy = s.fy.data();
+  double* fz = s.fz.data();
+  const double* im = s.inv_mass.data();
+  for (std::uint32_t i = a; i < b; ++i) {
+    fx[i] = 0;
+    fy[i] = 0;
+    fz[i] = -g / im[i];
+  }
+  if (torques_)
+    for (std::uint32_t i = a; i < b; ++i) {
+      s.tx[i] = 0;
+      s.ty[i] = 0;
+      s.tz[i] = 0;
+    }
+}
+
+// Opening half kick and drift of one slab (the first half of velocity Verlet), run by
+// the force pass just before the slab's forces are computed; the forces are cleared to
+// the weight in the same loop, once they have been used.
+void Simulation::open_slab(int slab) {
+  const double dt = config_.dt, h = 0.5 * dt;
+  open_range<true>(list_.slabs.start[slab], list_.slabs.start[slab + 1], dt, h);
+}
+
+template <bool kClear>
+void Simulation::open_range(std::uint32_t a, std::uint32_t b, double dt, double h) {
+  verlet::open_range<kClear>(simd_, verlet_arrays(), a, b, dt, h, config_.gravity);
+}
+
+verlet::VerletArrays Simulation::verlet_arrays() {
+  ParticleState& s = state_;
+  verlet::VerletArrays p{s.x.data(), s.y.data(), s.z.data(), s.vx.data(), s.vy.data(), s.vz.data(),
+                         s.fx.data(), s.fy.data(), s.fz.data(), s.inv_mass.data(), s.x_ref.data(),
+                         s.y_ref.data(), s.z_ref.data()};
+  if (torques_) {
+    p.wx = s.wx.data();
+    p.wy = s.wy.data();
+    p.wz = s.wz.data();
+    p.tx = s.tx.data();
+    p.ty = s.ty.data();
+    p.tz = s.tz.data();
+    p.ii = s.inv_inertia.data();
+  }
+  return p;
+}
+
+template void Simulation::open_range<true>(std::uint32_t, std::uint32_t, double, double);
+template void Simulation::open_range<false>(std::uint32_t, std::uint32_t, double, double);
+
+}  // namespace frazil

@@ -31,7 +31,7 @@ std::int64_t interval_steps(double interval, double dt) {
 }
 
 RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWriter& writer,
-                 const RunOptions& opt, double wall_before) {
+                 const RunOptions& opt) {
   const std::int64_t total = job.total_steps();
   const std::int64_t diag_every = job.output.diagnostics_every;
   const std::int64_t snap_every = interval_steps(job.output.snapshot_interval, job.sim.dt);
@@ -85,7 +85,7 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
                    rate * n / 1e6, eta < 0 ? "unknown" : duration_text(eta).c_str());
     }
   }
-  const double wall = wall_before + elapsed();
+  const double wall = elapsed();
   writer.finish(series, sim, wall);
   write_checkpoint(ckpt, job, sim, series, true);
   if (opt.progress)
@@ -123,7 +123,7 @@ RunOutcome run_job(const JobConfig& job, const RunOptions& opt) {
   if (opt.progress)
     std::fprintf(stderr, "[frazil] %s: %zu particles, %lld steps of %.3g s\n", job.name.c_str(), init.size(),
                  static_cast<long long>(job.total_steps()), job.sim.dt);
-  return drive(job, sim, series, writer, opt, 0.0);
+  return drive(job, sim, series, writer, opt);
 }
 
 RunOutcome resume_job(const RunOptions& opt) {
@@ -143,7 +143,7 @@ RunOutcome resume_job(const RunOptions& opt) {
   if (opt.progress)
     std::fprintf(stderr, "[frazil] resuming %s at step %lld of %lld\n", job.name.c_str(), static_cast<long long>(step),
                  static_cast<long long>(job.total_steps()));
-  return drive(job, sim, series, writer, opt, 0.0);
+  return drive(job, sim, series, writer, opt);
 }
 
 }  // namespace frazil

@@ -64,6 +64,7 @@ class Simulation {
   std::int64_t late_lists() const { return late_lists_; }
   std::int64_t grouped_steps() const { return grouped_steps_; }  // steps run in groups
   double initial_energy() const { return initial_energy_; }
+  double initial_potential() const { return initial_potential_; }
 
   // The instruction-set path this simulation's hot loops run on (SimConfig::simd resolved:
   // every path gives the same bits).
@@ -103,18 +104,17 @@ class Simulation {
   // (otherwise only its forces reset to the weight), with kick its closing half kick once
   // its forces are complete.
   void compute_forces(bool kick, bool open = false);
+  // `levels` steps in one sweep over the slabs (run), every slab getting, in the same
+  // order, exactly the operations that many single sweeps would give it; a single
+  // sweep is a group of one level (compute_forces). open and kick: whether the slabs get
+  // their opening kick and drift (else their forces are set to the weight) and their
+  // closing kick.
   template <bool kTangential>
-  void force_sweep(bool kick, bool open);
-  // Several steps in one sweep (run): every slab gets, in the same order, exactly the
-  // operations that many force_sweep(true, true) passes would give it.
-  template <bool kTangential>
-  void force_sweep_group(int levels);
+  void force_sweep_group(int levels, bool open, bool kick);
+  void sweep(int levels, bool open, bool kick);
   bool group_fits(int levels) const;
   void step_group(int levels);
   void ensure_scratch();
-  // Before each force pass: a new stamp for the chunks' head flags (grown to the chunk
-  // count when it grows).
-  void start_pass();
   template <bool kTangential>
   void owner_forces(std::uint32_t first, std::uint32_t last);
   template <bool kTangential>
@@ -167,9 +167,6 @@ class Simulation {
   // step_group's flags: per slab the last level kicked, per chunk the last head done.
   std::unique_ptr<std::atomic<std::int64_t>[]> group_flags_;
   std::size_t group_flags_capacity_ = 0;
-  // Per chunk of the force sweep, the stamp of the pass that last finished its head.
-  std::unique_ptr<std::atomic<std::int64_t>[]> head_done_;
-  std::size_t head_done_capacity_ = 0;
   std::int64_t pass_ = 0;
   std::int64_t step_ = 0, rebuilds_ = 0;
   double initial_energy_ = 0, initial_potential_ = 0;

@@ -54,7 +54,7 @@ void write_checkpoint(const std::string& path, const JobConfig& job, const Simul
     h5::set_attr(f, "step", static_cast<std::int64_t>(sim.step_index()));
     h5::set_attr(f, "rebuilds", static_cast<std::int64_t>(sim.rebuilds()));
     h5::set_attr(f, "initial_energy", sim.initial_energy());
-    h5::set_attr(f, "initial_potential", sim.snapshot().initial_potential);
+    h5::set_attr(f, "initial_potential", sim.initial_potential());
     h5::set_attr(f, "finished", std::int64_t{finished ? 1 : 0});
     // The insertion RNG is consumed before step 0; its seed is in the job document.
     h5::set_attr(f, "rng", std::string("mt19937_64 seed ") + std::to_string(job.insertion.seed) + ", consumed at insertion");

@@ -53,20 +53,6 @@ CellGrid make_grid(const Domain& domain, double cutoff, const std::vector<double
   return g;
 }
 
-std::vector<std::uint32_t> cell_sort_order(const CellGrid& grid, const std::vector<double>& x,
-                                           const std::vector<double>& y, const std::vector<double>& z) {
-  const std::size_t n = x.size();
-  std::vector<std::int64_t> cell(n);
-#pragma omp parallel for schedule(static)
-  for (std::size_t i = 0; i < n; ++i) cell[i] = grid.cell_of(x[i], y[i], z[i]);
-  std::vector<std::uint32_t> start(grid.count() + 1, 0);
-  for (std::size_t i = 0; i < n; ++i) ++start[cell[i] + 1];
-  for (std::int64_t c = 0; c < grid.count(); ++c) start[c + 1] += start[c];
-  std::vector<std::uint32_t> order(n);
-  for (std::size_t i = 0; i < n; ++i) order[start[cell[i]]++] = static_cast<std::uint32_t>(i);
-  return order;
-}
-
 namespace {
 
 // The distinct neighbour cells of a cell (itself included), wrapped where periodic.
@@ -155,39 +141,6 @@ PairList build_pairs(const CellGrid& grid, const Domain& domain, double skin,
       ++at;
     });
   }
-  // Transposed index, stable in pair order.
-  list.col_start.assign(n + 1, 0);
-  for (std::size_t p = 0; p < np; ++p) ++list.col_start[list.second[p] + 1];
-  for (std::size_t i = 0; i < n; ++i) list.col_start[i + 1] += list.col_start[i];
-  list.col_pair.resize(np);
-  std::vector<std::uint32_t> fill(list.col_start.begin(), list.col_start.end() - 1);
-  for (std::size_t p = 0; p < np; ++p) list.col_pair[fill[list.second[p]]++] = static_cast<std::uint32_t>(p);
-  return list;
-}
-
-WallList build_walls(const Domain& domain, double skin, const std::vector<double>& x,
-                     const std::vector<double>& y, const std::vector<double>& z,
-                     const std::vector<double>& radius) {
-  const std::size_t n = x.size();
-  WallList list;
-  list.row_start.assign(n + 1, 0);
-  const bool sides = domain.sides == Sides::walls;
-  for (std::size_t i = 0; i < n; ++i) {
-    const double reach = radius[i] + skin;
-    auto add = [&](std::uint8_t w) {
-      list.particle.push_back(static_cast<std::uint32_t>(i));
-      list.wall.push_back(w);
-    };
-    if (domain.ground && z[i] < reach) add(0);
-    if (sides) {
-      if (x[i] < reach) add(1);
-      if (domain.size_x - x[i] < reach) add(2);
-      if (y[i] < reach) add(3);
-      if (domain.size_y - y[i] < reach) add(4);
-    }
-    list.row_start[i + 1] = static_cast<std::uint32_t>(list.particle.size());
-  }
-  list.history.assign(list.particle.size(), ContactHistory{});
   return list;
 }
 
@@ -209,23 +162,6 @@ void transfer_history(const PairList& old_list, const std::vector<std::uint32_t>
         fresh.history[q].force_prev = -1.0 * h.force_prev;
       }
       break;
-    }
-  }
-}
-
-void transfer_history(const WallList& old_list, const std::vector<std::uint32_t>& old_to_new,
-                      WallList& fresh) {
-  const std::size_t nw = old_list.size();
-#pragma omp parallel for schedule(static)
-  for (std::size_t p = 0; p < nw; ++p) {
-    const ContactHistory& h = old_list.history[p];
-    if (h.overlap_prev <= 0) continue;
-    const std::uint32_t a = old_to_new[old_list.particle[p]];
-    for (std::uint32_t q = fresh.row_start[a]; q < fresh.row_start[a + 1]; ++q) {
-      if (fresh.wall[q] == old_list.wall[p]) {
-        fresh.history[q] = h;
-        break;
-      }
     }
   }
 }
@@ -498,12 +434,12 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
   const bool sides = domain.sides == Sides::walls;
   for (std::size_t i = 0; i < n; ++i) {
     const double reach = radius[i] + skin;
-    if (domain.ground && z[i] < reach) out.wall.push_back(0);
+    if (domain.ground && z[i] < reach) out.wall.push_back(Wall::ground);
     if (sides) {
-      if (x[i] < reach) out.wall.push_back(1);
-      if (domain.size_x - x[i] < reach) out.wall.push_back(2);
-      if (y[i] < reach) out.wall.push_back(3);
-      if (domain.size_y - y[i] < reach) out.wall.push_back(4);
+      if (x[i] < reach) out.wall.push_back(Wall::x_low);
+      if (domain.size_x - x[i] < reach) out.wall.push_back(Wall::x_high);
+      if (y[i] < reach) out.wall.push_back(Wall::y_low);
+      if (domain.size_y - y[i] < reach) out.wall.push_back(Wall::y_high);
     }
     out.wall_row[i + 1] = static_cast<std::uint32_t>(out.wall.size());
   }
@@ -535,7 +471,7 @@ inline ContactHistory flip(ContactHistory h) {
   return h;
 }
 
-inline void carry_wall(const ContactList& fresh_const, ContactList& fresh, std::uint32_t a, std::uint8_t wall,
+inline void carry_wall(const ContactList& fresh_const, ContactList& fresh, std::uint32_t a, Wall wall,
                        const ContactHistory& h) {
   for (std::uint32_t q = fresh_const.wall_row[a]; q < fresh_const.wall_row[a + 1]; ++q)
     if (fresh_const.wall[q] == wall) {
@@ -574,7 +510,7 @@ void transfer_history(const PairList& pairs, const WallList& walls, ContactList&
     if (find_contact(fresh, pairs.first[p], pairs.second[p], at, flipped)) fresh.history.set(at, flipped ? flip(h) : h);
   }
   for (std::size_t p = 0; p < walls.size(); ++p)
-    if (walls.history[p].overlap_prev > 0) carry_wall(fresh, fresh, walls.particle[p], walls.wall[p], walls.history[p]);
+    if (walls.history[p].overlap_prev > 0) carry_wall(fresh, fresh, walls.particle[p], static_cast<Wall>(walls.wall[p]), walls.history[p]);
 }
 
 PairList to_pair_list(const ContactList& list) {
@@ -601,7 +537,7 @@ WallList to_wall_list(const ContactList& list) {
   for (std::size_t i = 0; i < n; ++i)
     for (std::uint32_t p = list.wall_row[i]; p < list.wall_row[i + 1]; ++p) {
       out.particle.push_back(static_cast<std::uint32_t>(i));
-      out.wall.push_back(list.wall[p]);
+      out.wall.push_back(static_cast<std::uint8_t>(list.wall[p]));
       out.history.push_back(list.wall_history.get(p));
     }
   return out;

@@ -54,7 +54,7 @@ struct ContactList {
   std::vector<std::uint32_t> owner;     // per contact: its owner (the row it is in)
   HistoryArrays history;
   std::vector<std::uint32_t> wall_row;  // N + 1: wall contacts of particle i
-  std::vector<std::uint8_t> wall;       // 0 ground, 1 x = 0, 2 x = size_x, 3 y = 0, 4 y = size_y
+  std::vector<Wall> wall;               // per wall contact: which wall
   HistoryArrays wall_history;
   std::size_t size() const { return partner.size(); }
   std::size_t bytes() const;

@@ -1,9 +1,8 @@
 #pragma once
-// Verlet pair list over a cell list, with contact history that survives rebuilds,
-// particle reordering and periodic wrapping. Pairs are stored once (half list), in CSR
-// order by their first particle; a transposed index by second particle lets the force
-// gather sum each particle's contacts in a fixed order, so results do not depend on the
-// number of threads.
+// The cell grid, and the plain pair and wall lists: the checkpoint's form of the contacts
+// (ContactList, contact_list.hpp, is what the engine steps on) and the brute-force
+// reference build_pairs (the insertion's overlap check and the list tests). Pairs are
+// stored once (half list), in CSR order by their first particle.
 #include <cstdint>
 #include <vector>
 
@@ -24,12 +23,14 @@ struct CellGrid {
 struct PairList {
   std::vector<std::uint32_t> first, second;     // particle indices
   std::vector<std::uint32_t> row_start;         // N + 1, CSR by first
-  std::vector<std::uint32_t> col_start, col_pair;  // CSR by second: pair indices
   std::vector<ContactHistory> history;
   std::size_t size() const { return first.size(); }
 };
 
-// Walls: 0 ground z = 0, 1 x = 0, 2 x = size_x, 3 y = 0, 4 y = size_y.
+// The walls a particle can touch; the numbers are the checkpoint's (WallList::wall).
+enum class Wall : std::uint8_t { ground = 0, x_low = 1, x_high = 2, y_low = 3, y_high = 4 };
+
+// Wall contacts, as the checkpoint stores them (wall: Wall as its number).
 struct WallList {
   std::vector<std::uint32_t> particle;
   std::vector<std::uint8_t> wall;
@@ -37,11 +38,6 @@ struct WallList {
   std::vector<ContactHistory> history;
   std::size_t size() const { return particle.size(); }
 };
-
-// Sorting order for locality: particles by cell, stable, so the same positions always
-// give the same order. Returns order with new[k] = old[order[k]].
-std::vector<std::uint32_t> cell_sort_order(const CellGrid& grid, const std::vector<double>& x,
-                                           const std::vector<double>& y, const std::vector<double>& z);
 
 CellGrid make_grid(const Domain& domain, double cutoff, const std::vector<double>& z);
 
@@ -51,16 +47,10 @@ PairList build_pairs(const CellGrid& grid, const Domain& domain, double skin,
                      const std::vector<double>& x, const std::vector<double>& y,
                      const std::vector<double>& z, const std::vector<double>& radius);
 
-WallList build_walls(const Domain& domain, double skin, const std::vector<double>& x,
-                     const std::vector<double>& y, const std::vector<double>& z,
-                     const std::vector<double>& radius);
-
 // Moves the history of contacts in touch from `old_list` (indices before a permutation)
 // to `fresh`; old_to_new maps old particle indices to new ones. A pair whose orientation
 // flips gets its vector history negated (the spring is the force on the second body).
 void transfer_history(const PairList& old_list, const std::vector<std::uint32_t>& old_to_new,
                       PairList& fresh);
-void transfer_history(const WallList& old_list, const std::vector<std::uint32_t>& old_to_new,
-                      WallList& fresh);
 
 }  // namespace frazil
