@@ -25,6 +25,9 @@ namespace frazil::bench {
 namespace {
 
 constexpr const char* kBedName = "bench/data/settle8k_bed.h5";
+// The 8,000-sphere settle (bench settle8k, LIGGGHTS model) at 0.3 s, velocities included:
+// a bed that still moves, as the settle spends most of its time in one.
+constexpr const char* kMovingBedName = "bench/data/settle8k_moving_0.3s.h5";
 
 void read_box(hid_t file, double box[6]) {
   if (H5Aexists(file, "box") <= 0) throw std::runtime_error("no attribute 'box'");
@@ -127,7 +130,7 @@ void write_bed(const std::string& path, const Bed& bed, const std::string& descr
   h5::set_attr(f, "box_layout", std::string("xlo xhi ylo yhi zlo zhi; x and y periodic, ground plane z = 0"));
 }
 
-Bed tile(const Bed& bed, int tx, int ty) {
+Bed tile(const Bed& bed, int tx, int ty, bool with_velocities) {
   Bed out;
   out.size_x = bed.size_x * tx;
   out.size_y = bed.size_y * ty;
@@ -140,27 +143,32 @@ Bed tile(const Bed& bed, int tx, int ty) {
         q.y.push_back(p.y[i] + a * bed.size_y);
         q.z.push_back(p.z[i]);
         q.radius.push_back(p.radius[i]);
+        const bool v = with_velocities && !p.vx.empty();
+        q.vx.push_back(v ? p.vx[i] : 0.0);
+        q.vy.push_back(v ? p.vy[i] : 0.0);
+        q.vz.push_back(v ? p.vz[i] : 0.0);
       }
-  q.vx.assign(q.x.size(), 0);
-  q.vy.assign(q.x.size(), 0);
-  q.vz.assign(q.x.size(), 0);
   return out;
 }
 
 const std::vector<std::string>& case_names() {
   static const std::vector<std::string> names = {
-      "dilute135k", "dense135k", "settle8k", "scale8k", "scale32k", "scale135k", "scale500k", "paper135k"};
+      "dilute135k", "dense135k", "dense135k-moving", "settle8k", "scale8k", "scale32k", "scale135k", "scale500k", "paper135k"};
   return names;
 }
 
-std::string default_bed_path() {
-  if (fs::exists(kBedName)) return kBedName;
+namespace {
+std::string find_data(const char* name) {
+  if (fs::exists(name)) return name;
   std::error_code ec;
   fs::path dir = fs::read_symlink("/proc/self/exe", ec).parent_path();
   for (int up = 0; up < 6 && !dir.empty(); ++up, dir = dir.parent_path())
-    if (fs::exists(dir / kBedName)) return (dir / kBedName).string();
+    if (fs::exists(dir / name)) return (dir / name).string();
   return {};
 }
+}  // namespace
+
+std::string default_bed_path() { return find_data(kBedName); }
 
 Case make_case(const std::string& full_name, const CaseOptions& opt) {
   std::string name = full_name;
@@ -211,6 +219,14 @@ Case make_case(const std::string& full_name, const CaseOptions& opt) {
     from_grid(75, 75, 24, 100000, "the paper case: 75 x 75 x 24 grid cloud, whole 0.5 s settle");
   } else if (name == "settle8k") {
     from_grid(20, 20, 20, 100000, "20 x 20 x 20 grid cloud, whole 0.5 s settle");
+  } else if (name == "dense135k-moving") {
+    const std::string path = find_data(kMovingBedName);
+    if (path.empty())
+      throw std::runtime_error(std::string("no moving bed (") + kMovingBedName +
+                               "); make one with 'frazil-engine bench settle8k --steps 60000 --save-final " +
+                               kMovingBedName + "'");
+    from_bed(tile(read_bed(path), 4, 4, true), 300,
+             "the 8,000-sphere settle at 0.3 s tiled 4 x 4, with its velocities (a bed that still moves)");
   } else {
     int t = 4;
     std::int64_t steps = 300;

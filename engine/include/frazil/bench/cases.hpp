@@ -18,8 +18,9 @@ struct Bed {
 };
 Bed read_bed(const std::string& path);
 void write_bed(const std::string& path, const Bed& bed, const std::string& description);
-// The bed tiled tx x ty times over a tx * size_x by ty * size_y footprint, at rest.
-Bed tile(const Bed& bed, int tx, int ty);
+// The bed tiled tx x ty times over a tx * size_x by ty * size_y footprint, at rest, or
+// with_velocities with each copy's velocities those of the bed.
+Bed tile(const Bed& bed, int tx, int ty, bool with_velocities = false);
 
 struct CaseOptions {
   std::string input;     // HDF5 bed/cloud to start from instead of the built-in state
