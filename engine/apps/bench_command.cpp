@@ -27,6 +27,7 @@ struct Options {
   int repeat = 1;
   std::string input, bed, model = "liggghts", save_final, series;
   bool bandwidth = false, list = false;
+  SimdPath simd = SimdPath::automatic;
 } opt;
 
 const std::vector<std::string> kDefaultCases = {"dilute135k", "dilute135k-frictionless", "dense135k",
@@ -57,7 +58,8 @@ RunResult run_one(const std::string& name, int threads) {
   const auto w0 = std::chrono::steady_clock::now();
   bench::Case c = bench::make_case(name, co);
   if (opt.skin >= 0) c.config.skin = opt.skin;
-  if (opt.steps_per_sweep > 0) Simulation::set_steps_per_sweep(opt.steps_per_sweep);
+  c.config.steps_per_sweep = opt.steps_per_sweep;
+  c.config.simd = opt.simd;
   auto sim = std::make_unique<Simulation>(c.config, c.init);
   c.init = ParticleInit{};
   const double n = static_cast<double>(sim->state().size());
@@ -111,7 +113,7 @@ RunResult run_one(const std::string& name, int threads) {
                name.c_str(), c.what.c_str(), wall, d.get("contacts"), d.get("coordination_number"),
                d.get("pairs_listed"), tr.bytes / n, tr.bytes * c.steps / seconds / 1e9,
                static_cast<long long>(sim->grouped_steps()), static_cast<long long>(c.steps),
-               Simulation::steps_per_sweep(), static_cast<long long>(sim->late_lists()), simd_name(sim->simd_path()));
+               sim->steps_per_sweep(), static_cast<long long>(sim->late_lists()), simd_name(sim->simd_path()));
   if (!opt.save_final.empty()) {
     bench::Bed bed;
     const ParticleState& s = sim->state();
@@ -162,7 +164,8 @@ CLI::App* add_bench_command(CLI::App& app) {
   return b;
 }
 
-int run_bench_command() {
+int run_bench_command(SimdPath simd) {
+  opt.simd = simd;
   if (opt.list) {
     for (const auto& n : bench::case_names()) std::printf("%s\n%s-frictionless\n", n.c_str(), n.c_str());
     return 0;

@@ -184,10 +184,9 @@ int main(int argc, char** argv) {
     return app.exit(err) == 0 ? 0 : kBadInput;
   }
   if (threads > 0) omp_set_num_threads(threads);
-  if (steps_per_sweep > 0) frazil::Simulation::set_steps_per_sweep(steps_per_sweep);
+  frazil::SimdPath simd_path = frazil::SimdPath::automatic;
   try {
-    frazil::set_simd_default(frazil::parse_simd_path(simd));
-    (void)frazil::simd_default();  // a bad FRAZIL_SIMD is bad input too
+    simd_path = frazil::simd_resolve(frazil::parse_simd_path(simd));  // a bad FRAZIL_SIMD is bad input too
   } catch (const std::exception& err) {
     std::cerr << "error: " << err.what() << "\n";
     return kBadInput;
@@ -203,11 +202,13 @@ int main(int argc, char** argv) {
       opt.stop = &stop_requested;
       opt.stop_at_step = stop_at;
       opt.crash_at_step = crash_at;
+      opt.steps_per_sweep = steps_per_sweep;
+      opt.simd = simd_path;
       const frazil::RunOutcome outcome =
           *run ? frazil::run_job(frazil::parse_job_file(job_path), opt) : frazil::resume_job(opt);
       return outcome == frazil::RunOutcome::finished ? 0 : kInterrupted;
     }
-    if (*bench) return frazil::apps::run_bench_command();
+    if (*bench) return frazil::apps::run_bench_command(simd_path);
 #ifdef FRAZIL_WITH_ZENOH
     if (*serve) {
       std::signal(SIGTERM, on_signal);

@@ -245,7 +245,7 @@ void Simulation::slab_forces_lanes(int slab) {
   // Owners [oa, ob) whose contacts are [row[oa], row[ob]): lanes, then one flat pass over
   // the contacts, then the owners' walls. Summing per owner in registers first (a loop of
   // 0-8 contacts per owner) cost a mispredicted loop exit per owner; the flat pass,
-  // with its extra owner stores, is faster (paired runs: 8k bed -6 %, 128k bed -7 %).
+  // with its extra owner stores, is faster (docs/performance.md).
   const std::uint32_t* __restrict owner = list_.owner.data();
   double* __restrict d_n = s.diss_normal.data();
   double* __restrict d_t = s.diss_tangential.data();
@@ -261,8 +261,7 @@ void Simulation::slab_forces_lanes(int slab) {
     // that their work hides the misses: the history of its few wall contacts (particles
     // of the bottom layer, one or two cache lines per array) and the first owner's
     // dissipation entries. On a bed larger than the L3 these were memory round trips,
-    // one after another: the walls took 1.2 of 8.1 G cycles of the 128k bed's contact
-    // pass against 0.56 of 6.2 on the 32k bed.
+    // one after another (docs/performance.md).
     const std::uint32_t w0 = wall_row[oa], w1 = wall_row[ob];
     if (w0 < w1) {
       for (const double* h : wall_history)
@@ -328,8 +327,8 @@ void Simulation::slab_forces_lanes(int slab) {
     }
     // The group's dissipation, summed in list order, is booked to its first owner: the
     // ledger needs the totals only (the per-particle arrays are its partial sums, in a
-    // fixed order), and four owner stores per contact fewer is 5 % of the 8k bed's step
-    // (the walls' likewise, each a cache miss on a large bed).
+    // fixed order), and it saves four owner stores per contact (the walls' likewise, each
+    // a cache miss on a large bed).
     add_dissipation(oa, g);
   };
 

@@ -95,6 +95,13 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
   return RunOutcome::finished;
 }
 
+// The job's set-up with this run's engine options.
+SimConfig with_options(SimConfig c, const RunOptions& opt) {
+  c.steps_per_sweep = opt.steps_per_sweep;
+  c.simd = opt.simd;
+  return c;
+}
+
 }  // namespace
 
 RunOutcome run_job(const JobConfig& job, const RunOptions& opt) {
@@ -104,7 +111,7 @@ RunOutcome run_job(const JobConfig& job, const RunOptions& opt) {
   if (fs::exists(opt.out_dir + "/checkpoint.h5") || fs::exists(opt.out_dir + "/result.h5"))
     throw JobError("--out", "'" + opt.out_dir + "' already holds a run; continue it with 'frazil-engine resume " +
                                 opt.out_dir + "' or choose another directory");
-  Simulation sim(job.sim, init);
+  Simulation sim(with_options(job.sim, opt), init);
   fs::create_directories(opt.out_dir);
   {
     std::FILE* f = std::fopen((opt.out_dir + "/job.json").c_str(), "w");
@@ -136,7 +143,7 @@ RunOutcome resume_job(const RunOptions& opt) {
     return RunOutcome::finished;
   }
   const std::int64_t step = c.snapshot.step;
-  Simulation sim = Simulation::restore(job.sim, std::move(c.snapshot));
+  Simulation sim = Simulation::restore(with_options(job.sim, opt), std::move(c.snapshot));
   ResultWriter writer(opt.out_dir, job);
   writer.discard_snapshots_after(step);
   Series series = std::move(c.series);

@@ -147,26 +147,19 @@ void Simulation::ensure_scratch() {
   while (lane_scratch_.size() < threads) lane_scratch_.push_back(std::make_shared<lanes::LaneOut>());
 }
 
-namespace {
-int& group_setting() {
-  static int steps = 0;  // 0: automatic (Simulation::run)
-  return steps;
+void Simulation::set_steps_per_sweep(int steps) {
+  config_.steps_per_sweep = std::clamp(steps, 0, kMaxStepsPerSweep);
 }
-}  // namespace
-
-int Simulation::steps_per_sweep() { return group_setting(); }
-void Simulation::set_steps_per_sweep(int steps) { group_setting() = std::clamp(steps, 0, kMaxStepsPerSweep); }
 
 // Automatic: groups of 3 where the bed streams from memory every step (its particles and
-// lists well over an L3, 32 MiB here; 3 against 2 and 4, docs/performance.md). A bed
-// that stays in cache gains nothing from them and would pay the threads' waits where a
-// group ends (a thread's first chunk has its later steps last): the 8k settle on 2
-// threads took 20.2 s in groups of 3 against 18.2 s.
+// lists well over an L3; why 3, docs/performance.md, "Measurements behind the code"). A
+// bed that stays in cache gains nothing from them and would pay the threads' waits where
+// a group ends (a thread's first chunk has its later steps last).
 constexpr std::size_t kGroupFromBytes = std::size_t{48} << 20;
 constexpr int kAutoStepsPerSweep = 3;
 
 void Simulation::run(std::int64_t steps) {
-  int most = group_setting();
+  int most = std::clamp(config_.steps_per_sweep, 0, kMaxStepsPerSweep);
   if (most == 0) {
     const std::size_t streamed =
         list_.bytes() + state_.size() * sizeof(double) * ParticleState::double_array_names().size();

@@ -17,7 +17,7 @@ namespace frazil {
 // its list position (slab_reach_). Only when the bound comes near half the skin is the
 // exact move computed (with the very operations open_slab will do, so the same bits and
 // the same rebuilds as checking every step): the list positions, three arrays otherwise
-// read from memory once per step, are left alone (paired runs, 128k bed: -2 %).
+// read from memory once per step, are left alone.
 void Simulation::kick_slab(int slab, bool steps_behind) {
   const double dt = config_.dt, h = 0.5 * dt;
   const std::uint32_t a = list_.slabs.start[slab], b = list_.slabs.start[slab + 1];

@@ -2,7 +2,7 @@
 // the baseline x86-64 target, once each compiled for AVX2 and AVX-512). The same source, no fused
 // multiply-add and no reordering, so both give the same bits; the AVX-512 copy only lets
 // the compiler use 8-wide registers (the baseline build has SSE2, and GCC left the
-// closing kick's max-reduction scalar there: a quarter of the dilute cloud's time).
+// closing kick's max-reduction scalar there; docs/performance.md).
 // The loop index is std::size_t: with a 32-bit index GCC cannot rule out wrap-around and
 // vectorised the kick with gathers and scatters, slower than the scalar loop.
 //

@@ -161,16 +161,15 @@ TEST(Settling, StepGroupsGiveTheBitsOfSingleSteps) {
   }
   for (const Case& c : cases) {
     const ParticleInit init = insert_particles(c.job);
-    const int setting = Simulation::steps_per_sweep();
-    Simulation::set_steps_per_sweep(1);
-    const Simulation single = run_on(c.job, init, 1, c.steps);
+    JobConfig job = c.job;
+    job.sim.steps_per_sweep = 1;
+    const Simulation single = run_on(job, init, 1, c.steps);
     EXPECT_EQ(single.grouped_steps(), 0) << c.name;
     EXPECT_GE(single.rebuilds(), 3) << c.name;  // groups between rebuilds, single steps near them
     for (const int group : {2, 3, 4})
     for (const int threads : {1, 2, 3}) {
-      Simulation::set_steps_per_sweep(group);
-      const Simulation paired = run_on(c.job, init, threads, c.steps);
-      Simulation::set_steps_per_sweep(setting);
+      job.sim.steps_per_sweep = group;
+      const Simulation paired = run_on(job, init, threads, c.steps);
       const std::string what = c.name + ", " + std::to_string(group) + " steps per sweep, " + std::to_string(threads) + " threads";
       EXPECT_GT(paired.grouped_steps(), c.steps / 2) << what;
       EXPECT_EQ(paired.late_lists(), 0) << what;

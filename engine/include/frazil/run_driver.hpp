@@ -26,6 +26,9 @@ struct RunOptions {
   // step, so one step per sweep).
   std::function<void(const Simulation&, const ProgressMeter&)> on_step;
   std::int64_t on_step_every = 1;
+  // Engine options of this run (SimConfig's; they change speed only, never the bits).
+  int steps_per_sweep = 0;                    // 0: automatic
+  SimdPath simd = SimdPath::automatic;        // automatic: FRAZIL_SIMD, else the widest path
 };
 
 // Fresh run into out_dir (which must not hold a run yet). Throws JobError on bad input.

@@ -30,6 +30,9 @@ struct SimConfig {
   // Which instruction-set path runs the hot loops (simd.hpp): an engine option, not
   // physics; every path gives the same bits.
   SimdPath simd = SimdPath::automatic;
+  // Most steps one sweep over the slabs may run (Simulation::run): 0 lets it choose (3 on
+  // beds larger than the cache, else 1); the same bits for any value.
+  int steps_per_sweep = 0;
 };
 
 // The initial particles, in id order.

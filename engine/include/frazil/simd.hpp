@@ -1,9 +1,9 @@
 #pragma once
 // Instruction-set paths of the hot loops (the contact law in lanes, the Verlet loops).
 // Every path gives the same bits (docs/engine.md, "Same bits on every path"); the
-// widest the CPU has runs unless a path is forced: SimConfig::simd for one simulation,
-// or for the process the FRAZIL_SIMD environment variable (scalar, avx2, avx512) or
-// the command line's --simd, which set the default that `automatic` resolves to.
+// widest the CPU has runs unless a path is forced: SimConfig::simd for one simulation
+// (the command line's --simd sets it), or the FRAZIL_SIMD environment variable (scalar,
+// avx2, avx512), which is what `automatic` resolves to where it is set.
 #include <cstddef>
 #include <string>
 #include <vector>
@@ -20,11 +20,10 @@ bool simd_available(SimdPath path);
 std::vector<SimdPath> simd_paths();
 // The widest path the CPU has.
 SimdPath simd_widest();
-// What `automatic` means in this process: set_simd_default's path, else FRAZIL_SIMD's,
-// else the widest. Throws std::runtime_error for a path the CPU cannot run or a name
+// What `automatic` means: FRAZIL_SIMD's path where it is set, else the widest. Throws
+// std::runtime_error for a path the CPU cannot run, std::invalid_argument for a name
 // that is not one.
 SimdPath simd_default();
-void set_simd_default(SimdPath path);
 // A requested path resolved: automatic -> simd_default(); a path the CPU lacks throws.
 SimdPath simd_resolve(SimdPath path);
 const char* simd_name(SimdPath path);

@@ -69,11 +69,12 @@ class Simulation {
   // The instruction-set path this simulation's hot loops run on (SimConfig::simd resolved:
   // every path gives the same bits).
   SimdPath simd_path() const { return simd_; }
-  // How many steps run() may sweep at once: 0 (the default) lets it choose (3 on beds
-  // larger than the cache, else 1); 1 makes every step its own sweep (the same bits).
+  // How many steps run() may sweep at once (SimConfig::steps_per_sweep, this simulation's
+  // own): 0 lets it choose (3 on beds larger than the cache, else 1); 1 makes every step
+  // its own sweep (the same bits).
   static constexpr int kMaxStepsPerSweep = 4;
-  static int steps_per_sweep();
-  static void set_steps_per_sweep(int steps);
+  int steps_per_sweep() const { return config_.steps_per_sweep; }
+  void set_steps_per_sweep(int steps);
 
   // The chunks the force sweep cuts `slabs` slabs into (threads take runs of chunks): a
   // function of the slab count only, so that the results do not depend on the threads.

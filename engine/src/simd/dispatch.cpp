@@ -8,12 +8,6 @@
 
 namespace frazil {
 
-namespace {
-SimdPath& default_setting() {
-  static SimdPath p = SimdPath::automatic;  // automatic: FRAZIL_SIMD, else the widest
-  return p;
-}
-}  // namespace
 
 bool simd_available(SimdPath path) {
   switch (path) {
@@ -68,7 +62,6 @@ static SimdPath checked(SimdPath p) {
 }
 
 SimdPath simd_default() {
-  if (default_setting() != SimdPath::automatic) return default_setting();
   const char* env = std::getenv("FRAZIL_SIMD");
   if (env && *env) {
     const SimdPath p = parse_simd_path(env);
@@ -76,8 +69,6 @@ SimdPath simd_default() {
   }
   return simd_widest();
 }
-
-void set_simd_default(SimdPath path) { default_setting() = path == SimdPath::automatic ? path : checked(path); }
 
 SimdPath simd_resolve(SimdPath path) { return path == SimdPath::automatic ? simd_default() : checked(path); }
 

@@ -88,8 +88,8 @@ struct Avx512 {
   }
   // The owners of 8 consecutive contacts are sorted and mostly span fewer than 8
   // particles (a bed lists 3 contacts per owner): their data is then one contiguous
-  // load (masked, so nothing past the span is read) and a permute, about a third of a
-  // gather's cost on Zen 4; the same values, so the same bits. Otherwise a gather.
+  // load (masked, so nothing past the span is read) and a permute, cheaper than a gather
+  // (docs/performance.md); the same values, so the same bits. Otherwise a gather.
   struct Owners {
     const std::uint32_t* idx;
     std::uint32_t first;
