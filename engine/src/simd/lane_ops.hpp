@@ -51,7 +51,8 @@ struct Avx2 {
   [[gnu::always_inline]] static void set_lane(V& v, int l, double x) { v[l] = x; }
   [[gnu::always_inline]] static V load(const double* p) { return (V)_mm256_loadu_pd(p); }
   [[gnu::always_inline]] static void store(double* p, V v) { _mm256_storeu_pd(p, (__m256d)v); }
-  // Four scalar loads: on Zen 2/3 a vgatherdpd costs more than the loads it replaces.
+  // Four scalar loads: on Zen 2 a vgatherdpd is slower than the loads it replaces
+  // (docs/performance.md, "Measurements behind the code").
   [[gnu::always_inline]] static V gather(const double* base, const std::uint32_t* idx) {
     return (V)_mm256_set_pd(base[idx[3]], base[idx[2]], base[idx[1]], base[idx[0]]);
   }
