@@ -46,7 +46,6 @@ Simulation::Simulation(const SimConfig& config) : config_(config) {
   tangential_pairs_ = has_tangential(pair_params_);
   tangential_walls_ = has_tangential(wall_params_);
   torques_ = tangential_pairs_ || tangential_walls_ || config_.rolling == RollingModel::constant_torque;
-  rolling_ = config_.rolling == RollingModel::constant_torque;
   simd_ = simd_resolve(config_.simd);
 }
 

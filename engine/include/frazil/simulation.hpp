@@ -149,7 +149,6 @@ class Simulation {
   std::vector<std::vector<double>> permute_buffer_;  // one per thread
   std::vector<std::uint32_t> list_scratch_;
   std::size_t list_bytes_seen_ = 0;  // the lists' largest capacity so far
-  bool rolling_ = false;
   SimdPath simd_ = SimdPath::scalar;
   std::vector<std::shared_ptr<void>> lane_scratch_;  // one lane buffer per thread
   double skin_abs_ = 0, r_max_ = 0;

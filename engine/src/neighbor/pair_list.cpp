@@ -53,6 +53,20 @@ CellGrid make_grid(const Domain& domain, double cutoff, const std::vector<double
   return g;
 }
 
+// Counting sort by key, stable: bucket k holds order[start[k] .. start[k + 1]) (start
+// has buckets + 1 entries). With order null only the bucket starts are made.
+void counting_sort(const std::vector<std::int64_t>& key, std::int64_t buckets, std::vector<std::uint32_t>& start,
+                   std::vector<std::uint32_t>* order) {
+  const std::size_t n = key.size();
+  start.assign(static_cast<std::size_t>(buckets) + 1, 0);
+  for (std::size_t i = 0; i < n; ++i) ++start[key[i] + 1];
+  for (std::int64_t c = 0; c < buckets; ++c) start[c + 1] += start[c];
+  if (!order) return;
+  order->resize(n);
+  std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
+  for (std::size_t i = 0; i < n; ++i) (*order)[fill[key[i]]++] = static_cast<std::uint32_t>(i);
+}
+
 namespace {
 
 // The distinct neighbour cells of a cell (itself included), wrapped where periodic.
@@ -86,13 +100,8 @@ PairList build_pairs(const CellGrid& grid, const Domain& domain, double skin,
   // Bucket particles by cell (a counting sort of indices; stable).
   std::vector<std::int64_t> cell(n);
   for (std::size_t i = 0; i < n; ++i) cell[i] = grid.cell_of(x[i], y[i], z[i]);
-  std::vector<std::uint32_t> cell_start(grid.count() + 1, 0), members(n);
-  for (std::size_t i = 0; i < n; ++i) ++cell_start[cell[i] + 1];
-  for (std::int64_t c = 0; c < grid.count(); ++c) cell_start[c + 1] += cell_start[c];
-  {
-    std::vector<std::uint32_t> fill(cell_start.begin(), cell_start.end() - 1);
-    for (std::size_t i = 0; i < n; ++i) members[fill[cell[i]]++] = static_cast<std::uint32_t>(i);
-  }
+  std::vector<std::uint32_t> cell_start, members;
+  counting_sort(cell, grid.count(), cell_start, &members);
   const bool periodic = domain.sides == Sides::periodic;
   const double lx = domain.size_x, ly = domain.size_y, hx = 0.5 * lx, hy = 0.5 * ly;
 
@@ -305,17 +314,14 @@ void slab_sort_order(const CellGrid& grid, SlabLayout& layout, const std::vector
   key.resize(n);
 #pragma omp parallel for schedule(static)
   for (std::size_t i = 0; i < n; ++i) key[i] = slab_key(grid, x[i], y[i], z[i]);
-  std::vector<std::uint32_t> start(grid.count() + 1, 0);
-  for (std::size_t i = 0; i < n; ++i) ++start[key[i] + 1];
-  for (std::int64_t c = 0; c < grid.count(); ++c) start[c + 1] += start[c];
+  std::vector<std::uint32_t> start;
+  counting_sort(key, grid.count(), start, &order);
   // Slab boundaries: a column's cells are keys [cx * ny * nz, (cx + 1) * ny * nz).
   const std::int64_t per_column = std::int64_t(grid.ny) * grid.nz;
   layout.start.assign(layout.count + 1, static_cast<std::uint32_t>(n));
   for (int cx = grid.nx - 1; cx >= 0; --cx)
     layout.start[layout.slab_of_column[cx]] = start[cx * per_column];
   layout.start[0] = 0;
-  order.resize(n);
-  for (std::size_t i = 0; i < n; ++i) order[start[key[i]]++] = static_cast<std::uint32_t>(i);
 }
 
 void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Domain& domain, double skin,
@@ -326,11 +332,10 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
   out.slabs = layout;
   // Particles are in key order already: each cell's members are one index range.
   std::vector<std::int64_t> cell(n);
-  std::vector<std::uint32_t> cell_start(grid.count() + 1, 0);
+  std::vector<std::uint32_t> cell_start;
 #pragma omp parallel for schedule(static)
   for (std::size_t i = 0; i < n; ++i) cell[i] = slab_key(grid, x[i], y[i], z[i]);
-  for (std::size_t i = 0; i < n; ++i) ++cell_start[cell[i] + 1];
-  for (std::int64_t c = 0; c < grid.count(); ++c) cell_start[c + 1] += cell_start[c];
+  counting_sort(cell, grid.count(), cell_start, nullptr);
   const bool periodic = domain.sides == Sides::periodic;
   const double lx = domain.size_x, ly = domain.size_y, hx = 0.5 * lx, hy = 0.5 * ly;
   const std::int64_t per_column = std::int64_t(grid.ny) * grid.nz;

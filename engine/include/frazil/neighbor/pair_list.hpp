@@ -41,6 +41,12 @@ struct WallList {
 
 CellGrid make_grid(const Domain& domain, double cutoff, const std::vector<double>& z);
 
+// The one counting sort of the lists (cells, slab keys), stable: bucket k holds
+// order[start[k] .. start[k + 1]) (start gets buckets + 1 entries); with order null only
+// the bucket starts are made.
+void counting_sort(const std::vector<std::int64_t>& key, std::int64_t buckets, std::vector<std::uint32_t>& start,
+                   std::vector<std::uint32_t>* order);
+
 // All pairs (i < j) with |x_j - x_i| < R_i + R_j + skin, minimum image where periodic.
 // History is zero; see transfer_history.
 PairList build_pairs(const CellGrid& grid, const Domain& domain, double skin,
