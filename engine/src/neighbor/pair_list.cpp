@@ -11,7 +11,14 @@
 
 namespace frazil {
 
-std::int64_t CellGrid::cell_of(double x, double y, double z) const {
+namespace {
+
+// The cell of a point: x and y wrapped where periodic, z (and unwrapped x, y) clamped.
+struct CellIndex {
+  int cx, cy, cz;
+};
+
+inline CellIndex cell_index(const CellGrid& g, double x, double y, double z) {
   auto index = [](double v, double v0, double w, int n, bool wrap) {
     long k = static_cast<long>(std::floor((v - v0) / w));
     if (wrap) {
@@ -20,11 +27,58 @@ std::int64_t CellGrid::cell_of(double x, double y, double z) const {
     } else {
       k = std::clamp<long>(k, 0, n - 1);
     }
-    return k;
+    return static_cast<int>(k);
   };
-  const long cx = index(x, x0, wx, nx, periodic), cy = index(y, y0, wy, ny, periodic);
-  const long cz = index(z, z0, wz, nz, false);
-  return (std::int64_t(cz) * ny + cy) * nx + cx;
+  return {index(x, g.x0, g.wx, g.nx, g.periodic), index(y, g.y0, g.wy, g.ny, g.periodic),
+          index(z, g.z0, g.wz, g.nz, false)};
+}
+
+// The cell's key: whole columns (x) together, then y, then z.
+inline std::int64_t key_of(const CellGrid& g, const CellIndex& c) {
+  return (std::int64_t(c.cx) * g.ny + c.cy) * g.nz + c.cz;
+}
+
+inline CellIndex cell_of_key(const CellGrid& g, std::int64_t key) {
+  const std::int64_t per_column = std::int64_t(g.ny) * g.nz;
+  return {static_cast<int>(key / per_column), static_cast<int>((key / g.nz) % g.ny), static_cast<int>(key % g.nz)};
+}
+
+// The one neighbour walk: the cells next to c (itself included) in key order, wrapped
+// where periodic, each once. column(xx) gives a column's tag (its slab) or -1 to leave
+// the column out; tag[k] is cell nb[k]'s. With fewer than 3 periodic columns or rows a
+// cell can be reached from two sides; only then are repeats searched for.
+template <class Column>
+inline int neighbour_cells(const CellGrid& g, CellIndex c, Column&& column, std::int64_t nb[27], int tag[27]) {
+  const bool wraps_onto_itself = g.periodic && (g.nx < 3 || g.ny < 3);
+  int count = 0;
+  for (int ddx = -1; ddx <= 1; ++ddx) {
+    int xx = c.cx + ddx;
+    if (g.periodic) xx = (xx + g.nx) % g.nx;
+    else if (xx < 0 || xx >= g.nx) continue;
+    const int t = column(xx);
+    if (t < 0) continue;
+    for (int ddy = -1; ddy <= 1; ++ddy) {
+      int yy = c.cy + ddy;
+      if (g.periodic) yy = (yy + g.ny) % g.ny;
+      else if (yy < 0 || yy >= g.ny) continue;
+      for (int ddz = -1; ddz <= 1; ++ddz) {
+        const int zz = c.cz + ddz;
+        if (zz < 0 || zz >= g.nz) continue;
+        const std::int64_t k = key_of(g, {xx, yy, zz});
+        if (!wraps_onto_itself || std::find(nb, nb + count, k) == nb + count) {
+          tag[count] = t;
+          nb[count++] = k;
+        }
+      }
+    }
+  }
+  return count;
+}
+
+}  // namespace
+
+std::int64_t slab_key(const CellGrid& grid, double x, double y, double z) {
+  return key_of(grid, cell_index(grid, x, y, z));
 }
 
 CellGrid make_grid(const Domain& domain, double cutoff, const std::vector<double>& z) {
@@ -67,31 +121,6 @@ void counting_sort(const std::vector<std::int64_t>& key, std::int64_t buckets, s
   for (std::size_t i = 0; i < n; ++i) (*order)[fill[key[i]]++] = static_cast<std::uint32_t>(i);
 }
 
-namespace {
-
-// The distinct neighbour cells of a cell (itself included), wrapped where periodic.
-int neighbour_cells(const CellGrid& g, int cx, int cy, int cz, std::int64_t out[27]) {
-  int count = 0;
-  for (int dz = -1; dz <= 1; ++dz) {
-    const int z = cz + dz;
-    if (z < 0 || z >= g.nz) continue;
-    for (int dy = -1; dy <= 1; ++dy) {
-      int y = cy + dy;
-      if (g.periodic) y = (y + g.ny) % g.ny;
-      else if (y < 0 || y >= g.ny) continue;
-      for (int dx = -1; dx <= 1; ++dx) {
-        int x = cx + dx;
-        if (g.periodic) x = (x + g.nx) % g.nx;
-        else if (x < 0 || x >= g.nx) continue;
-        const std::int64_t c = (std::int64_t(z) * g.ny + y) * g.nx + x;
-        if (std::find(out, out + count, c) == out + count) out[count++] = c;
-      }
-    }
-  }
-  return count;
-}
-
-}  // namespace
 
 PairList build_pairs(const CellGrid& grid, const Domain& domain, double skin,
                      const std::vector<double>& x, const std::vector<double>& y,
@@ -99,7 +128,7 @@ PairList build_pairs(const CellGrid& grid, const Domain& domain, double skin,
   const std::size_t n = x.size();
   // Bucket particles by cell (a counting sort of indices; stable).
   std::vector<std::int64_t> cell(n);
-  for (std::size_t i = 0; i < n; ++i) cell[i] = grid.cell_of(x[i], y[i], z[i]);
+  for (std::size_t i = 0; i < n; ++i) cell[i] = slab_key(grid, x[i], y[i], z[i]);
   std::vector<std::uint32_t> cell_start, members;
   counting_sort(cell, grid.count(), cell_start, &members);
   const bool periodic = domain.sides == Sides::periodic;
@@ -108,11 +137,9 @@ PairList build_pairs(const CellGrid& grid, const Domain& domain, double skin,
   // Two passes over particles (count, then fill) so each row is built by one thread in
   // a fixed order: the list is the same for any number of threads.
   auto visit = [&](std::size_t i, auto&& emit) {
-    const std::int64_t c = cell[i];
-    const int cx = static_cast<int>(c % grid.nx), cy = static_cast<int>((c / grid.nx) % grid.ny),
-              cz = static_cast<int>(c / (std::int64_t(grid.nx) * grid.ny));
     std::int64_t nb[27];
-    const int count = neighbour_cells(grid, cx, cy, cz, nb);
+    int tag[27];
+    const int count = neighbour_cells(grid, cell_of_key(grid, cell[i]), [](int) { return 0; }, nb, tag);
     for (int k = 0; k < count; ++k) {
       for (std::uint32_t m = cell_start[nb[k]]; m < cell_start[nb[k] + 1]; ++m) {
         const std::uint32_t j = members[m];
@@ -185,29 +212,6 @@ void transfer_history(const PairList& old_list, const std::vector<std::uint32_t>
 namespace frazil {
 
 namespace {
-
-struct CellIndex {
-  int cx, cy, cz;
-};
-
-inline CellIndex cell_index(const CellGrid& g, double x, double y, double z) {
-  auto index = [](double v, double v0, double w, int n, bool wrap) {
-    long k = static_cast<long>(std::floor((v - v0) / w));
-    if (wrap) {
-      k %= n;
-      if (k < 0) k += n;
-    } else {
-      k = std::clamp<long>(k, 0, n - 1);
-    }
-    return static_cast<int>(k);
-  };
-  return {index(x, g.x0, g.wx, g.nx, g.periodic), index(y, g.y0, g.wy, g.ny, g.periodic),
-          index(z, g.z0, g.wz, g.nz, false)};
-}
-
-inline std::int64_t key_of(const CellGrid& g, const CellIndex& c) {
-  return (std::int64_t(c.cx) * g.ny + c.cy) * g.nz + c.cz;
-}
 
 // Room for n entries. Growing frees the old block before taking the new one, with a
 // quarter to spare: no copy of contents about to be overwritten, no old and new block
@@ -303,9 +307,6 @@ SlabLayout make_slabs(const CellGrid& grid) {
   return s;
 }
 
-std::int64_t slab_key(const CellGrid& grid, double x, double y, double z) {
-  return key_of(grid, cell_index(grid, x, y, z));
-}
 
 void slab_sort_order(const CellGrid& grid, SlabLayout& layout, const std::vector<double>& x,
                      const std::vector<double>& y, const std::vector<double>& z,
@@ -338,41 +339,19 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
   counting_sort(cell, grid.count(), cell_start, nullptr);
   const bool periodic = domain.sides == Sides::periodic;
   const double lx = domain.size_x, ly = domain.size_y, hx = 0.5 * lx, hy = 0.5 * ly;
-  const std::int64_t per_column = std::int64_t(grid.ny) * grid.nz;
 
-  // With fewer than 3 periodic columns or rows a neighbour cell can be reached from two
-  // sides; only then must the stencil drop repeats (a search per cell, needless on
-  // larger grids).
-  const bool wraps_onto_itself = grid.periodic && (grid.nx < 3 || grid.ny < 3);
   auto visit = [&](std::size_t i, auto&& emit) {
-    const std::int64_t c = cell[i];
-    const int cx = static_cast<int>(c / per_column), cy = static_cast<int>((c / grid.nz) % grid.ny),
-              cz = static_cast<int>(c % grid.nz);
-    const int slab = layout.slab_of_column[cx], next = layout.next(slab);
+    const CellIndex ci = cell_of_key(grid, cell[i]);
+    const int slab = layout.slab_of_column[ci.cx], next = layout.next(slab);
     std::int64_t nb[27];
     int cols[27];
-    int count = 0;
-    for (int ddx = -1; ddx <= 1; ++ddx) {
-      int xx = cx + ddx;
-      if (grid.periodic) xx = (xx + grid.nx) % grid.nx;
-      else if (xx < 0 || xx >= grid.nx) continue;
-      const int t = layout.slab_of_column[xx];
-      if (t != slab && t != next) continue;  // the lower slab owns those pairs
-      for (int ddy = -1; ddy <= 1; ++ddy) {
-        int yy = cy + ddy;
-        if (grid.periodic) yy = (yy + grid.ny) % grid.ny;
-        else if (yy < 0 || yy >= grid.ny) continue;
-        for (int ddz = -1; ddz <= 1; ++ddz) {
-          const int zz = cz + ddz;
-          if (zz < 0 || zz >= grid.nz) continue;
-          const std::int64_t k = (std::int64_t(xx) * grid.ny + yy) * grid.nz + zz;
-          if (!wraps_onto_itself || std::find(nb, nb + count, k) == nb + count) {
-            cols[count] = t;
-            nb[count++] = k;
-          }
-        }
-      }
-    }
+    const int count = neighbour_cells(
+        grid, ci,
+        [&](int xx) {
+          const int t = layout.slab_of_column[xx];
+          return t == slab || t == next ? t : -1;  // the lower slab owns the other pairs
+        },
+        nb, cols);
     const double xi = x[i], yi = y[i], zi = z[i], ri = radius[i] + skin;
     for (int k = 0; k < count; ++k) {
       const bool same = cols[k] == slab;

@@ -16,7 +16,6 @@ struct CellGrid {
   int nx = 1, ny = 1, nz = 1;
   double x0 = 0, y0 = 0, z0 = 0, wx = 1, wy = 1, wz = 1;
   bool periodic = true;
-  std::int64_t cell_of(double x, double y, double z) const;
   std::int64_t count() const { return std::int64_t(nx) * ny * nz; }
 };
 
