@@ -3,7 +3,7 @@
 // cell columns along x, each listed pair owned by one particle of the lower slab, and
 // the contact history stored as structure of arrays. A slab then writes forces only to
 // itself and the next slab, so the force pass can sweep the slabs in order, threads
-// taking runs of chunks fixed by the slab count (Simulation::force_sweep): no two
+// taking runs of chunks fixed by the slab count (Simulation::force_sweep_group): no two
 // threads write the same particle, and every particle receives its contributions in one
 // fixed order whatever the number of threads.
 #include <cstdint>
