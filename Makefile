@@ -6,7 +6,7 @@ JOBS ?= $(shell nproc)
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: setup setup-system venv build test test-engine test-python bench demo clean
+.PHONY: setup setup-system venv build zenohd test test-engine test-python bench demo clean
 
 setup: setup-system venv
 
@@ -15,7 +15,7 @@ setup-system:
 
 # Python environment from the lockfile, plus the project's own packages (editable, no
 # dependencies of their own beyond the lockfile); re-made when either changes.
-LOCAL_PKGS := $(wildcard proto/python/pyproject.toml service/pyproject.toml viewer/pyproject.toml)
+LOCAL_PKGS := $(wildcard proto/python/pyproject.toml service/pyproject.toml viewer/pyproject.toml client/pyproject.toml)
 venv: $(VENV)/.stamp
 $(VENV)/.stamp: requirements.lock $(LOCAL_PKGS)
 	python3 -m venv $(VENV)
@@ -27,12 +27,21 @@ build: setup-system
 	cmake -S engine -B $(BUILD_DIR) -G Ninja -DCMAKE_BUILD_TYPE=$(BUILD_TYPE)
 	cmake --build $(BUILD_DIR) -j $(JOBS)
 
+# The Zenoh router of several-host labs (tests/multihost): the official zenohd of the
+# engine's zenoh release, built from engine/transport's Cargo.lock into the same target
+# dir, so it shares the engine's zenoh build (engine/transport/Cargo.toml says how).
+ZENOHD := $(BUILD_DIR)/transport/cargo/release/zenohd
+zenohd: build
+	PATH="$$HOME/.cargo/bin:$$PATH" cargo build --release --locked --quiet -p zenohd -j $(JOBS) \
+	  --manifest-path engine/transport/Cargo.toml --target-dir $(abspath $(BUILD_DIR))/transport/cargo
+
 test-engine: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS)
 
 # The binaries are required here (not skipped): a test that cannot find them fails.
-test-python: build venv
+test-python: build venv zenohd
 	FRAZIL_ENGINE_BIN=$(abspath $(BUILD_DIR))/bin/frazil-engine \
+	FRAZIL_ZENOHD_BIN=$(abspath $(ZENOHD)) \
 	FRAZIL_LOOPBACK_BIN=$(abspath $(BUILD_DIR))/bin/frazil-zenoh-loopback \
 	$(PY) -m pytest -q tests
 

@@ -8,12 +8,13 @@ COPY . .
 RUN bash scripts/setup-system.sh && make build BUILD_DIR=/build
 
 FROM debian:12
-RUN apt-get update -qq && apt-get install -y -qq --no-install-recommends libhdf5-103-1 libgomp1 \
+RUN apt-get update -qq && apt-get install -y -qq --no-install-recommends libhdf5-103-1 libhdf5-hl-100 libgomp1 \
     && rm -rf /var/lib/apt/lists/*
 COPY --from=build /build/bin/frazil-engine /usr/local/bin/frazil-engine
 VOLUME /data
 # SIGTERM checkpoints the running job and hands it back to the queue (docs/engine.md).
 STOPSIGNAL SIGTERM
-# The engine role's config and certificate, made in the data volume by compose's `fabric`
-# container (docs/security.md).
-ENTRYPOINT ["frazil-engine", "serve", "--zenoh", "/data/zenoh-engine.json5", "--data", "/data"]
+# /data is this worker's own (no shared DATA: its files travel over the fabric). The engine
+# role's certificate and config come from compose's `fabric` container, in a volume
+# mounted read-only at /fabric/engine (docs/security.md).
+ENTRYPOINT ["frazil-engine", "serve", "--zenoh", "/fabric/engine/zenoh-engine.json5", "--data", "/data"]

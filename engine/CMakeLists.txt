@@ -16,7 +16,8 @@ add_compile_options(-ffp-contract=off -Wno-psabi)
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 find_package(OpenMP REQUIRED)
-find_package(HDF5 REQUIRED COMPONENTS C)
+# HL: the dimension scales of result.h5's /series (H5DS, src/io/result_writer.cpp).
+find_package(HDF5 REQUIRED COMPONENTS C HL)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(CLI11 CONFIG QUIET)
 find_package(GTest REQUIRED)
@@ -62,7 +63,7 @@ add_library(frazil_core STATIC
 )
 target_include_directories(frazil_core PUBLIC include PRIVATE src)
 target_link_libraries(frazil_core PUBLIC OpenMP::OpenMP_CXX nlohmann_json::nlohmann_json
-  ${HDF5_C_LIBRARIES})
+  ${HDF5_C_HL_LIBRARIES} ${HDF5_C_LIBRARIES})
 target_include_directories(frazil_core PUBLIC ${HDF5_C_INCLUDE_DIRS})
 target_compile_options(frazil_core PRIVATE -Wall -Wextra)
 
@@ -76,9 +77,13 @@ if(FRAZIL_WITH_ZENOH)
     worker/job_envelope.cpp
     worker/frame_publisher.cpp
     worker/engine_worker.cpp
+    worker/file_shelf.cpp
+    worker/input_fetch.cpp
+    worker/sha256.cpp
   )
   target_include_directories(frazil_worker PUBLIC worker)
-  target_link_libraries(frazil_worker PUBLIC frazil_core frazil::zenoh frazil::proto)
+  find_package(OpenSSL REQUIRED)  # SHA-256 of the files that travel over the fabric
+  target_link_libraries(frazil_worker PUBLIC frazil_core frazil::zenoh frazil::proto OpenSSL::Crypto)
   target_compile_options(frazil_worker PRIVATE -Wall -Wextra)
   target_sources(frazil-engine PRIVATE apps/serve_command.cpp)
   target_compile_definitions(frazil-engine PRIVATE FRAZIL_WITH_ZENOH=1)

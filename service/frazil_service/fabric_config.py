@@ -27,6 +27,7 @@ STATUS, STATS, FRAMES = keys.job_wildcard("status"), keys.job_wildcard("stats"),
 CONTROL, LATEST_FRAME = keys.job_wildcard("control"), keys.job_wildcard("latest_frame")
 ENGINE, ENGINE_JOBS = keys.ENGINES_WILDCARD, f"{P}/engines/*/jobs"
 ANNOUNCE = f"{P}/announce/**"
+FILES, INPUTS, ENGINE_FILES = keys.job_wildcard("files"), keys.job_wildcard("inputs"), f"{P}/engines/*/files"
 
 # (kind, sender, receivers, key expression)
 TRAFFIC = (
@@ -37,6 +38,11 @@ TRAFFIC = (
     ("put", "engine", ("service",), ENGINE),
     ("liveliness", "engine", ("service",), ENGINE),
     ("query", "engine", ("service",), keys.WORK_REQUEST),
+    # files over the fabric (workers without the service's DATA): offers, the service's
+    # fetches from the worker, and the worker's fetches of a job's inputs
+    ("put", "engine", ("service",), FILES),
+    ("query", "service", ("engine",), ENGINE_FILES),
+    ("query", "engine", ("service",), INPUTS),
     # the service: pushed jobs, control, announcements, and the engines' announcements
     ("put", "service", ("engine",), ENGINE_JOBS),
     ("put", "service", ("engine",), CONTROL),
@@ -162,10 +168,19 @@ def write_config(path: pathlib.Path, conf: dict) -> pathlib.Path:
     return path
 
 
+# Both are mutual TLS with the same certificates and access control. QUIC is what a router
+# (several hosts) listens on: zenoh's TLS link reads and writes one rustls stream from two
+# tasks at once (eclipse-zenoh/zenoh#2557, open), which under heavy two-way traffic (file
+# transfers through a router) corrupted a worker's TLS state here; QUIC keeps separate
+# streams for each direction. docs/security.md.
+SECURE_SCHEMES = ("tls/", "quic/")
+
+
 def tls_endpoints(endpoints: list[str], what: str) -> list[str]:
-    bad = [e for e in endpoints if not e.startswith("tls/")]
+    bad = [e for e in endpoints if not e.startswith(SECURE_SCHEMES)]
     if bad:
-        raise ValueError(f"{what}: {', '.join(bad)}: the fabric is TLS only (use tls/HOST:PORT; see docs/security.md)")
+        raise ValueError(f"{what}: {', '.join(bad)}: the fabric is mutual TLS only (use tls/HOST:PORT or "
+                         "quic/HOST:PORT; see docs/security.md)")
     return endpoints
 
 
