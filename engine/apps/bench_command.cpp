@@ -31,7 +31,7 @@ struct Options {
 } opt;
 
 const std::vector<std::string> kDefaultCases = {"dilute135k", "dilute135k-frictionless", "dense135k",
-                                                "dense135k-frictionless", "scale8k", "scale32k",
+                                                "dense135k-frictionless", "dense135k-moving", "scale8k", "scale32k",
                                                 "scale135k", "scale500k"};
 
 // The LIGGGHTS peer series (bench/peers/liggghts/run.py SERIES_HEADER) from our diagnostics.
