@@ -31,7 +31,7 @@ std::int64_t interval_steps(double interval, double dt) {
 }
 
 RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWriter& writer,
-                 const RunOptions& opt, double wall_before) {
+                 const RunOptions& opt) {
   const std::int64_t total = job.total_steps();
   const std::int64_t diag_every = job.output.diagnostics_every;
   const std::int64_t snap_every = interval_steps(job.output.snapshot_interval, job.sim.dt);
@@ -91,7 +91,7 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
                    rate * n / 1e6, eta < 0 ? "unknown" : duration_text(eta).c_str());
     }
   }
-  const double wall = wall_before + elapsed();
+  const double wall = elapsed();
   writer.finish(series, sim, wall);
   write_checkpoint(ckpt, job, sim, series, true);
   if (opt.on_file) {
@@ -105,6 +105,13 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
   return RunOutcome::finished;
 }
 
+// The job's set-up with this run's engine options.
+SimConfig with_options(SimConfig c, const RunOptions& opt) {
+  c.steps_per_sweep = opt.steps_per_sweep;
+  c.simd = opt.simd;
+  return c;
+}
+
 }  // namespace
 
 RunOutcome run_job(const JobConfig& job, const RunOptions& opt) {
@@ -114,7 +121,7 @@ RunOutcome run_job(const JobConfig& job, const RunOptions& opt) {
   if (fs::exists(opt.out_dir + "/checkpoint.h5") || fs::exists(opt.out_dir + "/result.h5"))
     throw JobError("--out", "'" + opt.out_dir + "' already holds a run; continue it with 'frazil-engine resume " +
                                 opt.out_dir + "' or choose another directory");
-  Simulation sim(job.sim, init);
+  Simulation sim(with_options(job.sim, opt), init);
   fs::create_directories(opt.out_dir);
   {
     std::FILE* f = std::fopen((opt.out_dir + "/job.json").c_str(), "w");
@@ -134,7 +141,7 @@ RunOutcome run_job(const JobConfig& job, const RunOptions& opt) {
   if (opt.progress)
     std::fprintf(stderr, "[frazil] %s: %zu particles, %lld steps of %.3g s\n", job.name.c_str(), init.size(),
                  static_cast<long long>(job.total_steps()), job.sim.dt);
-  return drive(job, sim, series, writer, opt, 0.0);
+  return drive(job, sim, series, writer, opt);
 }
 
 RunOutcome resume_job(const RunOptions& opt) {
@@ -147,14 +154,14 @@ RunOutcome resume_job(const RunOptions& opt) {
     return RunOutcome::finished;
   }
   const std::int64_t step = c.snapshot.step;
-  Simulation sim = Simulation::restore(job.sim, std::move(c.snapshot));
+  Simulation sim = Simulation::restore(with_options(job.sim, opt), std::move(c.snapshot));
   ResultWriter writer(opt.out_dir, job);
   writer.discard_snapshots_after(step);
   Series series = std::move(c.series);
   if (opt.progress)
     std::fprintf(stderr, "[frazil] resuming %s at step %lld of %lld\n", job.name.c_str(), static_cast<long long>(step),
                  static_cast<long long>(job.total_steps()));
-  return drive(job, sim, series, writer, opt, 0.0);
+  return drive(job, sim, series, writer, opt);
 }
 
 }  // namespace frazil

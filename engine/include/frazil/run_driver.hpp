@@ -26,6 +26,9 @@ struct RunOptions {
   // step, so one step per sweep).
   std::function<void(const Simulation&, const ProgressMeter&)> on_step;
   std::int64_t on_step_every = 1;
+  // Engine options of this run (SimConfig's; they change speed only, never the bits).
+  int steps_per_sweep = 0;                    // 0: automatic
+  SimdPath simd = SimdPath::automatic;        // automatic: FRAZIL_SIMD, else the widest path
   // Called after each file of the run is in place, with its name relative to out_dir:
   // every snapshot, every checkpoint but the final one, then result.h5 and result.xdmf.
   // (The worker offers them over the fabric; the final checkpoint only marks the run done.)

@@ -11,7 +11,14 @@
 
 namespace frazil {
 
-std::int64_t CellGrid::cell_of(double x, double y, double z) const {
+namespace {
+
+// The cell of a point: x and y wrapped where periodic, z (and unwrapped x, y) clamped.
+struct CellIndex {
+  int cx, cy, cz;
+};
+
+inline CellIndex cell_index(const CellGrid& g, double x, double y, double z) {
   auto index = [](double v, double v0, double w, int n, bool wrap) {
     long k = static_cast<long>(std::floor((v - v0) / w));
     if (wrap) {
@@ -20,11 +27,58 @@ std::int64_t CellGrid::cell_of(double x, double y, double z) const {
     } else {
       k = std::clamp<long>(k, 0, n - 1);
     }
-    return k;
+    return static_cast<int>(k);
   };
-  const long cx = index(x, x0, wx, nx, periodic), cy = index(y, y0, wy, ny, periodic);
-  const long cz = index(z, z0, wz, nz, false);
-  return (std::int64_t(cz) * ny + cy) * nx + cx;
+  return {index(x, g.x0, g.wx, g.nx, g.periodic), index(y, g.y0, g.wy, g.ny, g.periodic),
+          index(z, g.z0, g.wz, g.nz, false)};
+}
+
+// The cell's key: whole columns (x) together, then y, then z.
+inline std::int64_t key_of(const CellGrid& g, const CellIndex& c) {
+  return (std::int64_t(c.cx) * g.ny + c.cy) * g.nz + c.cz;
+}
+
+inline CellIndex cell_of_key(const CellGrid& g, std::int64_t key) {
+  const std::int64_t per_column = std::int64_t(g.ny) * g.nz;
+  return {static_cast<int>(key / per_column), static_cast<int>((key / g.nz) % g.ny), static_cast<int>(key % g.nz)};
+}
+
+// The one neighbour walk: the cells next to c (itself included) in key order, wrapped
+// where periodic, each once. column(xx) gives a column's tag (its slab) or -1 to leave
+// the column out; tag[k] is cell nb[k]'s. With fewer than 3 periodic columns or rows a
+// cell can be reached from two sides; only then are repeats searched for.
+template <class Column>
+inline int neighbour_cells(const CellGrid& g, CellIndex c, Column&& column, std::int64_t nb[27], int tag[27]) {
+  const bool wraps_onto_itself = g.periodic && (g.nx < 3 || g.ny < 3);
+  int count = 0;
+  for (int ddx = -1; ddx <= 1; ++ddx) {
+    int xx = c.cx + ddx;
+    if (g.periodic) xx = (xx + g.nx) % g.nx;
+    else if (xx < 0 || xx >= g.nx) continue;
+    const int t = column(xx);
+    if (t < 0) continue;
+    for (int ddy = -1; ddy <= 1; ++ddy) {
+      int yy = c.cy + ddy;
+      if (g.periodic) yy = (yy + g.ny) % g.ny;
+      else if (yy < 0 || yy >= g.ny) continue;
+      for (int ddz = -1; ddz <= 1; ++ddz) {
+        const int zz = c.cz + ddz;
+        if (zz < 0 || zz >= g.nz) continue;
+        const std::int64_t k = key_of(g, {xx, yy, zz});
+        if (!wraps_onto_itself || std::find(nb, nb + count, k) == nb + count) {
+          tag[count] = t;
+          nb[count++] = k;
+        }
+      }
+    }
+  }
+  return count;
+}
+
+}  // namespace
+
+std::int64_t slab_key(const CellGrid& grid, double x, double y, double z) {
+  return key_of(grid, cell_index(grid, x, y, z));
 }
 
 CellGrid make_grid(const Domain& domain, double cutoff, const std::vector<double>& z) {
@@ -53,45 +107,20 @@ CellGrid make_grid(const Domain& domain, double cutoff, const std::vector<double
   return g;
 }
 
-std::vector<std::uint32_t> cell_sort_order(const CellGrid& grid, const std::vector<double>& x,
-                                           const std::vector<double>& y, const std::vector<double>& z) {
-  const std::size_t n = x.size();
-  std::vector<std::int64_t> cell(n);
-#pragma omp parallel for schedule(static)
-  for (std::size_t i = 0; i < n; ++i) cell[i] = grid.cell_of(x[i], y[i], z[i]);
-  std::vector<std::uint32_t> start(grid.count() + 1, 0);
-  for (std::size_t i = 0; i < n; ++i) ++start[cell[i] + 1];
-  for (std::int64_t c = 0; c < grid.count(); ++c) start[c + 1] += start[c];
-  std::vector<std::uint32_t> order(n);
-  for (std::size_t i = 0; i < n; ++i) order[start[cell[i]]++] = static_cast<std::uint32_t>(i);
-  return order;
+// Counting sort by key, stable: bucket k holds order[start[k] .. start[k + 1]) (start
+// has buckets + 1 entries). With order null only the bucket starts are made.
+void counting_sort(const std::vector<std::int64_t>& key, std::int64_t buckets, std::vector<std::uint32_t>& start,
+                   std::vector<std::uint32_t>* order) {
+  const std::size_t n = key.size();
+  start.assign(static_cast<std::size_t>(buckets) + 1, 0);
+  for (std::size_t i = 0; i < n; ++i) ++start[key[i] + 1];
+  for (std::int64_t c = 0; c < buckets; ++c) start[c + 1] += start[c];
+  if (!order) return;
+  order->resize(n);
+  std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
+  for (std::size_t i = 0; i < n; ++i) (*order)[fill[key[i]]++] = static_cast<std::uint32_t>(i);
 }
 
-namespace {
-
-// The distinct neighbour cells of a cell (itself included), wrapped where periodic.
-int neighbour_cells(const CellGrid& g, int cx, int cy, int cz, std::int64_t out[27]) {
-  int count = 0;
-  for (int dz = -1; dz <= 1; ++dz) {
-    const int z = cz + dz;
-    if (z < 0 || z >= g.nz) continue;
-    for (int dy = -1; dy <= 1; ++dy) {
-      int y = cy + dy;
-      if (g.periodic) y = (y + g.ny) % g.ny;
-      else if (y < 0 || y >= g.ny) continue;
-      for (int dx = -1; dx <= 1; ++dx) {
-        int x = cx + dx;
-        if (g.periodic) x = (x + g.nx) % g.nx;
-        else if (x < 0 || x >= g.nx) continue;
-        const std::int64_t c = (std::int64_t(z) * g.ny + y) * g.nx + x;
-        if (std::find(out, out + count, c) == out + count) out[count++] = c;
-      }
-    }
-  }
-  return count;
-}
-
-}  // namespace
 
 PairList build_pairs(const CellGrid& grid, const Domain& domain, double skin,
                      const std::vector<double>& x, const std::vector<double>& y,
@@ -99,25 +128,18 @@ PairList build_pairs(const CellGrid& grid, const Domain& domain, double skin,
   const std::size_t n = x.size();
   // Bucket particles by cell (a counting sort of indices; stable).
   std::vector<std::int64_t> cell(n);
-  for (std::size_t i = 0; i < n; ++i) cell[i] = grid.cell_of(x[i], y[i], z[i]);
-  std::vector<std::uint32_t> cell_start(grid.count() + 1, 0), members(n);
-  for (std::size_t i = 0; i < n; ++i) ++cell_start[cell[i] + 1];
-  for (std::int64_t c = 0; c < grid.count(); ++c) cell_start[c + 1] += cell_start[c];
-  {
-    std::vector<std::uint32_t> fill(cell_start.begin(), cell_start.end() - 1);
-    for (std::size_t i = 0; i < n; ++i) members[fill[cell[i]]++] = static_cast<std::uint32_t>(i);
-  }
+  for (std::size_t i = 0; i < n; ++i) cell[i] = slab_key(grid, x[i], y[i], z[i]);
+  std::vector<std::uint32_t> cell_start, members;
+  counting_sort(cell, grid.count(), cell_start, &members);
   const bool periodic = domain.sides == Sides::periodic;
   const double lx = domain.size_x, ly = domain.size_y, hx = 0.5 * lx, hy = 0.5 * ly;
 
   // Two passes over particles (count, then fill) so each row is built by one thread in
   // a fixed order: the list is the same for any number of threads.
   auto visit = [&](std::size_t i, auto&& emit) {
-    const std::int64_t c = cell[i];
-    const int cx = static_cast<int>(c % grid.nx), cy = static_cast<int>((c / grid.nx) % grid.ny),
-              cz = static_cast<int>(c / (std::int64_t(grid.nx) * grid.ny));
     std::int64_t nb[27];
-    const int count = neighbour_cells(grid, cx, cy, cz, nb);
+    int tag[27];
+    const int count = neighbour_cells(grid, cell_of_key(grid, cell[i]), [](int) { return 0; }, nb, tag);
     for (int k = 0; k < count; ++k) {
       for (std::uint32_t m = cell_start[nb[k]]; m < cell_start[nb[k] + 1]; ++m) {
         const std::uint32_t j = members[m];
@@ -155,39 +177,6 @@ PairList build_pairs(const CellGrid& grid, const Domain& domain, double skin,
       ++at;
     });
   }
-  // Transposed index, stable in pair order.
-  list.col_start.assign(n + 1, 0);
-  for (std::size_t p = 0; p < np; ++p) ++list.col_start[list.second[p] + 1];
-  for (std::size_t i = 0; i < n; ++i) list.col_start[i + 1] += list.col_start[i];
-  list.col_pair.resize(np);
-  std::vector<std::uint32_t> fill(list.col_start.begin(), list.col_start.end() - 1);
-  for (std::size_t p = 0; p < np; ++p) list.col_pair[fill[list.second[p]]++] = static_cast<std::uint32_t>(p);
-  return list;
-}
-
-WallList build_walls(const Domain& domain, double skin, const std::vector<double>& x,
-                     const std::vector<double>& y, const std::vector<double>& z,
-                     const std::vector<double>& radius) {
-  const std::size_t n = x.size();
-  WallList list;
-  list.row_start.assign(n + 1, 0);
-  const bool sides = domain.sides == Sides::walls;
-  for (std::size_t i = 0; i < n; ++i) {
-    const double reach = radius[i] + skin;
-    auto add = [&](std::uint8_t w) {
-      list.particle.push_back(static_cast<std::uint32_t>(i));
-      list.wall.push_back(w);
-    };
-    if (domain.ground && z[i] < reach) add(0);
-    if (sides) {
-      if (x[i] < reach) add(1);
-      if (domain.size_x - x[i] < reach) add(2);
-      if (y[i] < reach) add(3);
-      if (domain.size_y - y[i] < reach) add(4);
-    }
-    list.row_start[i + 1] = static_cast<std::uint32_t>(list.particle.size());
-  }
-  list.history.assign(list.particle.size(), ContactHistory{});
   return list;
 }
 
@@ -213,23 +202,6 @@ void transfer_history(const PairList& old_list, const std::vector<std::uint32_t>
   }
 }
 
-void transfer_history(const WallList& old_list, const std::vector<std::uint32_t>& old_to_new,
-                      WallList& fresh) {
-  const std::size_t nw = old_list.size();
-#pragma omp parallel for schedule(static)
-  for (std::size_t p = 0; p < nw; ++p) {
-    const ContactHistory& h = old_list.history[p];
-    if (h.overlap_prev <= 0) continue;
-    const std::uint32_t a = old_to_new[old_list.particle[p]];
-    for (std::uint32_t q = fresh.row_start[a]; q < fresh.row_start[a + 1]; ++q) {
-      if (fresh.wall[q] == old_list.wall[p]) {
-        fresh.history[q] = h;
-        break;
-      }
-    }
-  }
-}
-
 }  // namespace frazil
 
 // ---------------------------------------------------------------------------------------
@@ -240,29 +212,6 @@ void transfer_history(const WallList& old_list, const std::vector<std::uint32_t>
 namespace frazil {
 
 namespace {
-
-struct CellIndex {
-  int cx, cy, cz;
-};
-
-inline CellIndex cell_index(const CellGrid& g, double x, double y, double z) {
-  auto index = [](double v, double v0, double w, int n, bool wrap) {
-    long k = static_cast<long>(std::floor((v - v0) / w));
-    if (wrap) {
-      k %= n;
-      if (k < 0) k += n;
-    } else {
-      k = std::clamp<long>(k, 0, n - 1);
-    }
-    return static_cast<int>(k);
-  };
-  return {index(x, g.x0, g.wx, g.nx, g.periodic), index(y, g.y0, g.wy, g.ny, g.periodic),
-          index(z, g.z0, g.wz, g.nz, false)};
-}
-
-inline std::int64_t key_of(const CellGrid& g, const CellIndex& c) {
-  return (std::int64_t(c.cx) * g.ny + c.cy) * g.nz + c.cz;
-}
 
 // Room for n entries. Growing frees the old block before taking the new one, with a
 // quarter to spare: no copy of contents about to be overwritten, no old and new block
@@ -358,9 +307,6 @@ SlabLayout make_slabs(const CellGrid& grid) {
   return s;
 }
 
-std::int64_t slab_key(const CellGrid& grid, double x, double y, double z) {
-  return key_of(grid, cell_index(grid, x, y, z));
-}
 
 void slab_sort_order(const CellGrid& grid, SlabLayout& layout, const std::vector<double>& x,
                      const std::vector<double>& y, const std::vector<double>& z,
@@ -369,17 +315,14 @@ void slab_sort_order(const CellGrid& grid, SlabLayout& layout, const std::vector
   key.resize(n);
 #pragma omp parallel for schedule(static)
   for (std::size_t i = 0; i < n; ++i) key[i] = slab_key(grid, x[i], y[i], z[i]);
-  std::vector<std::uint32_t> start(grid.count() + 1, 0);
-  for (std::size_t i = 0; i < n; ++i) ++start[key[i] + 1];
-  for (std::int64_t c = 0; c < grid.count(); ++c) start[c + 1] += start[c];
+  std::vector<std::uint32_t> start;
+  counting_sort(key, grid.count(), start, &order);
   // Slab boundaries: a column's cells are keys [cx * ny * nz, (cx + 1) * ny * nz).
   const std::int64_t per_column = std::int64_t(grid.ny) * grid.nz;
   layout.start.assign(layout.count + 1, static_cast<std::uint32_t>(n));
   for (int cx = grid.nx - 1; cx >= 0; --cx)
     layout.start[layout.slab_of_column[cx]] = start[cx * per_column];
   layout.start[0] = 0;
-  order.resize(n);
-  for (std::size_t i = 0; i < n; ++i) order[start[key[i]]++] = static_cast<std::uint32_t>(i);
 }
 
 void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Domain& domain, double skin,
@@ -390,48 +333,25 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
   out.slabs = layout;
   // Particles are in key order already: each cell's members are one index range.
   std::vector<std::int64_t> cell(n);
-  std::vector<std::uint32_t> cell_start(grid.count() + 1, 0);
+  std::vector<std::uint32_t> cell_start;
 #pragma omp parallel for schedule(static)
   for (std::size_t i = 0; i < n; ++i) cell[i] = slab_key(grid, x[i], y[i], z[i]);
-  for (std::size_t i = 0; i < n; ++i) ++cell_start[cell[i] + 1];
-  for (std::int64_t c = 0; c < grid.count(); ++c) cell_start[c + 1] += cell_start[c];
+  counting_sort(cell, grid.count(), cell_start, nullptr);
   const bool periodic = domain.sides == Sides::periodic;
   const double lx = domain.size_x, ly = domain.size_y, hx = 0.5 * lx, hy = 0.5 * ly;
-  const std::int64_t per_column = std::int64_t(grid.ny) * grid.nz;
 
-  // With fewer than 3 periodic columns or rows a neighbour cell can be reached from two
-  // sides; only then must the stencil drop repeats (a search per cell, needless on
-  // larger grids).
-  const bool wraps_onto_itself = grid.periodic && (grid.nx < 3 || grid.ny < 3);
   auto visit = [&](std::size_t i, auto&& emit) {
-    const std::int64_t c = cell[i];
-    const int cx = static_cast<int>(c / per_column), cy = static_cast<int>((c / grid.nz) % grid.ny),
-              cz = static_cast<int>(c % grid.nz);
-    const int slab = layout.slab_of_column[cx], next = layout.next(slab);
+    const CellIndex ci = cell_of_key(grid, cell[i]);
+    const int slab = layout.slab_of_column[ci.cx], next = layout.next(slab);
     std::int64_t nb[27];
     int cols[27];
-    int count = 0;
-    for (int ddx = -1; ddx <= 1; ++ddx) {
-      int xx = cx + ddx;
-      if (grid.periodic) xx = (xx + grid.nx) % grid.nx;
-      else if (xx < 0 || xx >= grid.nx) continue;
-      const int t = layout.slab_of_column[xx];
-      if (t != slab && t != next) continue;  // the lower slab owns those pairs
-      for (int ddy = -1; ddy <= 1; ++ddy) {
-        int yy = cy + ddy;
-        if (grid.periodic) yy = (yy + grid.ny) % grid.ny;
-        else if (yy < 0 || yy >= grid.ny) continue;
-        for (int ddz = -1; ddz <= 1; ++ddz) {
-          const int zz = cz + ddz;
-          if (zz < 0 || zz >= grid.nz) continue;
-          const std::int64_t k = (std::int64_t(xx) * grid.ny + yy) * grid.nz + zz;
-          if (!wraps_onto_itself || std::find(nb, nb + count, k) == nb + count) {
-            cols[count] = t;
-            nb[count++] = k;
-          }
-        }
-      }
-    }
+    const int count = neighbour_cells(
+        grid, ci,
+        [&](int xx) {
+          const int t = layout.slab_of_column[xx];
+          return t == slab || t == next ? t : -1;  // the lower slab owns the other pairs
+        },
+        nb, cols);
     const double xi = x[i], yi = y[i], zi = z[i], ri = radius[i] + skin;
     for (int k = 0; k < count; ++k) {
       const bool same = cols[k] == slab;
@@ -498,12 +418,12 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
   const bool sides = domain.sides == Sides::walls;
   for (std::size_t i = 0; i < n; ++i) {
     const double reach = radius[i] + skin;
-    if (domain.ground && z[i] < reach) out.wall.push_back(0);
+    if (domain.ground && z[i] < reach) out.wall.push_back(Wall::ground);
     if (sides) {
-      if (x[i] < reach) out.wall.push_back(1);
-      if (domain.size_x - x[i] < reach) out.wall.push_back(2);
-      if (y[i] < reach) out.wall.push_back(3);
-      if (domain.size_y - y[i] < reach) out.wall.push_back(4);
+      if (x[i] < reach) out.wall.push_back(Wall::x_low);
+      if (domain.size_x - x[i] < reach) out.wall.push_back(Wall::x_high);
+      if (y[i] < reach) out.wall.push_back(Wall::y_low);
+      if (domain.size_y - y[i] < reach) out.wall.push_back(Wall::y_high);
     }
     out.wall_row[i + 1] = static_cast<std::uint32_t>(out.wall.size());
   }
@@ -535,7 +455,7 @@ inline ContactHistory flip(ContactHistory h) {
   return h;
 }
 
-inline void carry_wall(const ContactList& fresh_const, ContactList& fresh, std::uint32_t a, std::uint8_t wall,
+inline void carry_wall(const ContactList& fresh_const, ContactList& fresh, std::uint32_t a, Wall wall,
                        const ContactHistory& h) {
   for (std::uint32_t q = fresh_const.wall_row[a]; q < fresh_const.wall_row[a + 1]; ++q)
     if (fresh_const.wall[q] == wall) {
@@ -574,7 +494,7 @@ void transfer_history(const PairList& pairs, const WallList& walls, ContactList&
     if (find_contact(fresh, pairs.first[p], pairs.second[p], at, flipped)) fresh.history.set(at, flipped ? flip(h) : h);
   }
   for (std::size_t p = 0; p < walls.size(); ++p)
-    if (walls.history[p].overlap_prev > 0) carry_wall(fresh, fresh, walls.particle[p], walls.wall[p], walls.history[p]);
+    if (walls.history[p].overlap_prev > 0) carry_wall(fresh, fresh, walls.particle[p], static_cast<Wall>(walls.wall[p]), walls.history[p]);
 }
 
 PairList to_pair_list(const ContactList& list) {
@@ -601,7 +521,7 @@ WallList to_wall_list(const ContactList& list) {
   for (std::size_t i = 0; i < n; ++i)
     for (std::uint32_t p = list.wall_row[i]; p < list.wall_row[i + 1]; ++p) {
       out.particle.push_back(static_cast<std::uint32_t>(i));
-      out.wall.push_back(list.wall[p]);
+      out.wall.push_back(static_cast<std::uint8_t>(list.wall[p]));
       out.history.push_back(list.wall_history.get(p));
     }
   return out;

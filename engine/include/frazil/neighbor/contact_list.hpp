@@ -3,7 +3,7 @@
 // cell columns along x, each listed pair owned by one particle of the lower slab, and
 // the contact history stored as structure of arrays. A slab then writes forces only to
 // itself and the next slab, so the force pass can sweep the slabs in order, threads
-// taking runs of chunks fixed by the slab count (Simulation::force_sweep): no two
+// taking runs of chunks fixed by the slab count (Simulation::force_sweep_group): no two
 // threads write the same particle, and every particle receives its contributions in one
 // fixed order whatever the number of threads.
 #include <cstdint>
@@ -54,7 +54,7 @@ struct ContactList {
   std::vector<std::uint32_t> owner;     // per contact: its owner (the row it is in)
   HistoryArrays history;
   std::vector<std::uint32_t> wall_row;  // N + 1: wall contacts of particle i
-  std::vector<std::uint8_t> wall;       // 0 ground, 1 x = 0, 2 x = size_x, 3 y = 0, 4 y = size_y
+  std::vector<Wall> wall;               // per wall contact: which wall
   HistoryArrays wall_history;
   std::size_t size() const { return partner.size(); }
   std::size_t bytes() const;
