@@ -6,7 +6,7 @@ set -euo pipefail
 
 PACKAGES=(
   build-essential cmake ninja-build pkg-config
-  libeigen3-dev libhdf5-dev hdf5-tools nlohmann-json3-dev libvalijson-dev
+  libhdf5-dev hdf5-tools nlohmann-json3-dev libvalijson-dev
   libcli11-dev libgtest-dev
   flatbuffers-compiler libflatbuffers-dev
   openssl libssl-dev iproute2
