@@ -93,6 +93,14 @@ def wait_frames(cluster, c, job_id: str, path: pathlib.Path, n: int) -> bytes:
     return data
 
 
+def recorder_dropped(recorder, job_id: str) -> int:
+    """The frames of job_id the recorder says it dropped (its close line)."""
+    import re
+    m = re.findall(rf"job {re.escape(job_id)}: closed .*; ([0-9]+) frames dropped while behind", recorder.log.read_text())
+    assert m, f"no close line for {job_id}:\n{recorder.log.read_text()[-2000:]}"
+    return int(m[-1])
+
+
 def wait_final(cluster, c, job_id: str) -> dict:
     cluster.wait_state(c, job_id)
     ok = wait_for(lambda: (c.get(f"/v1/jobs/{job_id}").json().get("recording") or {}).get("final"), 60)
@@ -131,8 +139,13 @@ def test_twenty_downloads_while_frames_arrive_are_each_complete_and_valid(lab, t
     published = counter.of(job_id)
     assert len(published) >= 10, published
     steps = frame_steps(path)
-    assert published <= set(steps), f"frames published but not recorded: {sorted(published - set(steps))}"
-    assert set(first_steps) <= set(steps)
+    # Every frame published is in the recording, or the recorder says it dropped it: frames
+    # are display data, dropped when the recorder falls behind (a loaded machine), never
+    # lost silently.
+    missing = published - set(steps)
+    dropped = recorder_dropped(cluster.recorders[0], job_id)
+    assert len(missing) <= dropped, f"frames published but not recorded: {sorted(missing)} ({dropped} dropped)"
+    assert len(steps) >= 10 and set(first_steps) <= set(steps)
 
 
 def test_a_recorder_killed_mid_job_keeps_its_frames_and_the_next_one_appends(lab, tmp_path):

@@ -141,6 +141,7 @@ class LiveRecorder:
         self.closed: dict[str, pathlib.Path] = {}     # job id -> its finished recording
         self._queue: "queue.Queue" = queue.Queue()
         self._pending: dict[str, int] = {}
+        self._dropped: dict[str, int] = {}   # frames key -> frames dropped there (the queue was full)
         self._pending_lock = threading.Lock()
         self._zenoh_config = zenoh_config
         self.announced: dict[str, announce.Announcement] = {}
@@ -178,6 +179,7 @@ class LiveRecorder:
                     n = self._pending.get(key, 0)
                     if n >= self.max_pending_frames:
                         self.counters.dropped_frames += 1
+                        self._dropped[key] = self._dropped.get(key, 0) + 1
                         return
                     self._pending[key] = n + 1
             self._queue.put((topic, key, data))
@@ -405,9 +407,14 @@ class LiveRecorder:
         self.announced.pop(job_id, None)      # asked again if the job comes back
         self.closed[job_id] = job.rec.path
         self.counters.closed += 1
-        log.info("job %s: closed %s (%d frames, %d statistics, status %s, %s)", job_id, job.rec.path,
-                 job.rec.frames, job.rec.stats, job.rec.status_text or "none",
-                 "final" if final else "not final: the job may still run")
+        from frazil_proto import keys
+        with self._pending_lock:
+            dropped = self._dropped.pop(keys.job_frames(job_id), 0)
+        # Frames are display data and may be dropped when the recorder falls behind
+        # (proto/keys.md); say how many, so that none is lost silently.
+        log.info("job %s: closed %s (%d frames, %d statistics, status %s, %s; %d frames dropped while behind)",
+                 job_id, job.rec.path, job.rec.frames, job.rec.stats, job.rec.status_text or "none",
+                 "final" if final else "not final: the job may still run", dropped)
 
     def run(self, stop: threading.Event, idle_s: float = 0.1) -> None:
         """Processes messages until `stop` is set; then drains what is queued."""
