@@ -68,6 +68,10 @@ def main() -> int:
     ap.add_argument("--grid", type=int, nargs=3, default=[60, 75, 30])
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--pin", action="store_true", help="worker on core 0, router and service on core 1")
+    ap.add_argument("--duration", type=float, default=0.002, help="s simulated in the time-loop comparison")
+    ap.add_argument("--checkpoint-interval", type=float, default=0.0002,
+                    help="s simulated between checkpoints there (the paper's study: 0.02)")
     ap.add_argument("--skip-result", action="store_true", help="only the time-loop comparison")
     args = ap.parse_args()
     why = lab_mod.have_root_and_netns()
@@ -77,6 +81,11 @@ def main() -> int:
     print(f"CPU: {cpu()}; load average {os.getloadavg()[0]:.1f}; {n:,} spheres, {args.threads} threads per worker")
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="frazil-transfer-bench-"))
     lab = lab_mod.Lab(tmp, workers=1)
+    if args.pin:
+        # The worker on core 0 (its threads, the shelf and Zenoh's), the router and the
+        # service on core 1: the loop then pays only for the worker's own side of shipping,
+        # as when the service is on another host.
+        lab.cpus = {"w1": "0", "r": "1", "s": "1"}
     try:
         lab.build().prepare()
         lab.start_router()
@@ -97,8 +106,9 @@ def main() -> int:
                 lab.start_worker(w, threads=args.threads)
                 eid = "w1"
             else:  # in the service's namespace, on DATA itself: nothing is shipped
+                pin = ["taskset", "-c", lab.cpus["w1"]] if args.pin else []  # the fabric worker's core
                 lab.worker_procs["shared"] = lab.service.popen(
-                    [str(lab_mod.ENGINE), "serve", "--zenoh", str(shared_fabric / "zenoh-engine.json5"),
+                    [*pin, str(lab_mod.ENGINE), "serve", "--zenoh", str(shared_fabric / "zenoh-engine.json5"),
                      "--data", str(lab.service_data), "--engine-id", "shared", "--threads", str(args.threads),
                      "--poll-interval", "0.2"], shared_log)
                 eid = "shared"
@@ -121,7 +131,7 @@ def main() -> int:
 
             # 2. the time loop with and without shipping, alternately
             loops = {"shared": [], "fabric": []}
-            probe = job(args.grid, 0.002, 2, 0.0002)
+            probe = job(args.grid, args.duration, 2, args.checkpoint_interval)
             for _ in range(args.repeat):
                 for mode in ("shared", "fabric"):
                     only(mode)
@@ -133,7 +143,7 @@ def main() -> int:
                         print(f"fabric run: {files} files offered, {secs * 1e3:.2f} ms of its time loop "
                               f"({100 * secs / loops[mode][-1]:.3f} %)")
             for mode, xs in loops.items():
-                print(f"time loop, a checkpoint every 0.0002 s of simulated time, {mode:6s}: "
+                print(f"time loop, {args.duration} s simulated, a checkpoint every {args.checkpoint_interval} s, {mode:6s}: "
                       + ", ".join(f"{x:.2f}" for x in xs) + " s")
             a_, b_ = statistics.median(loops["shared"]), statistics.median(loops["fabric"])
             print(f"slowdown while checkpoints and snapshots are shipped: {100 * (b_ - a_) / a_:+.1f} % (medians)")

@@ -46,6 +46,7 @@ FileShelf::~FileShelf() {
   queryable_ = {};
   for (auto& [seq, o] : offers_)
     if (o.fd >= 0) close(o.fd);
+  for (int fd : to_close_) close(fd);
 }
 
 void FileShelf::offer(const std::string& job_id, const std::string& token, const std::string& name) {
@@ -81,7 +82,7 @@ void FileShelf::evict_locked() {
       ++it;
       continue;
     }
-    close(o.fd);
+    to_close_.push_back(o.fd);
     it = std::make_reverse_iterator(offers_.erase(std::next(it).base()));
   }
 }
@@ -89,7 +90,15 @@ void FileShelf::evict_locked() {
 void FileShelf::loop() {
   std::unique_lock lock(mu_);
   while (true) {
-    cv_.wait(lock, [&] { return stop_ || !to_announce_.empty(); });
+    cv_.wait(lock, [&] { return stop_ || !to_announce_.empty() || !to_close_.empty(); });
+    if (!to_close_.empty()) {
+      std::vector<int> fds;
+      fds.swap(to_close_);
+      lock.unlock();
+      for (int fd : fds) close(fd);
+      lock.lock();
+      continue;
+    }
     if (to_announce_.empty()) return;  // stopping, nothing left
     const std::uint64_t seq = to_announce_.front();
     to_announce_.pop_front();

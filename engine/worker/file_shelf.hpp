@@ -13,6 +13,7 @@
 #include <mutex>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <frazil/zenoh.hpp>
 
@@ -61,6 +62,9 @@ class FileShelf {
   std::condition_variable cv_;
   std::map<std::uint64_t, Offer> offers_;
   std::deque<std::uint64_t> to_announce_;
+  // Descriptors of evicted offers, closed on the shelf's thread: closing the last reference
+  // to a replaced 30 MB checkpoint frees its pages, which took milliseconds on the loop.
+  std::vector<int> to_close_;
   std::uint64_t next_seq_ = 1, bytes_served_ = 0;
   bool busy_ = false, stop_ = false;
   zenoh::Queryable queryable_;

@@ -105,6 +105,9 @@ class Node:
         hide = " && ".join(f"mount -t tmpfs -o ro,size=4k,mode=000 none {n.dir}" for n in [self.lab.router, *self.lab.nodes.values()]
                            if n is not self)
         script = f"{hide} && exec \"$@\"" if hide else 'exec "$@"'
+        cpus = self.lab.cpus.get(self.name)
+        if cpus:  # benchmarks: each node on cores of its own, as on its own host
+            argv = ["taskset", "-c", cpus, *argv]
         p = subprocess.Popen(["ip", "netns", "exec", self.ns, "sh", "-c", script, "sh", *argv],
                              stdout=open(log, "a"), stderr=subprocess.STDOUT,
                              env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})})
@@ -129,6 +132,7 @@ class Lab:
         self.service = self._add("service", "s")
         self.workers = [self._add("worker", f"w{i + 1}") for i in range(workers)]
         self.service_env = service_env or {}
+        self.cpus: dict[str, str] = {}  # node name -> taskset core list (bench/file_transfer.py)
         self.router_proc = self.service_proc = None
         self.worker_procs: dict[str, subprocess.Popen] = {}
         self._built = False
