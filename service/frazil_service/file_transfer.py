@@ -104,13 +104,15 @@ class FileTransfers:
                     self._finishing[job_id] = (doc["engine_id"], doc["token"], doc.get("message", ""))
                 except (ValueError, KeyError, OSError):
                     pass
-            for state in sorted(tdir.glob("*.json")):
+            offers = []
+            for state in tdir.glob("*.json"):
                 if state.name == "finish.json":
                     continue
                 try:
-                    o = ft.Offer(**json.loads(state.read_text()))
+                    offers.append(ft.Offer(**json.loads(state.read_text())))
                 except (ValueError, TypeError, OSError):
                     continue
+            for o in sorted(offers, key=lambda o: o.seq):  # a file's newest last: it supersedes
                 log.info("job %s: resuming the transfer of %s (%d bytes here)", job_id, o.name,
                          self._part(o).stat().st_size if self._part(o).exists() else 0)
                 self._enqueue(o)
@@ -140,8 +142,7 @@ class FileTransfers:
             return
         tdir = self._transfer_dir(o.job_id)
         tdir.mkdir(parents=True, exist_ok=True)
-        state = tdir / f"{_flat(o.name)}.json"
-        state.write_text(json.dumps(o.__dict__))
+        self._state(o).write_text(json.dumps(o.__dict__))
         self._enqueue(o)
 
     def _enqueue(self, o: ft.Offer) -> None:
@@ -156,6 +157,17 @@ class FileTransfers:
     def _part(self, o: ft.Offer) -> pathlib.Path:
         """The bytes of this very offer fetched so far (a newer offer of the file starts anew)."""
         return self._transfer_dir(o.job_id) / f"{_flat(o.name)}.{o.engine_id}.{o.seq}.part"
+
+    def _state(self, o: ft.Offer) -> pathlib.Path:
+        """This offer, kept until its file is here (a restarted service fetches it on)."""
+        return self._transfer_dir(o.job_id) / f"{_flat(o.name)}.{o.engine_id}.{o.seq}.json"
+
+    def _drop_older(self, o: ft.Offer) -> None:
+        """The parts and states of the same file's older offers (a newer one's stay)."""
+        for f in self._transfer_dir(o.job_id).glob(f"{_flat(o.name)}.*"):
+            fields = f.name[len(_flat(o.name)) + 1:].rsplit(".", 2)  # engine, seq, part|json
+            if len(fields) == 3 and fields[1].isdigit() and (fields[0] != o.engine_id or int(fields[1]) < o.seq):
+                f.unlink(missing_ok=True)
 
     def _loop(self) -> None:
         while not self._stop.is_set():
@@ -202,13 +214,11 @@ class FileTransfers:
 
     def _fetch(self, o: ft.Offer) -> None:
         import zenoh
-        state = self._transfer_dir(o.job_id) / f"{_flat(o.name)}.json"
+        state = self._state(o)
         part = self._part(o)
         if not self._current(o):
             return
-        for older in self._transfer_dir(o.job_id).glob(f"{_flat(o.name)}.*.part"):
-            if older != part:
-                older.unlink(missing_ok=True)
+        self._drop_older(o)
         # What a previous attempt (or service process) fetched of this very offer stays.
         have = part.stat().st_size if part.exists() else 0
         if have > o.size:
