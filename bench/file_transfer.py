@@ -22,6 +22,7 @@ import datetime as dt
 import os
 import pathlib
 import re
+import signal
 import statistics
 import sys
 import tempfile
@@ -31,7 +32,6 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "multihost"))
 
 import lab as lab_mod  # noqa: E402
-import signal  # noqa: E402,F401
 
 
 def cpu() -> str:
@@ -100,7 +100,7 @@ def main() -> int:
         def only(name):
             """One worker at a time, so each job runs where the figure needs it."""
             for p in list(lab.worker_procs.values()):
-                lab_mod.svc_harness.stop_process(p, lab_mod.signal.SIGTERM, timeout=60)
+                lab_mod.svc_harness.stop_process(p, signal.SIGTERM, timeout=60)
             lab.worker_procs.clear()
             if name == "fabric":
                 lab.start_worker(w, threads=args.threads)

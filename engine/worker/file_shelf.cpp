@@ -155,11 +155,6 @@ bool FileShelf::wait_fetched(const std::string& job_id, std::chrono::millisecond
   });
 }
 
-std::uint64_t FileShelf::bytes_served() const {
-  std::lock_guard lock(mu_);
-  return bytes_served_;
-}
-
 void FileShelf::serve(const zenoh::Query& q) {
   const auto job = q.parameter("job");
   const auto seq = number(q, "seq"), offset = number(q, "offset"), length = number(q, "length");
@@ -190,10 +185,7 @@ void FileShelf::serve(const zenoh::Query& q) {
       if (r <= 0) break;
       got += static_cast<std::uint64_t>(r);
     }
-    if (got == n) {
-      o.served_to = std::max(o.served_to, *offset + n);
-      bytes_served_ += n;
-    }
+    if (got == n) o.served_to = std::max(o.served_to, *offset + n);
   }
   if (got != n) {
     q.reply_err("cannot read the offered file");

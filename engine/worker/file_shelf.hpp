@@ -35,8 +35,6 @@ class FileShelf {
   // job, when job_id is empty) to its end (true), or timeout.
   bool wait_fetched(const std::string& job_id, std::chrono::milliseconds timeout);
 
-  std::uint64_t bytes_served() const;
-
   // At most this many bytes per chunk (the service asks for less).
   static constexpr std::uint64_t kMaxChunk = 4u << 20;
   // Offers kept per (job, file) and in all; older ones are closed (the service asks for the
@@ -65,7 +63,7 @@ class FileShelf {
   // Descriptors of evicted offers, closed on the shelf's thread: closing the last reference
   // to a replaced 30 MB checkpoint frees its pages, which took milliseconds on the loop.
   std::vector<int> to_close_;
-  std::uint64_t next_seq_ = 1, bytes_served_ = 0;
+  std::uint64_t next_seq_ = 1;
   bool busy_ = false, stop_ = false;
   zenoh::Queryable queryable_;
   std::thread thread_;

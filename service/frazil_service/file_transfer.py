@@ -57,7 +57,6 @@ class FileTransfers:
         self._sha_cache: dict[str, tuple[int, int, str]] = {}  # path -> (size, mtime_ns, sha256)
         self._ended: dict[str, str] = {}  # job -> token of the interrupted assignment that gave it back
         self._inflight: dict[tuple[str, str], int] = {}  # (job, name) -> offers queued or being fetched
-        self.bytes_fetched = 0
 
     # ------------------------------------------------------------------ life cycle
 
@@ -224,11 +223,7 @@ class FileTransfers:
         if have > o.size:
             part.unlink()
             have = 0
-        h = hashlib.sha256()
-        if have:
-            with open(part, "rb") as f:
-                for b in iter(lambda: f.read(1 << 20), b""):
-                    h.update(b)
+        h = ft.hash_file(part) if have else hashlib.sha256()
         rate = self.settings.transfer_rate
         started, fetched = time.monotonic(), 0
         with open(part, "ab") as out:
@@ -244,7 +239,6 @@ class FileTransfers:
                 h.update(body)
                 offset += n
                 fetched += n
-                self.bytes_fetched += n
                 if rate > 0:
                     ahead = fetched / rate - (time.monotonic() - started)
                     if ahead > 0:
@@ -288,9 +282,7 @@ class FileTransfers:
                             return None
                         continue
                     return ft.unpack_chunk(reply.ok.payload.to_bytes(), n)
-            except ValueError as e:
-                last = str(e)
-            except Exception as e:  # noqa: BLE001 - the session may be reconnecting
+            except Exception as e:  # noqa: BLE001 - a bad chunk, or the session reconnecting
                 last = str(e)
         log.warning("job %s: cannot fetch %s from engine %s at %d: %s; left for later", o.job_id, o.name,
                     o.engine_id, offset, last)

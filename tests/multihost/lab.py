@@ -21,7 +21,6 @@ from __future__ import annotations
 import atexit
 import contextlib
 import ctypes
-import hashlib
 import json
 import os
 import pathlib
@@ -41,6 +40,7 @@ for p in (ROOT / "proto" / "python", ROOT / "service", ROOT / "tests", ROOT / "t
         sys.path.insert(0, str(p))
 
 import svc_harness  # noqa: E402
+from frazil_proto.file_transfer import sha256_file as sha256  # noqa: E402,F401  (the tests use lab.sha256)
 from svc_harness import ENGINE, wait_for  # noqa: E402
 
 BUILD = ROOT / os.environ.get("FRAZIL_BUILD_DIR", "build")
@@ -102,7 +102,7 @@ class Node:
 
     def popen(self, argv: list[str], log: pathlib.Path, env: Optional[dict] = None) -> subprocess.Popen:
         """argv inside this node's namespace, the other nodes' folders covered."""
-        hide = " && ".join(f"mount -t tmpfs -o ro,size=4k,mode=000 none {n.dir}" for n in [self.lab.router, *self.lab.nodes.values()]
+        hide = " && ".join(f"mount -t tmpfs -o ro,size=4k,mode=000 none {n.dir}" for n in self.lab.all_nodes
                            if n is not self)
         script = f"{hide} && exec \"$@\"" if hide else 'exec "$@"'
         cpus = self.lab.cpus.get(self.name)
@@ -138,6 +138,10 @@ class Lab:
         self._built = False
         atexit.register(self.close)
 
+    @property
+    def all_nodes(self) -> list[Node]:
+        return [self.router, *self.nodes.values()]
+
     def _add(self, role: str, name: str) -> Node:
         n = Node(self, len(self.nodes) + 1, role, name)
         self.nodes[name] = n
@@ -147,8 +151,7 @@ class Lab:
 
     def build(self) -> "Lab":
         r = self.router
-        self.nodes_all = [r, *self.nodes.values()]
-        for n in self.nodes_all:
+        for n in self.all_nodes:
             sh("ip", "netns", "add", n.ns)
             sh("ip", "-n", n.ns, "link", "set", "lo", "up")
         self._built = True
@@ -288,7 +291,7 @@ class Lab:
 
     def logs(self) -> str:
         out = []
-        for n in self.nodes_all if self._built else []:
+        for n in self.all_nodes if self._built else []:
             for f in sorted(n.dir.glob("*.log")):
                 out.append(f"--- {n.name}/{f.name}\n{f.read_text(errors='replace')[-3000:]}")
         return "\n".join(out)
@@ -296,15 +299,12 @@ class Lab:
     # ------------------------------------------------------------------ teardown
 
     def close(self) -> None:
-        for n in [self.router, *self.nodes.values()]:
+        for n in self.all_nodes:
             for p in n.procs:
                 svc_harness.stop_process(p, signal.SIGKILL, timeout=10)
             n.procs.clear()
         if self._built:
-            for n in [self.router, *self.nodes.values()]:
+            for n in self.all_nodes:
                 sh("ip", "netns", "del", n.ns, check=False)
             self._built = False
 
-
-def sha256(path: pathlib.Path) -> str:
-    return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()

@@ -23,7 +23,7 @@ def probe(ns: str, conf, action: str, arg: str, payload: bytes = b"") -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def config_for(lab, src, path, endpoint, anonymous=False):
+def config_for(src, path, endpoint, anonymous=False):
     conf = json.loads(src.read_text())
     conf["connect"]["endpoints"] = [endpoint]
     if anonymous:
@@ -43,11 +43,11 @@ def test_attacks_through_the_router_fail_and_the_job_still_finishes(lab):
         assert wait_for(lambda: lab.service_file(job_id, "checkpoint.h5").exists(), 120, 0.05), lab.logs()
         drops_before = lab.metric(c, "frazil_fabric_dropped_messages_total")
         root = lab.root
-        recorder = config_for(lab, root / "recorder" / "zenoh-recorder.json5", root / "p-recorder.json5",
+        recorder = config_for(root / "recorder" / "zenoh-recorder.json5", root / "p-recorder.json5",
                               attacker.endpoint)
-        anonymous = config_for(lab, root / "recorder" / "zenoh-recorder.json5", root / "p-anon.json5",
+        anonymous = config_for(root / "recorder" / "zenoh-recorder.json5", root / "p-anon.json5",
                                attacker.endpoint, anonymous=True)
-        engine = config_for(lab, attacker.dir / "fabric" / "zenoh-engine.json5", root / "p-engine.json5",
+        engine = config_for(attacker.dir / "fabric" / "zenoh-engine.json5", root / "p-engine.json5",
                             attacker.endpoint)
         files_sel = f"frazil/v1/engines/{victim}/files?job={job_id};seq=1;offset=0;length=4096"
         inputs_sel = (f"frazil/v1/jobs/{job_id}/inputs?engine_id={attacker.name};token=00;name=checkpoint.h5;"

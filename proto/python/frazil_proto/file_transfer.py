@@ -115,15 +115,14 @@ def input_chunk_selector(job_id: str, engine_id: str, token: str, name: str, off
             f"offset={offset};length={length}")
 
 
-def sha256_file(path, size: int | None = None) -> str:
-    h = hashlib.sha256()
+def hash_file(path, h=None):
+    """h (a new SHA-256 by default) updated with the file's bytes, read 1 MiB at a time."""
+    h = hashlib.sha256() if h is None else h
     with open(path, "rb") as f:
-        left = size
-        while left is None or left > 0:
-            b = f.read(1 << 20 if left is None else min(1 << 20, left))
-            if not b:
-                break
+        for b in iter(lambda: f.read(1 << 20), b""):
             h.update(b)
-            if left is not None:
-                left -= len(b)
-    return h.hexdigest()
+    return h
+
+
+def sha256_file(path) -> str:
+    return hash_file(path).hexdigest()
