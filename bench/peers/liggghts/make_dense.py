@@ -15,6 +15,12 @@ frictionless settle8k bed is not used: without friction anywhere (wall included)
 free surface keeps flowing (mean speed 0.04 m/s at 0.5 s, still 0.02 m/s after a
 further 0.25 s with a viscous drag), so it never gets to a settled state cheaply. Default 4 x 4 tiles = 128,000
 spheres on a 2.88 m x 2.88 m footprint. Writes cache/dense135k.data and .h5.
+
+`--source` may also be an engine bed file (.h5: positions, radii, velocities, box), and
+`--keep-velocities` carries the velocities into the tiles: that is the moving bed,
+`dense135k-moving` (bench/data/settle8k_moving_0.3s.h5, the engine's settle8k at 0.3 s,
+the same state that `frazil-engine bench dense135k-moving` tiles). Spins are not in that
+file, so both codes start it with zero spin.
 """
 from __future__ import annotations
 
@@ -38,6 +44,17 @@ def read_dump(path: Path):
     pos = np.stack([c["x"], c["y"], c["z"]], axis=1)
     vel = np.stack([c["vx"], c["vy"], c["vz"]], axis=1)
     return pos, vel, c["radius"], bounds
+
+
+def read_bed_h5(path: Path):
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        pos = np.array(f["positions"], dtype=np.float64)
+        radii = np.array(f["radii"], dtype=np.float64)
+        vel = np.array(f["velocities"], dtype=np.float64) if "velocities" in f else np.zeros_like(pos)
+        b = np.array(f.attrs["box"], dtype=np.float64)
+    return pos, vel, radii, [(b[0], b[1]), (b[2], b[3]), (b[4], b[5])]
 
 
 def contacts(pos: np.ndarray, radii: np.ndarray, lx: float, ly: float, chunk: int = 1000):
@@ -69,9 +86,10 @@ def main() -> None:
     ap.add_argument("--tiles", type=int, nargs=2, default=[4, 4], metavar=("NX", "NY"))
     ap.add_argument("--out", type=Path, default=CACHE)
     ap.add_argument("--name", default="dense135k")
+    ap.add_argument("--keep-velocities", action="store_true", help="tile the velocities too (a moving bed)")
     a = ap.parse_args()
 
-    pos, vel, radii, bounds = read_dump(a.source)
+    pos, vel, radii, bounds = read_bed_h5(a.source) if a.source.suffix == ".h5" else read_dump(a.source)
     (xlo, xhi), (ylo, yhi), _ = bounds
     lx, ly = xhi - xlo, yhi - ylo
     pos[:, 0] = xlo + np.mod(pos[:, 0] - xlo, lx)
@@ -88,13 +106,14 @@ def main() -> None:
     tiles = [pos + np.array([i * lx, j * ly, 0.0]) for j in range(ny) for i in range(nx)]
     big = np.concatenate(tiles)
     r_big = np.tile(radii, nx * ny)
-    v_big = np.zeros_like(big)
+    v_big = np.tile(vel, (nx * ny, 1)) if a.keep_velocities else np.zeros_like(big)
     ztop = float((big[:, 2] + r_big).max())
     box = (xlo, xlo + nx * lx, ylo, ylo + ny * ly, 0.0, round(ztop + 0.1, 6))
     vsolid = float(np.sum(4.0 / 3.0 * np.pi * r_big ** 3))
     phi = vsolid / ((box[1] - box[0]) * (box[3] - box[2]) * ztop)
     a.out.mkdir(parents=True, exist_ok=True)
-    title = f"{a.name}: {a.source.name} tiled {nx}x{ny}, velocities zeroed"
+    title = f"{a.name}: {a.source.name} tiled {nx}x{ny}, " + (
+        "with its velocities" if a.keep_velocities else "velocities zeroed")
     write_data_file(a.out / f"{a.name}.data", big, v_big, r_big, box, title)
     write_h5(a.out / f"{a.name}.h5", big, v_big, r_big, box, case=a.name, description=title,
              tiles=np.array([nx, ny]), coordination_pp=z_pp, packing_fraction_maxz=phi,

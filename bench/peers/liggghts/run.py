@@ -15,6 +15,8 @@ Cases (each also as CASE-frictionless: `tangential no_history`, friction 0):
                time series and the final state (see --reference)
   dilute135k   135,000-sphere grid cloud, a few hundred steps right after the start
   dense135k    settled periodic bed of 128,000 spheres, a few hundred steps
+  dense135k-moving  the engine's settle8k at 0.3 s tiled 4 x 4 with its velocities (a bed
+               that still moves, as most of a settle is), a few hundred steps
 
 Examples:
   python3 run.py dilute135k --ranks 2
@@ -48,7 +50,9 @@ BASE_CASES = {
     "settle8k": ("settle.in", "settle8k.data", 100_000),
     "dilute135k": ("bench.in", "dilute135k.data", 300),
     "dense135k": ("bench.in", "dense135k.data", 300),
+    "dense135k-moving": ("bench.in", "dense135k-moving.data", 300),
 }
+MOVING_BED = HERE.parents[1] / "data" / "settle8k_moving_0.3s.h5"
 VARIANTS = {"": ("history", "0.3"), "-frictionless": ("no_history", "0.0")}
 CASES = [b + v for b in BASE_CASES for v in VARIANTS]
 
@@ -94,6 +98,9 @@ def ensure_input(base: str) -> Path:
         return data
     if base == "dense135k":
         cmd = [python_with_h5(), str(HERE / "make_dense.py")]
+    elif base == "dense135k-moving":
+        cmd = [python_with_h5(), str(HERE / "make_dense.py"), "--source", str(MOVING_BED),
+               "--keep-velocities", "--name", base]
     else:
         cmd = [python_with_h5(), str(HERE / "gen_cloud.py"), base]
     print("# generating " + " ".join(cmd), file=sys.stderr)
