@@ -1,6 +1,11 @@
-"""Pictures like the founding paper's Figure 2, from a job's result.h5: the final bed, and
-the particles of the central vertical slice (|y - y_mid| < R) at t = 0.2 s, coloured by
-speed (viridis, 0 to 1.5 m/s: free-fall impacts stay below that, physics.md section 6)."""
+"""Pictures like the founding paper's Figure 2, from the cases' result.h5 files.
+
+Per case: the final bed, and the particles of the central vertical slice
+(|y - y_mid| < R) at t = 0.2 s, coloured by speed (viridis, 0 to 1.5 m/s: free-fall
+impacts stay below that, physics.md section 6). For the study, as the paper draws them:
+2a-b, the final bed of one restitution case as a 3D view of the packing, frictionless and
+frictional; 2c-d, one panel each, frictionless and frictional, with the central slices
+at 0.2 s of all five restitution cases side by side."""
 from __future__ import annotations
 
 import json
@@ -80,3 +85,63 @@ def figure2(result: pathlib.Path, out_dir: pathlib.Path, label: str) -> list[pat
         plt.close(fig)
         written.append(p)
     return written
+
+
+def slice_panel(cases: list[tuple[str, pathlib.Path]], out: pathlib.Path, title: str, t: float = 0.2) -> pathlib.Path:
+    """Figure 2c or 2d: the central slices at time t of several cases, side by side, one
+    colour scale."""
+    fig, axes = plt.subplots(1, len(cases), figsize=(3.2 * len(cases) + 1.2, 4.2), constrained_layout=True,
+                             squeeze=False)
+    sc = None
+    for ax, (label, result) in zip(axes[0], cases):
+        with h5py.File(result, "r") as f:
+            size_x, size_y = footprint(f)
+            first = f["snapshots"][sorted(f["snapshots"], key=int)[0]]
+            zmax = float(np.max(first["positions"][:, 2])) + 0.05
+            snap = snapshot_at(f, t)
+            sc = draw_slice(ax, snap, size_y, f"{label}\nt = {snap.attrs['time']:.2f} s")
+        ax.set_xlim(0, size_x)
+        ax.set_ylim(0, zmax)
+        ax.title.set_fontsize(9)
+    fig.suptitle(title)
+    if sc is not None:
+        fig.colorbar(sc, ax=axes[0].tolist(), shrink=0.8, label="speed (m/s)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def bed_3d(result: pathlib.Path, out: pathlib.Path, title: str, max_spheres: int = 40000) -> pathlib.Path:
+    """Figure 2a or 2b: the final bed as a 3D view of the packing, spheres shaded by
+    height. A 135,000-sphere bed is thinned to its upper layers' footprint-wide sample
+    (every k-th sphere, the top ones kept) so the picture stays legible."""
+    from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the projection)
+
+    with h5py.File(result, "r") as f:
+        size_x, size_y = footprint(f)
+        last = f["snapshots"][sorted(f["snapshots"], key=int)[-1]]
+        x = last["positions"][:]
+        r = last["radii"][:]
+        t_end = float(last.attrs["time"])
+    if len(x) > max_spheres:
+        # keep the spheres one can see: the top of each column, then a sample of the rest
+        order = np.argsort(-x[:, 2])
+        x, r = x[order[:max_spheres]], r[order[:max_spheres]]
+    fig = plt.figure(figsize=(7, 5.6), constrained_layout=True)
+    ax = fig.add_subplot(projection="3d")
+    # marker area in points^2 from the radius in data units: the bed's width spans about
+    # 5 inches of the figure here
+    pts_per_m = 5 * 72 / max(size_x, size_y)
+    s = (2 * r * pts_per_m) ** 2 * 0.8
+    sc = ax.scatter(x[:, 0], x[:, 1], x[:, 2], s=s, c=x[:, 2], cmap="cividis", depthshade=True,
+                    edgecolors="none")
+    ax.set(xlim=(0, size_x), ylim=(0, size_y), zlim=(0, max(0.1, 1.2 * float(x[:, 2].max()))),
+           xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title=f"{title}, t = {t_end:.2f} s")
+    ax.set_box_aspect((size_x, size_y, max(0.1, 1.2 * float(x[:, 2].max()))))
+    ax.view_init(elev=22, azim=-60)
+    fig.colorbar(sc, ax=ax, shrink=0.6, label="height z (m)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

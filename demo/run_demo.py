@@ -6,6 +6,12 @@ at --size reduced by default); shows progress; then writes into --out:
 
     figure1_<plot>.png        the paper's Figure 1: COR profile, kinetic energy, mean speed,
                               packing fraction over time, every case on one plot
+    figure2a/2b_bed_3d.png    the paper's Figure 2a-b: the final bed (e = 0.5) as a 3D view,
+                              frictionless and frictional
+    figure2c/2d_slices.png    Figure 2c-d: the central slices at 0.2 s of the five restitution
+                              cases side by side, frictionless and frictional
+    figure3_*.png             Figure 3 (ours): impact speeds of new contacts and the restitution
+                              applied, before, during and after the bed forms, all cases
     cases/<case>/*.png        Figure 2 pictures per case: the central slice at 0.2 s, the
                               final bed (slice and top view)
     cases/<case>/recording.rrd  the viewer recording (open with `rerun FILE`)
@@ -34,8 +40,11 @@ import httpx
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "demo"))
-from figure2 import figure2  # noqa: E402
+from figure2 import bed_3d, figure2, slice_panel  # noqa: E402
+from figure3 import figure3, load as load_impacts  # noqa: E402
 from paper_study import conclusions  # noqa: E402
+from study_estimate import calibrate, estimate  # noqa: E402
+from study_estimate import duration as long_duration  # noqa: E402
 
 VENV_BIN = pathlib.Path(sys.executable).parent
 ENGINE = pathlib.Path(os.environ.get("FRAZIL_ENGINE_BIN", ROOT / "build" / "bin" / "frazil-engine"))
@@ -99,6 +108,48 @@ class Stack:
                 p.kill()
 
 
+def study_estimate_line(a):
+    """Says how long the study should take here, before it starts (study_estimate.py)."""
+    from frazil_service.studies import PAPER_FRICTION, PAPER_RESTITUTION, SIZES
+
+    schema = json.loads((ROOT / "proto" / "job.schema.json").read_text())
+    dt = schema["properties"]["time"]["properties"]["dt"]["default"]  # the job's default time step
+    size = SIZES[a.size]
+    grid = size["insertion"]["grid"]
+    particles = grid[0] * grid[1] * grid[2]
+    steps = round(size["time"]["duration"] / dt)
+    ns = calibrate(str(ENGINE), a.threads)
+    if ns is None:
+        say("could not calibrate this machine (frazil-engine bench dense135k-moving failed): no estimate")
+        return None
+    cases = [(particles, steps, mu > 0) for _ in PAPER_RESTITUTION for mu in PAPER_FRICTION]
+    est = estimate(cases, a.size, a.workers, ns)
+    say(f"expected: about {long_duration(est.seconds)} for {len(cases)} cases of {particles:,} spheres "
+        f"x {steps:,} steps ({est.how}, {a.threads} thread(s) each; docs/paper-study.md)")
+    return est
+
+
+def study_figures(finished: list[tuple[str, pathlib.Path]], out: pathlib.Path) -> None:
+    """Figures 2a-d and 3 of the whole study (figure2.py, figure3.py)."""
+    def restitution(label: str) -> str:
+        return label.split(", friction")[0]
+
+    fl = [(restitution(l), p) for l, p in finished if l.endswith("friction 0")]
+    fr = [(restitution(l), p) for l, p in finished if not l.endswith("friction 0")]
+    for name, cases, what in (("figure2c_slices", fl, "frictionless"), ("figure2d_slices", fr, "frictional (0.3)")):
+        if cases:
+            slice_panel(cases, out / f"{name}.png", f"Figure 2{name[7]}: {what}, central slice (|y - y_mid| < R)")
+    for name, cases, what in (("figure2a_bed_3d", fl, "frictionless"), ("figure2b_bed_3d", fr, "frictional (0.3)")):
+        pick = [p for l, p in cases if l == "e = 0.5"] or [p for _, p in cases]
+        if pick:
+            bed_3d(pick[0], out / f"{name}.png", f"Figure 2{name[7]}: final bed, e = 0.5, {what}")
+    impacts = [c for c in (load_impacts(l, not l.endswith("friction 0"), p) for l, p in finished) if c is not None]
+    if impacts:
+        figure3(impacts, out)
+    elif finished:
+        say("no impact statistics in these results (an engine from before them): no Figure 3")
+
+
 def on_sigterm(signum, frame):
     raise KeyboardInterrupt  # so that the stack is stopped on the way out
 
@@ -108,11 +159,20 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--size", default="reduced", choices=["tiny", "reduced", "paper"])
     ap.add_argument("--out", type=pathlib.Path, default=ROOT / "demo-output")
-    # One single-threaded worker per core: ten independent cases keep every core busy with
-    # no thread synchronisation at all, the fastest way through a study.
-    ap.add_argument("--workers", type=int, default=os.cpu_count() or 2, help="engine workers")
-    ap.add_argument("--threads", type=int, default=1, help="threads per worker")
+    ap.add_argument("--workers", type=int, default=None, help="engine workers (default: see below)")
+    ap.add_argument("--threads", type=int, default=None, help="threads per worker (default: see below)")
     a = ap.parse_args()
+    # Measured on 2 cores (docs/paper-study.md, "How long it takes"): 8,000-sphere cases go
+    # 13 % faster as two 1-thread workers than one after another on 2 threads (they fit
+    # the caches, and need no synchronisation); 135,000-sphere cases only 4 %, while a
+    # 2-thread worker gives each case's results in half the time and leaves no core idle
+    # at the end when cases differ in length. So: one 1-thread worker per core for the
+    # small sizes, one 2-thread worker per two cores for the paper's.
+    cores = os.cpu_count() or 2
+    if a.threads is None:
+        a.threads = 2 if a.size == "paper" and cores >= 2 else 1
+    if a.workers is None:
+        a.workers = max(1, cores // a.threads)
     if not ENGINE.is_file():
         raise SystemExit(f"[demo] {ENGINE} is missing: run `make build` (make demo does it for you)")
     out = a.out.resolve()
@@ -148,10 +208,12 @@ def main() -> int:
                                         "--engine-id", f"demo-engine-{k}", "--threads", str(a.threads)])
         say(f"started {a.workers} engine worker(s) with {a.threads} threads each")
 
+        expected = study_estimate_line(a)
         r = api.post("/v1/studies", json={"preset": "paper", "size": a.size})
         r.raise_for_status()
         study = r.json()
         sid = study["id"]
+        t_run = time.monotonic()
         say(f"submitted study {sid}: the paper's {study['jobs']} cases at size '{a.size}'")
 
         last_done, last_print = -1, 0.0
@@ -178,6 +240,8 @@ def main() -> int:
             for j in failed:
                 say(f"case {j.get('label') or j['id']} ended {j['state']}: {api.get('/v1/jobs/' + j['id']).json().get('message') or ''}")
 
+        if expected is not None:
+            say(f"the study took {duration(time.monotonic() - t_run)} against the {long_duration(expected.seconds)} expected")
         say("writing the figures")
         for name in ("cor_profile", "kinetic_energy", "mean_speed", "packing_fraction"):
             r = api.get(f"/v1/studies/{sid}/plots/{name}.png")
@@ -217,6 +281,7 @@ def main() -> int:
                 say(f"no recording for {j['id']} (HTTP {rrd.status_code if rrd else '-'}); see logs/service.log")
         finished = [(j.get("label") or j["id"], data / "jobs" / j["id"] / "result.h5") for j in jobs
                     if j["state"] == "finished"]
+        study_figures(finished, out)
         if finished:
             (out / "conclusions.md").write_text(conclusions(finished))
         if rows:
