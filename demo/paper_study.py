@@ -11,6 +11,8 @@ import pathlib
 import h5py
 import numpy as np
 
+import figure3
+
 
 def load(result: pathlib.Path) -> dict:
     with h5py.File(result, "r") as f:
@@ -35,7 +37,8 @@ def conclusions(cases: list[tuple[str, pathlib.Path]]) -> str:
     for label, path in cases:
         s = load(path)
         model, frictional = describe(s["job"])
-        runs.append({"label": label, "model": model, "frictional": frictional, "s": s})
+        runs.append({"label": label, "model": model, "frictional": frictional, "s": s,
+                     "impacts": figure3.load(label, frictional, path)})
     out = ["## The paper's conclusions against our runs", ""]
     for frictional in (False, True):
         group = [r for r in runs if r["frictional"] == frictional]
@@ -77,6 +80,18 @@ def conclusions(cases: list[tuple[str, pathlib.Path]]) -> str:
                        f"until t = {depart:.3f} s; the first particles reach the ground at t = {first_contact:.3f} s, so the "
                        f"curves part only once particles have hit the ground and rebounded. "
                        f"{'**Supported.**' if depart >= first_contact else '**Not supported.**'}")
+            hi = higa[0]["impacts"]
+            if hi is not None:
+                e_max = float(higa[0]["s"]["job"]["restitution"].get("e_max", 0.89))
+                v_c = float(higa[0]["s"]["job"]["restitution"].get("v_c", 0.5))
+                parts = []
+                for phase in figure3.PHASES:
+                    n = hi.speed[phase]["pair"] + hi.speed[phase]["wall"]
+                    if n.sum():
+                        parts.append(f"{phase} the bed forms {100 * (1 - figure3.share_below(n, v_c)):.0f} % of "
+                                     f"{int(n.sum()):,} new contacts")
+                out.append(f"  Figure 3: contacts that began above v_c = {v_c} m/s, where the Higa profile lowers e "
+                           f"below e_max = {e_max}: " + "; ".join(parts) + ".")
         # 3. The biggest differences are in the dilute region.
         if len(group) >= 2:
             t = group[0]["s"]["time"]
@@ -109,6 +124,29 @@ def conclusions(cases: list[tuple[str, pathlib.Path]]) -> str:
                    f"{peak:.2f} m/s at t = {t_peak:.2f} s and the fastest particle reaches "
                    f"{float(np.max(s0['max_speed'])):.2f} m/s (higher layers fall further). "
                    f"{'**Supported.**' if v_low < 1.0 else '**Not supported** for this cloud: the paper must count speeds relative to the bed, or a lower cloud.'}")
+        counted = [r for r in group if r["impacts"] is not None]
+        if counted:
+            rows = []
+            for r in counted:
+                c = r["impacts"]
+                cells = [f"{100 * figure3.share_below(c.speed[ph]['pair'], 1.0):.0f} % / "
+                         f"{100 * figure3.share_below(c.speed[ph]['wall'], 1.0):.0f} %" for ph in figure3.PHASES]
+                rows.append(f"| {r['model']} | {c.bounds[0]:.3f} s, {c.bounds[1]:.3f} s | " + " | ".join(cells) + " |")
+            before = [figure3.share_below(r["impacts"].speed["before"]["pair"], 1.0) for r in counted]
+            after = [figure3.share_below(r["impacts"].speed["after"]["pair"], 1.0) for r in counted]
+            out.append("")
+            out.append("  Counted per contact at first touch (Figure 3a; particle-particle / particle-wall, share of new "
+                       "contacts with normal approach speed below 1 m/s):")
+            out.append("")
+            out.append("  | case | phases end (KE peak, KE below a tenth) | before | during | after |")
+            out.append("  |---|---|---|---|---|")
+            out.extend("  " + row for row in rows)
+            out.append("")
+            ok = min(before) >= 0.5
+            out.append(f"  Before the bed forms (the free fall and the first impacts), {100 * min(before):.0f}-"
+                       f"{100 * max(before):.0f} % of the particle-particle contacts begin below 1 m/s, and "
+                       f"{100 * np.nanmin(after):.0f}-{100 * np.nanmax(after):.0f} % after. Counted this way, "
+                       f"{'**supported**: most free-fall impacts inside the cloud are slower than 1 m/s, although the lowest layer meets the ground faster.' if ok else '**not supported**: most contacts in the free fall begin faster than 1 m/s.'}")
         out.append("")
     # 5. Friction reduces normal damping.
     pairs = []
