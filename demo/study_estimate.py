@@ -20,10 +20,11 @@ from dataclasses import dataclass
 # Whole-case seconds over (particles x steps x calibration ns), 2026-12-17, AMD EPYC
 # (Zen 2, AVX2), engine e5ba352: reduced study with two 1-thread workers (frictional
 # 45.6-51.7 s, frictionless 28.0-34.5 s at 107 ns), the paper case with one 2-thread
-# worker (frictional 569 s at 57 ns; frictionless scaled by the reduced study's ratio).
+# worker (`frazil-engine bench paper135k[-frictionless] --threads 2`: frictional 569 s,
+# frictionless 294 s, at 57 ns).
 SHARE = {
     "reduced": {True: 0.58, False: 0.38},
-    "paper": {True: 0.74, False: 0.48},
+    "paper": {True: 0.74, False: 0.38},
     "tiny": {True: 0.58, False: 0.38},
 }
 
