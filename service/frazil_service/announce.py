@@ -11,7 +11,8 @@ import logging
 
 from frazil_proto import announce, keys
 
-from .db import Database, Job
+from .db import Database
+from .models import Job
 
 log = logging.getLogger("frazil.announce")
 

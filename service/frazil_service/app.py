@@ -1,5 +1,6 @@
 """The FastAPI application: create_app(settings) wires the database, auth, the Zenoh
-dispatcher, the recorder and the routers (api_jobs, api_studies, api_misc)."""
+dispatcher, the recorder (into a Context, context.py) and the API's routers
+(api/main.py)."""
 from __future__ import annotations
 
 import contextlib
@@ -10,7 +11,6 @@ import shutil
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
 from typing import Optional
 
 from fastapi import FastAPI
@@ -18,23 +18,13 @@ from fastapi.openapi.utils import get_openapi
 
 from . import __version__, errors, private_data_dir
 from .auth import Authenticator
+from .context import Context
 from .db import Database
 from .dispatch import Dispatcher
 from .metrics import Metrics, method_label, status_label
 from .settings import Settings
 
 log = logging.getLogger("frazil.service")
-
-
-@dataclass
-class Context:
-    settings: Settings
-    db: Database
-    auth: Authenticator
-    metrics: Metrics
-    dispatcher: Optional[Dispatcher] = None
-    recorder: Optional[subprocess.Popen] = None
-    started: float = field(default_factory=time.time)
 
 
 class BodyTooLarge(Exception):
@@ -190,14 +180,8 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
 
     app.openapi = openapi
 
-    from .api_jobs import router as jobs_router
-    from .api_misc import router as misc_router
-    from .api_packings import router as packings_router
-    from .api_studies import router as studies_router
-    app.include_router(jobs_router)
-    app.include_router(studies_router)
-    app.include_router(misc_router)
-    app.include_router(packings_router)
+    from .api.main import api_router
+    app.include_router(api_router)
     app.add_middleware(LimitsAndMetrics, max_bytes=settings.max_request_bytes, metrics=metrics,
                        upload_bytes=settings.max_upload_bytes)
     return app

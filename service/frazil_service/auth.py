@@ -20,7 +20,8 @@ from typing import Optional
 
 from sqlalchemy import select
 
-from .db import Database, User
+from .db import Database
+from .models import User
 
 LOCAL_USER = "local"
 TOKEN_PREFIX = "fzl_"

@@ -1,83 +1,16 @@
-"""Database: SQLAlchemy 2 tables, the engine (SQLite WAL or PostgreSQL) and sessions.
-
-Times are float seconds since the epoch (UTC), portable across both databases.
-The schema is created and upgraded by the Alembic migrations in migrations/ (see
-migrate()); the tables below must match the newest migration.
+"""The database engine (SQLite WAL or PostgreSQL) and its sessions; the tables are in
+models.py, created and upgraded by the Alembic migrations in migrations/ (see migrate()).
 """
 from __future__ import annotations
 
 import contextlib
 import pathlib
 import threading
-import time
-from typing import Iterator, Optional
+from typing import Iterator
 
-from sqlalchemy import (JSON, BigInteger, Boolean, Float, ForeignKey, Index, Integer, String, Text, create_engine,
-                        event)
+from sqlalchemy import create_engine, event
 from sqlalchemy.engine import Engine
-from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
-
-
-class Base(DeclarativeBase):
-    pass
-
-
-class User(Base):
-    __tablename__ = "users"
-    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
-    name: Mapped[str] = mapped_column(String(64), unique=True)
-    token_hash: Mapped[Optional[str]] = mapped_column(String(64), unique=True, nullable=True)
-    is_admin: Mapped[bool] = mapped_column(Boolean, default=False)
-    created_at: Mapped[float] = mapped_column(Float, default=time.time)
-    # Fair share: when this user's last job was handed to a worker.
-    last_served_at: Mapped[float] = mapped_column(Float, default=0.0)
-
-
-class Study(Base):
-    __tablename__ = "studies"
-    id: Mapped[str] = mapped_column(String(64), primary_key=True)
-    owner_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
-    name: Mapped[str] = mapped_column(String(200))
-    preset: Mapped[Optional[str]] = mapped_column(String(32), nullable=True)
-    size: Mapped[Optional[str]] = mapped_column(String(32), nullable=True)
-    spec: Mapped[dict] = mapped_column(JSON)          # base + axes as submitted (or the preset's)
-    created_at: Mapped[float] = mapped_column(Float, default=time.time)
-
-
-class Job(Base):
-    __tablename__ = "jobs"
-    id: Mapped[str] = mapped_column(String(140), primary_key=True)
-    owner_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
-    study_id: Mapped[Optional[str]] = mapped_column(ForeignKey("studies.id"), nullable=True, index=True)
-    study_index: Mapped[Optional[int]] = mapped_column(Integer, nullable=True)
-    label: Mapped[Optional[str]] = mapped_column(String(200), nullable=True)  # a study member's case
-    name: Mapped[str] = mapped_column(String(200))
-    state: Mapped[str] = mapped_column(String(16), index=True)
-    priority: Mapped[int] = mapped_column(Integer, default=0)
-    document: Mapped[dict] = mapped_column(JSON)
-    particles: Mapped[int] = mapped_column(BigInteger)
-    steps: Mapped[int] = mapped_column(BigInteger)
-    cost: Mapped[float] = mapped_column(Float)                   # particles x steps, for quotas
-    created_at: Mapped[float] = mapped_column(Float, default=time.time)
-    started_at: Mapped[Optional[float]] = mapped_column(Float, nullable=True)
-    finished_at: Mapped[Optional[float]] = mapped_column(Float, nullable=True)
-    updated_at: Mapped[float] = mapped_column(Float, default=time.time)
-    engine_id: Mapped[Optional[str]] = mapped_column(String(140), nullable=True, index=True)
-    attempt: Mapped[int] = mapped_column(Integer, default=0)     # dispatches that counted (1 = first run)
-    lost: Mapped[int] = mapped_column(Integer, default=0)        # times its engine vanished mid-run
-    requeues: Mapped[int] = mapped_column(Integer, default=0)    # every return to the queue
-    progress: Mapped[float] = mapped_column(Float, default=0.0)
-    eta_s: Mapped[float] = mapped_column(Float, default=-1.0)
-    message: Mapped[str] = mapped_column(Text, default="")
-    summary: Mapped[Optional[dict]] = mapped_column(JSON, nullable=True)  # latest statistics row
-    summary_step: Mapped[int] = mapped_column(Integer, default=-1)
-    wall_seconds: Mapped[Optional[float]] = mapped_column(Float, nullable=True)
-    # The running assignment (migration 0002): what an engine's messages must carry.
-    assignment_token: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
-    control_token: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
-    engine_secret_hash: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
-
-    __table_args__ = (Index("ix_jobs_state_owner", "state", "owner_id"),)
+from sqlalchemy.orm import Session, sessionmaker
 
 
 def make_engine(url: str) -> Engine:

@@ -51,7 +51,8 @@ from sqlalchemy import select, update
 from . import fabric_config
 from . import queue as q
 from .announce import declare_announcer
-from .db import Database, Job
+from .db import Database
+from .models import Job
 from .fabric_credentials import FabricCredentials
 from .file_transfer import FileTransfers
 from .results import clean, result_summary

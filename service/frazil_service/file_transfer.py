@@ -89,7 +89,7 @@ class FileTransfers:
         the others' are stale)."""
         from sqlalchemy import select
         from . import queue as q
-        from .db import Job
+        from .models import Job
         with self.d.db.read() as s:
             running = s.execute(select(Job.id).where(Job.state == q.RUNNING)).scalars().all()
         for job_id in running:

@@ -5,7 +5,8 @@ from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
 from prometheus_client.core import GaugeMetricFamily
 from sqlalchemy import func, select
 
-from .db import Database, Job
+from .db import Database
+from .models import Job
 from .queue import STATES
 
 

@@ -205,7 +205,7 @@ def stage_input(settings, session, user, doc: dict) -> Optional[pathlib.Path]:
     """The file a job's insertion.packing or insertion.from_job names, for this user, or
     None; JobDocumentError if it names nothing of theirs."""
     from . import queue as q
-    from .db import Job
+    from .models import Job
     ins = doc.get("insertion") if isinstance(doc, dict) else None
     if not isinstance(ins, dict) or ins.get("kind") != "hdf5":
         return None

@@ -25,7 +25,7 @@ from frazil_proto import codec
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
-from .db import Job, User
+from .models import Job, User
 
 # The states of proto/v1/common.fbs (JobState), by their JSON names.
 _N = codec.JOB_STATE_NAMES

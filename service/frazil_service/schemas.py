@@ -189,6 +189,15 @@ class SeriesOut(BaseModel):
     series: dict[str, list[Optional[float]]]
 
 
+class PackingOut(BaseModel):
+    id: str
+    name: str
+    particles: int
+    datasets: list[str] = Field(description="positions, and radii and velocities where the upload had them")
+    bytes: int
+    created_at: dt.datetime
+
+
 class EngineOut(BaseModel):
     engine_id: str
     alive_since: dt.datetime

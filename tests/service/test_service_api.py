@@ -121,7 +121,7 @@ def test_auth_isolation_and_401(app_factory):
 
 def test_tokens_are_stored_hashed(app_factory):
     from frazil_service.auth import add_user, hash_token
-    from frazil_service.db import User
+    from frazil_service.models import User
     client, _ = app_factory()
     db = client.app.state.ctx.db
     token = add_user(db, "carol")
@@ -183,7 +183,7 @@ def test_priority_bounds(app_client):
 
 def test_state_machine():
     from frazil_service import queue as q
-    from frazil_service.db import Job
+    from frazil_service.models import Job
     job = Job(id="job-x", state=q.QUEUED, progress=0.0, requeues=0, lost=0)
     q.transition(job, q.RUNNING)
     assert job.started_at is not None

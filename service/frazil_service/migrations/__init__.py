@@ -1,6 +1,6 @@
 """Alembic migrations of the service database, run programmatically at start-up.
 
-New revision: edit db.py, then add a file to versions/ (by hand or with
+New revision: edit models.py, then add a file to versions/ (by hand or with
 `alembic -c <ini with script_location = frazil_service:migrations> revision -m ...`).
 """
 from __future__ import annotations

@@ -1,6 +1,6 @@
 from alembic import context
 
-from frazil_service.db import Base
+from frazil_service.models import Base
 
 connection = context.config.attributes.get("connection")
 if connection is None:  # `alembic` command line: build one from the ini's URL

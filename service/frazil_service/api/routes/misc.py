@@ -1,30 +1,27 @@
 """/v1/engines, /v1/me, /healthz, /metrics."""
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Response
+from fastapi import APIRouter, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
-from sqlalchemy import select, text
+from sqlalchemy import text
 
-from . import __version__
-from . import queue as q
-from .api_jobs import active_load
-from .db import Job
-from .deps import UserDep, get_ctx
-from .schemas import EngineOut, Health, Me, ts
+from ... import __version__, crud
+from ...schemas import EngineOut, Health, Me, ts
+from ..deps import CtxDep, CurrentUser, SessionDep
 
 router = APIRouter()
 
 
 @router.get("/v1/engines", operation_id="list_engines", response_model=list[EngineOut], tags=["engines"],
             summary="Engine workers alive (liveliness) and, for an admin, the job each runs")
-def engines(user: UserDep, ctx=Depends(get_ctx)):
+def engines(user: CurrentUser, ctx: CtxDep):
     if ctx.dispatcher is None:
         return []
     alive = ctx.dispatcher.alive_engines()
     running: dict = {}
     if user.is_admin:  # another user's job id is theirs to know (issue 15, finding 10)
         with ctx.db.read() as s:
-            running = dict(s.execute(select(Job.engine_id, Job.id).where(Job.state == q.RUNNING)).all())
+            running = crud.running_job_by_engine(s)
     return [EngineOut(engine_id=e.engine_id, alive_since=ts(e.alive_since), host=e.host, version=e.version,
                       threads=e.threads, job_id=running.get(e.engine_id), last_request=ts(e.last_request),
                       jobs_run=e.jobs_run)
@@ -32,9 +29,8 @@ def engines(user: UserDep, ctx=Depends(get_ctx)):
 
 
 @router.get("/v1/me", operation_id="get_me", response_model=Me, tags=["users"], summary="Who the token belongs to, and quota use")
-def me(user: UserDep, ctx=Depends(get_ctx)):
-    with ctx.db.read() as s:
-        n, cost = active_load(s, user.id)
+def me(user: CurrentUser, ctx: CtxDep, s: SessionDep):
+    n, cost = crud.active_load(s, user.id)
     quota = not user.is_admin
     return Me(name=user.name, is_admin=user.is_admin, auth="open" if ctx.auth.open_mode() else "token",
               queued_or_running=n, particle_steps_active=cost,
@@ -43,7 +39,7 @@ def me(user: UserDep, ctx=Depends(get_ctx)):
 
 
 @router.get("/healthz", operation_id="get_health", response_model=Health, tags=["service"], summary="Liveness: database and Zenoh")
-def healthz(ctx=Depends(get_ctx)):
+def healthz(ctx: CtxDep):
     try:
         with ctx.db.read() as s:
             s.execute(text("SELECT 1"))
@@ -61,5 +57,5 @@ def healthz(ctx=Depends(get_ctx)):
 
 @router.get("/metrics", operation_id="get_metrics", tags=["service"], summary="Prometheus metrics", response_class=Response,
             responses={200: {"content": {"text/plain": {}}}})
-def metrics(ctx=Depends(get_ctx)):
+def metrics(ctx: CtxDep):
     return Response(generate_latest(ctx.metrics.registry), media_type=CONTENT_TYPE_LATEST)

@@ -2,24 +2,28 @@
 plots and the summary table."""
 from __future__ import annotations
 
+import csv
+import io
+import shutil
 import time
 from collections import Counter
 
-from fastapi import APIRouter, Depends, Query, Response
+from fastapi import APIRouter, Query, Response
 from fastapi.exceptions import RequestValidationError
-from sqlalchemy import func, select
 from typing_extensions import Annotated
 
-from . import plots
-from . import queue as q
-from . import studies as st
-from .api_jobs import _cached_png, check_quota, delete_files, new_job, placed_inputs
-from .db import Job, Study
-from .deps import UserDep, analyse_all_or_422, get_ctx, owner_names, visible_study
-from .jobdoc import restitution_with_defaults
-from .results import NoResult, read_series, series_file
-from .schemas import (CLASSIC_PLOTS, PlotName, Preset, SeriesFormat, StudyCreate, StudyDetail, StudyMember, StudyPage,
-                      StudyPublic, StudySummary, SummaryRow, ts)
+from ... import crud, plots
+from ... import queue as q
+from ... import studies as st
+from ...job_files import delete_job_files, placed_inputs
+from ...jobdoc import restitution_with_defaults
+from ...models import Job, Study
+from ...plot_cache import cached_png
+from ...results import NoResult, read_series, series_file
+from ...schemas import (CLASSIC_PLOTS, PlotName, Preset, SeriesFormat, StudyCreate, StudyDetail, StudyMember, StudyPage,
+                        StudyPublic, StudySummary, SummaryRow, ts)
+from ..admission import analyse_all_or_422, check_quota
+from ..deps import CtxDep, CurrentUser, SessionDep, SettingsDep, visible_study
 
 router = APIRouter(prefix="/v1/studies", tags=["studies"])
 PNG = {"content": {"image/png": {}}, "description": "PNG image"}
@@ -46,10 +50,6 @@ def _study_out(study: Study, owner: str, members: list[Job], detail: bool = Fals
     return StudyPublic(**data)
 
 
-def _members(s, study_id: str) -> list[Job]:
-    return list(s.execute(select(Job).where(Job.study_id == study_id).order_by(Job.study_index, Job.id)).scalars())
-
-
 def member_styles(spec: dict, members: list[Job]) -> dict[str, dict]:
     """Two axes (the paper's case): colour by the first axis' value, line style by the
     second (dashed for its first value, e.g. frictionless); otherwise the default cycle."""
@@ -68,7 +68,7 @@ def member_styles(spec: dict, members: list[Job]) -> dict[str, dict]:
 
 
 @router.get("/presets", operation_id="list_study_presets", response_model=list[Preset], summary="Named studies (the founding paper's) and their sizes")
-def presets(user: UserDep):
+def presets(user: CurrentUser):
     return [Preset(name=name, jobs=len(st.PAPER_RESTITUTION) * len(st.PAPER_FRICTION), **p)
             for name, p in st.PRESETS.items()]
 
@@ -76,7 +76,7 @@ def presets(user: UserDep):
 @router.post("", operation_id="create_study", status_code=201, response_model=StudyDetail, summary="Create a study: expand base x axes into jobs",
              responses={422: {"description": "Invalid spec or member document (detail names member and field)"},
                         429: {"description": "Quota exceeded"}})
-def create_study(body: StudyCreate, user: UserDep, response: Response, ctx=Depends(get_ctx)):
+def create_study(body: StudyCreate, user: CurrentUser, response: Response, ctx: CtxDep):
     try:
         if body.preset is not None:
             if body.base is not None or body.axes:
@@ -111,11 +111,11 @@ def create_study(body: StudyCreate, user: UserDep, response: Response, ctx=Depen
         jobs = []
         for m, f in zip(members, facts):
             # Tiny creation-time offsets keep the members in index order in the FIFO.
-            job = new_job(user, f, body.priority, now + m.index * 1e-6,
+            job = crud.new_job(user, f, body.priority, now + m.index * 1e-6,
                           job_id=st.member_id(study_id, m.index, len(members)), study_id=study_id, index=m.index,
                           label=m.label, name=st.job_name(name, m.label))
             jobs.append(job)
-        with placed_inputs(ctx, [(j.id, f) for j, f in zip(jobs, facts)]):
+        with placed_inputs(ctx.settings, [(j.id, f) for j, f in zip(jobs, facts)]):
             s.add_all(jobs)
             s.flush()
     ctx.metrics.jobs_submitted.inc(len(jobs))
@@ -124,39 +124,33 @@ def create_study(body: StudyCreate, user: UserDep, response: Response, ctx=Depen
 
 
 @router.get("", operation_id="list_studies", response_model=StudyPage, summary="List studies (yours; an admin sees all)")
-def list_studies(user: UserDep, ctx=Depends(get_ctx),
+def list_studies(user: CurrentUser, s: SessionDep,
                  limit: Annotated[int, Query(ge=1, le=500)] = 50,
                  offset: Annotated[int, Query(ge=0, le=10 ** 9)] = 0):
-    with ctx.db.read() as s:
-        cond = [] if user.is_admin else [Study.owner_id == user.id]
-        total = s.execute(select(func.count()).select_from(Study).where(*cond)).scalar_one()
-        rows = s.execute(select(Study).where(*cond).order_by(Study.created_at.desc(), Study.id)
-                         .limit(limit).offset(offset)).scalars().all()
-        names = owner_names(s, [r.owner_id for r in rows])
-        items = [_study_out(r, names.get(r.owner_id, "?"), _members(s, r.id)) for r in rows]
+    total, rows = crud.list_studies(s, user, limit, offset)
+    names = crud.owner_names(s, [r.owner_id for r in rows])
+    items = [_study_out(r, names.get(r.owner_id, "?"), crud.study_members(s, r.id)) for r in rows]
     return StudyPage(total=total, limit=limit, offset=offset, items=items)
 
 
 @router.get("/{study_id}", operation_id="get_study", response_model=StudyDetail, summary="Study status and its member jobs")
-def get_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
-    with ctx.db.read() as s:
-        study = visible_study(s, study_id, user)
-        return _study_out(study, owner_names(s, [study.owner_id]).get(study.owner_id, "?"), _members(s, study_id),
-                          detail=True)
+def get_study(study_id: str, user: CurrentUser, s: SessionDep):
+    study = visible_study(s, study_id, user)
+    return _study_out(study, crud.owner_name(s, study.owner_id), crud.study_members(s, study_id), detail=True)
 
 
 @router.post("/{study_id}/cancel", operation_id="cancel_study", response_model=StudyDetail, summary="Cancel every queued or running member")
-def cancel_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
+def cancel_study(study_id: str, user: CurrentUser, ctx: CtxDep):
     tell = []
     with ctx.db.write() as s:
         study = visible_study(s, study_id, user)
-        members = _members(s, study_id)
+        members = crud.study_members(s, study_id)
         for job in members:
             if job.state in q.ACTIVE:
                 if job.state == q.RUNNING:
                     tell.append(job.id)
                 q.transition(job, q.CANCELLED, message=f"study cancelled by {user.name}")
-        out = _study_out(study, owner_names(s, [study.owner_id]).get(study.owner_id, "?"), members, detail=True)
+        out = _study_out(study, crud.owner_name(s, study.owner_id), members, detail=True)
     if ctx.dispatcher is not None:
         for job_id in tell:
             ctx.dispatcher.cancel(job_id, f"study cancelled by {user.name}")
@@ -164,22 +158,18 @@ def cancel_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
 
 
 @router.delete("/{study_id}", operation_id="delete_study", status_code=204, summary="Delete a study, its jobs and their files")
-def delete_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
+def delete_study(study_id: str, user: CurrentUser, ctx: CtxDep):
     with ctx.db.write() as s:
         study = visible_study(s, study_id, user)
-        members = _members(s, study_id)
+        members = crud.study_members(s, study_id)
         tell = [(j.id, j.control_token or "") for j in members if j.state == q.RUNNING]
         ids = [j.id for j in members]
-        for j in members:
-            s.delete(j)
-        s.flush()
-        s.delete(study)
+        crud.delete_study(s, study, members)
     if ctx.dispatcher is not None:
         for job_id, control_token in tell:
             ctx.dispatcher.cancel(job_id, f"deleted by {user.name}", control_token)
     for job_id in ids:
-        delete_files(ctx, job_id)
-    import shutil
+        delete_job_files(ctx.settings, job_id)
     shutil.rmtree(ctx.settings.data_dir / "studies" / study_id, ignore_errors=True)
     return Response(status_code=204)
 
@@ -187,14 +177,11 @@ def delete_study(study_id: str, user: UserDep, ctx=Depends(get_ctx)):
 @router.get("/{study_id}/summary", operation_id="get_study_summary", response_model=StudySummary,
             summary="Per job: final kinetic energy, mean speed, packing fraction, coordination, wall time",
             responses={200: {"content": {"text/csv": {}}}})
-def study_summary(study_id: str, user: UserDep, ctx=Depends(get_ctx), format: SeriesFormat = SeriesFormat.json):
-    with ctx.db.read() as s:
-        study = visible_study(s, study_id, user)
-        rows = [st.summary_row(j) for j in _members(s, study_id)]
-        name = study.name
+def study_summary(study_id: str, user: CurrentUser, s: SessionDep, format: SeriesFormat = SeriesFormat.json):
+    study = visible_study(s, study_id, user)
+    rows = [st.summary_row(j) for j in crud.study_members(s, study_id)]
+    name = study.name
     if format == SeriesFormat.csv:
-        import csv
-        import io
         buf = io.StringIO()
         cols = list(SummaryRow.model_fields)
         w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
@@ -208,14 +195,11 @@ def study_summary(study_id: str, user: UserDep, ctx=Depends(get_ctx), format: Se
 
 @router.get("/{study_id}/plots/{name}.png", operation_id="get_study_plot", response_class=Response, responses={200: PNG},
             summary="Comparison plot overlaying every member (the paper's Figure 1 panels)")
-def study_plot(study_id: str, name: PlotName, user: UserDep, ctx=Depends(get_ctx)):
-    with ctx.db.read() as s:
-        study = visible_study(s, study_id, user)
-        members = _members(s, study_id)
-        for j in members:
-            s.expunge(j)
-        title = f"{study.name}: {plots.series_title(name.value)[0]}"
-    schema = str(ctx.settings.job_schema)
+def study_plot(study_id: str, name: PlotName, user: CurrentUser, s: SessionDep, settings: SettingsDep):
+    study = visible_study(s, study_id, user)
+    members = crud.study_members(s, study_id)
+    title = f"{study.name}: {plots.series_title(name.value)[0]}"
+    schema = str(settings.job_schema)
     if name == PlotName.cor_profile:
         entries = []
         for j in members:
@@ -226,11 +210,11 @@ def study_plot(study_id: str, name: PlotName, user: UserDep, ctx=Depends(get_ctx
         return Response(plots.cor_plot(entries, title=title), media_type="image/png")
     sources = []
     for j in members:
-        p = series_file(ctx.settings.job_dir(j.id), j.state == q.FINISHED)
+        p = series_file(settings.job_dir(j.id), j.state == q.FINISHED)
         if p is not None:
             sources.append((j, p))
     done = bool(members) and all(j.state in q.TERMINAL for j in members)
-    cache = ctx.settings.data_dir / "studies" / study_id / f"{name.value}.png" if done else None
+    cache = settings.data_dir / "studies" / study_id / f"{name.value}.png" if done else None
     mtime = max((p.stat().st_mtime for _, p in sources), default=0.0) if done else None
 
     styles = member_styles(study.spec, members)
@@ -245,4 +229,4 @@ def study_plot(study_id: str, name: PlotName, user: UserDep, ctx=Depends(get_ctx
                 continue
         return plots.series_plot(name.value, data, title=title)
 
-    return Response(_cached_png(cache, mtime, render), media_type="image/png")
+    return Response(cached_png(cache, mtime, render), media_type="image/png")

@@ -1,0 +1,115 @@
+"""The database queries of the API's routes (as the FastAPI full-stack template's
+app/crud.py): reads and writes of users, jobs and studies in a session the caller holds
+(api/deps.py's SessionDep for reads, Database.write() for writes). No HTTP here: a
+missing or another user's row is None, and the route answers 404."""
+from __future__ import annotations
+
+from typing import Iterable, Optional
+
+from sqlalchemy import bindparam, func, select
+from sqlalchemy.engine import Connection, Row
+from sqlalchemy.orm import Session
+
+from . import queue as q
+from .auth import Principal
+from .jobdoc import JobFacts
+from .models import Job, Study, User
+
+
+def visible_job(s: Session, job_id: str, user: Principal) -> Optional[Job]:
+    """The job if this user may see it: their own, or any for an admin."""
+    job = s.get(Job, job_id)
+    if job is None or (not user.is_admin and job.owner_id != user.id):
+        return None
+    return job
+
+
+def visible_study(s: Session, study_id: str, user: Principal) -> Optional[Study]:
+    st = s.get(Study, study_id)
+    if st is None or (not user.is_admin and st.owner_id != user.id):
+        return None
+    return st
+
+
+def owner_names(s: Session, ids: Iterable[int]) -> dict[int, str]:
+    ids = set(ids)
+    if not ids:
+        return {}
+    return dict(s.execute(select(User.id, User.name).where(User.id.in_(ids))).all())
+
+
+def owner_name(s: Session, owner_id: int) -> str:
+    return owner_names(s, [owner_id]).get(owner_id, "?")
+
+
+def active_load(s: Session, owner_id: int) -> tuple[int, float]:
+    """(queued or running jobs, their particles x steps) of one user, for quotas."""
+    n, cost = s.execute(select(func.count(), func.coalesce(func.sum(Job.cost), 0.0))
+                        .where(Job.owner_id == owner_id, Job.state.in_(q.ACTIVE))).one()
+    return int(n), float(cost)
+
+
+def new_job(user: Principal, facts: JobFacts, priority: int, now: float, job_id: Optional[str] = None,
+            study_id: Optional[str] = None, index: Optional[int] = None, label: Optional[str] = None,
+            name: Optional[str] = None) -> Job:
+    """A queued job's row (not added to any session)."""
+    doc = facts.document
+    return Job(id=job_id or q.new_job_id(), owner_id=user.id, study_id=study_id, study_index=index, label=label,
+               name=(name or str(doc.get("name", "job")))[:200], state=q.QUEUED, priority=priority, document=doc,
+               particles=facts.particles, steps=facts.steps, cost=facts.particle_steps, created_at=now,
+               updated_at=now, attempt=0, lost=0, requeues=0, progress=0.0, eta_s=-1.0, message="",
+               summary=None, summary_step=-1)
+
+
+def list_jobs(s: Session, user: Principal, states: Optional[list[str]], owner: Optional[str],
+              study: Optional[str], limit: int, offset: int) -> tuple[int, list[Job]]:
+    """(how many match, one page of them, newest first): this user's, or anyone's for an admin."""
+    cond = []
+    if not user.is_admin:
+        cond.append(Job.owner_id == user.id)
+    if owner is not None:
+        uid = s.execute(select(User.id).where(User.name == owner)).scalar_one_or_none()
+        cond.append(Job.owner_id == (uid if uid is not None else -1))
+    if states:
+        cond.append(Job.state.in_(states))
+    if study is not None:
+        cond.append(Job.study_id == study)
+    total = s.execute(select(func.count()).select_from(Job).where(*cond)).scalar_one()
+    rows = s.execute(select(Job).where(*cond).order_by(Job.created_at.desc(), Job.id)
+                     .limit(limit).offset(offset)).scalars().all()
+    return total, list(rows)
+
+
+# Core (not ORM) select of one job with its owner's name: a third of the ORM's cost.
+_JOB_BY_ID = (select(*Job.__table__.columns, User.name.label("owner_name"))
+              .join(User, User.id == Job.owner_id).where(Job.id == bindparam("id")))
+
+
+def job_row_with_owner(conn: Connection, job_id: str) -> Optional[Row]:
+    """The job's columns and `owner_name`, as a plain row (the status-polling path)."""
+    return conn.execute(_JOB_BY_ID, {"id": job_id}).first()
+
+
+def running_job_by_engine(s: Session) -> dict[str, str]:
+    """engine id -> the id of the job it runs."""
+    return dict(s.execute(select(Job.engine_id, Job.id).where(Job.state == q.RUNNING)).all())
+
+
+def study_members(s: Session, study_id: str) -> list[Job]:
+    return list(s.execute(select(Job).where(Job.study_id == study_id).order_by(Job.study_index, Job.id)).scalars())
+
+
+def list_studies(s: Session, user: Principal, limit: int, offset: int) -> tuple[int, list[Study]]:
+    cond = [] if user.is_admin else [Study.owner_id == user.id]
+    total = s.execute(select(func.count()).select_from(Study).where(*cond)).scalar_one()
+    rows = s.execute(select(Study).where(*cond).order_by(Study.created_at.desc(), Study.id)
+                     .limit(limit).offset(offset)).scalars().all()
+    return total, list(rows)
+
+
+def delete_study(s: Session, study: Study, members: list[Job]) -> None:
+    """The study's row and its members' (members first: they reference it)."""
+    for j in members:
+        s.delete(j)
+    s.flush()
+    s.delete(study)

@@ -1,0 +1,34 @@
+"""A job's folder in the service's DATA (DATA/jobs/{id}/, proto/keys.md "Job files"):
+placing its input file at submission, and removing the folder with the job."""
+from __future__ import annotations
+
+import contextlib
+import shutil
+from typing import Iterator
+
+from .jobdoc import JobFacts
+from .packings import place_input
+from .settings import Settings
+
+
+@contextlib.contextmanager
+def placed_inputs(settings: Settings, jobs: list[tuple[str, JobFacts]]) -> Iterator[None]:
+    """Puts each job's staged input at DATA/jobs/{id}/input.h5 before its row is committed
+    (a worker may take it at once), and takes the folders away again if the commit fails."""
+    placed = []
+    try:
+        for job_id, facts in jobs:
+            if facts.input_file is not None:
+                place_input(settings, job_id, facts.input_file)
+                placed.append(job_id)
+        yield
+    except BaseException:
+        for job_id in placed:
+            delete_job_files(settings, job_id)
+        raise
+
+
+def delete_job_files(settings: Settings, job_id: str) -> None:
+    d = settings.job_dir(job_id)
+    if d.is_dir():
+        shutil.rmtree(d, ignore_errors=True)
