@@ -329,7 +329,7 @@ class Job:
 
     def series(self, names: Optional[Sequence[str]] = None) -> "pandas.DataFrame":
         """The diagnostics over time as a DataFrame indexed by `time` (s); while the job runs,
-        those of its last checkpoint (`df.attrs["source"] == "checkpoint"`)."""
+        those its statistics stream carried so far (`df.attrs["source"] == "stream"`)."""
         params = {"names": ",".join(names)} if names else {}
         return _frame(SeriesOut.model_validate(self.client._json("GET", f"/v1/jobs/{self.id}/series", params=params)))
 

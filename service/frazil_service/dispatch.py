@@ -10,7 +10,9 @@ One Zenoh session. Callbacks run on Zenoh's threads:
   it becomes finished if its result.h5 exists, else it goes back to the queue.
 - `frazil/v1/jobs/*/status`: state changes are written at once; progress and ETA, and
   the statistics of `.../stats` (the latest row is the job's summary), are coalesced in
-  memory and written every `stats_flush_s`.
+  memory and written every `stats_flush_s`; every statistics row also goes into the job's
+  record of the stream (stream_series.py), which answers its series until result.h5 is
+  there.
 - Every status and statistic is bound to its assignment (docs/security.md): it counts
   only on its own job's key, naming the engine the job was handed to and carrying that
   assignment's token, while the job runs. Anything else is dropped and counted in
@@ -50,11 +52,12 @@ from sqlalchemy import select, update
 
 from . import fabric_config
 from . import queue as q
+from . import stream_series
 from .announce import declare_announcer
 from .db import Database
-from .models import Job
 from .fabric_credentials import FabricCredentials
 from .file_transfer import FileTransfers
+from .models import Job
 from .results import clean, result_summary
 from .settings import Settings
 
@@ -110,6 +113,7 @@ class _Pending:
     eta_s: Optional[float] = None
     stats: Optional[dict] = None
     step: int = -1
+    rows: list = field(default_factory=list)  # every statistics row since the last flush, as they came
     at: float = field(default_factory=time.time)
     token: Optional[str] = None   # the assignment it came with (None: a trusted in-process call)
 
@@ -459,7 +463,7 @@ class Dispatcher:
             with self._pending_lock:
                 p = self._pending.get(job_id)
                 if p is None or p.token != token:
-                    p = self._pending[job_id] = _Pending(token=token)
+                    p = self._pending[job_id] = _Pending(token=token, rows=p.rows if p else [])
                 p.progress, p.eta_s = progress, eta_s
             return None
         deferred = False
@@ -543,7 +547,18 @@ class Dispatcher:
         q.transition(job, q.FINISHED, message=message, summary=summary, wall_seconds=wall,
                      summary_step=max(step, job.summary_step))
         with self._pending_lock:
-            self._pending.pop(job.id, None)
+            p = self._pending.pop(job.id, None)
+        if p is not None and p.rows:
+            self._record(job.id, p.rows)
+
+    def _record(self, job_id: str, rows: list[dict]) -> None:
+        """Appends statistics rows (each checked against its assignment when it came) to the
+        job's record of the stream. Called inside a write transaction that found the job's
+        row: a job deleted meanwhile (its folder removed after its row) gets no folder back."""
+        try:
+            stream_series.append(self.settings.job_dir(job_id), rows)
+        except OSError as e:
+            log.warning("job %s: cannot record %d statistics rows: %s", job_id, len(rows), e)
 
     def _on_stats(self, sample) -> None:
         from frazil_proto import codec
@@ -564,9 +579,12 @@ class Dispatcher:
         with self._pending_lock:
             p = self._pending.get(st.job_id)
             if p is None or p.token != st.token:
-                p = self._pending[st.job_id] = _Pending(token=st.token)
+                # A new assignment: its progress and summary start afresh; the rows already
+                # taken stay to be recorded (the record's own rule orders a resume's repeats).
+                p = self._pending[st.job_id] = _Pending(token=st.token, rows=p.rows if p else [])
             if st.step >= p.step:
                 p.stats, p.step = values, st.step
+            p.rows.append(values)
 
     def _flush(self) -> None:
         with self._pending_lock:
@@ -589,6 +607,8 @@ class Dispatcher:
                 if p.stats is not None:
                     s.execute(update(Job).where(*held, Job.summary_step <= p.step)
                               .values(summary=clean(p.stats), summary_step=p.step))
+                if p.rows and s.get(Job, job_id) is not None:
+                    self._record(job_id, p.rows)
 
     def _flush_loop(self) -> None:
         while not self._stop.wait(self.settings.stats_flush_s):

@@ -1,7 +1,9 @@
-"""Reading a job's files: result.h5 (finished) or checkpoint.h5 (series so far).
+"""A job's series and results: result.h5 once the run finished, else the service's record
+of the Statistics stream (stream_series.py: the run so far). Never checkpoint.h5, the
+engine's private resume format.
 
-Layout: docs/engine.md. Both files are written under a temporary name and renamed, so a
-reader sees a complete file or none.
+Layout of result.h5: docs/engine.md; it is written under a temporary name and renamed, so
+a reader sees a complete file or none.
 """
 from __future__ import annotations
 
@@ -10,9 +12,12 @@ import io
 import json
 import math
 import pathlib
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
+
+from . import stream_series
 
 SUMMARY_FIELDS = ("kinetic_energy", "mean_speed", "packing_fraction", "packing_fraction_p99",
                   "coordination_number", "bed_height_max", "max_speed", "contacts", "time", "step")
@@ -27,17 +32,43 @@ def _h5():
     return h5py
 
 
-def series_file(job_dir: pathlib.Path, finished: bool) -> Optional[pathlib.Path]:
+RESULT = "result"  # SeriesOut.source: result.h5 /series
+STREAM = "stream"  # SeriesOut.source: the Statistics stream's record
+
+
+@dataclass(frozen=True)
+class SeriesSource:
+    """Where a job's series come from now: `kind` RESULT (path: result.h5) or STREAM (path:
+    the record in the job's folder)."""
+    kind: str
+    path: pathlib.Path
+
+    def read(self, names: Optional[list[str]] = None) -> dict[str, np.ndarray]:
+        if self.kind == RESULT:
+            return read_series(self.path, names)
+        try:
+            return stream_series.read_series(self.path.parent, names)
+        except stream_series.RecordError as e:
+            raise NoResult(str(e)) from None
+
+    def mtime(self) -> float:
+        return self.path.stat().st_mtime
+
+
+def series_source(job_dir: pathlib.Path) -> Optional[SeriesSource]:
+    """result.h5 when it is there (a finished run), else the stream's record (running, or
+    ended without a result), else None."""
     res = job_dir / "result.h5"
     if res.is_file():
-        return res
-    ck = job_dir / "checkpoint.h5"
-    if ck.is_file():
-        return ck
+        return SeriesSource(RESULT, res)
+    rec = stream_series.record_path(job_dir)
+    if rec.is_file():
+        return SeriesSource(STREAM, rec)
     return None
 
 
 def read_series(path: pathlib.Path, names: Optional[list[str]] = None) -> dict[str, np.ndarray]:
+    """result.h5 /series as columns: time, step, then the other names sorted."""
     h5py = _h5()
     try:
         with h5py.File(path, "r") as f:

@@ -184,7 +184,9 @@ class StudySummary(BaseModel):
 
 class SeriesOut(BaseModel):
     job_id: str
-    source: str = Field(description="result (finished run) or checkpoint (the run so far)")
+    source: str = Field(description="result: result.h5 /series (a finished run); stream: the run so far, as "
+                                     "the engine's statistics stream carried it (every diagnostics row, not "
+                                     "decimated; rows sent while the service was down are missing until result.h5)")
     rows: int
     series: dict[str, list[Optional[float]]]
 

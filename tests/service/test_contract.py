@@ -65,3 +65,15 @@ def test_service_viewer_and_demo_use_the_listed_names():
         text = (ROOT / "demo" / src).read_text()
         used = {m.group(1) for m in re.finditer(r"[\"'](\w+)[\"']", text) if m.group(1).startswith(prefixes)}
         assert used and used <= listed | {"cor_profile"}, (src, used - listed)
+
+
+def test_the_service_never_opens_the_engines_checkpoint():
+    """checkpoint.h5 is the engine's private resume format: the service stores it and hands
+    it back for a resume (file_transfer.py), and reads series from result.h5 or its record
+    of the statistics stream (the behaviour: test_service_api, test_service_e2e)."""
+    for path in (ROOT / "service" / "frazil_service").rglob("*.py"):
+        text = path.read_text()
+        assert not re.search(r"h5py\.File\([^)]*(ck|checkpoint)", text), path.name
+        for line in text.splitlines():
+            if "checkpoint.h5" in line:
+                assert "h5py" not in line and "series" not in line, f"{path.name}: {line.strip()}"

@@ -336,26 +336,42 @@ def test_migrations_reach_head(app_client):
     assert current(app_client.app.state.ctx.db.engine) == "0002"  # 0002: assignment tokens
 
 
-def test_series_and_plots_from_a_checkpoint_while_running(app_client):
-    """While running, series come from the last checkpoint (same /series layout)."""
+def test_series_and_plots_from_the_stream_record_never_the_checkpoint(app_client):
+    """Before result.h5, series come from the service's record of the statistics stream
+    (same /series layout), one row per step, the newest; never from checkpoint.h5."""
     import h5py
     import numpy as np
+
+    from frazil_service import stream_series
     j = submit(app_client)["id"]
     d = app_client.app.state.ctx.settings.job_dir(j)
     d.mkdir(parents=True)
+    # A readable checkpoint.h5 with other numbers: were it read, they would show.
     with h5py.File(d / "checkpoint.h5", "w") as f:
-        f["series/time"] = np.array([0.0, 0.01])
-        f["series/step"] = np.array([0.0, 2000.0])
-        f["series/kinetic_energy"] = np.array([1.0, 2.0])
-        f["series/mean_speed"] = np.array([0.1, 0.2])
-        f["series/packing_fraction"] = np.array([0.2, 0.3])
+        for k in ("time", "step", "kinetic_energy", "mean_speed", "packing_fraction"):
+            f[f"series/{k}"] = np.array([7.0, 7.0, 7.0])
+    assert app_client.get(f"/v1/jobs/{j}/series").status_code == 404  # a checkpoint alone: no series
+    assert app_client.get(f"/v1/jobs/{j}/plots/kinetic_energy.png").status_code == 404
+
+    def row(step, ke):
+        return {"time": step * 5e-6, "step": float(step), "kinetic_energy": ke, "mean_speed": 0.1,
+                "packing_fraction": 0.3}
+    stream_series.append(d, [row(0, 1.0), row(2000, 2.0), row(4000, 3.0), row(6000, 4.0)])
+    # A resume from the checkpoint at step 2000: the engine repeats the rows after it.
+    stream_series.append(d, [row(4000, 30.0)])
+    with open(stream_series.record_path(d), "a") as f:
+        f.write('{"time": 0.5, "step": 9')  # an append still being written: not a row yet
     s = app_client.get(f"/v1/jobs/{j}/series").json()
-    assert s["source"] == "checkpoint" and s["rows"] == 2 and s["series"]["kinetic_energy"] == [1.0, 2.0]
+    assert s["source"] == "stream" and s["rows"] == 3, s
+    assert s["series"]["step"] == [0.0, 2000.0, 4000.0] and s["series"]["kinetic_energy"] == [1.0, 2.0, 30.0]
     assert list(s["series"])[:2] == ["time", "step"]
     csv = app_client.get(f"/v1/jobs/{j}/series.csv", params={"names": "kinetic_energy"}).text.splitlines()
-    assert csv == ["time,step,kinetic_energy", "0.0,0.0,1.0", "0.01,2000.0,2.0"]
+    assert csv == ["time,step,kinetic_energy", "0.0,0.0,1.0", "0.01,2000.0,2.0", "0.02,4000.0,30.0"]
     assert app_client.get(f"/v1/jobs/{j}/series", params={"format": "csv"}).text.startswith("time,step,")
     for name in ("kinetic_energy", "mean_speed", "packing_fraction"):
         r = app_client.get(f"/v1/jobs/{j}/plots/{name}.png")
         assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    assert not (d / "plots").exists()  # a growing record's plots are not cached
+    (d / "checkpoint.h5").write_bytes(b"not HDF5")  # nothing reads it
+    assert app_client.get(f"/v1/jobs/{j}/series").json()["rows"] == 3
     assert app_client.get(f"/v1/jobs/{j}/result.h5").status_code == 404  # not finished

@@ -109,6 +109,48 @@ def test_service_killed_and_restarted_mid_run(cluster):
     assert c.get(f"/v1/jobs/{running}/result.h5").status_code == 200
 
 
+def _record_is_the_result(job_dir: pathlib.Path) -> bool:
+    """Whether the service's record of the statistics stream holds exactly result.h5's
+    series: every diagnostics row came over the stream (none decimated, none missing) and,
+    after a resume, the repeated rows replaced the lost attempt's."""
+    from frazil_service import stream_series
+    with h5py.File(job_dir / "result.h5", "r") as f:
+        result = {k: f["series"][k][:].astype(float) for k in f["series"]}
+    try:
+        record = stream_series.read_series(job_dir)
+    except stream_series.RecordError:
+        return False
+    return record.keys() == result.keys() and all(
+        np.array_equal(record[k], result[k], equal_nan=True) for k in result)
+
+
+def test_series_of_a_running_job_come_from_the_stream(cluster):
+    c = cluster.client()
+    cluster.add_worker("w1")
+    job_id = submit(c, MID_JOB)
+
+    def mid_run():
+        if c.get(f"/v1/jobs/{job_id}").json()["state"] != "running":
+            return None
+        r = c.get(f"/v1/jobs/{job_id}/series")
+        return r.json() if r.status_code == 200 and r.json()["rows"] >= 3 else None
+
+    s = wait_for(mid_run, 60, interval=0.2)
+    assert s and s["source"] == "stream", s
+    assert c.get(f"/v1/jobs/{job_id}").json()["state"] == "running"  # still mid-run
+    cluster.wait_state(c, job_id, timeout=120)
+    assert c.get(f"/v1/jobs/{job_id}/series").json()["source"] == "result"
+    with h5py.File(cluster.data / "jobs" / job_id / "result.h5", "r") as f:
+        result = {k: f["series"][k][:].astype(float) for k in f["series"]}
+    at = [list(result["step"]).index(step) for step in s["series"]["step"]]
+    assert at == list(range(len(at)))  # the run's first rows, in order
+    assert s["series"].keys() == result.keys()
+    for k, values in s["series"].items():
+        got = np.array([np.nan if v is None else v for v in values])
+        assert np.array_equal(got, result[k][at], equal_nan=True), k
+    assert wait_for(lambda: _record_is_the_result(cluster.data / "jobs" / job_id), 10)
+
+
 def _read(path):
     with h5py.File(path, "r") as f:
         series = {k: f["series"][k][:] for k in f["series"]}
@@ -134,6 +176,8 @@ def test_worker_sigkill_resumes_on_another_worker(cluster):
     cluster.add_worker("w2")
     j = cluster.wait_state(c, job_id, timeout=120)
     assert j["engine_id"] == "w2" and j["attempt"] == 2 and j["lost"] == 1
+    # w2 repeated the rows since the checkpoint: the record keeps the newest of each step.
+    assert wait_for(lambda: _record_is_the_result(cluster.data / "jobs" / job_id), 10)
 
     ref_series, ref_last, ref_snap = _read(cluster.data / "jobs" / reference / "result.h5")
     series, last, snap = _read(cluster.data / "jobs" / job_id / "result.h5")

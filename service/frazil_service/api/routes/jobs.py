@@ -19,7 +19,7 @@ from ...job_files import delete_job_files, placed_inputs
 from ...jobdoc import restitution_with_defaults
 from ...models import Job
 from ...plot_cache import cached_png
-from ...results import NoResult, read_series, series_csv, series_file, series_json
+from ...results import RESULT, NoResult, SeriesSource, series_csv, series_json, series_source
 from ...schemas import (CLASSIC_PLOTS, JobCreate, JobDetail, JobPage, JobPublic, PlotName, RecordingState, SeriesFormat,
                         SeriesOut, State, ts)
 from ...settings import Settings
@@ -169,32 +169,35 @@ def download_result(job_id: str, user: CurrentUser, s: SessionDep, settings: Set
         raise HTTPException(404, f"no result for job {job_id} (state {job.state})") from None
 
 
+def _series_source(job: Job, settings: Settings) -> SeriesSource:
+    src = series_source(settings.job_dir(job.id))
+    if src is None:
+        raise HTTPException(404, f"no series yet for job {job.id} (state {job.state})")
+    return src
+
+
 def _series(job: Job, settings: Settings, names: Optional[str]):
-    job_id = job.id
-    path = series_file(settings.job_dir(job_id), job.state == q.FINISHED)
-    if path is None:
-        raise HTTPException(404, f"no series yet for job {job_id} (state {job.state})")
+    src = _series_source(job, settings)
     wanted = [n.strip() for n in names.split(",") if n.strip()] if names else None
     try:
-        data = read_series(path, wanted)
+        data = src.read(wanted)
     except NoResult as e:
         raise HTTPException(404, str(e)) from None
-    return path, data
+    return src, data
 
 
 @router.get("/{job_id}/series", operation_id="get_job_series", response_model=SeriesOut,
-            summary="Diagnostics over time (result.h5 /series; while running: the last checkpoint)",
+            summary="Diagnostics over time (result.h5 /series; before it exists: the statistics stream so far)",
             responses={200: {"content": {"text/csv": {}}}})
 def get_series(job_id: str, user: CurrentUser, s: SessionDep, settings: SettingsDep,
                names: Annotated[Optional[str], Query(max_length=2000, description="Comma-separated series names")] = None,
                format: SeriesFormat = SeriesFormat.json):
-    path, data = _series(visible_job(s, job_id, user), settings, names)
+    src, data = _series(visible_job(s, job_id, user), settings, names)
     if format == SeriesFormat.csv:
         return Response(series_csv(data), media_type="text/csv",
                         headers={"Content-Disposition": f'attachment; filename="{job_id}-series.csv"'})
     rows = len(next(iter(data.values()))) if data else 0
-    return SeriesOut(job_id=job_id, source="result" if path.name == "result.h5" else "checkpoint", rows=rows,
-                     series=series_json(data))
+    return SeriesOut(job_id=job_id, source=src.kind, rows=rows, series=series_json(data))
 
 
 @router.get("/{job_id}/series.csv", operation_id="get_job_series_csv", summary="Diagnostics over time as CSV", response_class=Response,
@@ -220,19 +223,17 @@ def job_plot(job_id: str, name: PlotName, user: CurrentUser, s: SessionDep, sett
         wall_model = restitution_with_defaults(wall, schema) if wall else None
         png = plots.cor_plot([(label, model, wall_model)], title=f"{job_id}: restitution e(v0)")
         return Response(png, media_type="image/png")
-    path = series_file(d, job.state == q.FINISHED)
-    if path is None:
-        raise HTTPException(404, f"no series yet for job {job_id} (state {job.state})")
-    cache = d / "plots" / f"{name.value}.png" if path.name == "result.h5" else None
+    src = _series_source(job, settings)
+    cache = d / "plots" / f"{name.value}.png" if src.kind == RESULT else None  # the stream's still grows
 
     def render():
         try:
-            data = read_series(path)
+            data = src.read()
         except NoResult as e:
             raise HTTPException(404, str(e)) from None
         return plots.series_plot(name.value, [(label, data)], title=f"{job_id}: {plots.series_title(name.value)[0]}")
 
-    return Response(cached_png(cache, path.stat().st_mtime if cache else None, render), media_type="image/png")
+    return Response(cached_png(cache, src.mtime() if cache else None, render), media_type="image/png")
 
 
 @router.get("/{job_id}/recording.rrd", operation_id="get_job_recording", summary="The Rerun recording made by the viewer bridge",

@@ -19,7 +19,7 @@ from ...job_files import delete_job_files, placed_inputs
 from ...jobdoc import restitution_with_defaults
 from ...models import Job, Study
 from ...plot_cache import cached_png
-from ...results import NoResult, read_series, series_file
+from ...results import NoResult, series_source
 from ...schemas import (CLASSIC_PLOTS, PlotName, Preset, SeriesFormat, StudyCreate, StudyDetail, StudyMember, StudyPage,
                         StudyPublic, StudySummary, SummaryRow, ts)
 from ..admission import analyse_all_or_422, check_quota
@@ -210,20 +210,20 @@ def study_plot(study_id: str, name: PlotName, user: CurrentUser, s: SessionDep, 
         return Response(plots.cor_plot(entries, title=title), media_type="image/png")
     sources = []
     for j in members:
-        p = series_file(settings.job_dir(j.id), j.state == q.FINISHED)
-        if p is not None:
-            sources.append((j, p))
+        src = series_source(settings.job_dir(j.id))
+        if src is not None:
+            sources.append((j, src))
     done = bool(members) and all(j.state in q.TERMINAL for j in members)
     cache = settings.data_dir / "studies" / study_id / f"{name.value}.png" if done else None
-    mtime = max((p.stat().st_mtime for _, p in sources), default=0.0) if done else None
+    mtime = max((src.mtime() for _, src in sources), default=0.0) if done else None
 
     styles = member_styles(study.spec, members)
 
     def render():
         data = []
-        for j, p in sources:
+        for j, src in sources:
             try:
-                data.append((j.label or j.id, read_series(p, [name.value]),
+                data.append((j.label or j.id, src.read([name.value]),
                              styles.get(j.id, {})))
             except NoResult:
                 continue
