@@ -48,7 +48,7 @@ def append(job_dir: pathlib.Path, rows: Iterable[dict]) -> None:
     text = "".join(json.dumps({k: float(v) for k, v in row.items()}) + "\n" for row in rows)
     if not text:
         return
-    job_dir.mkdir(parents=True, exist_ok=True)
+    job_dir.mkdir(mode=0o700, parents=True, exist_ok=True)  # private, as all of DATA (docs/security.md)
     fd = os.open(record_path(job_dir), os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o600)
     try:
         os.write(fd, text.encode())

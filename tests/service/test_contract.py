@@ -69,11 +69,17 @@ def test_service_viewer_and_demo_use_the_listed_names():
 
 def test_the_service_never_opens_the_engines_checkpoint():
     """checkpoint.h5 is the engine's private resume format: the service stores it and hands
-    it back for a resume (file_transfer.py), and reads series from result.h5 or its record
-    of the statistics stream (the behaviour: test_service_api, test_service_e2e)."""
+    it back for a resume (file_transfer.py, the one module whose code names it), and reads
+    series from result.h5 or its record of the statistics stream (the behaviour:
+    test_service_api, test_service_e2e)."""
+    import ast
+    naming = set()
     for path in (ROOT / "service" / "frazil_service").rglob("*.py"):
-        text = path.read_text()
-        assert not re.search(r"h5py\.File\([^)]*(ck|checkpoint)", text), path.name
-        for line in text.splitlines():
-            if "checkpoint.h5" in line:
-                assert "h5py" not in line and "series" not in line, f"{path.name}: {line.strip()}"
+        tree = ast.parse(path.read_text())
+        docstrings = {id(n.body[0].value) for n in ast.walk(tree)
+                      if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+                      and n.body and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
+        if any(isinstance(n, ast.Constant) and isinstance(n.value, str) and "checkpoint.h5" in n.value
+               and id(n) not in docstrings for n in ast.walk(tree)):
+            naming.add(path.relative_to(ROOT / "service").as_posix())
+    assert naming == {"frazil_service/file_transfer.py"}, naming
