@@ -184,9 +184,20 @@ class StudySummary(BaseModel):
 
 class SeriesOut(BaseModel):
     job_id: str
-    source: str = Field(description="result (finished run) or checkpoint (the run so far)")
+    source: str = Field(description="result: result.h5 /series (a finished run); stream: the run so far, as "
+                                     "the engine's statistics stream carried it (every diagnostics row, not "
+                                     "decimated; rows sent while the service was down are missing until result.h5)")
     rows: int
     series: dict[str, list[Optional[float]]]
+
+
+class PackingOut(BaseModel):
+    id: str
+    name: str
+    particles: int
+    datasets: list[str] = Field(description="positions, and radii and velocities where the upload had them")
+    bytes: int
+    created_at: dt.datetime
 
 
 class EngineOut(BaseModel):
