@@ -176,18 +176,19 @@ def test_settings_from_the_config_file(lab, tmp_path):
 
 def test_open_hands_the_recording_to_rerun(lab, job_file, tmp_path):
     """The recording the recorder wrote, downloaded and given to the viewer command:
-    here `rerun rrd verify`, which fails on anything but a valid recording."""
+    here `rerun rrd verify` (footerless, as live recordings are: --check-footers=false), which
+    fails on anything but a valid recording."""
     assert RERUN.is_file(), f"{RERUN}: the viewer package (rerun-sdk) is needed"
     lab.cluster.add_recorder()
     job_id = first_line(lab.frazil("submit", job_file, "--watch", "--poll", "0.2").stdout)
     with lab.client() as c:
         assert wait_for(lambda: (c.job(job_id).info.recording or False) and c.job(job_id).info.recording.final, 60)
     dest = tmp_path / "x.rrd"
-    r = lab.frazil("open", job_id, "--out", dest, env=lab.env(FRAZIL_RERUN=f"{RERUN} rrd verify"))
+    r = lab.frazil("open", job_id, "--out", dest, env=lab.env(FRAZIL_RERUN=f"{RERUN} rrd verify --check-footers=false"))
     assert r.returncode == 0, r.stdout + r.stderr
     got = dest.read_bytes()
     info = lab.cluster.client(lab.token).get(f"/v1/jobs/{job_id}").json()["recording"]
     assert len(got) == info["bytes"] > 1000 and got == (lab.cluster.data / "jobs" / job_id / "recording.rrd").read_bytes()
     dest.write_bytes(b"XXXX" + got[4:])  # the same command refuses a file that is not a recording
-    r = lab.frazil("open", job_id, "--out", tmp_path / "y.rrd", env=lab.env(FRAZIL_RERUN=f"{RERUN} rrd verify {dest}"))
+    r = lab.frazil("open", job_id, "--out", tmp_path / "y.rrd", env=lab.env(FRAZIL_RERUN=f"{RERUN} rrd verify --check-footers=false {dest}"))
     assert r.returncode != 0, r.stdout + r.stderr

@@ -20,6 +20,7 @@ sys.path.insert(0, str(ROOT / "viewer"))
 from frazil_proto import codec, keys  # noqa: E402
 from frazil_proto.recording_index import read_index  # noqa: E402
 from frazil_viewer import readback  # noqa: E402
+from frazil_viewer.rrd_file import message_boundary  # noqa: E402
 
 RERUN = pathlib.Path(sys.executable).parent / "rerun"
 
@@ -58,7 +59,10 @@ def lab(cluster):
 
 
 def verify(path: pathlib.Path) -> None:
-    r = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    # A live recording is a footerless Rerun stream (viewer/frazil_viewer/rrd_file.py), which
+    # rerun 0.46 verifies with --check-footers=false; `download` checks whole messages.
+    r = subprocess.run([str(RERUN), "rrd", "verify", "--check-footers=false", str(path)], capture_output=True,
+                       text=True, timeout=120)
     assert r.returncode == 0, f"{path.name}: {r.stderr[-2000:]}"
 
 
@@ -70,6 +74,9 @@ def download(c, job_id: str):
     r = c.get(f"/v1/jobs/{job_id}/recording.rrd")   # httpx raises if fewer bytes come than announced
     assert r.status_code == 200, r.text
     assert int(r.headers["content-length"]) == len(r.content)
+    # The committed prefix: whole Rerun messages to the last byte, never a half message
+    # (rerun reads a torn file up to its last whole message without complaint).
+    assert message_boundary(r.content) == (len(r.content), False), f"{len(r.content)} bytes: not whole messages"
     return r.content, r.headers["x-frazil-recording-final"] == "true"
 
 

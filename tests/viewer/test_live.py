@@ -141,10 +141,7 @@ def test_joining_mid_run_logs_the_latest_frame_first(tiny_result, net, recorders
         np.testing.assert_array_equal(pos, pos_exp)
     # Radii came with the latest_frame reply: no SendRadii needed, radii logged.
     assert engine.controls == []
-    table = readback.load(rrd).view(index=layout.TIMELINE_TIME,
-                                    contents={f"/{layout.PARTICLES}": ["Radius"]}).select().read_all()
-    radii = table.column(f"/{layout.PARTICLES}:Radius")
-    assert any(c.is_valid for c in radii)
+    assert readback.read_component(rrd, layout.PARTICLES, "Radius", static=False)
     # Series from the join on: each value is the result's value at that time.
     series, _, _ = expected_from_result(tiny_result)
     got = readback.read_series(rrd)
@@ -175,9 +172,7 @@ def test_missing_radii_makes_the_recorder_send_send_radii(tiny_result, net, reco
     assert rec.wait() == 0, "\n".join(rec.lines)
     assert any(c.command == codec.ControlCommand.SendRadii and c.job_id == job_id for c in engine.controls)
     rrd = data / "jobs" / job_id / "recording.rrd"
-    table = readback.load(rrd).view(index=layout.TIMELINE_TIME,
-                                    contents={f"/{layout.PARTICLES}": ["Radius"]}).select().read_all()
-    radii = [c.as_py() for c in table.column(f"/{layout.PARTICLES}:Radius") if c.is_valid]
+    radii = readback.read_component(rrd, layout.PARTICLES, "Radius", static=False)
     assert radii and np.allclose(radii[0], 0.015)
     engine.close()
 

@@ -14,7 +14,8 @@ from frazil_proto.recording_index import index_path, read_index
 from frazil_viewer import layout, readback
 from frazil_viewer.live import LiveRecorder, Scope, open_recording
 from frazil_viewer.recording import JobRecording
-from frazil_viewer.rrd_file import AppendOnlyRrd, RecordingBusy
+from frazil_viewer.rrd_file import (STREAM_HEADER_BYTES, AppendOnlyRrd, FramingError, RecordingBusy,
+                                    message_boundary, split_read, stream_header)
 from viewer_support import rerun_cli
 
 N = 6
@@ -79,9 +80,7 @@ def test_radii_follow_particle_ids(tmp_path):
     # The same step twice (latest_frame reply and subscription) is logged once.
     assert rec.log_frame(codec.decode_frame(frame("j2", 2, 0.01, radii=False, ids=order)))
     rec.close()
-    table = readback.load(tmp_path / "r.rrd").view(
-        index=layout.TIMELINE_TIME, contents={f"/{layout.PARTICLES}": ["Radius"]}).select().read_all()
-    radii = [c.as_py() for c in table.column(f"/{layout.PARTICLES}:Radius") if c.is_valid]
+    radii = readback.read_component(tmp_path / "r.rrd", layout.PARTICLES, "Radius", static=False)
     np.testing.assert_allclose(radii[0], 0.015 + np.arange(N) * 1e-4, rtol=1e-6)
     np.testing.assert_allclose(radii[1], 0.015 + np.array(order) * 1e-4, rtol=1e-6)
     assert len(readback.read_frames(tmp_path / "r.rrd")) == 3
@@ -142,12 +141,22 @@ def test_a_finished_job_seen_again_keeps_its_recording(tmp_path):
 
 
 def verify(path):
-    r = subprocess.run([*rerun_cli(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
+    """rerun's own check of every message. `--check-footers=false`: a live recording is a
+    footerless stream by design (rrd_file.py), which rerun 0.46 verifies only so; whole
+    messages up to the last byte are checked by assert_whole_messages."""
+    r = subprocess.run([*rerun_cli(), "rrd", "verify", "--check-footers=false", str(path)], capture_output=True,
+                       text=True, timeout=60)
     assert r.returncode == 0, r.stderr
 
 
 def committed_prefix(path):
     return path.read_bytes()[:read_index(path).length]
+
+
+def assert_whole_messages(data: bytes):
+    """One stream header, then whole messages up to the last byte: no End, no half message."""
+    assert data[:STREAM_HEADER_BYTES] == stream_header()
+    assert message_boundary(data) == (len(data), False), f"{len(data)} bytes do not end at a message boundary"
 
 
 def test_every_commit_is_a_valid_prefix_and_a_reopen_appends(tmp_path):
@@ -159,6 +168,7 @@ def test_every_commit_is_a_valid_prefix_and_a_reopen_appends(tmp_path):
         assert rec.commit() > 0
         prefix = tmp_path / f"prefix-{step}.rrd"
         prefix.write_bytes(committed_prefix(path))
+        assert_whole_messages(prefix.read_bytes())
         seen.append(prefix)
     rec.close(final=False)                      # the recorder stops; the job goes on
     assert not read_index(path).final
@@ -175,6 +185,45 @@ def test_every_commit_is_a_valid_prefix_and_a_reopen_appends(tmp_path):
     s = readback.summarize(path)
     assert s.recording_id == "j7" and list(s.frame_steps) == [1, 2, 3, 4, 5, 6]
     assert read_index(path).final and read_index(path).length == path.stat().st_size
+    assert_whole_messages(path.read_bytes())
+
+
+def test_a_prefix_cut_mid_message_is_told_apart(tmp_path):
+    """What the checks above rest on: a cut inside a message, or an End and footer left in,
+    is not whole messages (rerun itself reads such a file up to its last whole message and
+    says nothing, so `rerun rrd verify` alone would not tell)."""
+    path = tmp_path / "recording.rrd"
+    rec = JobRecording("j13", path)
+    for step in (1, 2):
+        rec.log_frame(codec.decode_frame(frame("j13", step, step * 1e-3)))
+        rec.commit()
+    rec.close()
+    data = path.read_bytes()
+    assert_whole_messages(data)
+    end, _ = message_boundary(data[:-1])
+    assert end < len(data) - 1
+    with pytest.raises(AssertionError):
+        assert_whole_messages(data[:-1])
+    with pytest.raises(AssertionError):
+        assert_whole_messages(data + bytes(16))           # an End message of rerun 0.23
+
+
+def test_a_binary_stream_read_is_header_messages_end_and_footer():
+    """The framing rrd_file.py cuts, as the installed rerun writes it."""
+    import rerun as rr
+    probe = rr.RecordingStream(layout.APPLICATION_ID, recording_id="framing")
+    stream = probe.binary_stream()
+    probe.log("a", rr.TextLog("one"))
+    data = stream.read(flush=True)
+    probe.disconnect()
+    header, messages = split_read(data)
+    assert header == stream_header() and header[:4] == b"RRF2"
+    assert data[-12:-4] == b"RRF2FOOT"
+    assert message_boundary(bytes(header) + bytes(messages)) == (STREAM_HEADER_BYTES + len(messages), False)
+    with pytest.raises(FramingError):
+        split_read(data[:-1])                            # a footer cut short
+    with pytest.raises(FramingError):
+        split_read(header + bytes(messages))             # no End: not what a read returns
 
 
 def test_a_torn_tail_is_cut_before_the_next_segment(tmp_path):
@@ -237,6 +286,54 @@ def test_blueprint_builds_without_warnings():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         layout.default_blueprint(1.5)
+        layout.default_blueprint(1.5, layout.Scene(0.2, 0.1, 0.191, 0.05))
+
+
+def blueprint_eyes(path) -> list:
+    """Every EyeControls3D a file's blueprints set: {"position": [x, y, z], "look_target": ...}."""
+    from rerun.chunk import RrdReader
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="RRD file has no footer")    # footerless by design
+        reader = RrdReader(str(path))
+    eyes = []
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store):
+            if not chunk.entity_path.rstrip("/").endswith("/EyeControls3D"):
+                continue
+            for row in chunk.to_record_batch().to_pylist():
+                eye = {}
+                for name, value in row.items():
+                    field = name.rsplit(":", 1)[-1]
+                    if field in ("position", "look_target", "eye_up") and value is not None:
+                        eye[field] = np.asarray(value, np.float64).reshape(-1)[:3]
+                if eye:
+                    eyes.append(eye)
+    return eyes
+
+
+def test_the_blueprint_sets_the_default_cameras(tmp_path):
+    """EyeControls3D: the 3D view looks at the middle of the cloud from above the (-x, -y)
+    corner; the slice view faces the plane y = y_mid from -y."""
+    path = tmp_path / "r.rrd"
+    rec = JobRecording("j14", path)
+    rec.log_job({"name": "cams", "domain": {"size_x": 0.2, "size_y": 0.1},
+                 "insertion": {"grid": [2, 2, 2], "radius": 0.015, "base_height": 0.14, "spacing": 0.036}})
+    rec.close()
+    eyes = blueprint_eyes(path)
+    assert len(eyes) == 2, eyes
+    top = 0.14 + 0.036 + 0.015
+    centre = np.array([0.1, 0.05, top / 2])
+    overview = [e for e in eyes if abs(e["look_target"][1] - 0.05) < 1e-6 and e["position"][0] < 0.1 - 1e-6]
+    facing = [e for e in eyes if abs(e["position"][0] - 0.1) < 1e-6]
+    assert len(overview) == 1 and len(facing) == 1, eyes
+    o, f = overview[0], facing[0]
+    np.testing.assert_allclose(o["look_target"], centre, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(o["position"] - centre), 1.9 * 0.2, rtol=1e-5)
+    assert o["position"][1] < centre[1] and o["position"][2] > centre[2]
+    np.testing.assert_allclose(f["look_target"], centre, atol=1e-6)   # y_mid = size_y / 2 here
+    assert f["position"][1] < 0.05 and abs(f["position"][2] - centre[2]) < 1e-6
+    for e in (o, f):
+        np.testing.assert_allclose(e["eye_up"], [0, 0, 1])
 
 
 def test_a_recording_from_rerun_s_own_file_sink_gains_a_segment(tmp_path):
@@ -248,7 +345,7 @@ def test_a_recording_from_rerun_s_own_file_sink_gains_a_segment(tmp_path):
     old.set_time(layout.TIMELINE_STEP, sequence=1)
     old.set_time(layout.TIMELINE_TIME, duration=0.0)
     old.log(layout.PARTICLES, rr.Points3D([[0.0, 0.0, 0.0]]))
-    old.flush(blocking=True)
+    old.flush()
     old.disconnect()
     rec = JobRecording("j10", path)
     assert rec.segments == 2

@@ -124,9 +124,7 @@ def check_recording(rrd: pathlib.Path, result: pathlib.Path, recording_id: str) 
         assert f"series/{n}" in s.entities
 
     # The job document (all defaults filled in) is the static `job` text.
-    rec = readback.load(rrd)
-    table = rec.view(index=layout.TIMELINE_TIME, contents={f"/{layout.JOB}": ["Text"]}).select_static().read_all()
-    text = table.column(f"/{layout.JOB}:Text")[0].as_py()[0]
+    text = readback.read_component(rrd, layout.JOB, "Text", static=True)[-1][0]
     block = text.split("```json\n", 1)[1].split("\n```", 1)[0]
     assert json.loads(block) == job
     return s

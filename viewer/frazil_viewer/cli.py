@@ -120,7 +120,7 @@ def cmd_convert(argv) -> int:
 
 def cmd_inspect(argv) -> int:
     p = argparse.ArgumentParser(prog="frazil-record inspect",
-                                description="Summarise a .rrd with rerun's dataframe API.")
+                                description="Summarise a .rrd with rerun's chunk API (rerun.chunk.RrdReader).")
     p.add_argument("rrd", type=pathlib.Path)
     p.add_argument("--series", action="store_true", help="print every series as JSON")
     args = p.parse_args(argv)

@@ -18,9 +18,11 @@ Timelines: `sim_time` (a duration, the message's simulated time in s) and `step`
 """
 from __future__ import annotations
 
+import math
 import re
+from dataclasses import dataclass
+from typing import Optional
 
-import rerun as rr
 import rerun.blueprint as rrb
 
 from frazil_proto import diagnostics
@@ -78,14 +80,52 @@ def view_titles(speed_max: float) -> dict:
     }
 
 
-def default_blueprint(speed_max: float) -> rrb.Blueprint:
+@dataclass(frozen=True)
+class Scene:
+    """What the default cameras frame: the ground footprint (m), the top of the inserted
+    cloud (m, z up) and the slice plane's y."""
+    size_x: float
+    size_y: float
+    top: float
+    y_mid: float
+
+
+# The overview eye: from the -x, -y side, this far above the horizon, at this many times the
+# scene's largest extent from its centre (the whole cloud and footprint in view, as the
+# screenshots of docs/viewer.md show it).
+EYE_AZIMUTH_DEG = -125.0
+EYE_ELEVATION_DEG = 28.0
+EYE_DISTANCE = 1.9
+
+
+def eye_controls(scene: Scene) -> tuple[rrb.EyeControls3D, rrb.EyeControls3D]:
+    """The default cameras (orbital, z up) of the 3D view and of the slice view: the first
+    looks at the middle of the cloud from above one corner; the second faces the plane
+    y = y_mid from -y, as the paper's Figure 2c-d shows the slice."""
+    target = [0.5 * scene.size_x, 0.5 * scene.size_y, 0.5 * scene.top]
+    extent = max(scene.size_x, scene.size_y, scene.top)
+    az, el = math.radians(EYE_AZIMUTH_DEG), math.radians(EYE_ELEVATION_DEG)
+    d = EYE_DISTANCE * extent
+    eye = [target[0] + d * math.cos(el) * math.cos(az), target[1] + d * math.cos(el) * math.sin(az),
+           target[2] + d * math.sin(el)]
+    overview = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=eye, look_target=target, eye_up=[0, 0, 1])
+    face = [0.5 * scene.size_x, scene.y_mid, 0.5 * scene.top]
+    slice_eye = [face[0], face[1] - 1.2 * max(scene.size_x, scene.top), face[2]]
+    facing = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=slice_eye, look_target=face, eye_up=[0, 0, 1])
+    return overview, facing
+
+
+def default_blueprint(speed_max: float, scene: Optional[Scene] = None) -> rrb.Blueprint:
     """The 3D view and the central slice side by side over the speed colour bar; below them
     the status log (tabbed with the job document and all series) and the COR profile; on
-    the right the time-series panels of PANELS."""
+    the right the time-series panels of PANELS. With `scene` (known once the job document
+    is) the two 3D views get their default cameras (eye_controls); without, rerun's own."""
     titles = view_titles(speed_max)
+    eyes = eye_controls(scene) if scene is not None else (None, None)
     particles = rrb.Spatial3DView(name=titles["particles"], origin="/",
-                                  contents=[f"+ /{PARTICLES}", f"+ /{DOMAIN}/**"])
-    slice_view = rrb.Spatial3DView(name=titles["slice"], origin="/", contents=[f"+ /{SLICE}", f"+ /{SLICE_PLANE}"])
+                                  contents=[f"+ /{PARTICLES}", f"+ /{DOMAIN}/**"], eye_controls=eyes[0])
+    slice_view = rrb.Spatial3DView(name=titles["slice"], origin="/", contents=[f"+ /{SLICE}", f"+ /{SLICE_PLANE}"],
+                                   eye_controls=eyes[1])
     colorbar = rrb.Spatial2DView(name=titles["colorbar"], origin=f"/{COLORBAR}",
                                  visual_bounds=rrb.VisualBounds2D(x_range=[-24.0, 280.0], y_range=[-3.0, 30.0]))
     cor = rrb.Spatial2DView(name="COR profile e(v0), v0 in m/s", origin="/",

@@ -1,13 +1,13 @@
 """One job's Rerun recording: the logging path shared by live recording, convert and bench.
 
 `JobRecording` takes decoded v1 messages (`frazil_proto.codec.Frame`, `Stats`, `Status`)
-and the job document, and logs them to one or two RecordingStreams (application id
-"frazil", recording id = the job id): one whose binary stream goes to the .rrd (an
-`AppendOnlyRrd`: readers see only whole messages, and an existing recording gains a segment
-instead of being replaced) and, with `connect`, a gRPC sink to a remote viewer. Rerun 0.23
-gives a stream one sink, so the two are separate streams fed the same calls. `commit`
-moves what has been logged into the file; the recorder calls it every few tenths of a
-second, and `close` calls it last.
+and the job document, and logs them to one RecordingStream (application id "frazil",
+recording id = the job id) with one or two sinks (`set_sinks`): a binary stream whose
+reads go to the .rrd (an `AppendOnlyRrd`: readers see only whole messages, and an existing
+recording gains a segment instead of being replaced), or rerun's own file sink for a file
+written whole (convert); and, with `connect`, a gRPC sink to a remote viewer. Every call
+is logged once and fanned out by rerun. `commit` moves what has been logged into the file;
+the recorder calls it every few tenths of a second, and `close` calls it last.
 """
 from __future__ import annotations
 
@@ -37,73 +37,52 @@ _STATE_LEVEL = {
     codec.JobState.Cancelled: rr.TextLogLevel.WARN,
 }
 SERIES_BATCH_S = 1.0
+# With a live viewer attached a blocking flush waits for the viewer too (rerun flushes every
+# sink of a stream together), so the periodic commits take what rerun's batcher has already
+# handed to the binary stream (it does so every few milliseconds) instead; close flushes all,
+# waiting at most this long for the viewer.
+LIVE_FLUSH_TIMEOUT_S = 30.0
 TERMINAL_STATES = (codec.JobState.Finished, codec.JobState.Failed, codec.JobState.Cancelled)
-
-
-class _Streams:
-    """The same calls to every stream (the file and, optionally, a live viewer)."""
-
-    def __init__(self, streams):
-        self.streams = list(streams)
-
-    def set_time(self, time_s: float, step: int) -> None:
-        for s in self.streams:
-            s.set_time(layout.TIMELINE_TIME, duration=float(time_s))
-            s.set_time(layout.TIMELINE_STEP, sequence=int(step))
-
-    def log(self, path: str, *items, static: bool = False) -> None:
-        for s in self.streams:
-            s.log(path, *items, static=static)
-
-    def send_columns(self, path: str, indexes, columns) -> None:
-        for s in self.streams:
-            s.send_columns(path, indexes=indexes, columns=columns)
-
-    def flush(self) -> None:
-        for s in self.streams:
-            s.flush(blocking=True)
-
-    def close(self) -> None:
-        for s in self.streams:
-            s.flush(blocking=True)
-            s.disconnect()
 
 
 class JobRecording:
     """Everything one job logs; see layout.py for the entity paths."""
 
     def __init__(self, job_id: str, path: Optional[pathlib.Path] = None, *, connect: Optional[str] = None,
-                 speed_max: float = colormap.SPEED_MAX, streams=None, series_batch_s: float = SERIES_BATCH_S,
+                 speed_max: float = colormap.SPEED_MAX, series_batch_s: float = SERIES_BATCH_S,
                  append: bool = True):
         """`append`: path is a job's live recording (AppendOnlyRrd); False: a file written
         whole in one go by rerun's own sink (convert, which renames it into place)."""
+        if path is None and not connect:
+            raise ValueError("a JobRecording needs a file, a viewer to connect to, or both")
         self.job_id = job_id
         self.path = pathlib.Path(path) if path is not None else None
         self.speed_max = float(speed_max)
         blueprint = layout.default_blueprint(self.speed_max)
         self._file: Optional[AppendOnlyRrd] = None
-        self._file_bytes = None
-        if streams is None:
-            streams = []
-            if self.path is not None:
-                if append:
-                    self._file = AppendOnlyRrd(self.path)   # may raise RecordingBusy: nothing logged yet
-                rec = rr.RecordingStream(layout.APPLICATION_ID, recording_id=job_id)
-                if append:
-                    self._file_bytes = rec.binary_stream()
-                else:
-                    self.path.parent.mkdir(parents=True, exist_ok=True)
-                    rec.save(str(self.path))
-                streams.append(rec)
+        self._file_bytes: Optional[rr.BinaryStream] = None
+        self.live = bool(connect)
+        if self.path is not None and append:
+            self._file = AppendOnlyRrd(self.path)   # may raise RecordingBusy: nothing logged yet
+        try:
+            self.out = rr.RecordingStream(layout.APPLICATION_ID, recording_id=job_id)
+            sinks = []
+            if self._file is not None:
+                self._file_bytes = self.out.binary_stream()
+                sinks.append(self._file_bytes)
+            elif self.path is not None:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                sinks.append(rr.FileSink(str(self.path)))
             if connect:
-                live = rr.RecordingStream(layout.APPLICATION_ID, recording_id=job_id)
-                live.connect_grpc(connect)
-                streams.append(live)
-            # Active as well as default: a viewer that lays out a heuristic blueprint before
-            # this one has loaded (it happens when opening a file) still switches to it.
-            for s in streams:
-                s.send_blueprint(blueprint, make_active=True, make_default=True)
-        self.out = _Streams(streams)
+                sinks.append(rr.GrpcSink(connect))
+            self.out.set_sinks(*sinks)
+        except BaseException:
+            if self._file is not None:
+                self._file.close(final=False)     # nothing of this segment written: the lock goes
+            raise
+        # Active as well as default: a viewer that lays out a heuristic blueprint before
+        # this one has loaded (it happens when opening a file) still switches to it.
+        self.out.send_blueprint(blueprint, make_active=True, make_default=True)
         self.time = 0.0
         self.step = 0
         self.frames = 0                    # frames logged
@@ -157,6 +136,23 @@ class JobRecording:
         self.out.log(layout.JOB, rr.TextDocument(doc, media_type=rr.MediaType.MARKDOWN), static=True)
         self._log_cor()
         self._log_domain()
+        scene = self._scene()
+        if scene is not None:
+            # The same blueprint with the default cameras, which need the domain: sent again,
+            # active, so a viewer that opens the file or watches live starts with them.
+            self.out.send_blueprint(layout.default_blueprint(self.speed_max, scene), make_active=True,
+                                    make_default=True)
+
+    def _scene(self) -> Optional[layout.Scene]:
+        domain = self.job.get("domain", {})
+        top = self._cloud_top()
+        try:
+            sx, sy = float(domain["size_x"]), float(domain["size_y"])
+        except (KeyError, TypeError, ValueError):
+            return None
+        if top is None or self.y_mid is None:
+            return None
+        return layout.Scene(sx, sy, top, self.y_mid)
 
     def _restitution(self, which: str) -> Optional[Mapping]:
         if which == "restitution":
@@ -240,7 +236,8 @@ class JobRecording:
 
     def _set_time(self, time_s: float, step: int) -> None:
         self._seen(time_s, step)
-        self.out.set_time(time_s, step)
+        self.out.set_time(layout.TIMELINE_TIME, duration=float(time_s))
+        self.out.set_time(layout.TIMELINE_STEP, sequence=int(step))
 
     def _radii_for(self, ids: np.ndarray, radii: Optional[np.ndarray]):
         """Updates the radius store from a frame; returns (radii aligned to ids or None, all known)."""
@@ -341,14 +338,13 @@ class JobRecording:
 
     def commit(self) -> int:
         """Writes what has been logged to the file as whole messages; returns the bytes added.
-        Statistics still waiting for their batch stay queued (send_series sends them)."""
+        Statistics still waiting for their batch stay queued (send_series sends them).
+        Without a live viewer everything logged so far is flushed first; with one, the
+        commit takes what rerun has already passed on (LIVE_FLUSH_TIMEOUT_S says why)."""
         if self._file is None or self._file.closed:
             return 0
-        data = self._file_bytes.read(flush=True)
-        if not data:
-            return 0
-        self._file.append(data)
-        return len(data)
+        data = self._file_bytes.read(flush=not self.live)
+        return self._file.append(data) if data else 0
 
     @property
     def committed_bytes(self) -> int:
@@ -356,21 +352,28 @@ class JobRecording:
 
     @property
     def segments(self) -> int:
-        """Rerun streams in the file, this one included (1 for a new recording)."""
+        """Segments in the file (recorder sessions), this one included (1 for a new recording)."""
         return self._file.segments if self._file is not None else 0
+
+    def _flush_all(self) -> None:
+        try:
+            self.out.flush(timeout_sec=LIVE_FLUSH_TIMEOUT_S if self.live else 1e38)
+        except Exception as exc:  # the live viewer did not take the data in time
+            log.warning("job %s: flushing to the live viewer %s: %s", self.job_id,
+                        "timed out" if "imeout" in str(exc) else "failed", exc)
 
     def flush(self) -> None:
         self.send_series()
-        self.out.flush()
+        self._flush_all()
         self.commit()
 
     def close(self, final: bool = True) -> None:
         """Flushes and closes the file, complete and readable when this returns. `final`:
         the job's recording is over (False when the recorder stops while the job runs)."""
         self.send_series()
-        self.out.flush()
+        self._flush_all()
         self.commit()
-        self.out.close()
+        self.out.disconnect()
         if self._file is not None:
             self.commit()             # whatever the stream wrote as it disconnected
             self._file.close(final)

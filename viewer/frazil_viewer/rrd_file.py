@@ -1,26 +1,39 @@
 """An append-only .rrd file with a committed length (proto: frazil_proto.recording_index).
 
-Rerun's own file sink (`RecordingStream.save`) truncates the file it opens and gives no way
-to know where its last whole message ends, so a reader of a file that is still being
-written can only guess. Here the recording stream's sink is a binary stream, and `append`
-writes what it returns to the file and then moves the committed length in the index past
-it. Readers take only the committed prefix.
+Rerun's own file sink (`FileSink`, `RecordingStream.save`) truncates the file it opens and
+gives no way to know where its last whole message ends, so a reader of a file that is still
+being written can only guess. Here one sink of the job's recording stream is a binary stream
+(`rr.BinaryStream`), and `append` writes what a read of it returns to the file and then
+moves the committed length in the index past it. Readers take only the committed prefix.
 
-The file is one Rerun stream: one stream header, then messages. Rerun 0.23 makes every
-`BinaryStream.read` a stream of its own (the 12-byte header "RRF2" + version + options, the
-messages, and a 16-byte End message), and its decoder stops at the first End and rejects a
-second header; so the first read keeps its header, every later one (of this or any later
-segment) must carry the same header, which is cut, and no End is written. A prefix that ends
-at a message boundary is then a valid .rrd (`rerun rrd verify` accepts it, and the viewer
-and `rerun.dataframe` read it whole), and segments from several recorder sessions read as
-one recording. `tests/viewer/test_recorder.py` checks all of this against the installed
-rerun, so a version whose framing differs fails there.
+The framing (rerun 0.46, crates/store/re_log_encoding/src/rrd/frames.rs and encoder.rs):
+
+    stream header   12 B   "RRF2", the writer's version (4 B), encoding options (4 B)
+    message         16 B   kind (u64 LE: 1 SetStoreInfo, 2 ArrowMsg, 3 BlueprintActivation), length (u64 LE)
+                     n B   payload
+    ...
+    End message     16 B   kind 0, length L of the RRD footer (the chunk manifest, protobuf)
+                     L B   RRD footer
+    stream footer   32 B   RRD footer offset (u64), L (u64), xxh32 (u32), "RRF2", "FOOT", entries (u32) = 1
+
+Every `BinaryStream.read` is a whole stream of its own like that. The footer's offsets count
+from the start of that read, so they would point at the wrong bytes in a file made of many
+reads; the footer is optional (rerun's `FileSink(write_footer=False)` writes none, and
+`rerun rrd optimize` adds one after the fact). So the file is one footerless stream: the
+first read keeps its header, every later one (of this or any later segment) must carry the
+same header, which is cut, and each read's End message and stream footer are cut. A prefix
+that ends at a message boundary is then a valid .rrd (`rerun rrd verify` accepts it, and
+the viewer and `rerun.chunk.RrdReader` read it whole), and segments from several recorder
+sessions read as one recording. Each read is walked message by message before a byte is
+written, so a rerun whose framing differs raises here instead of writing a file nobody can
+read; `tests/viewer/test_recorder.py` checks all of this against the installed rerun.
 
 Opening an existing recording never drops what it committed: bytes past the committed
 length (a writer killed in the middle of a write) were never part of the recording and are
-cut, and the new segment is appended after the committed ones. The file is held with an
-exclusive lock while open, so two recorders never interleave their bytes in one file: the
-second gets `RecordingBusy`.
+cut, and the new segment is appended after the committed ones. A file without an index
+(written whole by rerun's own file sink: convert, or an older recorder) counts up to its End
+message, whose footer is cut. The file is held with an exclusive lock while open, so two
+recorders never interleave their bytes in one file: the second gets `RecordingBusy`.
 """
 from __future__ import annotations
 
@@ -28,30 +41,114 @@ import fcntl
 import functools
 import os
 import pathlib
+import struct
+from typing import BinaryIO
 
 import rerun as rr
 
 from frazil_proto.recording_index import RecordingIndex, read_index, write_index
 
+FOURCC = b"RRF2"
 STREAM_HEADER_BYTES = 12
-END_MESSAGE = bytes(16)          # message kind End (0), length 0
+MESSAGE_HEADER_BYTES = 16
+KIND_END = 0
+MESSAGE_KINDS = (1, 2, 3)          # SetStoreInfo, ArrowMsg, BlueprintActivationCommand
+STREAM_FOOTER_BYTES = 32           # one entry (offset, length, crc) + "RRF2" "FOOT" + entry count
+FOOTER_ID = b"FOOT"
+_MESSAGE_HEADER = struct.Struct("<QQ")
+_FOOTER_ENTRY = struct.Struct("<QQI")
+
+
+class FramingError(RuntimeError):
+    """Bytes that are not the Rerun stream framing this writer relies on."""
+
+
+def message_boundary(data, start: int = STREAM_HEADER_BYTES) -> tuple[int, bool]:
+    """Walks the messages of `data` from `start` (just past a stream header); returns
+    (offset just past the last whole message before any End, whether an End message
+    follows there). A message whose kind is not one of rerun's raises FramingError."""
+    pos, n = start, len(data)
+    while pos + MESSAGE_HEADER_BYTES <= n:
+        kind, length = _MESSAGE_HEADER.unpack_from(data, pos)
+        if kind == KIND_END:
+            return pos, True
+        if kind not in MESSAGE_KINDS:
+            raise FramingError(f"message kind {kind} at byte {pos} (rerun's are {MESSAGE_KINDS} and End 0)")
+        if pos + MESSAGE_HEADER_BYTES + length > n:
+            break
+        pos += MESSAGE_HEADER_BYTES + length
+    return pos, False
+
+
+def _check_header(data) -> bytes:
+    header = bytes(data[:STREAM_HEADER_BYTES])
+    if len(header) < STREAM_HEADER_BYTES or header[:4] != FOURCC:
+        raise FramingError(f"no {FOURCC!r} stream header: {header!r}")
+    return header
+
+
+def _check_end(data, end: int) -> int:
+    """`data[end:]` must be exactly an End message with its RRD footer and a stream footer
+    pointing at that footer; returns the footer's length."""
+    kind, length = _MESSAGE_HEADER.unpack_from(data, end)
+    tail = data[end + MESSAGE_HEADER_BYTES + length:]
+    if kind != KIND_END or len(tail) != STREAM_FOOTER_BYTES:
+        raise FramingError(f"the End message at byte {end} is followed by {len(tail)} bytes, "
+                           f"not a {STREAM_FOOTER_BYTES}-byte stream footer")
+    offset, footer_len, _crc = _FOOTER_ENTRY.unpack_from(tail, 0)
+    fixed = bytes(tail[_FOOTER_ENTRY.size:])
+    if fixed != FOURCC + FOOTER_ID + struct.pack("<I", 1) or offset != end + MESSAGE_HEADER_BYTES \
+            or footer_len != length:
+        raise FramingError(f"stream footer {bytes(tail)!r} does not point at the End message at byte {end}")
+    return length
+
+
+def split_read(data: bytes) -> tuple[bytes, memoryview]:
+    """One binary-stream read -> (its stream header, its whole messages without the End
+    message and the stream footer)."""
+    header = _check_header(data)
+    end, has_end = message_boundary(data)
+    if not has_end:
+        raise FramingError(f"a binary-stream read of {len(data)} bytes has no End message after its "
+                           f"messages (they stop at byte {end})")
+    _check_end(data, end)
+    return header, memoryview(data)[STREAM_HEADER_BYTES:end]
+
+
+def whole_length(f: BinaryIO, size: int) -> int:
+    """The bytes of an .rrd file (size `size`) up to its last whole message or its first
+    End message: what a reader can take as a complete, footerless stream. Reads only the
+    message headers."""
+    f.seek(0)
+    _check_header(f.read(STREAM_HEADER_BYTES))
+    pos = STREAM_HEADER_BYTES
+    while pos + MESSAGE_HEADER_BYTES <= size:
+        f.seek(pos)
+        kind, length = _MESSAGE_HEADER.unpack(f.read(MESSAGE_HEADER_BYTES))
+        if kind == KIND_END:
+            return pos
+        if kind not in MESSAGE_KINDS:
+            raise FramingError(f"message kind {kind} at byte {pos}")
+        if pos + MESSAGE_HEADER_BYTES + length > size:
+            break
+        pos += MESSAGE_HEADER_BYTES + length
+    return pos
 
 
 @functools.lru_cache(maxsize=1)
 def stream_header() -> bytes:
     """The stream header this process's rerun writes (magic, version, options)."""
-    probe = rr.RecordingStream("frazil-probe", recording_id="probe")
-    data = probe.binary_stream().read(flush=True) or b""
+    probe = rr.RecordingStream("frazil-probe", recording_id="probe", send_properties=False)
+    stream = probe.binary_stream()
+    probe.log("probe", rr.TextLog("probe"))
+    data = stream.read(flush=True) or b""
     probe.disconnect()
-    return _checked(data)[:STREAM_HEADER_BYTES]
-
-
-def _checked(data: bytes) -> bytes:
-    if len(data) < STREAM_HEADER_BYTES + len(END_MESSAGE) or data[:4] != b"RRF2" \
-            or data[-len(END_MESSAGE):] != END_MESSAGE:
-        raise RuntimeError(f"rerun {rr.__version__}: a binary stream read is not header + messages + End "
-                           "(the framing this writer relies on, rrd_file.py)")
-    return data
+    try:
+        header, _ = split_read(data)
+    except FramingError as exc:
+        raise RuntimeError(f"rerun {rr.__version__}: a binary-stream read is not header + messages + End + "
+                           f"stream footer (the framing rrd_file.py relies on): {exc}") from None
+    return header
 
 
 class RecordingBusy(RuntimeError):
@@ -72,30 +169,31 @@ class AppendOnlyRrd:
         try:
             size = os.fstat(self._fd).st_size
             index = read_index(self.path)
-            if index is None:
-                # Nothing yet, or written whole by rerun's own file sink (an older recorder):
-                # all of it counts but the End message that sink closes with, after which
-                # rerun would read nothing more.
-                self.length, segments = size, (1 if size else 0)
-                if size >= STREAM_HEADER_BYTES + len(END_MESSAGE):
-                    with open(self.path, "rb") as f:
-                        f.seek(size - len(END_MESSAGE))
-                        if f.read() == END_MESSAGE:
-                            self.length = size - len(END_MESSAGE)
-            else:
-                self.length, segments = min(index.length, size), index.segments
+            with open(self.path, "rb") as f:
+                if index is not None:
+                    self.length, segments = min(index.length, size), index.segments
+                elif size:
+                    # Written whole by rerun's own file sink: every message up to its End
+                    # counts; the End, the RRD footer and the stream footer are cut (rerun
+                    # would read nothing after them).
+                    self.length, segments = whole_length(f, size), 1
+                else:
+                    self.length, segments = 0, 0
+                if self.length:
+                    f.seek(0)
+                    header = f.read(STREAM_HEADER_BYTES)
+                    if header != stream_header():
+                        raise RecordingBusy(f"{self.path} was written by another rerun version (stream header "
+                                            f"{header!r}, this one writes {stream_header()!r})")
             if size > self.length:
                 os.ftruncate(self._fd, self.length)
-            if self.length:
-                with open(self.path, "rb") as f:
-                    header = f.read(STREAM_HEADER_BYTES)
-                if header != stream_header():
-                    raise RecordingBusy(f"{self.path} was written by another rerun version (stream header "
-                                        f"{header!r}, this one writes {stream_header()!r})")
             self.segments = segments + 1
             # Before any byte of the new segment: a kill from here on leaves an index that
             # still names only the committed bytes.
             write_index(self.path, RecordingIndex(self.length, False, self.segments))
+        except FramingError as exc:
+            os.close(self._fd)
+            raise RecordingBusy(f"{self.path} is not a Rerun stream this writer can append to: {exc}") from None
         except BaseException:
             os.close(self._fd)
             raise
@@ -104,21 +202,23 @@ class AppendOnlyRrd:
     def closed(self) -> bool:
         return self._fd < 0
 
-    def append(self, data: bytes) -> None:
-        """Writes one binary-stream read (whole Rerun messages) and commits it."""
+    def append(self, data: bytes) -> int:
+        """Writes one binary-stream read as whole Rerun messages and commits them; returns
+        the bytes added to the file."""
         if not data:
-            return
-        data = _checked(data)
-        if data[:STREAM_HEADER_BYTES] != stream_header():
-            raise RuntimeError(f"{self.path}: a stream header {data[:STREAM_HEADER_BYTES]!r} unlike this "
-                               f"process's {stream_header()!r}")
-        data = data[STREAM_HEADER_BYTES if self.length else 0:-len(END_MESSAGE)]
-        view = memoryview(data)
-        while view:
-            n = os.write(self._fd, view)
-            view = view[n:]
-        self.length += len(data)
+            return 0
+        header, messages = split_read(data)
+        if header != stream_header():
+            raise FramingError(f"{self.path}: a stream header {header!r} unlike this process's {stream_header()!r}")
+        added = 0
+        for part in ((header, messages) if self.length == 0 else (messages,)):
+            view = memoryview(part)
+            added += len(view)
+            while view:
+                view = view[os.write(self._fd, view):]
+        self.length += added
         write_index(self.path, RecordingIndex(self.length, False, self.segments))
+        return added
 
     def close(self, final: bool) -> None:
         """Syncs the file and writes the index a last time (`final`: the job's recording is

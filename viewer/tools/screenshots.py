@@ -9,11 +9,11 @@
 2. Converts it with `frazil-record convert` (the same entity paths and blueprint as a live
    recording).
 3. Opens it in the Rerun viewer of the rerun-sdk wheel under Xvfb; the viewer renders on
-   the CPU through Vulkan on llvmpipe. It waits for the loading notices to fade, then,
-   as a person would with the mouse: sets the time cursor to 0.2 s (the paper's
-   Figure 2c-d time) on the time bar, orbits the 3D view up a little and zooms it out,
-   grabs the screen (viewer_blueprint.png), maximises the slice view and grabs again
-   (viewer_slice.png).
+   the CPU through Vulkan on llvmpipe. The cameras are the blueprint's own (layout.py,
+   `eye_controls`: rerun 0.46 blueprints set the 3D eye). It waits for the loading notices
+   to fade, then, as a person would with the mouse: sets the time cursor to 0.2 s (the
+   paper's Figure 2c-d time) on the time bar, which no blueprint sets, grabs the screen
+   (viewer_blueprint.png), maximises the slice view and grabs again (viewer_slice.png).
 
 Needs Debian's xvfb, mesa-vulkan-drivers, xdotool and imagemagick (docs/viewer.md).
 Not part of `make test`. The mouse positions are for the 1600 x 1000 window and the
@@ -49,7 +49,6 @@ T_END = JOB["time"]["duration"]
 
 # The collapsed time panel's scrubber spans x = 334..1390 at y = 982 (0 .. T_END).
 SCRUB_X0, SCRUB_X1, SCRUB_Y = 334, 1390, 982
-PARTICLES_VIEW = (250, 300)      # a point inside the 3D view
 SLICE_MAXIMISE = (943, 40)       # the slice view's maximise button
 
 
@@ -70,30 +69,9 @@ def click(x, y):
     time.sleep(0.3)
 
 
-def drag(x, y, dx, dy, steps=6):
-    xdo("mousemove", x, y)
-    time.sleep(0.2)
-    xdo("mousedown", 1)
-    for _ in range(steps):
-        time.sleep(0.1)
-        xdo("mousemove_relative", "--", dx // steps, dy // steps)
-    time.sleep(0.1)
-    xdo("mouseup", 1)
-    time.sleep(0.3)
-
-
-def scroll(x, y, clicks):
-    """Mouse-wheel clicks over (x, y): positive zooms in, negative out."""
-    xdo("mousemove", x, y)
-    for _ in range(abs(clicks)):
-        time.sleep(0.2)
-        xdo("click", 4 if clicks > 0 else 5)
-    time.sleep(0.3)
-
-
 def grab(out: pathlib.Path):
     xdo("mousemove", *AWAY)          # no hover highlight in the picture
-    time.sleep(3.0)                  # and the orbit-centre marker fades
+    time.sleep(1.0)
     sh("import", "-window", "root", "-crop", f"{W}x{H}+0+0", "+repage", out)
     print(f"wrote {out}")
 
@@ -164,8 +142,6 @@ def main() -> int:
                                   stdout=subprocess.DEVNULL, stderr=open(work / "viewer.log", "w"))
         time.sleep(args.wait)
         click(round(SCRUB_X0 + (SCRUB_X1 - SCRUB_X0) * T_SHOT / T_END), SCRUB_Y)
-        drag(*PARTICLES_VIEW, 0, -70)
-        scroll(*PARTICLES_VIEW, -1)
         grab(args.out / "viewer_blueprint.png")
         click(*SLICE_MAXIMISE)
         grab(args.out / "viewer_slice.png")

@@ -5,7 +5,7 @@ The recorder (viewer/) writes the .rrd append-only and, after each append, the i
     {"format": "frazil-recording-index", "version": 1,
      "length": 123456,      # bytes of recording.rrd that are complete: whole Rerun messages
      "final": false,        # true once the recorder closed the job's recording
-     "segments": 2}         # Rerun streams in the file (one per time a recorder opened it)
+     "segments": 2}         # recorder sessions in the file (one per time a recorder opened it)
 
 Readers (the service) serve `recording.rrd[0:length]`: a prefix that is always a valid
 .rrd, however far the recorder has got with the bytes after it. The index is replaced by
@@ -14,8 +14,12 @@ before the bytes it could describe (with the old length) and after them (with th
 `length` never counts a byte that is not yet on disk. A file without an index (written whole
 by an older recorder, or by `frazil-record convert`) is complete at its current size.
 
-Each segment is a complete Rerun stream (its own header, blueprint and static data) with the
-same application and recording id: Rerun reads concatenated streams as one recording.
+The file is one Rerun stream: one stream header, then whole messages, and no End message
+or footer (rerun 0.46 reads such a stream front to back, as it writes for long streaming
+sessions). Each segment (one per time a recorder opened the file) adds its own store info,
+blueprint and static data with the same application and recording id, so Rerun reads the
+segments as one recording. `length` always falls on a message boundary. The framing is
+rerun's; viewer/frazil_viewer/rrd_file.py writes it and says how.
 """
 from __future__ import annotations
 
