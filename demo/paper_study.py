@@ -32,6 +32,11 @@ def describe(job: dict) -> tuple[str, bool]:
     return model, job["material"]["friction"] > 0
 
 
+def _percent(share: float) -> str:
+    """A share as a percentage; '-' where no contact was counted."""
+    return "-" if math.isnan(share) else f"{100 * share:.0f} %"
+
+
 def conclusions(cases: list[tuple[str, pathlib.Path]]) -> str:
     runs = []
     for label, path in cases:
@@ -129,8 +134,8 @@ def conclusions(cases: list[tuple[str, pathlib.Path]]) -> str:
             rows = []
             for r in counted:
                 c = r["impacts"]
-                cells = [f"{100 * figure3.share_below(c.speed[ph]['pair'], 1.0):.0f} % / "
-                         f"{100 * figure3.share_below(c.speed[ph]['wall'], 1.0):.0f} %" for ph in figure3.PHASES]
+                cells = [f"{_percent(figure3.share_below(c.speed[ph]['pair'], 1.0))} / "
+                         f"{_percent(figure3.share_below(c.speed[ph]['wall'], 1.0))}" for ph in figure3.PHASES]
                 rows.append(f"| {r['model']} | {c.bounds[0]:.3f} s, {c.bounds[1]:.3f} s | " + " | ".join(cells) + " |")
             before = [figure3.share_below(r["impacts"].speed["before"]["pair"], 1.0) for r in counted]
             after = [figure3.share_below(r["impacts"].speed["after"]["pair"], 1.0) for r in counted]
@@ -142,11 +147,23 @@ def conclusions(cases: list[tuple[str, pathlib.Path]]) -> str:
             out.append("  |---|---|---|---|---|")
             out.extend("  " + row for row in rows)
             out.append("")
-            ok = min(before) >= 0.5
-            out.append(f"  Before the bed forms (the free fall and the first impacts), {100 * min(before):.0f}-"
-                       f"{100 * max(before):.0f} % of the particle-particle contacts begin below 1 m/s, and "
-                       f"{100 * np.nanmin(after):.0f}-{100 * np.nanmax(after):.0f} % after. Counted this way, "
-                       f"{'**supported**: most free-fall impacts inside the cloud are slower than 1 m/s, although the lowest layer meets the ground faster.' if ok else '**not supported**: most contacts in the free fall begin faster than 1 m/s.'}")
+            # Per case: does a majority of the particle-particle contacts that begin before
+            # the bed forms begin below 1 m/s? (A case with no such contacts has no say.)
+            said = [(r["model"], b) for r, b in zip(counted, before) if not math.isnan(b)]
+            slow = [m for m, b in said if b >= 0.5]
+            fast = [m for m, b in said if b < 0.5]
+            shown = [b for _, b in said] or [float("nan")]
+            verdict = ("**Supported**: in every case most contacts that begin in the free fall begin below 1 m/s, "
+                       "although the lowest layer meets the ground faster." if said and not fast else
+                       "**Not supported**: in every case most contacts in the free fall begin faster than 1 m/s."
+                       if said and not slow else
+                       f"**Partly supported**: most begin below 1 m/s except with {', '.join(fast)}." if said else
+                       "No contacts began before the bed formed: nothing to count.")
+            out.append(f"  Before the bed forms (the free fall and the first impacts), {_percent(min(shown))} to "
+                       f"{_percent(max(shown))} of the particle-particle contacts begin below 1 m/s, and "
+                       f"{_percent(np.nanmin(after) if not np.all(np.isnan(after)) else float('nan'))} to "
+                       f"{_percent(np.nanmax(after) if not np.all(np.isnan(after)) else float('nan'))} after. "
+                       f"Counted this way, {verdict}")
         out.append("")
     # 5. Friction reduces normal damping.
     pairs = []
