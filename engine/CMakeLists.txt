@@ -40,6 +40,7 @@ add_library(frazil_core STATIC
   ${CMAKE_BINARY_DIR}/generated/build_info.cpp
   src/contact/cor_table.cpp
   src/contact/restitution.cpp
+  src/contact/impact_histogram.cpp
   src/job.cpp
   src/job_input.cpp
   src/job_schema.cpp
@@ -104,6 +105,7 @@ add_executable(frazil_tests
   tests/test_io.cpp
   tests/test_bounds.cpp
   tests/test_contact_lanes.cpp
+  tests/test_impact_histogram.cpp
 )
 target_link_libraries(frazil_tests PRIVATE frazil_core GTest::gtest_main)
 target_compile_definitions(frazil_tests PRIVATE

@@ -139,6 +139,7 @@ Diagnostics Simulation::diagnostics() const {
       {"neighbor_rebuilds", static_cast<double>(rebuilds_)},
       {"pairs_listed", static_cast<double>(np)},
   };
+  out.impacts = impacts();
   return out;
 }
 

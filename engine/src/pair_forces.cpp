@@ -25,8 +25,9 @@ inline void wall_normal(Wall k, double x, double y, double z, double r, const Do
 }  // namespace
 
 // Particle i's wall contacts (the wall is body j: R -> inf, m -> inf), added to its sums
-// after its particle contacts; shared by the scalar and the lane pass.
-inline void Simulation::wall_contacts(std::uint32_t i, OwnerSums& acc) {
+// after its particle contacts; shared by the scalar and the lane pass. First touches are
+// counted into `impacts` (the thread's tally) as wall impacts.
+inline void Simulation::wall_contacts(std::uint32_t i, OwnerSums& acc, ImpactCounts* impacts) {
   const std::uint32_t c0 = list_.wall_row[i], c1 = list_.wall_row[i + 1];
   if (c0 == c1) return;
   const ParticleState& s = state_;
@@ -46,7 +47,8 @@ inline void Simulation::wall_contacts(std::uint32_t i, OwnerSums& acc) {
     g.m_star = 1.0 / imi;
     ContactHistory h = W.get(c);
     const ContactResult res =
-        tw ? contact_force<true>(wall_params_, g, h, dt) : contact_force<false>(wall_params_, g, h, dt);
+        tw ? contact_force<true>(wall_params_, g, h, dt, impacts, ImpactKind::wall)
+           : contact_force<false>(wall_params_, g, h, dt, impacts, ImpactKind::wall);
     W.set(c, h);
     acc.f = acc.f - res.force_on_j;
     acc.t = acc.t + (-ri * cross(g.n, res.tangential) + res.rolling_on_i);
@@ -88,7 +90,7 @@ inline void Simulation::add_dissipation(std::uint32_t i, const OwnerSums& acc) {
 }
 
 template <bool kT>
-void Simulation::owner_forces(std::uint32_t a, std::uint32_t b) {
+void Simulation::owner_forces(std::uint32_t a, std::uint32_t b, ImpactCounts* impacts) {
   ParticleState& s = state_;
   const Domain& dom = config_.domain;
   const bool periodic = dom.sides == Sides::periodic;
@@ -159,7 +161,7 @@ void Simulation::owner_forces(std::uint32_t a, std::uint32_t b) {
       h.overlap_prev = ov_prev;
       h.force_prev = {hfx[c], hfy[c], hfz[c]};
       if constexpr (kT) h.spring = {hsx[c], hsy[c], hsz[c]};
-      const ContactResult res = contact_force<kT>(pp, g, h, dt);
+      const ContactResult res = contact_force<kT>(pp, g, h, dt, impacts, ImpactKind::pair);
       hd[c] = h.damping_coeff;
       ho[c] = h.overlap_prev;
       hfx[c] = h.force_prev.x;
@@ -189,7 +191,7 @@ void Simulation::owner_forces(std::uint32_t a, std::uint32_t b) {
       drl += res.dissipated_rolling;
     }
     OwnerSums acc{fi, ti, dn, dtg, dsl, dst, drl};
-    wall_contacts(i, acc);
+    wall_contacts(i, acc, impacts);
     store_owner_sums(i, acc);
   }
 }
@@ -237,7 +239,10 @@ void Simulation::slab_forces_lanes(int slab) {
   in.periodic = dom.sides == Sides::periodic;
   in.lx = dom.size_x; in.ly = dom.size_y; in.hx = 0.5 * dom.size_x; in.hy = 0.5 * dom.size_y;
   in.params = &pp;
-  lanes::LaneOut& b = *static_cast<lanes::LaneOut*>(lane_scratch_[omp_get_thread_num()].get());
+  const int thread = omp_get_thread_num();
+  lanes::LaneOut& b = *static_cast<lanes::LaneOut*>(lane_scratch_[thread].get());
+  ImpactCounts* impacts = &impact_tally_[thread];
+  in.impacts = impacts;
   const LawParams P = law_params(pp, dt);
   const bool roll = P.rolling;
   const SimdPath path = simd_;
@@ -317,7 +322,7 @@ void Simulation::slab_forces_lanes(int slab) {
     for (std::uint32_t i = oa; i < ob; ++i) {
       if (wall_row[i] == wall_row[i + 1]) continue;
       OwnerSums acc{Vec3{}, Vec3{}, 0.0, 0.0, 0.0, 0.0, 0.0};
-      wall_contacts(i, acc);
+      wall_contacts(i, acc, impacts);
       add_force(i, acc);
       g.dn += acc.dn;
       g.dtg += acc.dtg;
@@ -340,7 +345,7 @@ void Simulation::slab_forces_lanes(int slab) {
       if (oa < i) group(oa, i);
       oa = i;
       if (len > static_cast<std::uint32_t>(lanes::kCap)) {  // a row longer than a group: scalar
-        owner_forces<kT>(i, i + 1);
+        owner_forces<kT>(i, i + 1, impacts);
         oa = i + 1;
         continue;
       }

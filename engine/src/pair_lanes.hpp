@@ -20,6 +20,7 @@ struct LaneInputs {
   bool periodic;
   double lx, ly, hx, hy;
   const ContactParams* params;  // for the damping coefficient at a first touch
+  ImpactCounts* impacts;        // this thread's tally of first touches (impact statistics)
 };
 
 // Each array padded by three cache lines: at kCap doubles (4 KiB) apart all of them would

@@ -65,9 +65,11 @@ template <bool kT, bool kR>
       h.sx = h.sy = h.sz = zero;
     }
     LawResult<V> res;
+    // A first touch (rare: a branch in contact_law) also counts the contact's |v_n| and e
+    // into this thread's tally.
     (contact_law<kT, O>)(P, g, h, res, [&](int l) {
-      return stored_damping(*in.params, O::lane(g.vn, l), O::lane(g.rs, l),
-                            1.0 / (in.inv_mass[oi[l]] + in.inv_mass[pj[l]]));
+      return counted_first_touch(*in.params, O::lane(g.vn, l), O::lane(g.rs, l),
+                                 1.0 / (in.inv_mass[oi[l]] + in.inv_mass[pj[l]]), in.impacts, ImpactKind::pair);
     });
     O::store(b.Fx + k, res.Fx);
     O::store(b.Fy + k, res.Fy);

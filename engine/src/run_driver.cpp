@@ -66,6 +66,7 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
       const Diagnostics d = sim.diagnostics();
       series.append(d);
       if (opt.on_diagnostics) opt.on_diagnostics(sim, d);
+      sim.close_impact_window();  // the row's impact statistics are its window's
     }
     if ((snap_every && k % snap_every == 0) || k == total) {
       writer.write_snapshot(sim);
@@ -136,6 +137,7 @@ RunOutcome run_job(const JobConfig& job, const RunOptions& opt) {
   const Diagnostics d0 = sim.diagnostics();
   series.append(d0);
   if (opt.on_diagnostics) opt.on_diagnostics(sim, d0);
+  sim.close_impact_window();
   writer.write_snapshot(sim);
   if (opt.on_file) opt.on_file(ResultWriter::snapshot_name(sim.step_index()));
   if (opt.progress)

@@ -144,6 +144,18 @@ void Simulation::rebuild() {
 void Simulation::ensure_scratch() {
   const std::size_t threads = static_cast<std::size_t>(omp_get_max_threads());
   while (lane_scratch_.size() < threads) lane_scratch_.push_back(std::make_shared<lanes::LaneOut>());
+  if (impact_tally_.size() < threads) impact_tally_.resize(threads);  // keeps the counts so far
+}
+
+ImpactCounts Simulation::impacts() const {
+  ImpactCounts sum = impact_carry_;
+  for (const ImpactCounts& t : impact_tally_) sum += t;
+  return sum;
+}
+
+void Simulation::close_impact_window() {
+  impact_carry_ = ImpactCounts{};
+  for (ImpactCounts& t : impact_tally_) t = ImpactCounts{};
 }
 
 void Simulation::set_steps_per_sweep(int steps) {
@@ -215,7 +227,7 @@ std::vector<double> Simulation::by_id(const std::vector<double>& a) const {
 
 Simulation::Snapshot Simulation::snapshot() const {
   return Snapshot{step_, rebuilds_, initial_energy_, initial_potential_, state_, to_pair_list(list_),
-                  to_wall_list(list_)};
+                  to_wall_list(list_), impacts()};
 }
 
 Simulation Simulation::restore(const SimConfig& config, Snapshot snap) {
@@ -224,6 +236,7 @@ Simulation Simulation::restore(const SimConfig& config, Snapshot snap) {
   sim.rebuilds_ = snap.rebuilds;
   sim.initial_energy_ = snap.initial_energy;
   sim.initial_potential_ = snap.initial_potential;
+  sim.impact_carry_ = snap.impacts;
   sim.state_ = std::move(snap.state);
   // Same lists as when the checkpoint was taken: built from the reference positions,
   // in the stored order, with the stored history carried over.

@@ -24,7 +24,9 @@ fs::path scratch(const std::string& name) {
 
 std::string write_job(const std::string& name) {
   const fs::path p = fs::temp_directory_path() / ("frazil-io-job-" + name + ".json");
-  std::ofstream(p) << R"({"name": "io test", "insertion": {"grid": [8, 8, 5], "radius_max": 0.017},
+  // Low enough to land within the run: contacts (their history and impact statistics)
+  // cross the checkpoints and the stops.
+  std::ofstream(p) << R"({"name": "io test", "insertion": {"grid": [8, 8, 5], "radius_max": 0.017, "base_height": 0.02},
     "time": {"duration": 0.06},
     "output": {"diagnostics_every": 100, "snapshot_interval": 0.01, "checkpoint_interval": 0.02}})";
   return p.string();
@@ -46,6 +48,16 @@ void expect_identical_results(const fs::path& a, const fs::path& b) {
     if (n == "neighbor_rebuilds") continue;  // counts the extra rebuild a restore does not make
     EXPECT_TRUE(same(h5::read_doubles(sa, n), h5::read_doubles(sb, n))) << "series " << n;
   }
+  // The impact statistics, window by window (integers: equal, not close).
+  h5::Handle ia = h5::open_group(fa, "impacts"), ib = h5::open_group(fb, "impacts");
+  EXPECT_TRUE(same(h5::read_doubles(ia, "time"), h5::read_doubles(ib, "time")));
+  std::uint64_t counted = 0;
+  for (const char* d : {"pair/speed", "pair/restitution", "wall/speed", "wall/restitution"}) {
+    const std::vector<std::uint64_t> ca = h5::read_u64(ia, d), cb = h5::read_u64(ib, d);
+    EXPECT_TRUE(ca == cb) << "impacts " << d;
+    for (std::uint64_t c : ca) counted += c;
+  }
+  EXPECT_GT(counted, 0u);
   h5::Handle pa = h5::open_group(fa, "snapshots"), pb = h5::open_group(fb, "snapshots");
   const auto steps = h5::list(pa);
   ASSERT_EQ(steps, h5::list(pb));
@@ -72,6 +84,16 @@ TEST(Io, ResultFileHasTheDocumentedLayout) {
   const auto time = h5::read_doubles(s, "time");
   EXPECT_EQ(time.size(), 1 + 12000 / 100);
   EXPECT_DOUBLE_EQ(time.back(), 0.06);
+  // /impacts (docs/engine.md, proto/impacts.json): a row per series row.
+  h5::Handle im = h5::open_group(f, "impacts");
+  EXPECT_TRUE(same(h5::read_doubles(im, "time"), time));
+  for (const char* kind : {"pair", "wall"}) {
+    std::vector<hsize_t> ds, dr;
+    h5::read_u64(im, std::string(kind) + "/speed", &ds);
+    h5::read_u64(im, std::string(kind) + "/restitution", &dr);
+    EXPECT_EQ(ds, (std::vector<hsize_t>{time.size(), 52})) << kind;
+    EXPECT_EQ(dr, (std::vector<hsize_t>{time.size(), 20})) << kind;
+  }
   h5::Handle snaps = h5::open_group(f, "snapshots");
   EXPECT_EQ(h5::list(snaps).size(), 7u);  // t = 0, 0.01, ..., 0.06
   std::vector<hsize_t> dims;

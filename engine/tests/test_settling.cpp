@@ -104,6 +104,9 @@ TEST(Settling, OneAndTwoThreadsAreBitwiseEqual) {
   EXPECT_GT(one.rebuilds(), 5);
   EXPECT_GT(one.diagnostics().get("contacts"), 10);
   expect_same_state(one, two, "1 and 2 threads");
+  // Impact statistics: per-thread tallies summed, the same counts.
+  EXPECT_GT(one.impacts().total(ImpactKind::pair), 10u);
+  EXPECT_TRUE(one.impacts() == two.impacts());
   const auto da = one.diagnostics().values, db = two.diagnostics().values;
   for (std::size_t k = 0; k < da.size(); ++k)
     EXPECT_EQ(std::memcmp(&da[k].second, &db[k].second, sizeof(double)), 0) << da[k].first;
@@ -121,6 +124,7 @@ TEST(Settling, ThreeThreadsGiveTheBitsOfOne) {
     omp_set_num_threads(2);
     EXPECT_GT(one.diagnostics().get("contacts"), 5) << sides;
     expect_same_state(one, three, sides);
+    EXPECT_TRUE(one.impacts() == three.impacts()) << sides;
   }
 }
 
@@ -176,6 +180,7 @@ TEST(Settling, StepGroupsGiveTheBitsOfSingleSteps) {
       EXPECT_EQ(paired.rebuilds(), single.rebuilds()) << what;
       EXPECT_EQ(paired.step_index(), c.steps) << what;
       expect_same_state(single, paired, what);
+      EXPECT_TRUE(single.impacts() == paired.impacts()) << what;
       EXPECT_TRUE(same_bits(single.state().fz, paired.state().fz)) << what;
       EXPECT_TRUE(same_bits(single.contacts().history.sx, paired.contacts().history.sx)) << what;
     }
@@ -345,6 +350,9 @@ TEST(SimdPaths, SettleGivesTheSameBitsOnEveryPath) {
       EXPECT_TRUE(same_bits(vec.state().wz, plain.state().wz)) << what;
       EXPECT_TRUE(same_bits(vec.contacts().history.sx, plain.contacts().history.sx)) << what;
       EXPECT_TRUE(same_bits(vec.contacts().wall_history.fz, plain.contacts().wall_history.fz)) << what;
+      // The impact statistics: the same first touches, counted the same on every path.
+      EXPECT_GT(plain.impacts().total(ImpactKind::pair) + plain.impacts().total(ImpactKind::wall), 10u) << what;
+      EXPECT_TRUE(vec.impacts() == plain.impacts()) << what;
     }
   }
 }

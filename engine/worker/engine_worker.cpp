@@ -233,6 +233,7 @@ class JobRun {
       s.step = static_cast<std::uint64_t>(sim.step_index());
       s.time = sim.time();
       s.values = d.values;
+      s.impacts = d.impacts;
       pub.stats(std::move(s));
       if (sim.step_index() == 0) pub.frame(capture_frame(sim, send_radii.exchange(false)));
       loop_publish_s += std::chrono::duration<double>(Clock::now() - t).count();

@@ -153,8 +153,15 @@ void FramePublisher::loop() {
         std::vector<wire::Stat> values;
         values.reserve(s.values.size());
         for (const auto& [name, value] : s.values) values.push_back({name, value});
+        std::optional<wire::ImpactData> impacts;
+        if (s.impacts) {
+          const ImpactCounts& c = *s.impacts;
+          const int pair = static_cast<int>(ImpactKind::pair), wall = static_cast<int>(ImpactKind::wall);
+          impacts = wire::ImpactData{c.speed[pair], c.restitution[pair], c.speed[wall], c.restitution[wall]};
+        }
         wire::encode_stats(small_builder_, {.job_id = job_id_, .step = s.step, .time = s.time, .values = values,
-                                            .engine_id = assignment_.engine_id, .token = assignment_.token});
+                                            .engine_id = assignment_.engine_id, .token = assignment_.token,
+                                            .impacts = impacts});
         stats_pub_.put(wire::bytes_of(small_builder_));
       }
       if (frame) put_frame(*frame, frame->send_radii);

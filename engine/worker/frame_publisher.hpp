@@ -17,6 +17,8 @@
 #include <frazil/wire.hpp>
 #include <frazil/zenoh.hpp>
 
+#include "frazil/contact/impact_histogram.hpp"
+
 namespace frazil {
 class Simulation;
 }
@@ -36,6 +38,7 @@ struct OwnedStats {
   std::uint64_t step = 0;
   double time = 0;
   std::vector<std::pair<std::string, double>> values;
+  std::optional<ImpactCounts> impacts;  // the window's impact statistics (proto/impacts.json)
 };
 
 struct OwnedStatus {

@@ -99,6 +99,22 @@ def examples():
         "type": "Statistics", "file_identifier": "FZST", "schema_version": 1,
         "job_id": "job-0001", "step": 0, "time": 0.0, "values": [],
     }
+    # Impact statistics (proto/impacts.json): a window with pair and wall contacts.
+    rng = np.random.default_rng(7)
+    impacts = {
+        "pair_speed": rng.integers(0, 40, 52).astype(np.uint64),
+        "pair_restitution": rng.integers(0, 40, 20).astype(np.uint64),
+        "wall_speed": rng.integers(0, 5, 52).astype(np.uint64),
+        "wall_restitution": rng.integers(0, 5, 20).astype(np.uint64),
+    }
+    impacts["pair_speed"][0] = 2**40 + 3  # a count beyond 32 bits
+    yield "stats_impacts", codec.encode_stats("job-0001", 2500, 0.0125, stats[:2], impacts=impacts,
+                                              **assigned(True)), {
+        "type": "Statistics", "file_identifier": "FZST", "schema_version": 1,
+        "job_id": "job-0001", "step": 2500, "time": 0.0125,
+        "values": [{"name": k, "value": v} for k, v in stats[:2]], **assigned(True),
+        "impacts": {k: [int(x) for x in v] for k, v in impacts.items()},
+    }
     yield "stats_assigned", codec.encode_stats("job-0001", 2500, 0.0125, stats[:2], **assigned(True)), {
         "type": "Statistics", "file_identifier": "FZST", "schema_version": 1,
         "job_id": "job-0001", "step": 2500, "time": 0.0125,

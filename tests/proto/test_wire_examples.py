@@ -64,7 +64,14 @@ def check_stats(s, d):
     assert (s.job_id, s.step, s.time) == (d["job_id"], d["step"], d["time"])
     assert list(s.values.items()) == [(v["name"], v["value"]) for v in d["values"]]
     assert (s.engine_id, s.token) == (d.get("engine_id", ""), d.get("token", ""))
-    return codec.encode_stats(s.job_id, s.step, s.time, s.values, engine_id=s.engine_id, token=s.token)
+    if d.get("impacts") is None:
+        assert s.impacts is None
+    else:
+        assert set(s.impacts) == set(codec.IMPACT_FIELDS) == set(d["impacts"])
+        for name, counts in d["impacts"].items():
+            assert s.impacts[name].dtype == np.uint64 and s.impacts[name].tolist() == counts, name
+    return codec.encode_stats(s.job_id, s.step, s.time, s.values, engine_id=s.engine_id, token=s.token,
+                              impacts=s.impacts)
 
 
 def check_status(s, d):
@@ -140,3 +147,32 @@ def test_large_frame_roundtrip():
     f = codec.decode_frame(data)
     np.testing.assert_array_equal(f.positions, pos)
     assert f.radii is None and f.angular_velocities is None
+
+
+def test_impact_counts_of_the_wrong_length_are_refused():
+    good = {f: np.zeros(52 if f.endswith("speed") else 20, np.uint64) for f in codec.IMPACT_FIELDS}
+    bad = dict(good, wall_restitution=np.zeros(19, np.uint64))
+    with pytest.raises(ValueError, match="wall_restitution"):
+        codec.encode_stats("j", 1, 0.0, {}, impacts=bad)
+    # A buffer another encoder built with 19 restitution counts: refused when decoded.
+    import flatbuffers
+    from frazil_proto.v1 import ImpactCounts as ic
+    from frazil_proto.v1 import Statistics as st
+    b = flatbuffers.Builder(256)
+    job = b.CreateString("j")
+    st.StartValuesVector(b, 0)
+    vals = b.EndVector()
+    offs = [b.CreateNumpyVector(bad[f].astype("<u8")) for f in codec.IMPACT_FIELDS]
+    ic.Start(b)
+    for add, off in zip((ic.AddPairSpeed, ic.AddPairRestitution, ic.AddWallSpeed, ic.AddWallRestitution), offs):
+        add(b, off)
+    imp = ic.End(b)
+    st.Start(b)
+    st.AddSchemaVersion(b, 1)
+    st.AddJobId(b, job)
+    st.AddValues(b, vals)
+    st.AddImpacts(b, imp)
+    b.Finish(st.End(b), file_identifier=codec.STATS_ID)
+    with pytest.raises(codec.WireError, match="wall_restitution"):
+        codec.decode_stats(bytes(b.Output()))
+    assert codec.decode_stats(codec.encode_stats("j", 1, 0.0, {}, impacts=good)).impacts["pair_speed"].shape == (52,)

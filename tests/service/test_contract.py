@@ -8,8 +8,9 @@ import re
 import subprocess
 
 import h5py
+import numpy as np
 
-from frazil_proto import codec, diagnostics
+from frazil_proto import codec, diagnostics, impacts
 from svc_harness import ENGINE, TINY_JOB
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -42,6 +43,16 @@ def test_the_engine_writes_exactly_the_diagnostics_of_proto(tmp_path):
     with h5py.File(tmp_path / "run" / "result.h5", "r") as f:
         written = set(f["series"])
         rows = {len(f["series"][k]) for k in written}
+        # Impact statistics: the engine's bins are proto/impacts.json's, to the bit.
+        g = f["impacts"]
+        assert np.array_equal(g.attrs["speed_edges"], impacts.speed_edges())
+        assert np.array_equal(g.attrs["restitution_edges"], impacts.restitution_edges())
+        assert g.attrs["definition"] in ("proto/impacts.json", b"proto/impacts.json")
+        for kind in impacts.KINDS:
+            for q in impacts.QUANTITIES:
+                assert g[f"{kind}/{q}"].dtype == np.uint64
+                assert g[f"{kind}/{q}"].shape == (len(f["series/time"]), impacts.columns(q))
+        assert np.array_equal(g["time"][:], f["series/time"][:])
     listed = diagnostics.series()
     assert written == set(listed), (written ^ set(listed))
     assert len(rows) == 1  # one row per diagnostics step in every dataset

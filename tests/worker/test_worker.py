@@ -38,6 +38,11 @@ def test_pushed_job_streams_frames_and_stats_equal_to_its_result(hub, workers, t
             assert set(s.values) == set(series), "statistics must carry every diagnostic of /series"
             for name, value in s.values.items():
                 assert value == series[name][row], f"{name} at step {s.step}"
+            # The window's impact statistics: the row of /impacts (proto/impacts.json).
+            assert s.impacts is not None, f"no impact statistics at step {s.step}"
+            for name, counts in s.impacts.items():
+                kind, q = name.split("_", 1)
+                np.testing.assert_array_equal(counts, f["impacts"][kind][q][row], err_msg=f"{name} at step {s.step}")
         # Frames every 0.01 s of simulated time = the snapshots: equal to float32 precision.
         assert [fr.step for fr in frames] == [0, 2000, 4000, 6000, 8000]
         assert frames[0].radii is not None and all(fr.radii is None for fr in frames[1:])

@@ -21,9 +21,12 @@ namespace verlet {
 struct VerletArrays;
 }
 
-// Named scalar diagnostics, in a fixed order (physics.md section 7).
+// Named scalar diagnostics, in a fixed order (physics.md section 7), and the impact
+// statistics of the window they close (proto/impacts.json).
 struct Diagnostics {
   std::vector<std::pair<std::string, double>> values;
+  // Contacts first touched since the last close_impact_window() (or the start).
+  ImpactCounts impacts;
   double get(const std::string& name) const;
 };
 
@@ -47,6 +50,12 @@ class Simulation {
   void run(std::int64_t steps);
   Diagnostics diagnostics() const;
   StepTraffic traffic() const;
+  // Impact statistics (proto/impacts.json): the contacts first touched since the window
+  // was last closed (or since the start, the initial force pass included), summed over
+  // the threads' tallies (integers: the same for any thread count). The run driver closes
+  // a window at every diagnostics row.
+  ImpactCounts impacts() const;
+  void close_impact_window();
 
   const SimConfig& config() const { return config_; }
   const ParticleState& state() const { return state_; }
@@ -91,6 +100,7 @@ class Simulation {
     ParticleState state;
     PairList pairs;
     WallList walls;
+    ImpactCounts impacts;  // the open window's counts, so that a resumed run's next row is whole
   };
   Snapshot snapshot() const;
   static Simulation restore(const SimConfig& config, Snapshot snap);
@@ -117,7 +127,7 @@ class Simulation {
   void step_group(int levels);
   void ensure_scratch();
   template <bool kTangential>
-  void owner_forces(std::uint32_t first, std::uint32_t last);
+  void owner_forces(std::uint32_t first, std::uint32_t last, ImpactCounts* impacts);
   template <bool kTangential>
   void slab_forces_lanes(int slab);
   // What one particle's own contacts add up to, before it goes into the particle arrays.
@@ -125,7 +135,7 @@ class Simulation {
     Vec3 f, t;
     double dn, dtg, dsl, dst, drl;
   };
-  void wall_contacts(std::uint32_t i, OwnerSums& acc);
+  void wall_contacts(std::uint32_t i, OwnerSums& acc, ImpactCounts* impacts);
   void store_owner_sums(std::uint32_t i, const OwnerSums& acc);  // add_force, then add_dissipation
   void add_force(std::uint32_t i, const OwnerSums& acc);          // force and torque
   void add_dissipation(std::uint32_t i, const OwnerSums& acc);
@@ -151,6 +161,10 @@ class Simulation {
   std::size_t list_bytes_seen_ = 0;  // the lists' largest capacity so far
   SimdPath simd_ = SimdPath::scalar;
   std::vector<std::shared_ptr<void>> lane_scratch_;  // one lane buffer per thread
+  // Impact statistics: one tally per thread (each its own cache lines), and what a
+  // restored checkpoint's open window had counted before.
+  std::vector<ImpactCounts> impact_tally_;
+  ImpactCounts impact_carry_;
   double skin_abs_ = 0, r_max_ = 0;
   // Per slab, the largest squared move from the list positions that the next drift will
   // give (from the closing kicks); rebuild_due_ when one passes half the skin.

@@ -1,5 +1,7 @@
 #include "frazil/io/checkpoint.hpp"
 
+#include <algorithm>
+
 #include "frazil/build_info.hpp"
 #include "frazil/io/h5_file.hpp"
 
@@ -78,11 +80,23 @@ void write_checkpoint(const std::string& path, const JobConfig& job, const Simul
       h5::write(g, "wall", snap.walls.wall);
       write_history(g, snap.walls.history);
     }
-    h5::Handle g = h5::create_group(f, "series");
-    for (std::size_t k = 0; k < series.names.size(); ++k) h5::write(g, series.names[k], series.columns[k]);
-    std::string order;
-    for (const auto& n : series.names) order += (order.empty() ? "" : ",") + n;
-    h5::set_attr(g, "order", order);
+    {
+      h5::Handle g = h5::create_group(f, "series");
+      for (std::size_t k = 0; k < series.names.size(); ++k) h5::write(g, series.names[k], series.columns[k]);
+      std::string order;
+      for (const auto& n : series.names) order += (order.empty() ? "" : ",") + n;
+      h5::set_attr(g, "order", order);
+    }
+    // The impact statistics of the rows so far (result.h5's layout) and the counts of the
+    // window still open, which the resumed run's next row continues.
+    write_impacts(f, series);
+    h5::Handle w = h5::create_group(f, "impact_window");
+    for (int k = 0; k < kImpactKinds; ++k) {
+      const ImpactCounts& c = snap.impacts;
+      h5::Handle kg = h5::create_group(w, k == 0 ? "pair" : "wall");
+      h5::write(kg, "speed", std::vector<std::uint64_t>(c.speed[k].begin(), c.speed[k].end()));
+      h5::write(kg, "restitution", std::vector<std::uint64_t>(c.restitution[k].begin(), c.restitution[k].end()));
+    }
   }
   h5::replace_atomically(tmp, path);
 }
@@ -127,6 +141,20 @@ Checkpoint read_checkpoint(const std::string& path) {
     c.series.columns.push_back(h5::read_doubles(g, name));
     if (comma == std::string::npos) break;
     start = comma + 1;
+  }
+  read_impacts(f, c.series);
+  if (h5::exists(f, "impact_window")) {
+    h5::Handle w = h5::open_group(f, "impact_window");
+    for (int k = 0; k < kImpactKinds; ++k) {
+      const std::string kind = k == 0 ? "pair" : "wall";
+      const std::vector<std::uint64_t> speed = h5::read_u64(w, kind + "/speed");
+      const std::vector<std::uint64_t> rest = h5::read_u64(w, kind + "/restitution");
+      if (speed.size() != static_cast<std::size_t>(kImpactSpeedColumns) ||
+          rest.size() != static_cast<std::size_t>(kImpactRestitutionBins))
+        throw h5::Error(path + ": /impact_window/" + kind + " has the wrong number of columns");
+      std::copy(speed.begin(), speed.end(), snap.impacts.speed[k].begin());
+      std::copy(rest.begin(), rest.end(), snap.impacts.restitution[k].begin());
+    }
   }
   return c;
 }

@@ -113,6 +113,9 @@ void write(hid_t loc, const std::string& name, const std::vector<std::uint8_t>& 
 void write(hid_t loc, const std::string& name, const std::vector<std::int64_t>& data) {
   write_typed(loc, name, data.data(), data.size(), H5T_NATIVE_INT64, {}, false);
 }
+void write(hid_t loc, const std::string& name, const std::vector<std::uint64_t>& data, std::vector<hsize_t> dims) {
+  write_typed(loc, name, data.data(), data.size(), H5T_NATIVE_UINT64, std::move(dims), false);
+}
 std::vector<hsize_t> local_dataset_dims(hid_t loc, const std::string& name) {
   H5L_info_t link;
   check_status(H5Lget_info(loc, name.c_str(), &link, H5P_DEFAULT), "look up " + name);
@@ -141,6 +144,9 @@ std::vector<std::uint8_t> read_u8(hid_t loc, const std::string& name) {
 std::vector<std::int64_t> read_i64(hid_t loc, const std::string& name) {
   return read_typed<std::int64_t>(loc, name, H5T_NATIVE_INT64, nullptr);
 }
+std::vector<std::uint64_t> read_u64(hid_t loc, const std::string& name, std::vector<hsize_t>* dims) {
+  return read_typed<std::uint64_t>(loc, name, H5T_NATIVE_UINT64, dims);
+}
 
 void set_attr(hid_t loc, const std::string& name, const std::string& value) {
   replace_attr(loc, name);
@@ -162,6 +168,13 @@ void set_attr(hid_t loc, const std::string& name, std::int64_t value) {
   Handle space = attr_space();
   Handle a(check(H5Acreate2(loc, name.c_str(), H5T_NATIVE_INT64, space, H5P_DEFAULT, H5P_DEFAULT), "create attribute " + name), H5Aclose);
   check_status(H5Awrite(a, H5T_NATIVE_INT64, &value), "write attribute " + name);
+}
+void set_attr(hid_t loc, const std::string& name, const std::vector<double>& values) {
+  replace_attr(loc, name);
+  const hsize_t n = values.size();
+  Handle space(check(H5Screate_simple(1, &n, nullptr), "create a dataspace"), H5Sclose);
+  Handle a(check(H5Acreate2(loc, name.c_str(), H5T_NATIVE_DOUBLE, space, H5P_DEFAULT, H5P_DEFAULT), "create attribute " + name), H5Aclose);
+  if (n > 0) check_status(H5Awrite(a, H5T_NATIVE_DOUBLE, values.data()), "write attribute " + name);
 }
 std::string attr_string(hid_t loc, const std::string& name) {
   Handle a(check(H5Aopen(loc, name.c_str(), H5P_DEFAULT), "open attribute " + name), H5Aclose);

@@ -22,6 +22,7 @@ void Series::append(const Diagnostics& d) {
     columns.resize(names.size());
   }
   for (std::size_t k = 0; k < names.size(); ++k) columns[k].push_back(d.values[k].second);
+  impacts.push_back(d.impacts);
 }
 
 void Series::truncate_after(double last_step) {
@@ -30,6 +31,82 @@ void Series::truncate_after(double last_step) {
   std::size_t keep = 0;
   while (keep < steps.size() && steps[keep] <= last_step) ++keep;
   for (auto& c : columns) c.resize(keep);
+  impacts.resize(std::min(impacts.size(), keep));
+}
+
+namespace {
+
+const char* const kImpactKindNames[kImpactKinds] = {"pair", "wall"};
+
+}  // namespace
+
+void write_impacts(hid_t file, const Series& series) {
+  const std::size_t w = series.impacts.size();
+  h5::Handle g = h5::create_group(file, "impacts");
+  h5::set_attr(g, "definition", std::string("proto/impacts.json"));
+  h5::set_attr(g, "format_version", std::int64_t{1});
+  h5::set_attr(g, "speed_unit", std::string("m/s"));
+  h5::set_attr(g, "restitution_unit", std::string("1"));
+  h5::set_attr(g, "speed_quantity", std::string("normal approach speed |v_n| at first touch"));
+  h5::set_attr(g, "restitution_quantity", std::string("e chosen by the restitution model at first touch"));
+  h5::set_attr(g, "window", std::string("row at time t: contacts first touched in (t_prev, t]"));
+  const auto& se = impact_speed_edges();
+  const auto& re = impact_restitution_edges();
+  h5::set_attr(g, "speed_edges", std::vector<double>(se.begin(), se.end()));
+  h5::set_attr(g, "restitution_edges", std::vector<double>(re.begin(), re.end()));
+  // The window ends: the series' times (the rows are the series' rows).
+  std::vector<double> time(w, 0.0);
+  const auto t = std::find(series.names.begin(), series.names.end(), "time");
+  if (t != series.names.end()) {
+    const std::vector<double>& col = series.columns[static_cast<std::size_t>(t - series.names.begin())];
+    for (std::size_t r = 0; r < w && r < col.size(); ++r) time[r] = col[r];
+  }
+  h5::write(g, "time", time);
+  for (int k = 0; k < kImpactKinds; ++k) {
+    h5::Handle kg = h5::create_group(g, kImpactKindNames[k]);
+    std::vector<std::uint64_t> speed(w * kImpactSpeedColumns), rest(w * kImpactRestitutionBins);
+    for (std::size_t r = 0; r < w; ++r) {
+      const ImpactCounts& c = series.impacts[r];
+      std::copy(c.speed[k].begin(), c.speed[k].end(), speed.begin() + r * kImpactSpeedColumns);
+      std::copy(c.restitution[k].begin(), c.restitution[k].end(), rest.begin() + r * kImpactRestitutionBins);
+    }
+    h5::write(kg, "speed", speed, {w, static_cast<hsize_t>(kImpactSpeedColumns)});
+    h5::write(kg, "restitution", rest, {w, static_cast<hsize_t>(kImpactRestitutionBins)});
+  }
+  // time as the coordinate of the counts (netCDF readers), as for /series.
+  h5::Handle ts(H5Dopen2(g, "time", H5P_DEFAULT), H5Dclose);
+  if (ts < 0 || H5DSset_scale(ts, "time") < 0) throw h5::Error("HDF5: cannot make /impacts/time a dimension scale");
+  for (int k = 0; k < kImpactKinds; ++k)
+    for (const char* q : {"speed", "restitution"}) {
+      const std::string name = std::string(kImpactKindNames[k]) + "/" + q;
+      h5::Handle set(H5Dopen2(g, name.c_str(), H5P_DEFAULT), H5Dclose);
+      if (set < 0 || H5DSattach_scale(set, ts, 0) < 0)
+        throw h5::Error("HDF5: cannot attach the time scale to /impacts/" + name);
+    }
+}
+
+void read_impacts(hid_t file, Series& series) {
+  const std::size_t rows = series.rows();
+  series.impacts.assign(rows, ImpactCounts{});
+  if (!h5::exists(file, "impacts")) return;
+  h5::Handle g = h5::open_group(file, "impacts");
+  for (int k = 0; k < kImpactKinds; ++k) {
+    const std::string kind = kImpactKindNames[k];
+    std::vector<hsize_t> ds, dr;
+    const std::vector<std::uint64_t> speed = h5::read_u64(g, kind + "/speed", &ds);
+    const std::vector<std::uint64_t> rest = h5::read_u64(g, kind + "/restitution", &dr);
+    if (ds.size() != 2 || dr.size() != 2 || ds[0] != rows || dr[0] != rows ||
+        ds[1] != static_cast<hsize_t>(kImpactSpeedColumns) || dr[1] != static_cast<hsize_t>(kImpactRestitutionBins))
+      throw h5::Error("/impacts/" + kind + ": not one row of " + std::to_string(kImpactSpeedColumns) + " and " +
+                      std::to_string(kImpactRestitutionBins) + " counts per series row");
+    for (std::size_t r = 0; r < rows; ++r) {
+      ImpactCounts& c = series.impacts[r];
+      std::copy(speed.begin() + r * kImpactSpeedColumns, speed.begin() + (r + 1) * kImpactSpeedColumns,
+                c.speed[k].begin());
+      std::copy(rest.begin() + r * kImpactRestitutionBins, rest.begin() + (r + 1) * kImpactRestitutionBins,
+                c.restitution[k].begin());
+    }
+  }
 }
 
 ResultWriter::ResultWriter(std::string out_dir, const JobConfig& job) : out_dir_(std::move(out_dir)), job_(job) {
@@ -128,6 +205,7 @@ void ResultWriter::finish(const Series& series, const Simulation& sim, double wa
     h5::Handle g = h5::create_group(f, "series");
     for (std::size_t k = 0; k < series.names.size(); ++k) h5::write(g, series.names[k], series.columns[k], {}, true);
     attach_time_scale(g, series.names);
+    write_impacts(f, series);
     h5::Handle sg = h5::create_group(f, "snapshots");
     for (const std::string& sp : snaps) {
       h5::Handle src = h5::open_file(sp);

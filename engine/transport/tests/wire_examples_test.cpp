@@ -8,6 +8,7 @@
 #include <fstream>
 #include <iterator>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -101,8 +102,24 @@ std::vector<std::uint8_t> reencode_stats(const w::v1::Statistics& s, const json&
   flatbuffers::FlatBufferBuilder b;
   EXPECT_EQ(w::view(s.engine_id()), opt(d, "engine_id"));
   EXPECT_EQ(w::view(s.token()), opt(d, "token"));
+  // Impact statistics (proto/impacts.json): present in the .json exactly when in the buffer.
+  std::optional<w::ImpactData> impacts;
+  EXPECT_EQ(s.impacts() != nullptr, d.contains("impacts") && !d["impacts"].is_null());
+  std::vector<std::vector<std::uint64_t>> counts;
+  if (s.impacts()) {
+    const auto* im = s.impacts();
+    const flatbuffers::Vector<std::uint64_t>* fields[] = {im->pair_speed(), im->pair_restitution(), im->wall_speed(),
+                                                          im->wall_restitution()};
+    const char* names[] = {"pair_speed", "pair_restitution", "wall_speed", "wall_restitution"};
+    for (int k = 0; k < 4; ++k) {
+      counts.emplace_back(fields[k] ? std::vector<std::uint64_t>(fields[k]->begin(), fields[k]->end())
+                                    : std::vector<std::uint64_t>{});
+      EXPECT_EQ(counts.back(), d["impacts"][names[k]].get<std::vector<std::uint64_t>>()) << names[k];
+    }
+    impacts = w::ImpactData{counts[0], counts[1], counts[2], counts[3]};
+  }
   w::encode_stats(b, {.job_id = w::view(s.job_id()), .step = s.step(), .time = s.time(), .values = values,
-                      .engine_id = w::view(s.engine_id()), .token = w::view(s.token())});
+                      .engine_id = w::view(s.engine_id()), .token = w::view(s.token()), .impacts = impacts});
   auto out = w::bytes_of(b);
   return {out.begin(), out.end()};
 }

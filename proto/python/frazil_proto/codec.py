@@ -18,6 +18,7 @@ import numpy as np
 
 from .v1 import ControlCommand as _cc
 from .v1 import EngineAnnouncement as _ea
+from .v1 import ImpactCounts as _ic
 from .v1 import JobControl as _jc
 from .v1 import JobState as _js
 from .v1 import JobStatus as _st
@@ -85,6 +86,9 @@ class Stats:
     values: dict = field(default_factory=dict)
     engine_id: str = ""
     token: str = ""
+    # Impact statistics of the window ending here (proto/impacts.json): None, or
+    # {"pair_speed": (52,) uint64, "pair_restitution": (20,), "wall_speed", "wall_restitution"}.
+    impacts: Optional[dict] = None
 
 
 @dataclass
@@ -221,10 +225,30 @@ def decode_frame(buf: Buffer) -> Frame:
 
 # ----------------------------------------------------------------------------- statistics
 
+# Statistics.impacts: the ImpactCounts fields in field order (proto/v1/stats.fbs).
+IMPACT_FIELDS = ("pair_speed", "pair_restitution", "wall_speed", "wall_restitution")
+_IMPACT_ADD = (_ic.AddPairSpeed, _ic.AddPairRestitution, _ic.AddWallSpeed, _ic.AddWallRestitution)
+
+
+def _impact_columns() -> dict:
+    from . import impacts
+    return {f: impacts.columns(f.split("_", 1)[1]) for f in IMPACT_FIELDS}
+
+
 def encode_stats(job_id: str, step: int, time: float,
-                 values: Union[Mapping[str, float], Iterable[tuple]], engine_id: str = "", token: str = "") -> bytes:
+                 values: Union[Mapping[str, float], Iterable[tuple]], engine_id: str = "", token: str = "",
+                 impacts: Optional[Mapping] = None) -> bytes:
     items = list(values.items()) if isinstance(values, Mapping) else list(values)
-    b = flatbuffers.Builder(128 + 48 * len(items))
+    counts = None
+    if impacts is not None:
+        want = _impact_columns()
+        counts = []
+        for name in IMPACT_FIELDS:
+            a = np.ascontiguousarray(impacts[name], dtype="<u8").reshape(-1)
+            if a.shape[0] != want[name]:
+                raise ValueError(f"impacts.{name}: {a.shape[0]} counts, want {want[name]}")
+            counts.append(a)
+    b = flatbuffers.Builder(128 + 48 * len(items) + (1200 if counts else 0))
     job = b.CreateString(job_id)
     # Each element: its name string, then its table; then the vector of their offsets.
     offs = []
@@ -239,6 +263,14 @@ def encode_stats(job_id: str, step: int, time: float,
         b.PrependUOffsetTRelative(off)
     values_off = b.EndVector()
     eid_off, tok_off = _opt_str(b, engine_id), _opt_str(b, token)
+    imp_off = None
+    if counts is not None:
+        # The nested table (the last field): its vectors in field order, then the table.
+        vec_offs = [b.CreateNumpyVector(a) for a in counts]
+        _ic.Start(b)
+        for add, off in zip(_IMPACT_ADD, vec_offs):
+            add(b, off)
+        imp_off = _ic.End(b)
     _stats.Start(b)
     _stats.AddSchemaVersion(b, SCHEMA_VERSION)
     _stats.AddJobId(b, job)
@@ -249,6 +281,8 @@ def encode_stats(job_id: str, step: int, time: float,
         _stats.AddEngineId(b, eid_off)
     if tok_off is not None:
         _stats.AddToken(b, tok_off)
+    if imp_off is not None:
+        _stats.AddImpacts(b, imp_off)
     b.Finish(_stats.End(b), file_identifier=STATS_ID)
     return bytes(b.Output())
 
@@ -261,8 +295,20 @@ def decode_stats(buf: Buffer) -> Stats:
     for i in range(t.ValuesLength()):
         v = t.Values(i)
         values[_str(v.Name())] = v.Value()
+    impacts = None
+    im = t.Impacts()
+    if im is not None:
+        want = _impact_columns()
+        impacts = {}
+        for name in IMPACT_FIELDS:
+            camel = "".join(p.title() for p in name.split("_"))
+            a = (np.zeros(0, np.uint64) if getattr(im, f"{camel}IsNone")()
+                 else getattr(im, f"{camel}AsNumpy")())
+            if a.shape[0] != want[name]:
+                raise WireError(f"Statistics.impacts.{name}: {a.shape[0]} counts, want {want[name]}")
+            impacts[name] = a
     return Stats(job_id=_str(t.JobId()), step=t.Step(), time=t.Time(), values=values,
-                 engine_id=_str(t.EngineId()), token=_str(t.Token()))
+                 engine_id=_str(t.EngineId()), token=_str(t.Token()), impacts=impacts)
 
 
 # ----------------------------------------------------------------------------- job status

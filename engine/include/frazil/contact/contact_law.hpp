@@ -9,6 +9,7 @@
 #include "frazil/contact/cor_table.hpp"
 #include "frazil/contact/damping.hpp"
 #include "frazil/contact/geometry.hpp"
+#include "frazil/contact/impact_histogram.hpp"
 #include "frazil/contact/material.hpp"
 #include "frazil/contact/restitution.hpp"
 
@@ -35,10 +36,12 @@ inline double hertz_normal(const PairMaterial& m, double sqrt_rd, double d) {
 }
 
 // Damping coefficient fixed at first touch: e from the restitution model at v0, c from
-// the e -> c map, times the dimensional prefactor (physics.md section 2).
-inline double first_touch_damping(const ContactParams& p, const ContactGeometry& g) {
+// the e -> c map, times the dimensional prefactor (physics.md section 2). The e chosen
+// goes to *e_chosen where given (the impact statistics, impact_histogram.hpp).
+inline double first_touch_damping(const ContactParams& p, const ContactGeometry& g, double* e_chosen = nullptr) {
   const double v0 = std::fmax(-g.v_n, p.restitution.v_min);
   const double e = p.restitution(v0);
+  if (e_chosen) *e_chosen = e;
   const double k = hertz_stiffness(p.material.e_star, g.r_star);
   return p.cor->c_for(e) * p.damping.prefactor(g.m_star, k, v0);
 }
@@ -80,20 +83,34 @@ inline LawParams law_params(const ContactParams& p, double dt) {
 
 // The damping coefficient a contact stores at its first touch (for Tsuji divided by
 // (R*)^{1/4}, so that the step needs only the root of sqrt(R* d) it has anyway).
-inline double stored_damping(const ContactParams& p, double v_n, double r_star, double m_star) {
+inline double stored_damping(const ContactParams& p, double v_n, double r_star, double m_star,
+                             double* e_chosen = nullptr) {
   ContactGeometry g{};
   g.v_n = v_n;
   g.r_star = r_star;
   g.m_star = m_star;
-  const double c = first_touch_damping(p, g);
+  const double c = first_touch_damping(p, g, e_chosen);
   return p.damping.is_tsuji() ? c / fsqrt(fsqrt(r_star)) : c;
 }
 
+// A stored damping coefficient at a first touch, the contact counted into `impacts`
+// (|v_n| and the e chosen) when given.
+inline double counted_first_touch(const ContactParams& p, double v_n, double r_star, double m_star,
+                                  ImpactCounts* impacts, ImpactKind kind) {
+  double e = 0;
+  const double c = stored_damping(p, v_n, r_star, m_star, &e);
+  if (impacts) impacts->add(kind, std::fabs(v_n), e);
+  return c;
+}
+
 // One contact for one step: the scalar instantiation of contact_law (contact_kernels.hpp),
-// the law every instruction-set path runs. kTangential must equal has_tangential(p).
+// the law every instruction-set path runs. kTangential must equal has_tangential(p). A
+// first touch is counted into `impacts` (as `kind`) when given.
 template <bool kTangential>
 [[gnu::always_inline]] inline ContactResult contact_force(const ContactParams& p, const ContactGeometry& g,
-                                                          ContactHistory& h, double dt) {
+                                                          ContactHistory& h, double dt,
+                                                          ImpactCounts* impacts = nullptr,
+                                                          ImpactKind kind = ImpactKind::pair) {
   const LawParams P = law_params(p, dt);
   LawGeometry<double> lg;
   lg.nx = g.n.x;
@@ -111,7 +128,9 @@ template <bool kTangential>
   LawHistory<double> lh{h.damping_coeff, h.overlap_prev, h.force_prev.x, h.force_prev.y, h.force_prev.z,
                         h.spring.x,      h.spring.y,     h.spring.z};
   LawResult<double> lr;
-  contact_law<kTangential, ScalarOps>(P, lg, lh, lr, [&](int) { return stored_damping(p, g.v_n, g.r_star, g.m_star); });
+  contact_law<kTangential, ScalarOps>(P, lg, lh, lr, [&](int) {
+    return counted_first_touch(p, g.v_n, g.r_star, g.m_star, impacts, kind);
+  });
   h.damping_coeff = lh.damp;
   h.overlap_prev = lh.ovp;
   h.force_prev = {lh.fx, lh.fy, lh.fz};

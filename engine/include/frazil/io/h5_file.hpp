@@ -45,6 +45,7 @@ void write(hid_t loc, const std::string& name, const std::vector<float>& data, s
 void write(hid_t loc, const std::string& name, const std::vector<std::uint32_t>& data);
 void write(hid_t loc, const std::string& name, const std::vector<std::uint8_t>& data);
 void write(hid_t loc, const std::string& name, const std::vector<std::int64_t>& data);
+void write(hid_t loc, const std::string& name, const std::vector<std::uint64_t>& data, std::vector<hsize_t> dims = {});
 // The shape of a dataset that is stored in this file itself: a hard link, no external
 // raw-data files, not a virtual dataset (each of those reads another file, which an input
 // must never do: issue 15, finding 4). Throws Error naming what is wrong.
@@ -53,10 +54,12 @@ std::vector<double> read_doubles(hid_t loc, const std::string& name, std::vector
 std::vector<std::uint32_t> read_u32(hid_t loc, const std::string& name);
 std::vector<std::uint8_t> read_u8(hid_t loc, const std::string& name);
 std::vector<std::int64_t> read_i64(hid_t loc, const std::string& name);
+std::vector<std::uint64_t> read_u64(hid_t loc, const std::string& name, std::vector<hsize_t>* dims = nullptr);
 
 void set_attr(hid_t loc, const std::string& name, const std::string& value);
 void set_attr(hid_t loc, const std::string& name, double value);
 void set_attr(hid_t loc, const std::string& name, std::int64_t value);
+void set_attr(hid_t loc, const std::string& name, const std::vector<double>& values);  // 1-D array
 std::string attr_string(hid_t loc, const std::string& name);
 double attr_double(hid_t loc, const std::string& name);
 std::int64_t attr_int(hid_t loc, const std::string& name);

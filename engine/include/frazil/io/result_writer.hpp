@@ -3,6 +3,8 @@
 // Crash safety: snapshots go to their own files under DIR/snapshots/ (written under a
 // temporary name, then renamed), the series travel in each checkpoint, and result.h5 is
 // assembled at the end, again under a temporary name and renamed into place.
+#include <hdf5.h>
+
 #include <string>
 #include <vector>
 
@@ -14,11 +16,21 @@ namespace frazil {
 struct Series {
   std::vector<std::string> names;
   std::vector<std::vector<double>> columns;
+  // The impact statistics of each row's window (proto/impacts.json), one per row.
+  std::vector<ImpactCounts> impacts;
   void append(const Diagnostics& d);
   std::size_t rows() const { return columns.empty() ? 0 : columns[0].size(); }
   // Keeps the rows whose step is <= last_step.
   void truncate_after(double last_step);
 };
+
+// The series' impact statistics as the group /impacts of a result or checkpoint file
+// (docs/engine.md): time [W] (a dimension scale) and {pair,wall}/{speed,restitution}
+// uint64 [W, columns], with the edges and units as attributes.
+void write_impacts(hid_t file, const Series& series);
+// Reads them back into series.impacts; a file without /impacts (an engine from before
+// impact statistics) gives zero rows for the rows it has.
+void read_impacts(hid_t file, Series& series);
 
 class ResultWriter {
  public:

@@ -13,7 +13,8 @@
 //   3. finish with the message's file identifier, not size-prefixed.
 // Strings are always written (possibly empty), except engine_id and token of frames,
 // statistics, status and control (added in v1 later): those only when non-empty, so a
-// message without them keeps its earlier bytes. ids/positions/velocities and the stats
+// message without them keeps its earlier bytes; likewise Statistics.impacts (a table:
+// its four vectors in field order, then the table, after every other child). ids/positions/velocities and the stats
 // list always (possibly empty); radii and angular_velocities only when present.
 #pragma once
 
@@ -65,6 +66,12 @@ struct Stat {
   double value = 0.0;
 };
 
+// Impact statistics of one window (proto/impacts.json): 52 speed and 20 restitution
+// counts per kind.
+struct ImpactData {
+  std::span<const std::uint64_t> pair_speed, pair_restitution, wall_speed, wall_restitution;
+};
+
 struct StatsData {
   std::string_view job_id;
   std::uint64_t step = 0;
@@ -72,6 +79,7 @@ struct StatsData {
   std::span<const Stat> values;
   std::string_view engine_id;
   std::string_view token;
+  std::optional<ImpactData> impacts;  // written only when present (added in v1 later)
 };
 
 struct StatusData {
@@ -191,6 +199,20 @@ inline void encode_stats(flatbuffers::FlatBufferBuilder& b, const StatsData& s) 
   auto values = b.CreateVector(items);
   auto eid = detail::opt_str(b, s.engine_id);
   auto tok = detail::opt_str(b, s.token);
+  // The nested table last (its field is the last): its vectors in field order, then it.
+  flatbuffers::Offset<v1::ImpactCounts> imp;
+  if (s.impacts) {
+    auto ps = detail::vec(b, s.impacts->pair_speed);
+    auto pr = detail::vec(b, s.impacts->pair_restitution);
+    auto ws = detail::vec(b, s.impacts->wall_speed);
+    auto wr = detail::vec(b, s.impacts->wall_restitution);
+    v1::ImpactCountsBuilder ib(b);
+    ib.add_pair_speed(ps);
+    ib.add_pair_restitution(pr);
+    ib.add_wall_speed(ws);
+    ib.add_wall_restitution(wr);
+    imp = ib.Finish();
+  }
   v1::StatisticsBuilder t(b);
   t.add_schema_version(kSchemaVersion);
   t.add_job_id(job);
@@ -199,6 +221,7 @@ inline void encode_stats(flatbuffers::FlatBufferBuilder& b, const StatsData& s) 
   t.add_values(values);
   if (!eid.IsNull()) t.add_engine_id(eid);
   if (!tok.IsNull()) t.add_token(tok);
+  if (s.impacts) t.add_impacts(imp);
   v1::FinishStatisticsBuffer(b, t.Finish());
 }
 

@@ -95,7 +95,18 @@ class Statistics(object):
             return self._tab.String(o + self._tab.Pos)
         return None
 
-def StatisticsStart(builder): builder.StartObject(7)
+    # Statistics
+    def Impacts(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(18))
+        if o != 0:
+            x = self._tab.Indirect(o + self._tab.Pos)
+            from frazil_proto.v1.ImpactCounts import ImpactCounts
+            obj = ImpactCounts()
+            obj.Init(self._tab.Bytes, x)
+            return obj
+        return None
+
+def StatisticsStart(builder): builder.StartObject(8)
 def Start(builder):
     return StatisticsStart(builder)
 def StatisticsAddSchemaVersion(builder, schemaVersion): builder.PrependUint16Slot(0, schemaVersion, 0)
@@ -122,6 +133,9 @@ def AddEngineId(builder, engineId):
 def StatisticsAddToken(builder, token): builder.PrependUOffsetTRelativeSlot(6, flatbuffers.number_types.UOffsetTFlags.py_type(token), 0)
 def AddToken(builder, token):
     return StatisticsAddToken(builder, token)
+def StatisticsAddImpacts(builder, impacts): builder.PrependUOffsetTRelativeSlot(7, flatbuffers.number_types.UOffsetTFlags.py_type(impacts), 0)
+def AddImpacts(builder, impacts):
+    return StatisticsAddImpacts(builder, impacts)
 def StatisticsEnd(builder): return builder.EndObject()
 def End(builder):
     return StatisticsEnd(builder)
