@@ -584,7 +584,9 @@ class Dispatcher:
                 p = self._pending[st.job_id] = _Pending(token=st.token, rows=p.rows if p else [])
             if st.step >= p.step:
                 p.stats, p.step = values, st.step
-            p.rows.append(values)
+            # The record's row: the values, and the window's impact statistics when the
+            # message carries them (stream_series.py; not part of the summary).
+            p.rows.append(values if st.impacts is None else {**values, stream_series.IMPACTS: st.impacts})
 
     def _flush(self) -> None:
         with self._pending_lock:

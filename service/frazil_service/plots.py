@@ -1,7 +1,8 @@
 """PNG plots with matplotlib (Agg, no pyplot: each figure is its own object, thread-safe).
 
 Per job: kinetic energy (log y), mean speed, packing fraction (max and p99 heights) over
-time, and the restitution profile e(v0) the job used. Per study the same four with every
+time, the restitution profile e(v0) the job used, and the impact statistics at first
+touch (impacts.py). Per study the same four with every
 member overlaid: the founding paper's Figure 1 in one request.
 """
 from __future__ import annotations
@@ -18,7 +19,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from frazil_proto import diagnostics  # noqa: E402
+from frazil_proto import impacts as impact_bins  # noqa: E402
 
+from .impacts import phases  # noqa: E402
 from .jobdoc import cor_profile, restitution_label  # noqa: E402
 
 PLOTS = ("kinetic_energy", "mean_speed", "packing_fraction", "cor_profile")
@@ -118,4 +121,46 @@ def cor_plot(members: Iterable[tuple[str, dict, Optional[dict]]], title: Optiona
         ax.set_xlabel("normal impact speed v0 (m/s)")
         ax.set_ylabel("e")
         ax.legend(fontsize="small")
+        return _png(fig)
+
+
+def impacts_plot(data: impact_bins.Impacts, title: Optional[str] = None) -> bytes:
+    """2 x 2: impact speed (log x) and e chosen, pair and wall contacts, one line per third
+    of the run (the share of that third's new contacts in each bin; the under- and
+    overflow counts in the legend, as they have no width on a log axis)."""
+    se, re_ = impact_bins.speed_edges(), impact_bins.restitution_edges()
+    with _lock:
+        fig = Figure(figsize=(10.0, 7.0), layout="constrained")
+        axes = fig.subplots(2, 2)
+        if title:
+            fig.suptitle(title)
+        drawn = 0
+        for col, kind in enumerate(impact_bins.KINDS):
+            ax_s, ax_e = axes[0][col], axes[1][col]
+            for name, lo, hi, mask in phases(data.time):
+                speed = data.counts(kind, "speed")[mask].sum(axis=0).astype(float)
+                rest = data.counts(kind, "restitution")[mask].sum(axis=0).astype(float)
+                n = speed.sum()
+                if n <= 0:
+                    continue
+                under, over = int(speed[0]), int(speed[-1])
+                label = f"{name}: t in ({lo:.3g}, {hi:.3g}] s, {int(n)} contacts"
+                if under or over:
+                    label += f" ({under} < {se[0]:g}, {over} >= {se[-1]:g} m/s)"
+                step = ax_s.stairs(speed[1:-1] / n, se, label=label)
+                ax_e.stairs(rest / max(rest.sum(), 1.0), re_, label=name, color=step.get_edgecolor())
+                drawn += 1
+            ax_s.set_xscale("log")
+            ax_s.set_xlabel("normal approach speed |v_n| at first touch (m/s)")
+            ax_s.set_title(f"{kind} contacts: impact speed")
+            ax_e.set_xlim(0, 1)
+            ax_e.set_xlabel("e chosen at first touch")
+            ax_e.set_title(f"{kind} contacts: restitution")
+            for ax in (ax_s, ax_e):
+                ax.set_ylabel("share of new contacts")
+                ax.grid(True, alpha=0.3)
+                if ax.get_legend_handles_labels()[0]:
+                    ax.legend(fontsize="x-small")
+        if not drawn:
+            axes[0][0].text(0.5, 0.5, "no contacts yet", transform=axes[0][0].transAxes, ha="center", va="center")
         return _png(fig)

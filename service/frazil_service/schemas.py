@@ -191,6 +191,31 @@ class SeriesOut(BaseModel):
     series: dict[str, list[Optional[float]]]
 
 
+class ImpactKindCounts(BaseModel):
+    speed: list[list[int]] = Field(description="[W][52]: under 1e-4 m/s, the 50 log bins, 10 m/s and over")
+    restitution: list[list[int]] = Field(description="[W][20]: the restitution bins")
+    total: list[int] = Field(description="[W]: new contacts in each window")
+
+
+class ImpactsOut(BaseModel):
+    """A job's impact statistics per contact at first touch (proto/impacts.json)."""
+    job_id: str
+    source: str = Field(description="result: result.h5 /impacts (a finished run); stream: the run so far, the "
+                                     "impact statistics of the statistics stream (rows sent while the service "
+                                     "was down are missing until result.h5)")
+    definition: str = Field("proto/impacts.json", description="where the bins and the window rule are defined")
+    window: str
+    speed_unit: str
+    speed_edges: list[float] = Field(description="51 edges, m/s (log-spaced, 10 per decade, 1e-4 to 10)")
+    speed_labels: list[str] = Field(description="52 column labels, underflow and overflow included")
+    restitution_edges: list[float] = Field(description="21 edges over [0, 1]")
+    restitution_labels: list[str]
+    windows: int
+    time: list[float] = Field(description="[W] s: the end of each window (the /series times)")
+    pair: ImpactKindCounts = Field(description="particle-particle contacts")
+    wall: ImpactKindCounts = Field(description="particle-wall contacts (ground and side walls)")
+
+
 class PackingOut(BaseModel):
     id: str
     name: str

@@ -34,9 +34,9 @@ PNG = {"content": {"image/png": {}}, "description": "PNG image"}
 def job_links(job_id: str) -> dict[str, str]:
     base = f"/v1/jobs/{job_id}"
     return {"self": base, "result": f"{base}/result.h5", "series": f"{base}/series",
-            "series_csv": f"{base}/series.csv", "recording": f"{base}/recording.rrd",
+            "series_csv": f"{base}/series.csv", "recording": f"{base}/recording.rrd", "impacts": f"{base}/impacts",
             "plots": f"{base}/plots/{{name}}.png",
-            **{f"plot_{p}": f"{base}/plots/{p}.png" for p in CLASSIC_PLOTS}}
+            **{f"plot_{p}": f"{base}/plots/{p}.png" for p in (*CLASSIC_PLOTS, "impacts")}}
 
 
 def recording_state(job_id: str, job_dir: pathlib.Path) -> Optional[RecordingState]:

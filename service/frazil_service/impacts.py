@@ -1,0 +1,73 @@
+"""A job's impact statistics per contact at first touch (proto/impacts.json), wherever they
+are now: result.h5 /impacts once the run finished, else the service's record of the
+Statistics stream (stream_series.py: one row per diagnostics row, each message's
+Statistics.impacts), the way a job's series are found (results.py). Never the engine's
+checkpoint: its private resume format.
+
+The record has only the rows the service received: rows published while it was down are
+missing there (a window's counts with them) and only result.h5 has every one.
+"""
+from __future__ import annotations
+
+import pathlib
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from frazil_proto import impacts as impact_bins
+
+from . import stream_series
+from .results import RESULT, STREAM, NoResult
+
+# The plot's phases: the run cut into thirds of its simulated time, each the sum of the
+# diagnostics windows whose end falls in it (for the paper's cases roughly: before, during
+# and after the bed forms; demo/figure3.py cuts by kinetic energy instead).
+PHASES = ("early", "middle", "late")
+
+
+@dataclass(frozen=True)
+class ImpactSource:
+    """`kind` RESULT (path: result.h5) or STREAM (path: the record in the job's folder)."""
+    kind: str
+    path: pathlib.Path
+
+    def read(self) -> impact_bins.Impacts:
+        """The rows; NoResult if there are none (an engine from before impact statistics)
+        or the file cannot be read."""
+        try:
+            data = (impact_bins.read(self.path) if self.kind == RESULT
+                    else stream_series.read_impacts(self.path.parent))
+        except stream_series.RecordError as e:
+            raise NoResult(str(e)) from None
+        except (OSError, KeyError, ValueError) as e:
+            raise NoResult(f"cannot read the impact statistics of {self.path.name}: {e}") from None
+        if data is None:
+            raise NoResult(f"{self.path.name} has no impact statistics (an engine from before them)")
+        return data
+
+    def mtime(self) -> float:
+        return self.path.stat().st_mtime
+
+
+def impact_source(job_dir: pathlib.Path) -> Optional[ImpactSource]:
+    """result.h5 when it is there (written whole and renamed into place at the end), else
+    the stream's record, else None."""
+    res = job_dir / "result.h5"
+    if res.is_file():
+        return ImpactSource(RESULT, res)
+    rec = stream_series.record_path(job_dir)
+    if rec.is_file():
+        return ImpactSource(STREAM, rec)
+    return None
+
+
+def phases(time: np.ndarray) -> list[tuple[str, float, float, np.ndarray]]:
+    """(name, t_from, t_to, row mask) for the early, middle and late third of the run; the
+    first third includes t = 0 (the contacts in touch at the start)."""
+    if time.size == 0:
+        return []
+    end = float(time[-1])
+    cuts = [end * k / len(PHASES) for k in range(len(PHASES) + 1)]
+    return [(name, cuts[k], cuts[k + 1], (time <= cuts[k + 1]) & ((time > cuts[k]) if k else True))
+            for k, name in enumerate(PHASES)]
