@@ -2,7 +2,8 @@
 
 Snapshots become frames (positions and velocities cast to float32, the wire precision, so
 that a converted and a live recording hold the same numbers), every row of /series a
-statistics message, in time order, through the same JobRecording as live recording.
+statistics message (with its /impacts row, if the file has them), in time order, through
+the same JobRecording as live recording.
 """
 from __future__ import annotations
 
@@ -13,9 +14,9 @@ from typing import Optional
 import h5py
 import numpy as np
 
-from frazil_proto import codec, keys
+from frazil_proto import codec, impacts, keys
 
-from . import colormap, layout
+from . import colormap, impact_plots, layout
 from .recording import JobRecording
 
 
@@ -45,6 +46,7 @@ def convert(result: pathlib.Path, out: pathlib.Path, *, recording_id: Optional[s
         job_name = _text(f.attrs.get("job_name", job.get("name", "job")))
         rid = recording_id or default_recording_id(result, job_name)
         series = {name: f["series"][name][:] for name in f["series"]}
+        hits = impacts.read(result, group=f["impacts"]) if "impacts" in f else None
         steps = sorted(f["snapshots"], key=int) if "snapshots" in f else []
         times = series["time"]
         step_col = series["step"].astype(np.int64)
@@ -66,7 +68,8 @@ def convert(result: pathlib.Path, out: pathlib.Path, *, recording_id: Optional[s
             step = int(snap.attrs["step"])
             while row < len(times) and step_col[row] <= step:
                 rec.log_stats(codec.Stats(rid, int(step_col[row]), float(times[row]),
-                                          {n: float(series[n][row]) for n in names}))
+                                          {n: float(series[n][row]) for n in names},
+                                          impacts=impact_plots.row(hits, row)))
                 row += 1
             n = snap["positions"].shape[0]
             radii = snap["radii"][:].astype(np.float32) if "radii" in snap else None
@@ -79,7 +82,8 @@ def convert(result: pathlib.Path, out: pathlib.Path, *, recording_id: Optional[s
             rec.log_frame(frame)
         while row < len(times):
             rec.log_stats(codec.Stats(rid, int(step_col[row]), float(times[row]),
-                                      {n: float(series[n][row]) for n in names}))
+                                      {n: float(series[n][row]) for n in names},
+                                      impacts=impact_plots.row(hits, row)))
             row += 1
         rec.log_status(codec.Status(rid, codec.JobState.Finished, progress=1.0))
         rec.close()

@@ -27,6 +27,8 @@ import rerun.blueprint as rrb
 
 from frazil_proto import diagnostics
 
+from . import impact_plots
+
 APPLICATION_ID = "frazil"
 TIMELINE_TIME = "sim_time"
 TIMELINE_STEP = "step"
@@ -117,8 +119,8 @@ def eye_controls(scene: Scene) -> tuple[rrb.EyeControls3D, rrb.EyeControls3D]:
 
 def default_blueprint(speed_max: float, scene: Optional[Scene] = None) -> rrb.Blueprint:
     """The 3D view and the central slice side by side over the speed colour bar; below them
-    the status log (tabbed with the job document and all series) and the COR profile; on
-    the right the time-series panels of PANELS. With `scene` (known once the job document
+    the status log (tabbed with the job document, all series and the impact bar charts) and
+    the COR profile; on the right the time-series panels of PANELS. With `scene` (known once the job document
     is) the two 3D views get their default cameras (eye_controls); without, rerun's own."""
     titles = view_titles(speed_max)
     eyes = eye_controls(scene) if scene is not None else (None, None)
@@ -139,6 +141,7 @@ def default_blueprint(speed_max: float, scene: Optional[Scene] = None) -> rrb.Bl
         rrb.TextLogView(name="Status", origin=f"/{STATUS}"),
         rrb.TextDocumentView(name="Job", origin=f"/{JOB}"),
         rrb.TimeSeriesView(name="All series", origin=f"/{SERIES}", plot_legend=legend),
+        *impact_plots.views(),  # the window's new contacts by |v_n| and by e (bar charts)
     )
     left = rrb.Vertical(rrb.Horizontal(particles, slice_view, column_shares=[1.1, 1.0]), colorbar,
                         rrb.Horizontal(tabs, cor, column_shares=[1.4, 1.0]),

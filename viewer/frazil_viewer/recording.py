@@ -24,7 +24,7 @@ from frazil_proto import codec
 
 from frazil_proto import restitution as cor
 
-from . import colormap, layout
+from . import colormap, impact_plots, layout
 from .rrd_file import AppendOnlyRrd
 
 log = logging.getLogger("frazil_viewer")
@@ -103,6 +103,7 @@ class JobRecording:
         self.series_batch_s = series_batch_s
         self._series_buf: dict = {}
         self._series_sent_at = time.monotonic()
+        self.impacts = impact_plots.ImpactCharts()
         self._log_static()
 
     # ------------------------------------------------------------------ static data
@@ -299,6 +300,9 @@ class JobRecording:
             buf[1].append(step)
             buf[2].append(float(value))
         self.stats += 1
+        if stats.impacts is not None:  # the window's impact statistics, as bar charts at its time
+            self._set_time(t, step)
+            self.impacts.log(self.out, stats)
         if time.monotonic() - self._series_sent_at >= self.series_batch_s:
             self.send_series()
 
