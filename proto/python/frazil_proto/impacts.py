@@ -80,11 +80,16 @@ def restitution_labels() -> list[str]:
 
 
 def speed_column(v: float) -> int:
-    """The column a speed counts in (the engine's rule)."""
+    """The column a speed counts in (the engine's rule: NaN counts as underflow)."""
+    if not v >= 0:
+        return 0
     return int(np.searchsorted(speed_edges(), v, side="right"))
 
 
 def restitution_bin(e: float) -> int:
+    """The bin an e counts in (the engine's rule: clamped to the bins, NaN in the first)."""
+    if not e >= 0:
+        return 0
     n = restitution_columns()
     return int(min(max(np.searchsorted(restitution_edges(), e, side="right") - 1, 0), n - 1))
 
