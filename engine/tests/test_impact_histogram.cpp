@@ -147,9 +147,10 @@ TEST(ImpactHistogram, BinsAreThoseOfProtoImpactsJson) {
   EXPECT_EQ(r["columns"].get<int>(), kImpactRestitutionBins);
   EXPECT_EQ(r["min"].get<double>(), 0.0);
   EXPECT_EQ(r["max"].get<double>(), 1.0);
-  ASSERT_EQ(doc["kinds"].size(), 2u);
+  ASSERT_EQ(doc["kinds"].size(), static_cast<std::size_t>(kImpactKinds));
   EXPECT_EQ(doc["kinds"][kPair]["name"], "pair");
   EXPECT_EQ(doc["kinds"][kWall]["name"], "wall");
+  for (int k = 0; k < kImpactKinds; ++k) EXPECT_EQ(doc["kinds"][k]["name"], kImpactKindNames[k]) << k;
 
   const auto& se = impact_speed_edges();
   for (int k = 0; k <= kImpactSpeedBins; ++k)

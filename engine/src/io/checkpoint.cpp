@@ -93,7 +93,7 @@ void write_checkpoint(const std::string& path, const JobConfig& job, const Simul
     h5::Handle w = h5::create_group(f, "impact_window");
     for (int k = 0; k < kImpactKinds; ++k) {
       const ImpactCounts& c = snap.impacts;
-      h5::Handle kg = h5::create_group(w, k == 0 ? "pair" : "wall");
+      h5::Handle kg = h5::create_group(w, kImpactKindNames[k]);
       h5::write(kg, "speed", std::vector<std::uint64_t>(c.speed[k].begin(), c.speed[k].end()));
       h5::write(kg, "restitution", std::vector<std::uint64_t>(c.restitution[k].begin(), c.restitution[k].end()));
     }
@@ -146,7 +146,7 @@ Checkpoint read_checkpoint(const std::string& path) {
   if (h5::exists(f, "impact_window")) {
     h5::Handle w = h5::open_group(f, "impact_window");
     for (int k = 0; k < kImpactKinds; ++k) {
-      const std::string kind = k == 0 ? "pair" : "wall";
+      const std::string kind = kImpactKindNames[k];
       const std::vector<std::uint64_t> speed = h5::read_u64(w, kind + "/speed");
       const std::vector<std::uint64_t> rest = h5::read_u64(w, kind + "/restitution");
       if (speed.size() != static_cast<std::size_t>(kImpactSpeedColumns) ||

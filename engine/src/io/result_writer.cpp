@@ -34,12 +34,6 @@ void Series::truncate_after(double last_step) {
   impacts.resize(std::min(impacts.size(), keep));
 }
 
-namespace {
-
-const char* const kImpactKindNames[kImpactKinds] = {"pair", "wall"};
-
-}  // namespace
-
 void write_impacts(hid_t file, const Series& series) {
   const std::size_t w = series.impacts.size();
   h5::Handle g = h5::create_group(file, "impacts");

@@ -10,6 +10,9 @@
 namespace frazil {
 
 enum class ImpactKind : int { pair = 0, wall = 1 };
+constexpr int kImpactKinds = 2;
+// The kinds' names in proto/impacts.json ("kinds"), result.h5 and checkpoint.h5, by index.
+constexpr const char* kImpactKindNames[kImpactKinds] = {"pair", "wall"};
 
 // proto/impacts.json, hard-coded (engine/tests/test_impact_histogram.cpp compares them):
 // speed edges 10^(-4 + k/10), k = 0..50, with an underflow column first and an overflow
@@ -18,7 +21,6 @@ constexpr int kImpactSpeedExponentMin = -4, kImpactSpeedExponentMax = 1, kImpact
 constexpr int kImpactSpeedBins = (kImpactSpeedExponentMax - kImpactSpeedExponentMin) * kImpactSpeedPerDecade;
 constexpr int kImpactSpeedColumns = kImpactSpeedBins + 2;
 constexpr int kImpactRestitutionBins = 20;
-constexpr int kImpactKinds = 2;
 
 const std::array<double, kImpactSpeedBins + 1>& impact_speed_edges();
 const std::array<double, kImpactRestitutionBins + 1>& impact_restitution_edges();
