@@ -37,6 +37,12 @@ def _percent(share: float) -> str:
     return "-" if math.isnan(share) else f"{100 * share:.0f} %"
 
 
+def _span(shares: list[float]) -> str:
+    """The range of some shares as percentages ('80 % to 96 %', or one value)."""
+    lo, hi = _percent(min(shares)), _percent(max(shares))
+    return lo if lo == hi else f"{lo} to {hi}"
+
+
 def conclusions(cases: list[tuple[str, pathlib.Path]]) -> str:
     runs = []
     for label, path in cases:
@@ -124,12 +130,17 @@ def conclusions(cases: list[tuple[str, pathlib.Path]]) -> str:
         v_low = math.sqrt(2 * g * (base - radius))
         peak = float(np.max(s0["mean_speed"]))
         t_peak = float(s0["time"][np.argmax(s0["mean_speed"])])
+        counted = [r for r in group if r["impacts"] is not None]
+        # With impact statistics the verdict rests on the counted contacts (below); the
+        # ground impact of the lowest layer is then only the context.
+        ground_verdict = ("The verdict rests on the contacts counted at first touch:" if counted else
+                          "**Supported.**" if v_low < 1.0 else
+                          "**Not supported** for this cloud: the paper must count speeds relative to the bed, "
+                          "or a lower cloud.")
         out.append(f"- *Free fall gives low impact speeds, below about 1 m/s*: the lowest layer falls "
                    f"{base - radius:.3f} m and hits the ground at {v_low:.2f} m/s; the mean speed peaks at "
                    f"{peak:.2f} m/s at t = {t_peak:.2f} s and the fastest particle reaches "
-                   f"{float(np.max(s0['max_speed'])):.2f} m/s (higher layers fall further). "
-                   f"{'**Supported.**' if v_low < 1.0 else '**Not supported** for this cloud: the paper must count speeds relative to the bed, or a lower cloud.'}")
-        counted = [r for r in group if r["impacts"] is not None]
+                   f"{float(np.max(s0['max_speed'])):.2f} m/s (higher layers fall further). {ground_verdict}")
         if counted:
             rows = []
             for r in counted:
@@ -159,10 +170,9 @@ def conclusions(cases: list[tuple[str, pathlib.Path]]) -> str:
                        if said and not slow else
                        f"**Partly supported**: most begin below 1 m/s except with {', '.join(fast)}." if said else
                        "No contacts began before the bed formed: nothing to count.")
-            out.append(f"  Before the bed forms (the free fall and the first impacts), {_percent(min(shown))} to "
-                       f"{_percent(max(shown))} of the particle-particle contacts begin below 1 m/s, and "
-                       f"{_percent(np.nanmin(after) if not np.all(np.isnan(after)) else float('nan'))} to "
-                       f"{_percent(np.nanmax(after) if not np.all(np.isnan(after)) else float('nan'))} after. "
+            later = [a for a in after if not math.isnan(a)] or [float("nan")]
+            out.append(f"  Before the bed forms (the free fall and the first impacts), {_span(shown)} of the "
+                       f"particle-particle contacts begin below 1 m/s, and {_span(later)} after. "
                        f"Counted this way, {verdict}")
         out.append("")
     # 5. Friction reduces normal damping.
