@@ -301,7 +301,6 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
 
   z::Session session = z::Session::open(opt.zenoh_config);
   const std::string engine_key = keys::engine(opt.engine_id);
-  z::LivelinessToken token = session.declare_liveliness_token(engine_key);
   flatbuffers::FlatBufferBuilder ab;
   wire::encode_announcement(ab, {.engine_id = opt.engine_id, .version = engine_version(),
                                  .threads = static_cast<std::uint32_t>(omp_get_max_threads()), .host = host_name()});
@@ -334,6 +333,10 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
     std::lock_guard lock(inbox_mu);
     inbox.push_back(std::move(payload));
   });
+  // Alive last: whoever sees the token can at once query the announcement and push a job
+  // (declarations reach a peer in the order they were made). Declared before them, a push
+  // or an announcement query could come before the subscriber or the queryable existed.
+  z::LivelinessToken token = session.declare_liveliness_token(engine_key);
   log("engine %s serving (data %s)", opt.engine_id, opt.data_dir);
 
   constexpr long kWorkReplyTimeoutMs = 5000;

@@ -104,7 +104,7 @@ class EngineInfo:
     version: str = ""
     threads: int = 0
     last_request: Optional[float] = None
-    jobs_run: int = 0
+    jobs_run: int = 0  # filled in by alive_engines from Dispatcher._jobs_run
 
 
 @dataclass
@@ -124,6 +124,10 @@ class Dispatcher:
         self.session = None
         self.engines: dict[str, EngineInfo] = {}
         self._gone: set[str] = set()
+        # Jobs handed out per engine id since the service started. Kept apart from
+        # self.engines: a worker's first work request can arrive before its liveliness
+        # token is seen (two Zenoh paths), and that job must count too.
+        self._jobs_run: dict[str, int] = {}
         self._lock = threading.RLock()        # engines dict
         self._work_lock = threading.Lock()    # serialises hand-outs
         self._pending: dict[str, _Pending] = {}
@@ -195,6 +199,8 @@ class Dispatcher:
 
     def alive_engines(self) -> list[EngineInfo]:
         with self._lock:
+            for info in self.engines.values():
+                info.jobs_run = self._jobs_run.get(info.engine_id, 0)
             return list(self.engines.values())
 
     def is_alive(self, engine_id: str) -> bool:
@@ -352,8 +358,7 @@ class Dispatcher:
             log.info("job %s -> engine %s (attempt %d)", job.id, eid, job.attempt)
         self._count("dispatched")
         with self._lock:
-            if eid in self.engines:
-                self.engines[eid].jobs_run += 1
+            self._jobs_run[eid] = self._jobs_run.get(eid, 0) + 1
         return json.dumps(envelope, separators=(",", ":")).encode()
 
     def _resolve_stale(self, job: Job, eid: str) -> None:

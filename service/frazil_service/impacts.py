@@ -18,7 +18,7 @@ import numpy as np
 from frazil_proto import impacts as impact_bins
 
 from . import stream_series
-from .results import RESULT, STREAM, NoResult
+from .results import RESULT, NoResult, series_source
 
 # The plot's phases: the run cut into thirds of its simulated time, each the sum of the
 # diagnostics windows whose end falls in it (for the paper's cases roughly: before, during
@@ -51,15 +51,10 @@ class ImpactSource:
 
 
 def impact_source(job_dir: pathlib.Path) -> Optional[ImpactSource]:
-    """result.h5 when it is there (written whole and renamed into place at the end), else
-    the stream's record, else None."""
-    res = job_dir / "result.h5"
-    if res.is_file():
-        return ImpactSource(RESULT, res)
-    rec = stream_series.record_path(job_dir)
-    if rec.is_file():
-        return ImpactSource(STREAM, rec)
-    return None
+    """Where the series are (results.series_source: result.h5, else the stream's record,
+    else None): the impact statistics travel with them."""
+    src = series_source(job_dir)
+    return ImpactSource(src.kind, src.path) if src else None
 
 
 def phases(time: np.ndarray) -> list[tuple[str, float, float, np.ndarray]]:
