@@ -182,6 +182,10 @@ def main() -> int:
     data = out / "data"
     http_port, zenoh_port = free_port(), free_port()
     endpoint = f"tls/127.0.0.1:{zenoh_port}"  # the closed fabric (docs/security.md)
+    # Calibrated before the stack starts: the service's and the recorder's start-up take
+    # most of a core for a few seconds, and a 2-thread calibration beside them read 3x
+    # slow (184 against 61 ns per particle-step).
+    expected = study_estimate_line(a)
     stack = Stack(out)
     t0 = time.monotonic()
     try:
@@ -208,7 +212,6 @@ def main() -> int:
                                         "--engine-id", f"demo-engine-{k}", "--threads", str(a.threads)])
         say(f"started {a.workers} engine worker(s) with {a.threads} threads each")
 
-        expected = study_estimate_line(a)
         r = api.post("/v1/studies", json={"preset": "paper", "size": a.size})
         r.raise_for_status()
         study = r.json()
