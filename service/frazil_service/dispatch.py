@@ -104,7 +104,6 @@ class EngineInfo:
     version: str = ""
     threads: int = 0
     last_request: Optional[float] = None
-    jobs_run: int = 0  # filled in by alive_engines from Dispatcher._jobs_run
 
 
 @dataclass
@@ -199,9 +198,12 @@ class Dispatcher:
 
     def alive_engines(self) -> list[EngineInfo]:
         with self._lock:
-            for info in self.engines.values():
-                info.jobs_run = self._jobs_run.get(info.engine_id, 0)
             return list(self.engines.values())
+
+    def jobs_run(self, engine_id: str) -> int:
+        """Jobs handed out to engine_id since the service started."""
+        with self._lock:
+            return self._jobs_run.get(engine_id, 0)
 
     def is_alive(self, engine_id: str) -> bool:
         with self._lock:

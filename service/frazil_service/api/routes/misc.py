@@ -24,7 +24,7 @@ def engines(user: CurrentUser, ctx: CtxDep):
             running = crud.running_job_by_engine(s)
     return [EngineOut(engine_id=e.engine_id, alive_since=ts(e.alive_since), host=e.host, version=e.version,
                       threads=e.threads, job_id=running.get(e.engine_id), last_request=ts(e.last_request),
-                      jobs_run=e.jobs_run)
+                      jobs_run=ctx.dispatcher.jobs_run(e.engine_id))
             for e in sorted(alive, key=lambda e: e.engine_id)]
 
 
