@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Mapping, Optional, Sequence, Un
 
 import httpx
 from frazil_proto import codec
-from frazil_service.schemas import (JobDetail, JobPage, Me, Preset, SeriesOut, StudyDetail, StudyMember,
+from frazil_service.schemas import (ImpactsOut, JobDetail, JobPage, Me, Preset, SeriesOut, StudyDetail, StudyMember,
                                     StudyPage, StudySummary)
 
 from .config import ConfigError, Settings, config_path, load_settings
@@ -332,6 +332,32 @@ class Job:
         those its statistics stream carried so far (`df.attrs["source"] == "stream"`)."""
         params = {"names": ",".join(names)} if names else {}
         return _frame(SeriesOut.model_validate(self.client._json("GET", f"/v1/jobs/{self.id}/series", params=params)))
+
+    def impacts(self) -> ImpactsOut:
+        """The impact statistics per contact at first touch (proto/impacts.json): for each
+        diagnostics window, histograms of the normal approach speed |v_n| and of the
+        restitution its model chose, particle-particle (`.pair`) and particle-wall (`.wall`)
+        apart. While the job runs, those its statistics stream carried so far
+        (`.source == "stream"`). `job.plot("impacts")` draws them."""
+        return ImpactsOut.model_validate(self.client._json("GET", f"/v1/jobs/{self.id}/impacts"))
+
+    def impacts_frame(self, kind: str = "pair", quantity: str = "speed") -> "pandas.DataFrame":
+        """One of the impact histograms as a DataFrame: a row per window (indexed by the
+        window's end `time`, s), a column per bin (its label; for the speed the underflow
+        and overflow bins included), counts of new contacts. kind: pair or wall; quantity:
+        speed or restitution."""
+        import pandas as pd
+        if kind not in ("pair", "wall"):
+            raise ValueError(f"kind must be 'pair' or 'wall', not {kind!r}")
+        if quantity not in ("speed", "restitution"):
+            raise ValueError(f"quantity must be 'speed' or 'restitution', not {quantity!r}")
+        data = self.impacts()
+        labels = data.speed_labels if quantity == "speed" else data.restitution_labels
+        df = pd.DataFrame(getattr(getattr(data, kind), quantity), columns=labels,
+                          index=pd.Index(data.time, name="time"), dtype="int64")
+        df.attrs.update(source=data.source, job_id=data.job_id, kind=kind, quantity=quantity,
+                        edges=data.speed_edges if quantity == "speed" else data.restitution_edges)
+        return df
 
     def result(self, path: Union[str, os.PathLike, None] = None) -> "h5py.File":
         """result.h5 (downloaded to `path`, default the user's cache), opened read-only."""

@@ -8,7 +8,7 @@ import pytest
 
 from frazil_client import Client, FrazilError, Job, Study
 from frazil_client.api import JobFailed
-from frazil_service.schemas import JobDetail, StudyDetail
+from frazil_service.schemas import ImpactsOut, JobDetail, StudyDetail
 from svc_harness import TINY_JOB
 
 
@@ -25,6 +25,15 @@ def test_submit_wait_series_result(lab, tmp_path):
             assert isinstance(f, h5py.File)
             np.testing.assert_array_equal(f["series/time"][:], df.index.to_numpy())
             np.testing.assert_array_equal(f["series/kinetic_energy"][:], df["kinetic_energy"].to_numpy())
+            assert isinstance(job.impacts(), ImpactsOut) and job.impacts().source == "result"
+            for kind, q in (("pair", "speed"), ("wall", "restitution")):
+                fr = job.impacts_frame(kind, q)  # a row per window, a column per bin: result.h5's counts
+                np.testing.assert_array_equal(fr.to_numpy(), f[f"impacts/{kind}/{q}"][:])
+                np.testing.assert_array_equal(fr.index.to_numpy(), f["impacts/time"][:])
+                # speed: 51 edges, 52 columns (under- and overflow); e: 21 edges, 20 columns
+                assert fr.attrs["source"] == "result" and len(fr.attrs["edges"]) == fr.shape[1] + (1 if q != "speed" else -1)
+            with pytest.raises(ValueError, match="kind"):
+                job.impacts_frame("floor")
         ds = job.dataset(tmp_path / "d.h5")  # xarray (h5netcdf): time is the coordinate of every series
         assert list(ds.coords) == ["time"] and ds["kinetic_energy"].dims == ("time",)
         assert set(ds.data_vars) == set(df.columns)
