@@ -114,8 +114,10 @@ def slice_panel(cases: list[tuple[str, pathlib.Path]], out: pathlib.Path, title:
 
 def bed_3d(result: pathlib.Path, out: pathlib.Path, title: str, max_spheres: int = 40000) -> pathlib.Path:
     """Figure 2a or 2b: the final bed as a 3D view of the packing, spheres shaded by
-    height. A 135,000-sphere bed is thinned to its upper layers' footprint-wide sample
-    (every k-th sphere, the top ones kept) so the picture stays legible."""
+    height. A bed of more than `max_spheres` (the paper's 135,000) is cut to a corner
+    block of the footprint holding about that many, its full depth kept: the highest
+    spheres alone would float a slab above the ground, and all of them drawn to scale are
+    specks."""
     from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the projection)
 
     with h5py.File(result, "r") as f:
@@ -125,9 +127,11 @@ def bed_3d(result: pathlib.Path, out: pathlib.Path, title: str, max_spheres: int
         r = last["radii"][:]
         t_end = float(last.attrs["time"])
     if len(x) > max_spheres:
-        # keep the spheres one can see: the top of each column, then a sample of the rest
-        order = np.argsort(-x[:, 2])
-        x, r = x[order[:max_spheres]], r[order[:max_spheres]]
+        share = (max_spheres / len(x)) ** 0.5  # of each side: the block's area is that share squared
+        size_x, size_y = share * size_x, share * size_y
+        keep = (x[:, 0] < size_x) & (x[:, 1] < size_y)
+        x, r = x[keep], r[keep]
+        title = f"{title}\na {size_x:.2f} m x {size_y:.2f} m corner of the bed"
     fig = plt.figure(figsize=(7, 5.6), constrained_layout=True)
     ax = fig.add_subplot(projection="3d")
     # marker area in points^2 from the radius in data units: the bed's width spans about

@@ -2,7 +2,8 @@
 
 Starts what a lab server runs, on this machine only: the service (SQLite, Zenoh listening
 on loopback, the recorder), and engine workers; submits the paper's study (preset `paper`
-at --size reduced by default); shows progress; then writes into --out:
+at --size reduced by default); shows progress; then writes into --out/SIZE (a folder per
+size, so a small run leaves a full study's results alone):
 
     figure1_<plot>.png        the paper's Figure 1: COR profile, kinetic energy, mean speed,
                               packing fraction over time, every case on one plot
@@ -43,7 +44,7 @@ sys.path.insert(0, str(ROOT / "demo"))
 from figure2 import bed_3d, figure2, slice_panel  # noqa: E402
 from figure3 import figure3, load as load_impacts  # noqa: E402
 from paper_study import conclusions  # noqa: E402
-from study_estimate import calibrate, estimate  # noqa: E402
+from study_estimate import CaseClock, calibrate, estimate, remaining  # noqa: E402
 from study_estimate import duration as long_duration  # noqa: E402
 
 VENV_BIN = pathlib.Path(sys.executable).parent
@@ -175,7 +176,8 @@ def main() -> int:
         a.workers = max(1, cores // a.threads)
     if not ENGINE.is_file():
         raise SystemExit(f"[demo] {ENGINE} is missing: run `make build` (make demo does it for you)")
-    out = a.out.resolve()
+    # A folder per size: a tiny or reduced run must not wipe a full study's results.
+    out = (a.out / a.size).resolve()
     if (out / "data").exists():
         shutil.rmtree(out / "data")  # a fresh study each time; the figures are overwritten
     out.mkdir(parents=True, exist_ok=True)
@@ -220,6 +222,7 @@ def main() -> int:
         say(f"submitted study {sid}: the paper's {study['jobs']} cases at size '{a.size}'")
 
         last_done, last_print = -1, 0.0
+        clocks: dict[str, CaseClock] = {}
         while True:
             stack.check()
             s = api.get(f"/v1/studies/{sid}").json()
@@ -227,8 +230,22 @@ def main() -> int:
             done = [j for j in jobs if j["state"] in ("finished", "failed", "cancelled")]
             running = [j for j in jobs if j["state"] == "running"]
             frac = sum(1.0 if j in done else j.get("progress", 0.0) for j in jobs) / len(jobs)
-            el = time.monotonic() - t0
-            eta = f", ETA {duration(el / frac - el)}" if frac > 0.02 else ""
+            now_t = time.monotonic()
+            el = now_t - t0
+            if expected is not None:
+                # The estimate per case, corrected as cases go (study_estimate.remaining):
+                # the steps are no measure of the time (the free fall is cheap).
+                for j in jobs:
+                    fr = not (j.get("label") or "").endswith("friction 0")
+                    c = clocks.setdefault(j["id"], CaseClock(expected.by_friction.get(fr, expected.per_case[0]), fr))
+                    c.progress = 1.0 if j["state"] == "finished" else j.get("progress", 0.0)
+                    if c.started is None and (j["state"] == "running" or j in done):
+                        c.started = now_t
+                    if j in done and not c.done:
+                        c.done, c.ended = True, now_t
+                eta = f", ETA {long_duration(remaining(list(clocks.values()), a.workers, now_t))}"
+            else:
+                eta = f", ETA {duration(el / frac - el)}" if frac > 0.02 else ""
             now = ", ".join(f"{j.get('label') or j['id']} {100 * j.get('progress', 0):.0f}%" for j in running)
             line = f"{len(done)}/{len(jobs)} cases done, {100 * frac:.0f}% overall{eta}; running: {now or '-'}"
             # A line when a case ends, else every 15 s.

@@ -17,14 +17,14 @@ import math
 import subprocess
 from dataclasses import dataclass
 
-# Whole-case seconds over (particles x steps x calibration ns), 2026-12-17, AMD EPYC
-# (Zen 2, AVX2), engine e5ba352: reduced study with two 1-thread workers (frictional
-# 45.6-51.7 s, frictionless 28.0-34.5 s at 107 ns), the paper case with one 2-thread
-# worker (`frazil-engine bench paper135k[-frictionless] --threads 2`: frictional 569 s,
-# frictionless 294 s, at 57 ns).
+# Whole-case seconds over (particles x steps x calibration ns), AMD EPYC (Zen 2, AVX2):
+# reduced study with two 1-thread workers (2026-12-17, engine e5ba352: frictional
+# 45.6-51.7 s, frictionless 28.0-34.5 s at 107 ns); the paper size from the full study
+# through the stack with one 2-thread worker (2026-12-17 21:00-22:35 UTC, main 849ce93:
+# frictional 538-870 s, mean 692 s, frictionless 354-571 s, mean 445 s, at 65 ns).
 SHARE = {
     "reduced": {True: 0.58, False: 0.38},
-    "paper": {True: 0.74, False: 0.38},
+    "paper": {True: 0.79, False: 0.51},
     "tiny": {True: 0.58, False: 0.38},
 }
 
@@ -33,6 +33,7 @@ SHARE = {
 class Estimate:
     seconds: float            # the whole study, wall time
     per_case: list[float]     # each case, wall time on its worker
+    by_friction: dict[bool, float]  # a frictional (True) or frictionless case, wall time
     ns_per_particle_step: float
     how: str                  # one line on where the figure comes from
 
@@ -57,9 +58,63 @@ def estimate(cases: list[tuple[int, int, bool]], size: str, workers: int, ns: fl
     load = [0.0] * max(1, workers)
     for c in sorted(per_case, reverse=True):
         load[load.index(min(load))] += c
-    return Estimate(max(load), per_case, ns,
+    by_friction = {fr: c for (_, _, fr), c in zip(cases, per_case)}
+    return Estimate(max(load), per_case, by_friction, ns,
                     f"calibration {ns:.0f} ns per particle-step on the moving bed, "
                     f"{len(cases)} cases over {workers} worker(s)")
+
+
+# Share of a case's wall time spent by the time it has done a fraction p of its steps, at
+# p = 0, 0.1, ..., 1: the free fall costs little, the forming bed most (half the steps
+# take a fifth of the time). Measured on the full study of 2026-12-17 (the mean of the
+# frictional and of the frictionless cases through the stack, which differ by 0.02 at
+# most; docs/paper-study.md, "How long it takes"); the bed forms at the same time in
+# every size, so the profile serves them all. A step-count ETA read 16 min where 93 were
+# still to come.
+COST_PROFILE = {
+    True: [0.0, 0.019, 0.045, 0.079, 0.127, 0.217, 0.349, 0.515, 0.677, 0.834, 1.0],
+    False: [0.0, 0.021, 0.048, 0.084, 0.137, 0.235, 0.370, 0.541, 0.690, 0.847, 1.0],
+}
+
+
+def cost_done(progress: float, frictional: bool) -> float:
+    """The share of a case's wall time behind it at `progress` (its share of steps done)."""
+    prof = COST_PROFILE[frictional]
+    x = min(max(progress, 0.0), 1.0) * (len(prof) - 1)
+    k = min(int(x), len(prof) - 2)
+    return prof[k] + (x - k) * (prof[k + 1] - prof[k])
+
+
+@dataclass
+class CaseClock:
+    """One case as the study's progress loop sees it."""
+    predicted: float                  # s, the estimate's
+    frictional: bool
+    progress: float = 0.0             # share of its steps done
+    started: float | None = None      # when first seen running (monotonic s)
+    ended: float | None = None        # when first seen finished
+    done: bool = False                # finished, failed or cancelled
+
+
+def remaining(cases: list[CaseClock], workers: int, now: float) -> float:
+    """Seconds until the last case ends: the estimate per case, scaled by how the cases
+    so far went against theirs (finished ones, else the running ones once a fifth of
+    their cost is behind them), less the cost behind each running case (COST_PROFILE),
+    spread over the workers as the queue hands them out."""
+    ran = [(c.ended - c.started, c.predicted) for c in cases
+           if c.done and c.started is not None and c.ended is not None and c.ended > c.started
+           and c.progress >= 1.0]
+    if not ran:
+        ran = [(now - c.started, c.predicted * cost_done(c.progress, c.frictional)) for c in cases
+               if not c.done and c.started is not None and cost_done(c.progress, c.frictional) >= 0.2]
+    scale = sum(a for a, _ in ran) / sum(p for _, p in ran) if ran and sum(p for _, p in ran) > 0 else 1.0
+    load = sorted(max(0.0, c.predicted * scale * (1 - cost_done(c.progress, c.frictional)))
+                  for c in cases if not c.done and c.started is not None)
+    load += [0.0] * max(0, workers - len(load))  # idle workers
+    queued = sorted((c.predicted * scale for c in cases if not c.done and c.started is None), reverse=True)
+    for q in queued:
+        load[load.index(min(load))] += q
+    return max(load) if load else 0.0
 
 
 def duration(s: float) -> str:
