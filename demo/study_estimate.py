@@ -29,6 +29,14 @@ SHARE = {
 }
 
 
+def spread(cases: list[float], load: list[float]) -> list[float]:
+    """The workers' loads once `cases` (seconds each) are added, longest first, each to the
+    least loaded worker: how the queue hands them out."""
+    for c in sorted(cases, reverse=True):
+        load[load.index(min(load))] += c
+    return load
+
+
 @dataclass
 class Estimate:
     seconds: float            # the whole study, wall time
@@ -55,9 +63,7 @@ def estimate(cases: list[tuple[int, int, bool]], size: str, workers: int, ns: fl
     """cases: (particles, steps, frictional) per case."""
     share = SHARE.get(size, SHARE["reduced"])
     per_case = [n * steps * ns * 1e-9 * share[fr] for n, steps, fr in cases]
-    load = [0.0] * max(1, workers)
-    for c in sorted(per_case, reverse=True):
-        load[load.index(min(load))] += c
+    load = spread(per_case, [0.0] * max(1, workers))
     by_friction = {fr: c for (_, _, fr), c in zip(cases, per_case)}
     return Estimate(max(load), per_case, by_friction, ns,
                     f"calibration {ns:.0f} ns per particle-step on the moving bed, "
@@ -111,9 +117,7 @@ def remaining(cases: list[CaseClock], workers: int, now: float) -> float:
     load = sorted(max(0.0, c.predicted * scale * (1 - cost_done(c.progress, c.frictional)))
                   for c in cases if not c.done and c.started is not None)
     load += [0.0] * max(0, workers - len(load))  # idle workers
-    queued = sorted((c.predicted * scale for c in cases if not c.done and c.started is None), reverse=True)
-    for q in queued:
-        load[load.index(min(load))] += q
+    load = spread([c.predicted * scale for c in cases if not c.done and c.started is None], load)
     return max(load) if load else 0.0
 
 
