@@ -65,7 +65,8 @@ Diagnostics Simulation::diagnostics() const {
   auto contact_sum = [&](bool normal) {
     return ordered_sum(n, [&](std::size_t i) {
       double e = 0;
-      for (std::uint32_t p = L.row[i]; p < L.row[i + 1]; ++p) e += elastic(pm, L.history.get(p), r_star_pair(i, p), normal);
+      L.for_each_owned(static_cast<std::uint32_t>(i),
+                       [&](std::uint32_t p) { e += elastic(pm, L.history.get(p), r_star_pair(i, p), normal); });
       for (std::uint32_t p = L.wall_row[i]; p < L.wall_row[i + 1]; ++p)
         e += elastic(wm, L.wall_history.get(p), s.radius[i], normal);
       return e;

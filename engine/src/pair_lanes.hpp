@@ -10,8 +10,7 @@
 
 namespace frazil::lanes {
 
-constexpr int kChunk = 256;         // contacts per group, about
-constexpr int kCap = kChunk + 256;  // room for the last owner's row
+constexpr int kChunk = 256;  // contacts per group
 
 struct LaneInputs {
   const double *x, *y, *z, *vx, *vy, *vz, *wx, *wy, *wz, *rad, *inv_mass;
@@ -23,20 +22,23 @@ struct LaneInputs {
   ImpactCounts* impacts;        // this thread's tally of first touches (impact statistics)
 };
 
-// Each array padded by three cache lines: at kCap doubles (4 KiB) apart all of them would
-// sit at the same page offset, in the same L1 set, and the owner sums (reading ten
-// streams) would evict their own lines and 4K-alias the lanes' stores.
-constexpr int kStride = kCap + 24;
+// Each array padded by three cache lines: at a power of two apart all of them would sit
+// at the same page offset, in the same L1 set, and the owner sums (reading ten streams)
+// would evict their own lines and 4K-alias the lanes' stores.
+constexpr int kStride = kChunk + 24;
 struct alignas(64) LaneOut {
   // Per contact k of the group: the force on the partner, the torque arm n x F_t, the
-  // rolling torque on the owner, and the dissipation by channel.
+  // rolling torque on the owner, and the dissipation by channel; all unset where idle[k]
+  // (a lane of a group whose contacts are all apart and were apart: nothing to add).
   alignas(64) double Fx[kStride], Fy[kStride], Fz[kStride], ax[kStride], ay[kStride], az[kStride];
   alignas(64) double dn[kStride], dtg[kStride], dsl[kStride], dst[kStride];
   alignas(64) double rx[kStride], ry[kStride], rz[kStride], drl[kStride];
+  alignas(64) bool idle[kStride];
 };
 
-// Contacts [c0, c0 + count) into out[0, count): whole lanes of the path's width, the rest
-// on plain doubles (the same bits). kT: Mindlin tangential; kR: rolling resistance.
+// Contacts [c0, c0 + count) into out[0, count), count <= kChunk: whole lanes of the
+// path's width, the rest on plain doubles (the same bits). kT: Mindlin tangential; kR:
+// rolling resistance.
 template <bool kT, bool kR>
 void run(SimdPath path, const LaneInputs& in, std::uint32_t c0, int count, LaneOut& out, const LawParams& P);
 

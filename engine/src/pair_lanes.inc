@@ -32,13 +32,10 @@ template <bool kT, bool kR>
     const V r = O::sqrt(dx * dx + dy * dy + dz * dz);
     const M live = O::mnot(O::mand(h.ovp <= zero, O::mnot(reach - r > zero)));
     if (!O::any(live)) {
-      for (double* o : {b.Fx, b.Fy, b.Fz, b.dn}) O::store(o + k, zero);
-      if constexpr (kT)
-        for (double* o : {b.ax, b.ay, b.az, b.dtg, b.dsl, b.dst}) O::store(o + k, zero);
-      if constexpr (kR)
-        for (double* o : {b.rx, b.ry, b.rz, b.drl}) O::store(o + k, zero);
+      for (int l = 0; l < W; ++l) b.idle[k + l] = true;
       continue;
     }
+    for (int l = 0; l < W; ++l) b.idle[k + l] = false;
     const V wxj = O::gather(in.wx, pj), wyj = O::gather(in.wy, pj), wzj = O::gather(in.wz, pj);
     const V wxi = O::gather_owner(in.wx, own), wyi = O::gather_owner(in.wy, own), wzi = O::gather_owner(in.wz, own);
     LawGeometry<V> g;

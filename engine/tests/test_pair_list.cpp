@@ -116,13 +116,25 @@ TEST(ContactList, SlabListsFindTheBruteForceSetInEquallyWideSlabs) {
       }
     }
     std::set<std::pair<std::uint32_t, std::uint32_t>> found;
-    for (std::size_t i = 0; i + 1 < list.row.size(); ++i)
-      for (std::uint32_t p = list.row[i]; p < list.row[i + 1]; ++p) {
+    for (std::uint32_t i = 0; i < list.particles(); ++i)
+      list.for_each_owned(i, [&](std::uint32_t p) {
         const std::uint32_t j = list.partner[p];
         EXPECT_TRUE(slab_of[j] == slab_of[i] || slab_of[j] == layout.next(slab_of[i])) << i << " " << j;
         EXPECT_TRUE(found.insert({std::min<std::uint32_t>(i, j), std::max<std::uint32_t>(i, j)}).second) << "duplicate";
-      }
+        EXPECT_EQ(list.owner[p], i);
+        // The touching part holds exactly the pairs in touch at the list positions.
+        double dx = sorted.x[j] - sorted.x[i], dy = sorted.y[j] - sorted.y[i];
+        const double dz = sorted.z[j] - sorted.z[i];
+        if (sides == Sides::periodic) {
+          dx -= d.size_x * std::round(dx / d.size_x);
+          dy -= d.size_y * std::round(dy / d.size_y);
+        }
+        const double reach = sorted.r[i] + sorted.r[j];
+        EXPECT_EQ(p < list.row[list.particles()], dx * dx + dy * dy + dz * dz < reach * reach) << i << " " << j;
+      });
     EXPECT_EQ(found, brute_force(sorted, d, skin));
+    EXPECT_GT(list.row[list.particles()], 0u);  // both parts are there
+    EXPECT_LT(list.row[list.particles()], list.size());
   }
 }
 

@@ -127,8 +127,6 @@ class Simulation {
   void step_group(int levels);
   void ensure_scratch();
   template <bool kTangential>
-  void owner_forces(std::uint32_t first, std::uint32_t last, ImpactCounts* impacts);
-  template <bool kTangential>
   void slab_forces_lanes(int slab);
   // What one particle's own contacts add up to, before it goes into the particle arrays.
   struct OwnerSums {
@@ -136,7 +134,6 @@ class Simulation {
     double dn, dtg, dsl, dst, drl;
   };
   void wall_contacts(std::uint32_t i, OwnerSums& acc, ImpactCounts* impacts);
-  void store_owner_sums(std::uint32_t i, const OwnerSums& acc);  // add_force, then add_dissipation
   void add_force(std::uint32_t i, const OwnerSums& acc);          // force and torque
   void add_dissipation(std::uint32_t i, const OwnerSums& acc);
   void init_forces(int slab);

@@ -363,31 +363,37 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
           if (dx > hx) dx -= lx; else if (dx < -hx) dx += lx;
           if (dy > hy) dy -= ly; else if (dy < -hy) dy += ly;
         }
-        const double reach = ri + radius[j];
-        if (dx * dx + dy * dy + dz * dz < reach * reach) emit(j);
+        const double reach = ri + radius[j], r2 = dx * dx + dy * dy + dz * dz;
+        if (r2 < reach * reach) {
+          const double touch = radius[i] + radius[j];
+          emit(j, r2 < touch * touch);
+        }
       }
     }
   };
   // One search per particle: its partners go to a fixed number of scratch slots (a
   // particle with more, rare, is searched again when the list is filled; a settled bed
-  // lists 3 per particle, the impact about 4.5).
-  constexpr std::uint32_t kSlots = 8;
+  // lists 3 per particle, the impact about 4.5), the pairs in touch marked by kTouch.
+  // Particle i's touching pairs are counted in row[i + 1], its near ones in row[n + i + 1].
+  constexpr std::uint32_t kSlots = 8, kTouch = 0x80000000u;  // indices stay below 2^31 (kMaxParticles)
   std::vector<std::uint32_t> local;
   std::vector<std::uint32_t>& found = scratch ? *scratch : local;
   if (found.size() < n * kSlots) found.resize(n * kSlots);
-  out.row.assign(n + 1, 0);
+  out.row.assign(2 * n + 1, 0);
 #pragma omp parallel for schedule(dynamic, 512)
   for (std::size_t i = 0; i < n; ++i) {
-    std::uint32_t count = 0;
+    std::uint32_t count = 0, touching = 0;
     std::uint32_t* slot = found.data() + i * kSlots;
-    visit(i, [&](std::uint32_t j) {
-      if (count < kSlots) slot[count] = j;
+    visit(i, [&](std::uint32_t j, bool touch) {
+      if (count < kSlots) slot[count] = touch ? j | kTouch : j;
       ++count;
+      touching += touch;
     });
-    out.row[i + 1] = count;
+    out.row[i + 1] = touching;
+    out.row[n + i + 1] = count - touching;
   }
-  for (std::size_t i = 0; i < n; ++i) out.row[i + 1] += out.row[i];
-  const std::size_t np = out.row[n];
+  for (std::size_t k = 0; k < 2 * n; ++k) out.row[k + 1] += out.row[k];
+  const std::size_t np = out.row[2 * n];
   release_if_short(out, np);
   make_room(out.partner, np);
   make_room(out.owner, np);
@@ -396,20 +402,19 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
   out.history.resize(np, tangential);
 #pragma omp parallel for schedule(dynamic, 512)
   for (std::size_t i = 0; i < n; ++i) {
-    std::uint32_t at = out.row[i];
-    const std::uint32_t count = out.row[i + 1] - at;
+    std::uint32_t at_touch = out.row[i], at_near = out.row[n + i];
+    const std::uint32_t count = out.row[i + 1] - at_touch + out.row[n + i + 1] - at_near;
     const auto owner = static_cast<std::uint32_t>(i);
+    auto put = [&](std::uint32_t j, bool touch) {
+      std::uint32_t& at = touch ? at_touch : at_near;
+      out.owner[at] = owner;
+      out.partner[at++] = j;
+    };
     if (count <= kSlots) {
       const std::uint32_t* slot = found.data() + i * kSlots;
-      for (std::uint32_t k = 0; k < count; ++k) {
-        out.owner[at + k] = owner;
-        out.partner[at + k] = slot[k];
-      }
+      for (std::uint32_t k = 0; k < count; ++k) put(slot[k] & ~kTouch, (slot[k] & kTouch) != 0);
     } else {
-      visit(i, [&](std::uint32_t j) {
-        out.owner[at] = owner;
-        out.partner[at++] = j;
-      });
+      visit(i, put);
     }
   }
   // Walls.
@@ -434,18 +439,21 @@ namespace {
 
 // The contact of a and b in `list`: its index, and whether b owns it (orientation flipped).
 inline bool find_contact(const ContactList& list, std::uint32_t a, std::uint32_t b, std::uint32_t& at, bool& flipped) {
-  for (std::uint32_t q = list.row[a]; q < list.row[a + 1]; ++q)
-    if (list.partner[q] == b) {
-      at = q;
-      flipped = false;
-      return true;
-    }
-  for (std::uint32_t q = list.row[b]; q < list.row[b + 1]; ++q)
-    if (list.partner[q] == a) {
-      at = q;
-      flipped = true;
-      return true;
-    }
+  const std::size_t n = list.particles();
+  for (const std::uint32_t part : {std::uint32_t{0}, static_cast<std::uint32_t>(n)}) {
+    for (std::uint32_t q = list.row[part + a]; q < list.row[part + a + 1]; ++q)
+      if (list.partner[q] == b) {
+        at = q;
+        flipped = false;
+        return true;
+      }
+    for (std::uint32_t q = list.row[part + b]; q < list.row[part + b + 1]; ++q)
+      if (list.partner[q] == a) {
+        at = q;
+        flipped = true;
+        return true;
+      }
+  }
   return false;
 }
 
@@ -468,17 +476,17 @@ inline void carry_wall(const ContactList& fresh_const, ContactList& fresh, std::
 
 void transfer_history(const ContactList& old_list, const std::vector<std::uint32_t>& old_to_new,
                       ContactList& fresh) {
-  const std::size_t n = old_list.row.empty() ? 0 : old_list.row.size() - 1;
+  const std::size_t n = old_list.particles();
 #pragma omp parallel for schedule(static)
   for (std::size_t i = 0; i < n; ++i) {
-    for (std::uint32_t p = old_list.row[i]; p < old_list.row[i + 1]; ++p) {
-      if (!(old_list.history.overlap[p] > 0)) continue;
+    old_list.for_each_owned(static_cast<std::uint32_t>(i), [&](std::uint32_t p) {
+      if (!(old_list.history.overlap[p] > 0)) return;
       std::uint32_t at;
       bool flipped;
-      if (!find_contact(fresh, old_to_new[i], old_to_new[old_list.partner[p]], at, flipped)) continue;
+      if (!find_contact(fresh, old_to_new[i], old_to_new[old_list.partner[p]], at, flipped)) return;
       const ContactHistory h = old_list.history.get(p);
       fresh.history.set(at, flipped ? flip(h) : h);
-    }
+    });
     for (std::uint32_t p = old_list.wall_row[i]; p < old_list.wall_row[i + 1]; ++p)
       if (old_list.wall_history.overlap[p] > 0)
         carry_wall(fresh, fresh, old_to_new[i], old_list.wall[p], old_list.wall_history.get(p));
@@ -499,18 +507,16 @@ void transfer_history(const PairList& pairs, const WallList& walls, ContactList&
 
 PairList to_pair_list(const ContactList& list) {
   PairList out;
-  const std::size_t n = list.row.empty() ? 0 : list.row.size() - 1;
   out.first.reserve(list.size());
   out.second.reserve(list.size());
   out.history.reserve(list.size());
-  for (std::size_t i = 0; i < n; ++i)
-    for (std::uint32_t p = list.row[i]; p < list.row[i + 1]; ++p) {
-      const std::uint32_t a = static_cast<std::uint32_t>(i), b = list.partner[p];
-      const ContactHistory h = list.history.get(p);
-      out.first.push_back(std::min(a, b));
-      out.second.push_back(std::max(a, b));
-      out.history.push_back(a < b ? h : flip(h));
-    }
+  for (std::size_t p = 0; p < list.size(); ++p) {
+    const std::uint32_t a = list.owner[p], b = list.partner[p];
+    const ContactHistory h = list.history.get(p);
+    out.first.push_back(std::min(a, b));
+    out.second.push_back(std::max(a, b));
+    out.history.push_back(a < b ? h : flip(h));
+  }
   return out;
 }
 

@@ -47,16 +47,31 @@ struct SlabLayout {
   int next(int s) const { return s + 1 < count ? s + 1 : (wraps ? 0 : -1); }
 };
 
+// The listed pairs come in two parts, each in owner order: first the pairs in touch at
+// the rebuild (at the list positions), then those only near (within the skin). row has
+// 2N + 1 entries: particle i's touching pairs are [row[i], row[i + 1]), its near ones
+// [row[N + i], row[N + i + 1]); a slab's pairs are one range in each part. Why: the lane
+// pass runs groups of consecutive pairs, and a group skips the law only when none of its
+// pairs touches. Mixed, a moving bed (two listed pairs per touching one) left almost no
+// group idle; split, the near part's groups mostly are (docs/performance.md).
 struct ContactList {
   SlabLayout slabs;
-  std::vector<std::uint32_t> row;       // N + 1: contacts owned by particle i
+  std::vector<std::uint32_t> row;       // 2N + 1: the touching, then the near pairs owned by particle i
   std::vector<std::uint32_t> partner;   // per contact: the other particle
-  std::vector<std::uint32_t> owner;     // per contact: its owner (the row it is in)
+  std::vector<std::uint32_t> owner;     // per contact: its owner
   HistoryArrays history;
   std::vector<std::uint32_t> wall_row;  // N + 1: wall contacts of particle i
   std::vector<Wall> wall;               // per wall contact: which wall
   HistoryArrays wall_history;
   std::size_t size() const { return partner.size(); }
+  std::size_t particles() const { return row.empty() ? 0 : (row.size() - 1) / 2; }
+  // f(c) for every pair particle i owns: its touching ones, then its near ones.
+  template <class F>
+  void for_each_owned(std::uint32_t i, F&& f) const {
+    const std::size_t n = particles();
+    for (std::uint32_t c = row[i]; c < row[i + 1]; ++c) f(c);
+    for (std::uint32_t c = row[n + i]; c < row[n + i + 1]; ++c) f(c);
+  }
   std::size_t bytes() const;
 };
 
