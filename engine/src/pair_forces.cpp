@@ -22,6 +22,69 @@ inline void wall_normal(Wall k, double x, double y, double z, double r, const Do
   }
 }
 
+struct ParticleSinks {
+  double *fx, *fy, *fz, *tx, *ty, *tz;
+};
+
+// A lane group's contacts [c0, c1) into the particle arrays, contact by contact in list
+// order, and their dissipation into the sums. A function of its own, with its arrays as
+// restrict locals: inside the group's lambda every captured array pointer was loaded
+// again after each store.
+template <bool kT, bool kR>
+inline void scatter(const lanes::LaneOut& b, std::uint32_t c0, std::uint32_t c1, const std::uint32_t* __restrict owner,
+                    const std::uint32_t* __restrict partner, const double* __restrict rad, const ParticleSinks& out,
+                    double& dn, double& dtg, double& dsl, double& dst, double& drl) {
+  double* __restrict fx = out.fx;
+  double* __restrict fy = out.fy;
+  double* __restrict fz = out.fz;
+  double* __restrict tx = out.tx;
+  double* __restrict ty = out.ty;
+  double* __restrict tz = out.tz;
+  double sn = dn, stg = dtg, ssl = dsl, sst = dst, srl = drl;
+  for (std::uint32_t c = c0; c < c1; ++c) {
+    const std::uint32_t k = c - c0;
+    if (b.idle[k]) continue;  // nothing to add
+    const std::uint32_t i = owner[c], j = partner[c];
+    const double Fx = b.Fx[k], Fy = b.Fy[k], Fz = b.Fz[k];
+    fx[i] -= Fx;
+    fy[i] -= Fy;
+    fz[i] -= Fz;
+    fx[j] += Fx;
+    fy[j] += Fy;
+    fz[j] += Fz;
+    sn += b.dn[k];
+    if constexpr (kR) {  // -R_i n x F_t + M_r on i, -R_j n x F_t - M_r on j
+      const double ax = kT ? b.ax[k] : 0.0, ay = kT ? b.ay[k] : 0.0, az = kT ? b.az[k] : 0.0;
+      const double rx = b.rx[k], ry = b.ry[k], rz = b.rz[k], ri = rad[i], rj = rad[j];
+      tx[i] += -ri * ax + rx;
+      ty[i] += -ri * ay + ry;
+      tz[i] += -ri * az + rz;
+      tx[j] += -rj * ax - rx;
+      ty[j] += -rj * ay - ry;
+      tz[j] += -rj * az - rz;
+      srl += b.drl[k];
+    } else if constexpr (kT) {
+      const double ax = b.ax[k], ay = b.ay[k], az = b.az[k], ri = rad[i], rj = rad[j];
+      tx[i] += -ri * ax;
+      ty[i] += -ri * ay;
+      tz[i] += -ri * az;
+      tx[j] += -rj * ax;
+      ty[j] += -rj * ay;
+      tz[j] += -rj * az;
+    }
+    if constexpr (kT) {
+      stg += b.dtg[k];
+      ssl += b.dsl[k];
+      sst += b.dst[k];
+    }
+  }
+  dn = sn;
+  dtg = stg;
+  dsl = ssl;
+  dst = sst;
+  drl = srl;
+}
+
 }  // namespace
 
 // Particle i's wall contacts (the wall is body j: R -> inf, m -> inf), added to its sums
@@ -189,43 +252,9 @@ void Simulation::slab_forces_lanes(int slab) {
     if (roll) lanes::run<kT, true>(path, in, c0, static_cast<int>(c1 - c0), b, P);
     else lanes::run<kT, false>(path, in, c0, static_cast<int>(c1 - c0), b, P);
     OwnerSums g{Vec3{}, Vec3{}, 0.0, 0.0, 0.0, 0.0, 0.0};  // the group's dissipation
-    for (std::uint32_t c = c0; c < c1; ++c) {
-      const std::uint32_t k = c - c0;
-      if (b.idle[k]) continue;  // nothing to add
-      const std::uint32_t i = owner[c], j = partner[c];
-      const double Fx = b.Fx[k], Fy = b.Fy[k], Fz = b.Fz[k];
-      fx[i] -= Fx;
-      fy[i] -= Fy;
-      fz[i] -= Fz;
-      fx[j] += Fx;
-      fy[j] += Fy;
-      fz[j] += Fz;
-      g.dn += b.dn[k];
-      if (roll) {  // -R_i n x F_t + M_r on i, -R_j n x F_t - M_r on j
-        const double ax = kT ? b.ax[k] : 0.0, ay = kT ? b.ay[k] : 0.0, az = kT ? b.az[k] : 0.0;
-        const double rx = b.rx[k], ry = b.ry[k], rz = b.rz[k], ri = rad[i], rj = rad[j];
-        tx[i] += -ri * ax + rx;
-        ty[i] += -ri * ay + ry;
-        tz[i] += -ri * az + rz;
-        tx[j] += -rj * ax - rx;
-        ty[j] += -rj * ay - ry;
-        tz[j] += -rj * az - rz;
-        g.drl += b.drl[k];
-      } else if constexpr (kT) {
-        const double ax = b.ax[k], ay = b.ay[k], az = b.az[k], ri = rad[i], rj = rad[j];
-        tx[i] += -ri * ax;
-        ty[i] += -ri * ay;
-        tz[i] += -ri * az;
-        tx[j] += -rj * ax;
-        ty[j] += -rj * ay;
-        tz[j] += -rj * az;
-      }
-      if constexpr (kT) {
-        g.dtg += b.dtg[k];
-        g.dsl += b.dsl[k];
-        g.dst += b.dst[k];
-      }
-    }
+    const ParticleSinks sinks{fx, fy, fz, tx, ty, tz};
+    if (roll) scatter<kT, true>(b, c0, c1, owner, partner, rad, sinks, g.dn, g.dtg, g.dsl, g.dst, g.drl);
+    else scatter<kT, false>(b, c0, c1, owner, partner, rad, sinks, g.dn, g.dtg, g.dsl, g.dst, g.drl);
     if (touching) walls(ob, g);
     // The group's dissipation, summed in list order, is booked to its first owner: the
     // ledger needs the totals only (the per-particle arrays are its partial sums, in a

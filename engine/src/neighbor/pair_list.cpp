@@ -340,22 +340,41 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
   const bool periodic = domain.sides == Sides::periodic;
   const double lx = domain.size_x, ly = domain.size_y, hx = 0.5 * lx, hy = 0.5 * ly;
 
-  auto visit = [&](std::size_t i, auto&& emit) {
-    const CellIndex ci = cell_of_key(grid, cell[i]);
+  // The cells a particle's search covers, worked out once per cell (its particles are
+  // consecutive): neighbour_cells and cell_of_key take a dozen integer divisions, which
+  // per particle were a third of a rebuild.
+  struct Stencil {
+    std::int64_t key = -1;
+    int count = 0;
+    std::uint32_t begin[27], end[27];
+    bool same[27];
+  };
+  auto stencil = [&](std::int64_t key, Stencil& st) {
+    if (st.key == key) return;
+    st.key = key;
+    const CellIndex ci = cell_of_key(grid, key);
     const int slab = layout.slab_of_column[ci.cx], next = layout.next(slab);
     std::int64_t nb[27];
     int cols[27];
-    const int count = neighbour_cells(
+    st.count = neighbour_cells(
         grid, ci,
         [&](int xx) {
           const int t = layout.slab_of_column[xx];
           return t == slab || t == next ? t : -1;  // the lower slab owns the other pairs
         },
         nb, cols);
+    for (int k = 0; k < st.count; ++k) {
+      st.begin[k] = cell_start[nb[k]];
+      st.end[k] = cell_start[nb[k] + 1];
+      st.same[k] = cols[k] == slab;
+    }
+  };
+  auto visit = [&](std::size_t i, Stencil& st, auto&& emit) {
+    stencil(cell[i], st);
     const double xi = x[i], yi = y[i], zi = z[i], ri = radius[i] + skin;
-    for (int k = 0; k < count; ++k) {
-      const bool same = cols[k] == slab;
-      for (std::uint32_t j = cell_start[nb[k]]; j < cell_start[nb[k] + 1]; ++j) {
+    for (int k = 0; k < st.count; ++k) {
+      const bool same = st.same[k];
+      for (std::uint32_t j = st.begin[k]; j < st.end[k]; ++j) {
         if (same && j <= i) continue;
         double dx = x[j] - xi, dy = y[j] - yi;
         const double dz = z[j] - zi;
@@ -380,17 +399,21 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
   std::vector<std::uint32_t>& found = scratch ? *scratch : local;
   if (found.size() < n * kSlots) found.resize(n * kSlots);
   out.row.assign(2 * n + 1, 0);
-#pragma omp parallel for schedule(dynamic, 512)
-  for (std::size_t i = 0; i < n; ++i) {
-    std::uint32_t count = 0, touching = 0;
-    std::uint32_t* slot = found.data() + i * kSlots;
-    visit(i, [&](std::uint32_t j, bool touch) {
-      if (count < kSlots) slot[count] = touch ? j | kTouch : j;
-      ++count;
-      touching += touch;
-    });
-    out.row[i + 1] = touching;
-    out.row[n + i + 1] = count - touching;
+#pragma omp parallel
+  {
+    Stencil st;
+#pragma omp for schedule(dynamic, 512)
+    for (std::size_t i = 0; i < n; ++i) {
+      std::uint32_t count = 0, touching = 0;
+      std::uint32_t* slot = found.data() + i * kSlots;
+      visit(i, st, [&](std::uint32_t j, bool touch) {
+        if (count < kSlots) slot[count] = touch ? j | kTouch : j;
+        ++count;
+        touching += touch;
+      });
+      out.row[i + 1] = touching;
+      out.row[n + i + 1] = count - touching;
+    }
   }
   for (std::size_t k = 0; k < 2 * n; ++k) out.row[k + 1] += out.row[k];
   const std::size_t np = out.row[2 * n];
@@ -414,7 +437,8 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
       const std::uint32_t* slot = found.data() + i * kSlots;
       for (std::uint32_t k = 0; k < count; ++k) put(slot[k] & ~kTouch, (slot[k] & kTouch) != 0);
     } else {
-      visit(i, put);
+      Stencil st;
+      visit(i, st, put);
     }
   }
   // Walls.
