@@ -342,12 +342,13 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
 
   // The cells a particle's search covers, worked out once per cell (its particles are
   // consecutive): neighbour_cells and cell_of_key take a dozen integer divisions, which
-  // per particle were a third of a rebuild.
+  // per particle were a third of a rebuild. Within its own slab a particle pairs only
+  // with higher indices: the slab's cells of lower key (lower indices) are left out, its
+  // own cell searched from the particle on (own), the others whole.
   struct Stencil {
     std::int64_t key = -1;
-    int count = 0;
+    int count = 0, own = -1;
     std::uint32_t begin[27], end[27];
-    bool same[27];
   };
   auto stencil = [&](std::int64_t key, Stencil& st) {
     if (st.key == key) return;
@@ -356,26 +357,29 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
     const int slab = layout.slab_of_column[ci.cx], next = layout.next(slab);
     std::int64_t nb[27];
     int cols[27];
-    st.count = neighbour_cells(
+    const int count = neighbour_cells(
         grid, ci,
         [&](int xx) {
           const int t = layout.slab_of_column[xx];
           return t == slab || t == next ? t : -1;  // the lower slab owns the other pairs
         },
         nb, cols);
-    for (int k = 0; k < st.count; ++k) {
-      st.begin[k] = cell_start[nb[k]];
-      st.end[k] = cell_start[nb[k] + 1];
-      st.same[k] = cols[k] == slab;
+    st.count = 0;
+    st.own = -1;
+    for (int k = 0; k < count; ++k) {
+      const bool same = cols[k] == slab;
+      if (same && nb[k] < key) continue;
+      if (same && nb[k] == key) st.own = st.count;
+      st.begin[st.count] = cell_start[nb[k]];
+      st.end[st.count++] = cell_start[nb[k] + 1];
     }
   };
   auto visit = [&](std::size_t i, Stencil& st, auto&& emit) {
     stencil(cell[i], st);
     const double xi = x[i], yi = y[i], zi = z[i], ri = radius[i] + skin;
     for (int k = 0; k < st.count; ++k) {
-      const bool same = st.same[k];
-      for (std::uint32_t j = st.begin[k]; j < st.end[k]; ++j) {
-        if (same && j <= i) continue;
+      const std::uint32_t j0 = k == st.own ? static_cast<std::uint32_t>(i) + 1 : st.begin[k];
+      for (std::uint32_t j = j0; j < st.end[k]; ++j) {
         double dx = x[j] - xi, dy = y[j] - yi;
         const double dz = z[j] - zi;
         if (periodic) {
