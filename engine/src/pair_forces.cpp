@@ -88,7 +88,7 @@ inline void scatter(const lanes::LaneOut& b, std::uint32_t c0, std::uint32_t c1,
 }  // namespace
 
 // Particle i's wall contacts (the wall is body j: R -> inf, m -> inf), added to its sums
-// after its particle contacts; shared by the scalar and the lane pass. First touches are
+// after the touching group that reaches it (or after the slab's last). First touches are
 // counted into `impacts` (the thread's tally) as wall impacts.
 inline void Simulation::wall_contacts(std::uint32_t i, OwnerSums& acc, ImpactCounts* impacts) {
   const std::uint32_t c0 = list_.wall_row[i], c1 = list_.wall_row[i + 1];
