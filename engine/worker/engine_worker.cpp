@@ -299,6 +299,9 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
   fs::create_directories(opt.data_dir + "/jobs");
   const std::string secret = random_secret();
 
+  // A worker on another host must say why it lost the fabric (refused certificate, router
+  // gone), so Zenoh's warnings reach its log.
+  z::init_log("warn");
   z::Session session = z::Session::open(opt.zenoh_config);
   const std::string engine_key = keys::engine(opt.engine_id);
   flatbuffers::FlatBufferBuilder ab;

@@ -161,7 +161,12 @@ def test_worker_keeps_computing_without_the_network_and_reconnects(tmp_path):
         time.sleep(2.0)
         second = Hub(endpoint=endpoint)  # and comes back on the same endpoint
         try:
-            frame = wait_for(lambda: second.frames.get("job-net"), 60, "frames after reconnecting")[-1]
+            wait_for(lambda: second.frames.get("job-net") or w.proc.poll() is not None, 60,
+                     "frames after reconnecting")
+            # A C++ host of Zenoh dies of SIGPIPE when a link is written after its peer went
+            # away, unless the transport layer ignores it (engine/transport/src/session.rs).
+            assert w.proc.poll() is None, f"the worker died (exit {w.proc.returncode}):\n{w.output()}"
+            frame = second.frames["job-net"][-1]
             # It went on computing meanwhile: the first frame after the outage is well ahead.
             assert frame.step > step_before + 2000
             second.session.put(keys.job_control("job-net"),

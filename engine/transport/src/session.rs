@@ -8,6 +8,35 @@ pub struct FzSession {
     pub(crate) inner: Session,
 }
 
+/// Ignores SIGPIPE for the whole process, once, unless its host already handles it.
+///
+/// Zenoh writes its TLS and TCP links with `writev`, which has no MSG_NOSIGNAL: when the
+/// other side has gone (a router restarting, a service closing its session) and the link
+/// is written before its reader notices, the kernel sends SIGPIPE, whose default action
+/// kills the process. A Rust binary never sees this, since Rust's own `main` ignores
+/// SIGPIPE first; a C++ host of this library has no such start code, so the engine worker
+/// died of signal 13 instead of reconnecting (zenoh-c had the same fault: its issue #294).
+/// Ignored, the write fails with EPIPE, the link closes and Zenoh reconnects.
+fn ignore_sigpipe() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        const SIGPIPE: i32 = 13; // Linux, every architecture this project builds for
+        const SIG_DFL: usize = 0;
+        const SIG_IGN: usize = 1;
+        extern "C" {
+            fn signal(signum: i32, handler: usize) -> usize;
+        }
+        // SAFETY: signal(2) with the two constant dispositions; a handler the host installed
+        // before (anything but SIG_DFL) is put back at once.
+        unsafe {
+            let previous = signal(SIGPIPE, SIG_IGN);
+            if previous != SIG_DFL {
+                signal(SIGPIPE, previous);
+            }
+        }
+    });
+}
+
 /// Opens a session from a JSON5 configuration (the zenohd/zenoh-python config format),
 /// e.g. `{mode:'peer', listen:{endpoints:['tcp/127.0.0.1:7447']},
 ///        scouting:{multicast:{enabled:false}}}`. NULL or "" means the default config.
@@ -21,6 +50,7 @@ pub unsafe extern "C" fn fz_session_open(json5: *const c_char, out: *mut *mut Fz
         } else {
             Config::from_json5(text).map_err(|e| format!("bad config: {e}"))?
         };
+        ignore_sigpipe();
         let s = zenoh::open(config).wait().map_err(|e| e.to_string())?;
         *out = Box::into_raw(Box::new(FzSession { inner: s }));
         Ok(())

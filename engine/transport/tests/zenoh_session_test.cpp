@@ -3,11 +3,16 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <cerrno>
 #include <chrono>
+#include <csignal>
+#include <cstdlib>
 #include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
+
+#include <unistd.h>
 
 #include <frazil/zenoh.hpp>
 
@@ -156,6 +161,45 @@ TEST(Zenoh, CallbackExceptionsDoNotCrash) {
   a.put("test/throw", z::as_bytes("1"));  // local delivery: same session
   a.put("test/throw", z::as_bytes("2"));
   EXPECT_TRUE(wait_for([&] { return calls.load() == 2; }));
+}
+
+// Writes to a pipe whose reader is closed: EPIPE if SIGPIPE is ignored, else the signal
+// kills the process. The same happens to a Zenoh link written after its peer went away.
+int write_to_closed_pipe() {
+  int fd[2];
+  if (pipe(fd) != 0) return -2;
+  close(fd[0]);
+  const bool epipe = write(fd[1], "x", 1) == -1 && errno == EPIPE;
+  close(fd[1]);
+  return epipe ? 0 : -3;
+}
+
+void on_pipe(int) {}
+
+// A C++ host has no Rust start code to ignore SIGPIPE: the engine worker died of signal 13
+// when the service side closed while a frame was being written (session.rs,
+// ignore_sigpipe). Each case runs in a freshly executed process ("threadsafe" death tests
+// re-run the binary), so the once-per-process setting is really made there.
+TEST(ZenohDeathTest, OpeningASessionKeepsAWriteToAGoneLinkFromKillingTheProcess) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  EXPECT_EXIT(
+      {
+        std::signal(SIGPIPE, SIG_DFL);  // as in a process that never set it (exec keeps SIG_IGN)
+        auto s = z::Session::open(z::peer_config({"tcp/127.0.0.1:" + std::to_string(frazil::test::free_tcp_port())}, {}));
+        std::exit(write_to_closed_pipe() == 0 ? 0 : 1);
+      },
+      testing::ExitedWithCode(0), "");
+}
+
+TEST(ZenohDeathTest, AHandlerTheHostInstalledStaysInPlace) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  EXPECT_EXIT(
+      {
+        std::signal(SIGPIPE, on_pipe);
+        auto s = z::Session::open(z::peer_config({"tcp/127.0.0.1:" + std::to_string(frazil::test::free_tcp_port())}, {}));
+        std::exit(std::signal(SIGPIPE, SIG_DFL) == on_pipe ? 0 : 1);
+      },
+      testing::ExitedWithCode(0), "");
 }
 
 }  // namespace

@@ -207,6 +207,10 @@ inline std::string peer_config(const std::vector<std::string>& listen, const std
          "},scouting:{multicast:{enabled:false}}}";
 }
 
+// Sends Zenoh's own log (link losses, reconnects, refused handshakes) to stderr at RUST_LOG's
+// level if set, else at `fallback_level`; once per process, before the first session.
+inline void init_log(const char* fallback_level) { detail::check(fz_init_log(fallback_level), "fz_init_log"); }
+
 class Session {
  public:
   // json5: a Zenoh configuration (see peer_config); empty = Zenoh defaults.

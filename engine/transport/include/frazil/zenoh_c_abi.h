@@ -49,7 +49,9 @@ typedef struct fz_publisher_options {
 const char* fz_last_error(void);
 int fz_init_log(const char* fallback_level);
 
-/* Session: json5 is a Zenoh configuration (NULL or "" = defaults). */
+/* Session: json5 is a Zenoh configuration (NULL or "" = defaults). The first open sets
+ * SIGPIPE to ignored if it was at its default (as Rust's own start code does), so a write
+ * on a link whose peer has gone fails with EPIPE instead of killing the process. */
 int fz_session_open(const char* json5, fz_session** out);
 void fz_session_close(fz_session* s);
 int fz_session_zid(const fz_session* s, char* buf, size_t cap);
