@@ -132,6 +132,19 @@ class Worker:
         self.log.seek(0)
         return self.log.read()
 
+    def wait(self, pred, timeout: float, what: str, *, context=lambda: ""):
+        """wait_for(pred) while this worker lives. A death or a timeout fails with the
+        worker's exit status and log (and `context()`, read then), which say why far better
+        than the timeout alone."""
+        try:
+            v = wait_for(lambda: pred() or self.proc.poll() is not None, timeout, what)
+        except AssertionError as e:
+            raise AssertionError(f"{e} {context()}; worker {self.engine_id} log:\n{self.output()}") from None
+        if self.proc.poll() is not None:
+            raise AssertionError(f"worker {self.engine_id} died (exit {self.proc.returncode}) waiting for "
+                                 f"{what} {context()}; its log:\n{self.output()}")
+        return v
+
     def terminate(self, timeout=60.0) -> int:
         self.proc.send_signal(signal.SIGTERM)
         return self.proc.wait(timeout=timeout)

@@ -155,17 +155,17 @@ def test_worker_keeps_computing_without_the_network_and_reconnects(tmp_path):
     w = Worker(first, tmp_path, tmp_path / "data", "w-net")
     try:
         first.push(w.engine_id, envelope("job-net", job))
-        wait_for(lambda: len(first.frames.get("job-net", [])) >= 2, 60, "frames before the outage")
+        w.wait(lambda: len(first.frames.get("job-net", [])) >= 2, 60, "frames before the outage",
+               context=lambda: f"(states so far: {first.states('job-net')})")
         step_before = first.frames["job-net"][-1].step
         first.close()  # the service side goes away
         time.sleep(2.0)
         second = Hub(endpoint=endpoint)  # and comes back on the same endpoint
         try:
-            wait_for(lambda: second.frames.get("job-net") or w.proc.poll() is not None, 60,
-                     "frames after reconnecting")
             # A C++ host of Zenoh dies of SIGPIPE when a link is written after its peer went
-            # away, unless the transport layer ignores it (engine/transport/src/session.rs).
-            assert w.proc.poll() is None, f"the worker died (exit {w.proc.returncode}):\n{w.output()}"
+            # away, unless the transport layer ignores it (engine/transport/src/session.rs):
+            # w.wait fails at once, with the exit status, if the worker died.
+            w.wait(lambda: second.frames.get("job-net"), 60, "frames after reconnecting")
             frame = second.frames["job-net"][-1]
             # It went on computing meanwhile: the first frame after the outage is well ahead.
             assert frame.step > step_before + 2000
