@@ -11,6 +11,7 @@ import numpy as np
 
 from frazil_proto import impacts as proto
 from svc_harness import ENGINE, wait_for
+from test_service_e2e import MID_JOB
 
 PNG = b"\x89PNG\r\n\x1a\n"
 # Low and long enough for the cloud to land: pair and wall contacts in several windows.
@@ -80,9 +81,8 @@ def test_impacts_of_a_running_job_come_from_the_stream_never_the_checkpoint(clus
     Statistics stream (each message's impact counts), row for row the result's /impacts."""
     c = cluster.client()
     cluster.add_worker("w1")
-    job = {**IMPACT_JOB, "time": {"duration": 0.3},
-           "output": {"diagnostics_every": 200, "snapshot_interval": 0.1, "checkpoint_interval": 0.01}}
-    job_id = submit(c, job)
+    # Seconds long: 48 spheres for 0.3 s ran in 0.3 s, often done before a poll saw it running.
+    job_id = submit(c, MID_JOB)
     d = cluster.data / "jobs" / job_id
 
     def mid_run():

@@ -13,8 +13,11 @@ import pytest
 
 from svc_harness import ENGINE, TINY_JOB, engine_has_serve, wait_for
 
-# Long enough (about 5 s on one core) to be interrupted mid-run, with frequent checkpoints.
-MID_JOB = {"name": "mid", "insertion": {"grid": [10, 10, 8], "base_height": 0.03}, "time": {"duration": 0.3},
+# Long enough to be seen, read and interrupted mid-run, with frequent checkpoints: about
+# 6 s on one core of a 2026-12 CPU. The tests that use it poll a running job every 0.2 s
+# and the service records its stream every 0.5 s, so it must run for seconds; at 0.3 s of
+# simulated time it took 1.2 s once the engine got faster, and a poll could miss it.
+MID_JOB = {"name": "mid", "insertion": {"grid": [10, 10, 8], "base_height": 0.03}, "time": {"duration": 1.0},
            "output": {"diagnostics_every": 200, "snapshot_interval": 0.1, "checkpoint_interval": 0.01}}
 PNG = b"\x89PNG\r\n\x1a\n"
 
