@@ -59,6 +59,7 @@ add_library(frazil_core STATIC
   src/io/h5_file.cpp
   src/io/result_writer.cpp
   src/io/checkpoint.cpp
+  src/landing_forecast.cpp
   src/run_driver.cpp
   src/bench/cases.cpp
 )
@@ -106,6 +107,7 @@ add_executable(frazil_tests
   tests/test_bounds.cpp
   tests/test_contact_lanes.cpp
   tests/test_impact_histogram.cpp
+  tests/test_progress_eta.cpp
 )
 target_link_libraries(frazil_tests PRIVATE frazil_core GTest::gtest_main)
 target_compile_definitions(frazil_tests PRIVATE

@@ -41,7 +41,8 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
   auto last_print = t0;
   const std::int64_t first_step = sim.step_index();
   const double n = static_cast<double>(sim.state().size());
-  ProgressMeter meter(first_step, total);
+  ProgressMeter meter(first_step, total, job.sim.dt);
+  meter.set_landing(first_step, forecast_landing(sim.state(), sim.config()));
   auto elapsed = [&] { return std::chrono::duration<double>(Clock::now() - t0).count(); };
 
   // Every step something observes (diagnostics, snapshots, checkpoints, the observer's
@@ -61,6 +62,7 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
     sim.run(advance);
     const std::int64_t k = sim.step_index();
     meter.update(k);
+    if (meter.wants_landing()) meter.set_landing(k, forecast_landing(sim.state(), sim.config()));
     if (opt.on_step) opt.on_step(sim, meter);
     if (k % diag_every == 0 || k == total) {
       const Diagnostics d = sim.diagnostics();
