@@ -3,8 +3,9 @@
 // and ETA").
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
-#include <functional>
+#include <numbers>
 
 #include "frazil/landing_forecast.hpp"
 #include "frazil/progress_meter.hpp"
@@ -51,7 +52,7 @@ TEST(LandingForecast, AHigherParticleLandsOnTheBedTheLowerOnesMake) {
   const double r = 0.01, phi = 0.6;
   const LandingForecast f = forecast_landing(particles({1.0, 0.5}, {0.0, 0.0}, r), c, phi);
   ASSERT_EQ(f.landing_in.size(), 2u);
-  const double layer = 4.0 / 3.0 * M_PI * r * r * r / (0.01 * phi);  // one sphere's share of the bed's height
+  const double layer = 4.0 / 3.0 * std::numbers::pi * r * r * r / (0.01 * phi);  // one sphere's share of the bed's height
   EXPECT_NEAR(f.landing_in[0], std::sqrt(2 * (0.5 - r) / kG), 1e-12);
   EXPECT_NEAR(f.landing_in[1], std::sqrt(2 * (1.0 - r - layer) / kG), 1e-12);
 }

@@ -1,9 +1,10 @@
 #pragma once
 // Progress and ETA of a run. A settling run gets several times slower per step as the
 // cloud lands and contacts form (docs/engine.md, "Progress and ETA"): the ETA takes the
-// recent cost of a step (exponentially weighted over about the last 30 s) and adds what the
-// forecast landings (landing_forecast.hpp) will cost on top of it, each particle in the bed
-// costing `slope` more per step than one in flight. The slope comes from the run itself once
+// recent cost of a step (exponentially weighted over the last 30 s, or a fifth of the run
+// so far if shorter) and adds what the forecast landings (landing_forecast.hpp) will cost on
+// top of it: a step with the whole cloud in the bed costs `slope` more than one with it all
+// in flight, in proportion between. The slope comes from the run itself once
 // the share in the bed has varied enough to fit it, before that from a prior: a step with
 // the whole cloud in the bed costs about kBedCostRatio times one with it all in flight.
 #include <algorithm>
