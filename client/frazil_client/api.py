@@ -16,8 +16,8 @@ from typing import TYPE_CHECKING, Any, Iterable, Mapping, Optional, Sequence, Un
 
 import httpx
 from frazil_proto import codec
-from frazil_service.schemas import (ImpactsOut, JobDetail, JobPage, Me, Preset, SeriesOut, StudyDetail, StudyMember,
-                                    StudyPage, StudySummary)
+from frazil_service.schemas import (ImpactsOut, JobDetail, JobPage, Me, PackingOut, Preset, SeriesOut, StudyDetail,
+                                    StudyMember, StudyPage, StudySummary)
 
 from .config import ConfigError, Settings, config_path, load_settings
 
@@ -26,7 +26,7 @@ if TYPE_CHECKING:  # heavy imports only where used
     import pandas
     import xarray
 
-__all__ = ["Client", "Job", "Study", "FrazilError", "JobFailed", "TERMINAL", "STUDY_TERMINAL"]
+__all__ = ["Client", "Job", "Study", "FrazilError", "JobFailed", "TERMINAL", "STUDY_TERMINAL", "branch_document"]
 
 # Job states are proto's (common.fbs JobState); a study also ends finished_partly or empty.
 TERMINAL = tuple(codec.JOB_STATE_NAMES[s] for s in (codec.JobState.Finished, codec.JobState.Failed,
@@ -221,6 +221,35 @@ class Client:
     def presets(self) -> list[Preset]:
         return [Preset.model_validate(p) for p in self._json("GET", "/v1/studies/presets")]
 
+    # ------------------------------------------------------------------ packings
+    def upload_packing(self, path: Union[str, os.PathLike], name: Optional[str] = None) -> PackingOut:
+        """Uploads an HDF5 packing (datasets `positions` N x 3, optional `radii` N and
+        `velocities` N x 3; touching particles allowed up to the engine's overlap bound).
+        `name` defaults to the file's stem. A job names it by id:
+        `{"insertion": {"kind": "hdf5", "packing": p.id}, "domain": {...}}`."""
+        path = pathlib.Path(path)
+        try:
+            f = open(path, "rb")
+        except OSError as e:
+            raise FrazilError(f"cannot read the packing file {path}: {e.strerror}",
+                              hint="give the path of an HDF5 file with a 'positions' dataset (N x 3, m)") from None
+        with f:
+            r = self.request("POST", "/v1/packings", params={"name": name if name is not None else path.stem},
+                             content=f, headers={"Content-Type": "application/octet-stream"}, expect=(201,),
+                             timeout=httpx.Timeout(30.0, write=None, read=300.0))
+        return PackingOut.model_validate_json(r.content)
+
+    def packings(self) -> list[PackingOut]:
+        """Your packings."""
+        return [PackingOut.model_validate(p) for p in self._json("GET", "/v1/packings")]
+
+    def packing(self, packing_id: str) -> PackingOut:
+        return PackingOut.model_validate(self._json("GET", f"/v1/packings/{packing_id}"))
+
+    def delete_packing(self, packing_id: str) -> None:
+        """Deletes one of your packings (jobs made from it keep their copy)."""
+        self.request("DELETE", f"/v1/packings/{packing_id}", expect=(204,))
+
     def me(self) -> Me:
         return Me.model_validate(self._json("GET", "/v1/me"))
 
@@ -250,6 +279,47 @@ def load_document(job: JobInput) -> dict:
     if not isinstance(doc, dict):
         raise FrazilError(f"{path} holds a JSON {type(doc).__name__}, not a job document (a JSON object)")
     return doc
+
+
+def branch_document(parent: str, patch: Optional[JobInput] = None, at: Optional[float] = None) -> dict:
+    """The job document of a branch of job `parent`: the merge patch (RFC 7396) `patch`
+    (a dict or a JSON file) with `insertion` set to start from the parent's state, at its
+    end or at snapshot time `at` (s). The service applies the patch to the parent's whole
+    (filled) document; the insertion is the parent's particles, so the patch may not set one."""
+    doc = load_document(patch) if patch is not None else {}
+    if "insertion" in doc:
+        raise FrazilError("a branch's patch cannot set insertion: the branch starts from the parent's particles",
+                          field="insertion",
+                          hint="leave insertion out of the patch (with --at / at= for a snapshot time), or submit a "
+                               "new job with `frazil submit` for other particles")
+    if at is not None:
+        if isinstance(at, bool) or not isinstance(at, (int, float)) or not at >= 0:
+            raise FrazilError(f"at must be a time in seconds >= 0, not {at!r}", field="insertion.at",
+                              hint="a snapshot time of the parent (its result.h5 lists them under /snapshots)")
+    doc["insertion"] = {"kind": "hdf5", "from_job": parent, **({} if at is None else {"at": at})}
+    return doc
+
+
+def member_list(members: Any) -> list[dict]:
+    """[{"label": ..., "job": {...}}] from a mapping label -> document, pairs
+    (label, document), or dicts with "label" and "job"."""
+    if isinstance(members, Mapping):
+        items = [{"label": str(k), "job": load_document(v)} for k, v in members.items()]
+    else:
+        items = []
+        for m in members:
+            if isinstance(m, Mapping):
+                if "job" not in m:
+                    raise FrazilError(f"a member is {{\"label\": ..., \"job\": {{...}}}}, not {dict(m)!r}",
+                                      field="members", hint="or pass a mapping label -> job document")
+                items.append({**({"label": str(m["label"])} if m.get("label") is not None else {}),
+                              "job": load_document(m["job"])})
+            else:
+                label, doc = m
+                items.append({"label": str(label), "job": load_document(doc)})
+    if not items:
+        raise FrazilError("no members to add", field="members", hint="give at least one label and job document")
+    return items
 
 
 def sys_stdin_text() -> str:
@@ -326,6 +396,63 @@ class Job:
 
     def delete(self) -> None:
         self.client.request("DELETE", f"/v1/jobs/{self.id}", expect=(204,))
+
+    # ------------------------------------------------------------------ from this job's state
+    def continue_(self, until: float, name: Optional[str] = None, priority: int = 0) -> "Job":
+        """Continues this finished job to simulated time `until` (s, past its end): a new
+        job, its child, that resumes from the final checkpoint with every contact's history
+        and ends as one run to `until` would. It joins this job's study, if any."""
+        body: dict[str, Any] = {"until": until}
+        if priority:
+            body["priority"] = priority
+        if name is not None:
+            body["name"] = name
+        r = self.client.request("POST", f"/v1/jobs/{self.id}/continue", json=body, expect=(201,))
+        return Job(self.client, JobDetail.model_validate_json(r.content), etag=r.headers.get("etag"))
+
+    def branch_document(self, patch: Optional[JobInput] = None, at: Optional[float] = None) -> dict:
+        """The document of a branch of this job (`branch_document` in this module); also a
+        study's base: `client.study(base=job.branch_document({...}), axes=...)` starts
+        every member from this job's bed."""
+        return branch_document(self.id, patch, at)
+
+    def branch(self, patch: Optional[JobInput] = None, at: Optional[float] = None, priority: int = 0) -> "Job":
+        """A new job from this job's particles: at its end (with the contacts' history), or
+        at snapshot time `at` (s). Its document is this job's whole document with the merge
+        patch (RFC 7396) `patch` applied, e.g. `{"material": {"friction": 0.1},
+        "time": {"duration": 0.1}}`; a null removes a field."""
+        return self.client.submit(self.branch_document(patch, at), priority=priority)
+
+    @property
+    def lineage(self) -> Optional[dict]:
+        """Where this job came from: {"kind": "continue" | "branch", "parent": id,
+        "parent_time": s, "patch": {...} | None}, or None for a job started afresh."""
+        lin = getattr(self.info, "lineage", None) if self.info is not None else None
+        if lin is None:
+            return None
+        return lin.model_dump(mode="json") if hasattr(lin, "model_dump") else dict(lin)
+
+    def parent(self) -> Optional["Job"]:
+        """The job this one continues or branches from (None for a fresh job)."""
+        lin = self.lineage
+        return None if lin is None else self.client.job(lin["parent"])
+
+    def ancestry(self) -> list[dict]:
+        """This job's lineage, its parent's, and so on to a fresh job (nearest first);
+        a parent that is gone or not yours ends the list."""
+        chain, job, seen = [], self, {self.id}
+        while (lin := job.lineage) is not None:
+            chain.append({"job": job.id, **lin})
+            if lin["parent"] in seen:
+                break
+            seen.add(lin["parent"])
+            try:
+                job = self.client.job(lin["parent"])
+            except FrazilError as e:
+                if e.status != 404:
+                    raise
+                break
+        return chain
 
     def series(self, names: Optional[Sequence[str]] = None) -> "pandas.DataFrame":
         """The diagnostics over time as a DataFrame indexed by `time` (s); while the job runs,
@@ -446,6 +573,18 @@ class Study:
     def cancel(self) -> StudyDetail:
         self.info = StudyDetail.model_validate(self.client._json("POST", f"/v1/studies/{self.id}/cancel"))
         return self.info
+
+    def add_members(self, members: Any, priority: int = 0) -> list[StudyMember]:
+        """Adds jobs to this study: a mapping label -> job document (or JSON file), pairs
+        (label, document), or dicts {"label", "job"}. A document may be a branch
+        (`job.branch_document(patch)`). Returns the new members; `info` is read again."""
+        before = {m.id for m in self.info.members}
+        body: dict[str, Any] = {"members": member_list(members)}
+        if priority:
+            body["priority"] = priority
+        r = self.client.request("POST", f"/v1/studies/{self.id}/members", json=body, expect=(201,))
+        self.info = StudyDetail.model_validate_json(r.content)
+        return [m for m in self.info.members if m.id not in before]
 
     def delete(self) -> None:
         self.client.request("DELETE", f"/v1/studies/{self.id}", expect=(204,))

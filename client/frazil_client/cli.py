@@ -4,6 +4,8 @@
     frazil study paper --size reduced [--watch] frazil list [--studies]
     frazil study sweep BASE.json --axis material.friction=0,0.1,0.3
     frazil cancel ID...   frazil fetch ID [--out DIR]   frazil plot ID SERIES...   frazil open ID
+    frazil continue ID --until T [--watch]      frazil branch ID [PATCH.json] [--at T] [--watch]
+    frazil packings upload FILE.h5 [--name N]   frazil packings list   frazil packings rm ID...
 
 The service and the token come from --url/--token, FRAZIL_URL/FRAZIL_TOKEN or the config
 file (frazil_client/config.py). Exit status: 0 done, 1 a watched job or study did not
@@ -62,6 +64,16 @@ def show_job(j: Job) -> None:
     out.print(line)
 
 
+def lineage_line(step: dict) -> str:
+    """One generation of a job's lineage, as `frazil show` and `frazil branch` print it."""
+    what = "continues" if step.get("kind") == "continue" else "branches from"
+    t = step.get("parent_time")
+    line = f"{step['job']} {what} {step['parent']}" + ("" if t is None else f" at t = {t:g} s")
+    if step.get("patch"):
+        line += " with patch " + json.dumps(step["patch"], separators=(",", ":"))
+    return line
+
+
 def show_study(s: Study) -> None:
     i = s.info
     counts = ", ".join(f"{k} {v}" for k, v in i.counts.items() if v)
@@ -82,6 +94,51 @@ def cmd_submit(c: Client, a) -> int:
     j = c.submit(a.job, priority=a.priority)
     out.print(j.id)
     return watch_and_report(c, j, a.poll) if a.watch else 0
+
+
+def cmd_continue(c: Client, a) -> int:
+    j = c.job(a.id).continue_(a.until, name=a.name, priority=a.priority)
+    out.print(j.id)
+    return watch_and_report(c, j, a.poll) if a.watch else 0
+
+
+def cmd_branch(c: Client, a) -> int:
+    parent = c.job(a.id)
+    j = parent.branch(a.patch, at=a.at, priority=a.priority)
+    out.print(j.id)
+    if j.lineage is not None:
+        err.print(lineage_line({"job": j.id, **j.lineage}), markup=False)
+    return watch_and_report(c, j, a.poll) if a.watch else 0
+
+
+def cmd_packings_upload(c: Client, a) -> int:
+    if a.name is not None and len(a.files) > 1:
+        raise UsageError("--name names one packing: upload one file at a time with --name")
+    for f in a.files:
+        p = c.upload_packing(f, name=a.name)
+        out.print(f"{p.id} {p.name} ({p.particles} particles, {', '.join(p.datasets)})")
+    return 0
+
+
+def cmd_packings_list(c: Client, a) -> int:
+    t = Table("id", "name", "particles", "datasets", "bytes", "created", box=None)
+    for p in c.packings():
+        t.add_row(p.id, p.name, str(p.particles), ",".join(p.datasets), str(p.bytes),
+                  f"{p.created_at:%Y-%m-%d %H:%M}")
+    out.print(t)
+    return 0
+
+
+def cmd_packings_rm(c: Client, a) -> int:
+    for pid in a.ids:
+        try:
+            c.delete_packing(pid)
+        except FrazilError as e:
+            if e.status == 404:
+                e.hint = "`frazil packings list` shows your packings"
+            raise
+        out.print(f"{pid} deleted")
+    return 0
 
 
 def cmd_study(c: Client, a) -> int:
@@ -182,8 +239,13 @@ def cmd_open(c: Client, a) -> int:
 
 
 def cmd_show(c: Client, a) -> int:
+    """The state as JSON on stdout (its `lineage` field included); for a job made from
+    another one, its lineage back to a fresh job on stderr, one line a generation."""
     item = c.get(a.id)
     out.print_json(json.dumps(item.info.model_dump(mode="json")))
+    if isinstance(item, Job):
+        for step in item.ancestry():
+            err.print(lineage_line(step), markup=False)
     return 0
 
 
@@ -205,6 +267,43 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--watch", action="store_true", help="follow it to the end with a progress bar")
     watched(s)
     s.set_defaults(fn=cmd_submit)
+
+    s = sub.add_parser("continue", help="continue a finished job to a later end time: a new job that resumes "
+                                        "from its final checkpoint, contacts' history included")
+    s.add_argument("id", metavar="ID")
+    s.add_argument("--until", type=float, required=True, metavar="T", help="the new end time (s), past the job's end")
+    s.add_argument("--name", help="the new job's name (default: the parent's)")
+    s.add_argument("--priority", type=int, default=0)
+    s.add_argument("--watch", action="store_true")
+    watched(s)
+    s.set_defaults(fn=cmd_continue)
+
+    s = sub.add_parser("branch", help="a new job from a finished job's particles, its document changed by a "
+                                      "merge patch (JSON file, - for stdin)")
+    s.add_argument("id", metavar="ID")
+    s.add_argument("patch", nargs="?", metavar="PATCH.json",
+                   help='RFC 7396 merge patch on the parent\'s document, e.g. {"material": {"friction": 0.1}, '
+                        '"time": {"duration": 0.1}} (default: none)')
+    s.add_argument("--at", type=float, metavar="T", help="start from the parent's snapshot at this time (s); "
+                                                          "default: its final state, with the contacts' history")
+    s.add_argument("--priority", type=int, default=0)
+    s.add_argument("--watch", action="store_true")
+    watched(s)
+    s.set_defaults(fn=cmd_branch)
+
+    s = sub.add_parser("packings", help="your packings (HDF5 particle files for insertion.packing): "
+                                        "upload FILE.h5, list, rm ID")
+    psub = s.add_subparsers(dest="action", required=True, metavar="ACTION")
+    ps = psub.add_parser("upload", help="upload HDF5 files (positions N x 3, optional radii, velocities); "
+                                        "prints each one's id")
+    ps.add_argument("files", nargs="+", metavar="FILE.h5")
+    ps.add_argument("--name", help="the packing's name (default: the file's name without .h5)")
+    ps.set_defaults(fn=cmd_packings_upload)
+    ps = psub.add_parser("list", help="your packings")
+    ps.set_defaults(fn=cmd_packings_list)
+    ps = psub.add_parser("rm", help="delete packings (jobs made from them keep their copy)")
+    ps.add_argument("ids", nargs="+", metavar="ID")
+    ps.set_defaults(fn=cmd_packings_rm)
 
     s = sub.add_parser("study", help="a preset study (frazil study paper --size reduced) or a sweep "
                                      "(frazil study sweep BASE.json --axis material.friction=0,0.1,0.3)")
@@ -254,7 +353,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-viewer", action="store_true", help="only download it")
     s.set_defaults(fn=cmd_open)
 
-    s = sub.add_parser("show", help="a job's or study's full state as JSON")
+    s = sub.add_parser("show", help="a job's or study's full state as JSON; for a continued or branched "
+                                    "job, its lineage (parent, parent's time, patch) on stderr")
     s.add_argument("id")
     s.set_defaults(fn=cmd_show)
     return p
