@@ -45,6 +45,7 @@ add_library(frazil_core STATIC
   src/job_input.cpp
   src/job_schema.cpp
   src/insertion.cpp
+  src/contact_carry.cpp
   src/neighbor/pair_list.cpp
   src/state.cpp
   src/simulation.cpp

@@ -5,6 +5,7 @@
 #include <csignal>
 #include <cstdio>
 #include <algorithm>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 
@@ -19,6 +20,7 @@
 #include "frazil/contact/cor_table.hpp"
 #include "frazil/impact.hpp"
 #include "frazil/insertion.hpp"
+#include "frazil/io/checkpoint.hpp"
 #include "frazil/io/h5_file.hpp"
 #include "frazil/job.hpp"
 #include "frazil/run_driver.hpp"
@@ -92,6 +94,30 @@ int validate_batch(const std::string& path, bool with_particles, double memory_b
 }
 
 }  // namespace
+
+namespace fs = std::filesystem;
+
+// `frazil-engine continue`: the parent's final checkpoint, with time.duration = until, into
+// a fresh directory, then resumed there (run_driver.hpp, resume_job with an extension).
+int continue_run(const std::string& parent_dir, double until, const frazil::RunOptions& opt) {
+  const std::string from = parent_dir + "/checkpoint.h5";
+  if (!fs::exists(from)) throw frazil::JobError("DIR", "no checkpoint.h5 in '" + parent_dir + "'; is it a run directory?");
+  if (fs::exists(opt.out_dir + "/checkpoint.h5") || fs::exists(opt.out_dir + "/result.h5"))
+    throw frazil::JobError("--out", "'" + opt.out_dir + "' already holds a run; choose another directory");
+  frazil::Checkpoint c = frazil::read_checkpoint(from);
+  if (!c.finished)
+    throw frazil::JobError("DIR", "the run in '" + parent_dir + "' has not finished; finish it with 'frazil-engine resume " +
+                                      parent_dir + "' first");
+  nlohmann::json doc = nlohmann::json::parse(c.job_document);
+  doc["time"]["duration"] = until;
+  const frazil::JobConfig job = frazil::parse_job(doc);
+  frazil::check_extension(nlohmann::json::parse(c.job_document), c.snapshot.step, job);
+  if (job.total_steps() == c.snapshot.step)
+    throw frazil::JobError("--until", "the run already ends at " + std::to_string(until) + " s; give a later time");
+  fs::create_directories(opt.out_dir);
+  fs::copy_file(from, opt.out_dir + "/checkpoint.h5", fs::copy_options::overwrite_existing);
+  return frazil::resume_job(opt, &job) == frazil::RunOutcome::finished ? 0 : kInterrupted;
+}
 
 int main(int argc, char** argv) {
   CLI::App app{"Frazil DEM engine: Hertz-Mindlin contacts with COR-consistent damping for granular ice.\n"
@@ -178,6 +204,20 @@ int main(int argc, char** argv) {
   CLI::App* serve = frazil::apps::add_serve_command(app);
 #endif
 
+  // continue
+  auto* cont = app.add_subcommand("continue", "Continue a finished run to a later end time, in a new directory: bitwise "
+                                              "the same as one run to that time (docs/engine.md)");
+  std::string parent_dir;
+  double until = 0;
+  cont->add_option("DIR", parent_dir, "The finished run's directory (its final checkpoint.h5)")->required();
+  cont->add_option("--until", until, "New end time, s (time.duration of the continued job)")->required();
+  cont->add_option("--out", out_dir, "Output directory of the continuation (must not hold a run yet)")->required();
+  cont->add_option("--threads", threads, "OpenMP threads");
+  cont->add_option("--stop-at-step", stop_at, "Checkpoint and stop at this step (testing)");
+  cont->add_option("--steps-per-sweep", steps_per_sweep, sweep_help)->check(CLI::Range(1, frazil::Simulation::kMaxStepsPerSweep));
+  cont->add_flag("--quiet", quiet, "No progress lines on stderr");
+  cont->add_option("--simd", simd, simd_help)->check(CLI::IsMember({"automatic", "scalar", "avx2", "avx512"}));
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& err) {
@@ -193,7 +233,7 @@ int main(int argc, char** argv) {
   }
 
   try {
-    if (*run || *resume) {
+    if (*run || *resume || *cont) {
       std::signal(SIGTERM, on_signal);
       std::signal(SIGINT, on_signal);
       frazil::RunOptions opt;
@@ -204,6 +244,7 @@ int main(int argc, char** argv) {
       opt.crash_at_step = crash_at;
       opt.steps_per_sweep = steps_per_sweep;
       opt.simd = simd_path;
+      if (*cont) return continue_run(parent_dir, until, opt);
       const frazil::RunOutcome outcome =
           *run ? frazil::run_job(frazil::parse_job_file(job_path), opt) : frazil::resume_job(opt);
       return outcome == frazil::RunOutcome::finished ? 0 : kInterrupted;

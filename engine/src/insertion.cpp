@@ -8,6 +8,7 @@
 #include <random>
 #include <sstream>
 
+#include "frazil/contact_carry.hpp"
 #include "frazil/io/h5_file.hpp"
 #include "frazil/neighbor/pair_list.hpp"
 
@@ -27,6 +28,14 @@ std::string gib(double bytes) {
 // The bytes every check must fit into, and how the messages name them.
 double limit_bytes(double memory_bytes) { return memory_bytes > 0 ? memory_bytes : machine_memory_bytes(); }
 std::string limit_name(double memory_bytes) { return memory_bytes > 0 ? "a worker's " : "this machine's "; }
+
+double mass_of(const JobConfig& job, double r) { return job.sim.particle_material.density * 4.0 / 3.0 * M_PI * r * r * r; }
+
+// The speed an initial overlap d would give its pair if it were released: its Hertz
+// energy 2/5 K d^{5/2} (physics.md section 2) as kinetic energy of the reduced mass.
+double release_speed(const PairMaterial& m, double r_star, double m_star, double d) {
+  return std::sqrt(2 * 0.4 * hertz_stiffness(m.e_star, r_star) * std::pow(d, 2.5) / m_star);
+}
 
 void check_finite(const std::vector<double>& v, const char* what, const std::string& field) {
   for (std::size_t i = 0; i < v.size(); ++i)
@@ -103,29 +112,41 @@ ParticleInit insert_particles(const JobConfig& job, double memory_bytes) {
     if (!std::filesystem::exists(ins.path)) throw JobError("insertion.path", "no file '" + ins.path + "'");
     try {
       h5::Handle f = h5::open_file(ins.path);
+      if (is_checkpoint_file(f)) {
+        // Another run's state with its contacts (a branch): the count first, as below.
+        std::vector<hsize_t> dims;
+        {
+          h5::Handle g = h5::open_group(f, "particles");
+          dims = h5::local_dataset_dims(g, "x");
+        }
+        check_cost(job, estimate_cost(double(dims.empty() ? 0 : dims[0]), job.sim.domain, ins.radius_max, 0.0),
+                   memory_bytes);
+        f = h5::Handle();
+        return particles_from_checkpoint(ins.path, job, ins.source_field());
+      }
       // The shapes first: nothing is read (allocated) before the count is known to fit.
       const std::vector<hsize_t> dims = h5::local_dataset_dims(f, "positions");
       if (dims.size() != 2 || dims[1] != 3) throw JobError(ins.source_field(), "dataset 'positions' must be N x 3");
       const std::size_t n = dims[0];
       check_cost(job, estimate_cost(double(n), job.sim.domain, ins.radius_max, 0.0), memory_bytes);
-      const bool radii = h5::exists(f, "radii"), velocities = h5::exists(f, "velocities");
+      const bool radii = h5::exists(f, "radii");
       if (radii && h5::local_dataset_dims(f, "radii") != std::vector<hsize_t>{n})
         throw JobError(ins.source_field(), "dataset 'radii' must have N entries");
-      if (velocities && h5::local_dataset_dims(f, "velocities") != std::vector<hsize_t>{n, 3})
-        throw JobError(ins.source_field(), "dataset 'velocities' must be N x 3");
-      const std::vector<double> pos = h5::read_doubles(f, "positions");
-      p.x.resize(n); p.y.resize(n); p.z.resize(n);
-      for (std::size_t i = 0; i < n; ++i) {
-        p.x[i] = pos[3 * i]; p.y[i] = pos[3 * i + 1]; p.z[i] = pos[3 * i + 2];
-      }
-      p.radius = radii ? h5::read_doubles(f, "radii") : std::vector<double>(n, ins.radius);
-      p.vx.assign(n, 0); p.vy.assign(n, 0); p.vz.assign(n, 0);
-      if (velocities) {
-        const std::vector<double> vel = h5::read_doubles(f, "velocities");
+      for (const char* name : {"velocities", "angular_velocities"})
+        if (h5::exists(f, name) && h5::local_dataset_dims(f, name) != std::vector<hsize_t>{n, 3})
+          throw JobError(ins.source_field(), std::string("dataset '") + name + "' must be N x 3");
+      auto read_vectors = [&](const char* name, std::vector<double>& a, std::vector<double>& b, std::vector<double>& c) {
+        a.assign(n, 0); b.assign(n, 0); c.assign(n, 0);
+        if (!h5::exists(f, name)) return;
+        const std::vector<double> v = h5::read_doubles(f, name);
         for (std::size_t i = 0; i < n; ++i) {
-          p.vx[i] = vel[3 * i]; p.vy[i] = vel[3 * i + 1]; p.vz[i] = vel[3 * i + 2];
+          a[i] = v[3 * i]; b[i] = v[3 * i + 1]; c[i] = v[3 * i + 2];
         }
-      }
+      };
+      read_vectors("positions", p.x, p.y, p.z);
+      p.radius = radii ? h5::read_doubles(f, "radii") : std::vector<double>(n, ins.radius);
+      read_vectors("velocities", p.vx, p.vy, p.vz);
+      read_vectors("angular_velocities", p.wx, p.wy, p.wz);
     } catch (const h5::Error& e) {
       throw JobError(ins.source_field(), std::string("cannot read '") + ins.path + "': " + e.what());
     }
@@ -182,31 +203,77 @@ void check_particles(const JobConfig& job, const ParticleInit& init, double memo
           << dom.size_x << " m x " << dom.size_y << " m footprint";
       throw JobError(source, why.str());
     }
-    const bool outside = init.z[i] < r || (dom.sides == Sides::walls &&
-        (init.x[i] < r || init.x[i] > dom.size_x - r || init.y[i] < r || init.y[i] > dom.size_y - r));
-    if (outside) {
+  }
+  // Ground and walls: the same bound as pairs (kMaxInitialOverlap of the radius).
+  const PairMaterial wall_mat = mix(job.sim.particle_material, job.sim.wall_material);
+  double v_release = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double r = init.radius[i];
+    if (!(init.z[i] > 0)) {
       std::ostringstream why;
       why << "particle " << i << " at (" << init.x[i] << ", " << init.y[i] << ", " << init.z[i]
-          << ") m overlaps the ground or a wall";
-      throw JobError("insertion", why.str());
+          << ") m has its centre at or below the ground (z = 0); lift the packing by at least its radius " << r << " m";
+      throw JobError(source, why.str());
     }
+    struct Touch { double d; const char* what; };
+    Touch worst{r - init.z[i], "the ground"};
+    if (dom.sides == Sides::walls)
+      for (const Touch t : {Touch{r - init.x[i], "the wall x = 0"}, Touch{init.x[i] + r - dom.size_x, "the wall x = size_x"},
+                            Touch{r - init.y[i], "the wall y = 0"}, Touch{init.y[i] + r - dom.size_y, "the wall y = size_y"}})
+        if (t.d > worst.d) worst = t;
+    if (worst.d <= 0) continue;
+    if (worst.d > kMaxInitialOverlap * r) {
+      std::ostringstream why;
+      why.precision(4);
+      why << "particle " << i << " at (" << init.x[i] << ", " << init.y[i] << ", " << init.z[i] << ") m overlaps "
+          << worst.what << " by " << worst.d / r << " of its radius R (" << worst.d << " m); initial overlaps may be at most "
+          << kMaxInitialOverlap << " R (docs/job-reference.md, \"Packings with contacts\")";
+      throw JobError(source, why.str());
+    }
+    v_release = std::max(v_release, release_speed(wall_mat, r, mass_of(job, r), worst.d));
   }
   // The cell grids span the particles' height: one far-out particle makes it tall
   // (issue 15, finding 5), so the grid is counted before any is built.
   const double bottom = *std::min_element(init.z.begin(), init.z.end());
   check_cost(job, estimate_cost(double(n), dom, r_max, top - bottom), memory_bytes);
-  // Overlaps, found with the neighbour search itself (skin 0).
+  // Overlaps, found with the neighbour search itself (skin 0), bounded by
+  // kMaxInitialOverlap of the smaller radius.
   const CellGrid grid = make_grid(dom, 2 * r_max, init.z);
   const PairList pairs = build_pairs(grid, dom, 0.0, init.x, init.y, init.z, init.radius);
-  if (pairs.size() > 0) {
-    const std::uint32_t a = pairs.first[0], b = pairs.second[0];
-    std::ostringstream why;
-    why << pairs.size() << " pairs of initial particles overlap, e.g. particles " << a << " and " << b
-        << "; initial particles must not touch";
-    throw JobError("insertion", why.str());
+  const PairMaterial pair_mat = mix(job.sim.particle_material, job.sim.particle_material);
+  double worst = 0;
+  std::size_t worst_pair = 0;
+  for (std::size_t q = 0; q < pairs.size(); ++q) {
+    const std::uint32_t a = pairs.first[q], b = pairs.second[q];
+    double dx = init.x[b] - init.x[a], dy = init.y[b] - init.y[a];
+    if (dom.sides == Sides::periodic) {  // the minimum image, as build_pairs found the pair
+      dx -= dom.size_x * std::round(dx / dom.size_x);
+      dy -= dom.size_y * std::round(dy / dom.size_y);
+    }
+    const double dz = init.z[b] - init.z[a];
+    const double ra = init.radius[a], rb = init.radius[b];
+    const double d = ra + rb - std::sqrt(dx * dx + dy * dy + dz * dz);
+    if (!(d > 0)) continue;
+    const double ratio = d / std::min(ra, rb);
+    if (ratio > worst) {
+      worst = ratio;
+      worst_pair = q;
+    }
+    const double ma = mass_of(job, ra), mb = mass_of(job, rb);
+    v_release = std::max(v_release, release_speed(pair_mat, ra * rb / (ra + rb), ma * mb / (ma + mb), d));
   }
-  // dt against the fastest impact: free fall from the top plus the initial speed.
-  const double impact = std::sqrt(2 * job.sim.gravity * top) + v_init;
+  if (worst > kMaxInitialOverlap) {
+    const std::uint32_t a = pairs.first[worst_pair], b = pairs.second[worst_pair];
+    std::ostringstream why;
+    why.precision(4);
+    why << "particles " << a << " and " << b << " overlap by " << worst << " of the smaller radius R ("
+        << worst * std::min(init.radius[a], init.radius[b]) << " m), the most of any pair; initial overlaps may be at most "
+        << kMaxInitialOverlap << " R (docs/job-reference.md, \"Packings with contacts\")";
+    throw JobError(source, why.str());
+  }
+  // dt against the fastest impact: free fall from the top plus the initial speed, plus the
+  // speed the most compressed initial contact would give its pair if released.
+  const double impact = std::sqrt(2 * job.sim.gravity * top) + v_init + v_release;
   std::string why;
   const double limit = stable_dt_limit(job, r_min, impact, &why);
   if (job.sim.dt > limit) {

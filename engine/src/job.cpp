@@ -126,6 +126,8 @@ JobConfig parse_job(const nlohmann::json& input) {
   ins.shift = in["shift"];
   ins.velocity = in["velocity"];
   ins.seed = in["seed"];
+  if (in.contains("at") && !in.contains("from_job"))
+    throw JobError("insertion.at", "a snapshot time of the job named by insertion.from_job; give from_job too");
   if (ins.kind == InsertionSpec::Kind::hdf5) {
     const int sources = int(in.contains("path")) + int(in.contains("packing")) + int(in.contains("from_job"));
     if (sources == 0)

@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <sstream>
 
 #include "frazil/insertion.hpp"
 #include "frazil/io/checkpoint.hpp"
@@ -98,6 +99,7 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
   writer.finish(series, sim, wall);
   write_checkpoint(ckpt, job, sim, series, true);
   if (opt.on_file) {
+    opt.on_file("checkpoint.h5");
     opt.on_file("result.h5");
     opt.on_file("result.xdmf");
   }
@@ -106,6 +108,22 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
                  static_cast<long long>(total), n, duration_text(elapsed()).c_str(),
                  (total - first_step) * n / std::max(elapsed(), 1e-9) / 1e6, writer.result_path().c_str());
   return RunOutcome::finished;
+}
+
+// The filled document the run follows, beside its results.
+void write_job_json(const std::string& out_dir, const JobConfig& job) {
+  std::FILE* f = std::fopen((out_dir + "/job.json").c_str(), "w");
+  if (!f) return;
+  const std::string text = job.document.dump(2) + "\n";
+  std::fwrite(text.data(), 1, text.size(), f);
+  std::fclose(f);
+}
+
+// The document without what a continuation may change.
+nlohmann::json without_extension_fields(nlohmann::json doc) {
+  doc.erase("name");
+  if (doc.contains("time") && doc["time"].is_object()) doc["time"].erase("duration");
+  return doc;
 }
 
 // The job's set-up with this run's engine options.
@@ -126,14 +144,7 @@ RunOutcome run_job(const JobConfig& job, const RunOptions& opt) {
                                 opt.out_dir + "' or choose another directory");
   Simulation sim(with_options(job.sim, opt), init);
   fs::create_directories(opt.out_dir);
-  {
-    std::FILE* f = std::fopen((opt.out_dir + "/job.json").c_str(), "w");
-    if (f) {
-      const std::string text = job.document.dump(2) + "\n";
-      std::fwrite(text.data(), 1, text.size(), f);
-      std::fclose(f);
-    }
-  }
+  write_job_json(opt.out_dir, job);
   ResultWriter writer(opt.out_dir, job);
   Series series;
   const Diagnostics d0 = sim.diagnostics();
@@ -148,23 +159,57 @@ RunOutcome run_job(const JobConfig& job, const RunOptions& opt) {
   return drive(job, sim, series, writer, opt);
 }
 
-RunOutcome resume_job(const RunOptions& opt) {
+void check_extension(const nlohmann::json& parent, std::int64_t parent_step, const JobConfig& extension) {
+  const nlohmann::json a = without_extension_fields(parent), b = without_extension_fields(extension.document);
+  if (a != b) {
+    // Name the first field that differs, so the message says what to undo.
+    std::string field = "(document)";
+    for (auto it = b.begin(); it != b.end(); ++it)
+      if (!a.contains(it.key()) || a[it.key()] != it.value()) { field = it.key(); break; }
+    for (auto it = a.begin(); field == "(document)" && it != a.end(); ++it)
+      if (!b.contains(it.key())) field = it.key();
+    if (field != "(document)" && a.contains(field) && b.contains(field) && a[field].is_object() && b[field].is_object())
+      for (auto it = b[field].begin(); it != b[field].end(); ++it)
+        if (!a[field].contains(it.key()) || a[field][it.key()] != it.value()) { field += "." + it.key(); break; }
+    throw JobError(field, "a continuation changes only time.duration (and name); to change " + field +
+                              ", branch from the job instead (insertion.from_job)");
+  }
+  if (extension.total_steps() < parent_step) {
+    std::ostringstream why;
+    why.precision(6);
+    why << extension.duration << " s ends before the run it continues, which reached t = " << parent_step * extension.sim.dt
+        << " s; a continuation runs on from there";
+    throw JobError("time.duration", why.str());
+  }
+}
+
+RunOutcome resume_job(const RunOptions& opt, const JobConfig* extension) {
   const std::string ckpt = opt.out_dir + "/checkpoint.h5";
   if (!fs::exists(ckpt)) throw JobError("DIR", "no checkpoint in '" + opt.out_dir + "'; start a run with 'frazil-engine run'");
   Checkpoint c = read_checkpoint(ckpt);
-  const JobConfig job = parse_job(nlohmann::json::parse(c.job_document));
-  if (c.finished) {
+  const nlohmann::json parent = nlohmann::json::parse(c.job_document);
+  const std::int64_t step = c.snapshot.step;
+  const bool extend = c.finished && extension != nullptr && extension->total_steps() != step;
+  if (extend) check_extension(parent, step, *extension);
+  const JobConfig job = extend ? *extension : parse_job(parent);
+  if (c.finished && !extend) {
     if (opt.progress) std::fprintf(stderr, "[frazil] '%s' has already finished\n", opt.out_dir.c_str());
     return RunOutcome::finished;
   }
-  const std::int64_t step = c.snapshot.step;
   Simulation sim = Simulation::restore(with_options(job.sim, opt), std::move(c.snapshot));
   ResultWriter writer(opt.out_dir, job);
   writer.discard_snapshots_after(step);
   Series series = std::move(c.series);
+  if (extend) {
+    // A new run folder: its own document, and the state it starts from as its first
+    // snapshot (the parent's earlier snapshots stay in the parent's result.h5).
+    write_job_json(opt.out_dir, job);
+    writer.write_snapshot(sim);
+    if (opt.on_file) opt.on_file(ResultWriter::snapshot_name(step));
+  }
   if (opt.progress)
-    std::fprintf(stderr, "[frazil] resuming %s at step %lld of %lld\n", job.name.c_str(), static_cast<long long>(step),
-                 static_cast<long long>(job.total_steps()));
+    std::fprintf(stderr, "[frazil] %s %s at step %lld of %lld\n", extend ? "continuing" : "resuming", job.name.c_str(),
+                 static_cast<long long>(step), static_cast<long long>(job.total_steps()));
   return drive(job, sim, series, writer, opt);
 }
 

@@ -14,6 +14,7 @@
 #include <stdexcept>
 #include <thread>
 
+#include "frazil/contact_carry.hpp"
 #include "integration.hpp"
 #include "pair_lanes.hpp"
 
@@ -73,6 +74,17 @@ Simulation::Simulation(const SimConfig& config, const ParticleInit& init) : Simu
     state_.inv_inertia[i] = 1.0 / (0.4 * m * r * r);
   }
   build_lists(false);
+  if (init.contacts) {
+    // A branch: the contacts that carry their history (contact_carry.hpp), from the
+    // initial particles' indices to the sorted ones; the rest start fresh in the first
+    // force pass (e chosen from their normal speed, counted in the first window).
+    PairList pairs = init.contacts->pairs;
+    WallList walls = init.contacts->walls;
+    for (auto& i : pairs.first) i = old_to_new_[i];
+    for (auto& i : pairs.second) i = old_to_new_[i];
+    for (auto& i : walls.particle) i = old_to_new_[i];
+    transfer_history(pairs, walls, list_);
+  }
   compute_forces(false);
   predict_rebuild();
   const Diagnostics d = diagnostics();

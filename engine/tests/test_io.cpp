@@ -8,9 +8,12 @@
 #include <nlohmann/json.hpp>
 
 #include "frazil/io/h5_file.hpp"
+#include "result_compare.hpp"
 
 namespace fs = std::filesystem;
 using namespace frazil;
+using frazil::testing::expect_identical_results;
+using frazil::testing::same;
 
 namespace {
 
@@ -33,38 +36,6 @@ std::string write_job(const std::string& name) {
 }
 
 int run(const std::string& args) { return WEXITSTATUS(std::system((kBin + " " + args + " --quiet").c_str())); }
-
-bool same(const std::vector<double>& a, const std::vector<double>& b) {
-  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * 8) == 0;
-}
-
-// Every series and every snapshot dataset of two result files, bit for bit.
-void expect_identical_results(const fs::path& a, const fs::path& b) {
-  h5::Handle fa = h5::open_file((a / "result.h5").string()), fb = h5::open_file((b / "result.h5").string());
-  h5::Handle sa = h5::open_group(fa, "series"), sb = h5::open_group(fb, "series");
-  const auto names = h5::list(sa);
-  ASSERT_EQ(names, h5::list(sb));
-  for (const auto& n : names) {
-    if (n == "neighbor_rebuilds") continue;  // counts the extra rebuild a restore does not make
-    EXPECT_TRUE(same(h5::read_doubles(sa, n), h5::read_doubles(sb, n))) << "series " << n;
-  }
-  // The impact statistics, window by window (integers: equal, not close).
-  h5::Handle ia = h5::open_group(fa, "impacts"), ib = h5::open_group(fb, "impacts");
-  EXPECT_TRUE(same(h5::read_doubles(ia, "time"), h5::read_doubles(ib, "time")));
-  std::uint64_t counted = 0;
-  for (const char* d : {"pair/speed", "pair/restitution", "wall/speed", "wall/restitution"}) {
-    const std::vector<std::uint64_t> ca = h5::read_u64(ia, d), cb = h5::read_u64(ib, d);
-    EXPECT_TRUE(ca == cb) << "impacts " << d;
-    for (std::uint64_t c : ca) counted += c;
-  }
-  EXPECT_GT(counted, 0u);
-  h5::Handle pa = h5::open_group(fa, "snapshots"), pb = h5::open_group(fb, "snapshots");
-  const auto steps = h5::list(pa);
-  ASSERT_EQ(steps, h5::list(pb));
-  for (const auto& s : steps)
-    for (const char* d : {"positions", "velocities", "angular_velocities"})
-      EXPECT_TRUE(same(h5::read_doubles(pa, s + "/" + d), h5::read_doubles(pb, s + "/" + d))) << s << "/" << d;
-}
 
 }  // namespace
 

@@ -241,7 +241,9 @@ class JobRun {
 
     pub.status({JobState::Running, 0, -1, folder == JobFolder::resumable ? "resuming from checkpoint" : ""});
     log(folder == JobFolder::resumable ? "job %s: resuming in %s" : "job %s: running in %s", env.job_id, dir);
-    const RunOutcome outcome = folder == JobFolder::resumable ? resume_job(ro) : run_job(job, ro);
+    // A resumable folder whose checkpoint is finished holds the parent of a continuation
+    // (the service put it there): resume_job runs it on to this job's end.
+    const RunOutcome outcome = folder == JobFolder::resumable ? resume_job(ro, &job) : run_job(job, ro);
     pub.flush();  // the last frames and statistics before the final status
     const double run_s = std::chrono::duration<double>(Clock::now() - run_start).count();
     char cost[320];

@@ -29,9 +29,19 @@ double machine_memory_bytes();
 // itself (no soft or external links, external storage or virtual datasets).
 ParticleInit insert_particles(const JobConfig& job, double memory_bytes = 0);
 
+// How far initial particles may overlap each other (a fraction of the smaller radius) or
+// the ground and the walls (of the radius). A settled bed touches: the overlaps carry its
+// weight, about 1e-4 R at the bottom of the seed's reduced bed (docs/job-reference.md,
+// "Packings with contacts", has the figures). 0.01 R is a head-on impact of ice at about
+// 4.5 m/s, past any impact of the seed's settle (free fall from 0.14 m: 1.7 m/s), and
+// the contact radius there, sqrt(R* d) = 0.07 R, is still small beside R, where Hertz
+// holds. The energy such overlaps store enters the dt check as a release speed.
+constexpr double kMaxInitialOverlap = 0.01;
+
 // Checks that need the particles: finite numbers, inside the domain, the cost with the
-// particles' real height, no overlaps, dt below the stability limit. Throws JobError
-// naming the field.
+// particles' real height, overlaps within kMaxInitialOverlap (the worst pair or
+// particle named), dt below the stability limit with the initial overlaps' release
+// speed added to the fastest impact. Throws JobError naming the field.
 void check_particles(const JobConfig& job, const ParticleInit& init, double memory_bytes = 0);
 
 }  // namespace frazil

@@ -30,14 +30,23 @@ struct RunOptions {
   int steps_per_sweep = 0;                    // 0: automatic
   SimdPath simd = SimdPath::automatic;        // automatic: FRAZIL_SIMD, else the widest path
   // Called after each file of the run is in place, with its name relative to out_dir:
-  // every snapshot, every checkpoint but the final one, then result.h5 and result.xdmf.
-  // (The worker offers them over the fabric; the final checkpoint only marks the run done.)
+  // every snapshot, every checkpoint, the final one included (what a continuation or a
+  // branch starts from), then result.h5 and result.xdmf. (The worker offers them over the
+  // fabric.)
   std::function<void(const std::string& name)> on_file;
 };
 
 // Fresh run into out_dir (which must not hold a run yet). Throws JobError on bad input.
 RunOutcome run_job(const JobConfig& job, const RunOptions& options);
-// Continues the run in out_dir from its checkpoint.
-RunOutcome resume_job(const RunOptions& options);
+// Continues the run in out_dir from its checkpoint. With `extension`, a finished run is
+// continued to that job's end (a continuation, docs/engine.md "Continuing a finished run"):
+// its filled document must equal the checkpoint's but for time.duration, which may only
+// grow, and name. The result is bitwise that of one run to the new end (series, impact
+// statistics, final state) when the old end was a diagnostics step. Throws JobError.
+RunOutcome resume_job(const RunOptions& options, const JobConfig* extension = nullptr);
+
+// Throws JobError unless `extension` continues the run whose filled document is `parent`
+// (as resume_job requires) from step `parent_step`.
+void check_extension(const nlohmann::json& parent, std::int64_t parent_step, const JobConfig& extension);
 
 }  // namespace frazil

@@ -1,5 +1,7 @@
 #pragma once
 // The physical set-up of a simulation, after validation (see job.hpp for the document).
+#include <memory>
+
 #include "frazil/contact/contact_law.hpp"
 #include "frazil/simd.hpp"
 
@@ -35,10 +37,15 @@ struct SimConfig {
   int steps_per_sweep = 0;
 };
 
+struct CarriedContacts;  // contact_carry.hpp
+
 // The initial particles, in id order.
 struct ParticleInit {
   std::vector<double> x, y, z, vx, vy, vz, radius;
   std::vector<double> wx, wy, wz;  // optional: empty means zero
+  // From a checkpoint (a branch): the contacts whose history the new run carries, by
+  // these particles' indices; null (the usual case) when every contact starts fresh.
+  std::shared_ptr<const CarriedContacts> contacts;
   std::size_t size() const { return x.size(); }
 };
 
