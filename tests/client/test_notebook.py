@@ -1,6 +1,6 @@
 """docs/notebooks/paper_study.ipynb run end to end (nbclient, a real kernel) against a real
 service and a real engine worker: the tiny paper study submitted, watched, Figure 1 drawn
-from its series and a slice shown."""
+from its series, a slice shown and that bed branched without friction."""
 from __future__ import annotations
 
 import pathlib
@@ -32,9 +32,15 @@ def test_paper_study_notebook_runs_end_to_end(lab, tmp_path, monkeypatch):
     assert outputs(code[3], "image/png"), "the COR profile"
     assert len(outputs(code[4], "image/png")) == 1, "Figure 1, once"
     assert outputs(code[5], "image/png"), "the slice"
+    assert outputs(code[6], "image/png"), "the branch's kinetic energy after its parent's"
     # the study the notebook made is on the service, finished
     with lab.client() as c:
         (study,) = [s for s in c.studies().items if s.preset == "paper"]
         assert study.state == "finished" and study.size == "tiny"
+        # the branch: a job of its own, from the slice's bed, with the patch on record
+        (branch,) = [j for j in c.jobs().items if j.lineage is not None]
+        assert branch.state.value == "finished" and branch.study_id is None
+        assert branch.lineage.parent == c.get_study(study.id).members[1].id
+        assert branch.lineage.kind == "branch" and branch.lineage.patch["material"] == {"friction": 0.0}
     # the slice came from the member's real result.h5 (downloaded into the cache)
     assert list((tmp_path / "cache" / "frazil" / "jobs").glob("*/result.h5"))
