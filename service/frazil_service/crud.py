@@ -58,7 +58,7 @@ def new_job(user: Principal, facts: JobFacts, priority: int, now: float, job_id:
                name=(name or str(doc.get("name", "job")))[:200], state=q.QUEUED, priority=priority, document=doc,
                particles=facts.particles, steps=facts.steps, cost=facts.particle_steps, created_at=now,
                updated_at=now, attempt=0, lost=0, requeues=0, progress=0.0, eta_s=-1.0, message="",
-               summary=None, summary_step=-1)
+               summary=None, summary_step=-1, lineage=facts.lineage, filled_document=facts.full)
 
 
 def list_jobs(s: Session, user: Principal, states: Optional[list[str]], owner: Optional[str],
@@ -97,6 +97,13 @@ def running_job_by_engine(s: Session) -> dict[str, str]:
 
 def study_members(s: Session, study_id: str) -> list[Job]:
     return list(s.execute(select(Job).where(Job.study_id == study_id).order_by(Job.study_index, Job.id)).scalars())
+
+
+def next_member_index(s: Session, study_id: str) -> int:
+    """The study index a member added now gets: one past the highest (indices stay unique,
+    so member ids do, and a sweep's members keep theirs)."""
+    top = s.execute(select(func.max(Job.study_index)).where(Job.study_id == study_id)).scalar()
+    return 0 if top is None else int(top) + 1
 
 
 def list_studies(s: Session, user: Principal, limit: int, offset: int) -> tuple[int, list[Study]]:

@@ -16,7 +16,8 @@ transfer state lives next to the file (DATA/jobs/{id}/.transfer/NAME.json and .p
 a restarted service carries on where it stopped.
 
 Only offers of a job's current assignment (engine and token, as for statuses) are
-fetched; a finished run counts as finished once result.h5 and result.xdmf are here.
+fetched; a finished run counts as finished once result.h5 and result.xdmf are here, and
+its final checkpoint.h5 (offered just before them) is no longer on its way.
 """
 from __future__ import annotations
 
@@ -34,6 +35,11 @@ from typing import Optional
 from frazil_proto import file_transfer as ft
 
 log = logging.getLogger("frazil.transfer")
+
+CHECKPOINT = "checkpoint.h5"
+# Files whose arrival may complete a finished run: its result files, and its final
+# checkpoint, which the worker offers just before result.h5 (a continuation starts from it).
+FINISH_AFTER = (*ft.RESULT_FILES, CHECKPOINT)
 
 # A chunk is asked for again this many times (1 s apart) before the offer is left for
 # later (a worker cut off, or gone: its job is then re-queued anyway).
@@ -188,6 +194,11 @@ class FileTransfers:
                     self._inflight[k] -= 1
                     if not self._inflight[k]:
                         del self._inflight[k]
+            if o.name in FINISH_AFTER:
+                try:
+                    self._maybe_finish(o.job_id)
+                except Exception:  # noqa: BLE001
+                    log.exception("job %s: finishing after %s", o.job_id, o.name)
 
     def interrupted(self, job_id: str, token: str) -> None:
         """The job's assignment ended with an interruption (status Queued): its last
@@ -262,8 +273,6 @@ class FileTransfers:
             state.unlink(missing_ok=True)
         log.info("job %s: %s from engine %s (%d bytes, %.2f s)", o.job_id, o.name, o.engine_id, o.size,
                  time.monotonic() - started)
-        if o.name in ft.RESULT_FILES:
-            self._maybe_finish(o.job_id)
 
     def _chunk(self, o: ft.Offer, offset: int, n: int, zenoh) -> Optional[bytes]:
         selector = ft.offer_chunk_selector(o, offset, n)
@@ -313,6 +322,12 @@ class FileTransfers:
         jdir = self.settings.job_dir(job_id)
         if not all((jdir / n).is_file() for n in ft.RESULT_FILES):
             return
+        with self._cv:
+            if self._inflight.get((job_id, CHECKPOINT)):
+                # The final checkpoint, offered just before result.h5, is still on its way
+                # (fetched again after a bad digest, say): finishing now would void its offer,
+                # and a finished job's checkpoint is what a continuation starts from.
+                return
         engine_id, token, message = pending
         if self.d.finish_transferred(job_id, engine_id, token, message):
             # As on a shared DATA: the snapshots live in result.h5 now.

@@ -7,20 +7,24 @@ import shutil
 from typing import Iterator
 
 from .jobdoc import JobFacts
-from .packings import place_input
+from .packings import CHECKPOINT_FILE, place_input
 from .settings import Settings
 
 
 @contextlib.contextmanager
 def placed_inputs(settings: Settings, jobs: list[tuple[str, JobFacts]]) -> Iterator[None]:
-    """Puts each job's staged input at DATA/jobs/{id}/input.h5 before its row is committed
-    (a worker may take it at once), and takes the folders away again if the commit fails."""
+    """Puts each job's staged input at DATA/jobs/{id}/input.h5 (and a continuation's start
+    at DATA/jobs/{id}/checkpoint.h5) before its row is committed (a worker may take it at
+    once), and takes the folders away again if the commit fails."""
     placed = []
     try:
         for job_id, facts in jobs:
+            if facts.input_file is not None or facts.checkpoint_file is not None:
+                placed.append(job_id)
             if facts.input_file is not None:
                 place_input(settings, job_id, facts.input_file)
-                placed.append(job_id)
+            if facts.checkpoint_file is not None:
+                place_input(settings, job_id, facts.checkpoint_file, CHECKPOINT_FILE)
         yield
     except BaseException:
         for job_id in placed:

@@ -216,6 +216,10 @@ class JobFacts:
     particles: int
     steps: int
     input_file: Optional[pathlib.Path] = None  # the staged HDF5 input (packing or from_job)
+    # A continuation's start: the parent's final checkpoint, placed as the job's own
+    # checkpoint.h5, which the worker continues from (docs/service.md, "Continue and branch").
+    checkpoint_file: Optional[pathlib.Path] = None
+    lineage: Optional[dict] = None  # the job record's lineage (models.Job.lineage)
 
     @property
     def particle_steps(self) -> float:

@@ -72,5 +72,11 @@ class Job(Base):
     assignment_token: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
     control_token: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
     engine_secret_hash: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
+    # Where the job starts from when it starts from another job (migration 0003): {"kind":
+    # "continue" | "branch", "parent", "parent_time", "patch"}; null otherwise.
+    lineage: Mapped[Optional[dict]] = mapped_column(JSON, nullable=True)
+    # The document with every default filled in, as the engine's validator returned it at
+    # submission: what a branch from this job patches (null for jobs older than 0003).
+    filled_document: Mapped[Optional[dict]] = mapped_column(JSON, nullable=True)
 
     __table_args__ = (Index("ix_jobs_state_owner", "state", "owner_id"),)

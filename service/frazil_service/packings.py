@@ -2,18 +2,19 @@
 particles from a file (issue 15, finding 4: insertion.path named any file of the server).
 
 Layout (no database table): DATA/packings/{owner id}/{packing id}.h5 and its
-{packing id}.json, each written under a temporary name and renamed into place. A job's
-final state is cached at DATA/packings/{owner id}/from-job/{job id}.h5. A job that uses
-either gets its own copy (a hard link) at DATA/jobs/{job id}/input.h5, which is where the
-worker reads it (proto/keys.md, "Job files"); deleting the packing later leaves the job
-intact.
+{packing id}.json, each written under a temporary name and renamed into place. The
+snapshot of a job that a branch starts from is cached at
+DATA/packings/{owner id}/from-job/{job id}@{step}.h5 (branch.py; a branch from the final
+state links the job's final checkpoint.h5 instead). A job that uses either gets its own
+copy (a hard link) at DATA/jobs/{job id}/input.h5, which is where the worker reads it
+(proto/keys.md, "Job files"); deleting the packing later leaves the job intact.
 
 An upload is checked before it is kept: the datasets `positions` (N x 3), optional
-`radii` (N) and `velocities` (N x 3), each stored in the file itself (no soft or
-external links, no external storage, no virtual datasets), real numbers, finite, radii
-positive, N at most max_packing_particles, every shape read before any data. The file
-kept is a new one holding just those datasets, so nothing else of the upload (links,
-attributes, other objects) ever reaches the engine.
+`radii` (N), `velocities` (N x 3) and `angular_velocities` (N x 3), each stored in the
+file itself (no soft or external links, no external storage, no virtual datasets), real
+numbers, finite, radii positive, N at most max_packing_particles, every shape read
+before any data. The file kept is a new one holding just those datasets, so nothing else
+of the upload (links, attributes, other objects) ever reaches the engine.
 """
 from __future__ import annotations
 
@@ -31,8 +32,10 @@ import numpy as np
 from .jobdoc import JobDocumentError
 
 JOB_INPUT_FILE = "input.h5"  # proto/keys.md, "Job files"
+CHECKPOINT_FILE = "checkpoint.h5"  # the engine's own (docs/engine.md, format frazil-checkpoint)
 PACKING_ID = re.compile(r"^pk-[0-9a-f]{16}$")
-DATASETS = {"positions": 3, "radii": 0, "velocities": 3}  # name -> columns (0: one-dimensional)
+# name -> columns (0: one-dimensional): a particle file of docs/engine.md (insertion.path)
+DATASETS = {"positions": 3, "radii": 0, "velocities": 3, "angular_velocities": 3}
 
 
 class PackingError(ValueError):
@@ -104,8 +107,10 @@ def read_upload(path: pathlib.Path, max_particles: int) -> dict[str, np.ndarray]
             raise PackingError(f"{n} particles are more than max_packing_particles = {max_particles}")
         if "radii" in shapes and shapes["radii"] != (n,):
             raise PackingError(f"dataset 'radii' must have N = {n} entries")
-        if "velocities" in shapes and shapes["velocities"] != (n, 3):
-            raise PackingError(f"dataset 'velocities' must be N x 3 with N = {n}")
+        for name in ("velocities", "angular_velocities"):
+            if name in shapes and shapes[name] != (n, 3):
+                raise PackingError(f"dataset '{name}' must be N x 3 with N = {n}, not "
+                                   f"{' x '.join(map(str, shapes[name]))}")
         arrays = {name: np.asarray(f[name][()], dtype=np.float64) for name in shapes}
     for name, a in arrays.items():
         bad = np.flatnonzero(~np.isfinite(a).reshape(n, -1).all(axis=1))
@@ -175,25 +180,33 @@ def delete(settings, owner_id: int, packing_id: str) -> bool:
     return True
 
 
-def final_state(result: pathlib.Path) -> dict[str, np.ndarray]:
-    """positions, radii, velocities of the last snapshot of a result.h5 (docs/engine.md)."""
+def snapshot_state(result: pathlib.Path, step: Optional[int] = None) -> dict[str, np.ndarray]:
+    """positions, radii, velocities, angular_velocities of one snapshot of a result.h5
+    (docs/engine.md; the last one when step is None)."""
     import h5py
     with h5py.File(result, "r") as f:
         snaps = f["snapshots"]
-        last = max(snaps.keys(), key=int)
-        g = snaps[last]
+        key = max(snaps.keys(), key=int) if step is None else str(int(step))
+        g = snaps[key]
         return {name: np.asarray(g[name][()], dtype=np.float64) for name in DATASETS if name in g}
 
 
-def from_job_file(settings, owner_id: int, job_id: str, result: pathlib.Path) -> pathlib.Path:
-    """The final state of a finished job as a checked packing (cached per job)."""
+def final_state(result: pathlib.Path) -> dict[str, np.ndarray]:
+    return snapshot_state(result)
+
+
+def from_job_file(settings, owner_id: int, job_id: str, result: pathlib.Path,
+                  step: Optional[int] = None) -> pathlib.Path:
+    """A finished job's snapshot (its final state when step is None) as a checked particle
+    file, cached per job and step."""
     d = owner_dir(settings, owner_id) / "from-job"
-    path = d / f"{job_id}.h5"
+    # Named by step: a file cached before angular velocities were kept has another name.
+    path = d / (f"{job_id}@final.h5" if step is None else f"{job_id}@{int(step)}.h5")
     if path.is_file():
         return path
     d.mkdir(parents=True, exist_ok=True)
     tmp = d / f".{job_id}.{secrets.token_hex(4)}.src"
-    _write_packing(tmp, final_state(result))
+    _write_packing(tmp, snapshot_state(result, step))
     # The engine wrote it, but it goes through the same checks as an upload.
     arrays = read_upload(tmp, max(settings.max_packing_particles, 1))
     tmp.unlink(missing_ok=True)
@@ -202,10 +215,9 @@ def from_job_file(settings, owner_id: int, job_id: str, result: pathlib.Path) ->
 
 
 def stage_input(settings, session, user, doc: dict) -> Optional[pathlib.Path]:
-    """The file a job's insertion.packing or insertion.from_job names, for this user, or
-    None; JobDocumentError if it names nothing of theirs."""
-    from . import queue as q
-    from .models import Job
+    """The packing file a job's insertion.packing names, for this user, or None;
+    JobDocumentError if it names nothing of theirs. (insertion.from_job is a branch:
+    branch.py stages it.)"""
     ins = doc.get("insertion") if isinstance(doc, dict) else None
     if not isinstance(ins, dict) or ins.get("kind") != "hdf5":
         return None
@@ -214,28 +226,23 @@ def stage_input(settings, session, user, doc: dict) -> Optional[pathlib.Path]:
         if not isinstance(pid, str) or get_meta(settings, user.id, pid) is None:
             raise JobDocumentError("insertion.packing", f"you have no packing '{pid}' (POST /v1/packings uploads one)")
         return owner_dir(settings, user.id) / f"{pid}.h5"
-    if "from_job" in ins:
-        jid = ins["from_job"]
-        job = session.get(Job, jid) if isinstance(jid, str) else None
-        if job is None or (not user.is_admin and job.owner_id != user.id):
-            raise JobDocumentError("insertion.from_job", f"you have no job '{jid}'")
-        result = settings.job_dir(jid) / "result.h5"
-        if job.state != q.FINISHED or not result.is_file():
-            raise JobDocumentError("insertion.from_job", f"job '{jid}' has not finished (state {job.state})")
-        try:
-            return from_job_file(settings, job.owner_id, jid, result)
-        except (PackingError, OSError, KeyError, ValueError) as e:
-            raise JobDocumentError("insertion.from_job", f"the final state of job '{jid}' is not usable: {e}") from None
     return None
 
 
-def place_input(settings, job_id: str, source: pathlib.Path) -> None:
-    """DATA/jobs/{job_id}/input.h5: a hard link to the staged file (a copy across filesystems)."""
+def place_input(settings, job_id: str, source: pathlib.Path, name: str = JOB_INPUT_FILE) -> None:
+    """DATA/jobs/{job_id}/{name} (input.h5, or a continuation's checkpoint.h5): a hard link
+    to the staged file (a copy across filesystems). A link shares the parent's bytes and
+    the engine only ever replaces a job's files by rename, so the parent's stay as they are."""
     d = settings.job_dir(job_id)
     d.mkdir(parents=True, exist_ok=True)
-    target = d / JOB_INPUT_FILE
+    target = d / name
     target.unlink(missing_ok=True)
     try:
         os.link(source, target)
     except OSError:
-        shutil.copyfile(source, target)
+        tmp = d / f".{name}.{secrets.token_hex(4)}.tmp"
+        try:
+            shutil.copyfile(source, tmp)
+            os.replace(tmp, target)
+        finally:
+            tmp.unlink(missing_ok=True)

@@ -54,6 +54,26 @@ class JobCreate(BaseModel):
                           description="Orders this user's own queued jobs (higher first); users share workers fairly.")
 
 
+class ContinueCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"until": 0.8}]})
+    until: float = Field(gt=0, allow_inf_nan=False,
+                         description="s. The continuation's end time, later than the parent's end (its time.duration).")
+    name: Optional[Annotated[str, Field(max_length=200)]] = Field(
+        None, description="The new job's name (default: the parent's, with the new end).")
+    priority: int = Field(0, ge=-MAX_PRIORITY, le=MAX_PRIORITY)
+
+
+class Lineage(BaseModel):
+    """Where a job starts from, when it starts from another job."""
+    kind: str = Field(description="continue (POST /v1/jobs/{id}/continue) or branch (insertion.from_job)")
+    parent: str = Field(description="The parent job's id")
+    parent_time: float = Field(description="s. The parent's time the job starts from")
+    patch: Optional[dict[str, Any]] = Field(
+        None, description="A branch's merge patch on the parent's filled document (the submitted document without "
+                          "insertion); null for a continuation, whose document differs from the parent's only in "
+                          "time.duration (and name)")
+
+
 class JobPublic(BaseModel):
     id: str
     name: str
@@ -76,6 +96,8 @@ class JobPublic(BaseModel):
     summary: Optional[dict[str, Optional[float]]] = Field(
         None, description="The latest statistics row (kinetic_energy, mean_speed, packing_fraction, ...).")
     wall_seconds: Optional[float] = None
+    lineage: Optional[Lineage] = Field(None, description="The parent this job starts from; null for a job that "
+                                                         "starts from t = 0 of its own document.")
     links: dict[str, str] = Field(default_factory=dict)
 
 
@@ -119,6 +141,21 @@ class StudyCreate(BaseModel):
     size: Optional[str] = Field(None, description="Preset size: paper, reduced or tiny.")
     base: Optional[JobDocument] = Field(None, description="The job every member starts from (default {}).")
     axes: list[Axis] = Field(default_factory=list, max_length=8)
+    priority: int = Field(0, ge=-MAX_PRIORITY, le=MAX_PRIORITY)
+
+
+class NewStudyMember(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    label: Annotated[str, Field(min_length=1, max_length=200, description="The member's case, as in legends")]
+    job: JobDocument = Field(description="The member's job document; may be a branch (insertion.from_job).")
+
+
+class StudyMembersAdd(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"members": [{"label": "friction 0.1, from 0.5 s",
+                      "job": {"insertion": {"kind": "hdf5", "from_job": "job-3f9a2c01bb7e"},
+                              "material": {"friction": 0.1}, "time": {"duration": 0.2}}}]}]})
+    members: list[NewStudyMember] = Field(min_length=1, max_length=1000)
     priority: int = Field(0, ge=-MAX_PRIORITY, le=MAX_PRIORITY)
 
 

@@ -26,27 +26,44 @@ def _invalid(e: JobDocumentError, loc_prefix: tuple) -> RequestValidationError:
 
 def analyse_all_or_422(ctx: Context, user: Principal, docs: list, loc_prefixes: list[tuple]) -> list[JobFacts]:
     """Stages each job's input file (insertion.packing, insertion.from_job: this user's
-    only), then validates all of them with one run of the engine's validator; a 422 names
-    the first bad document's field, a 503 says the validator could not run."""
+    only; a from_job document is merged on its parent's, branch.py), then validates all of
+    them with one run of the engine's validator; a 422 names the first bad document's
+    field (of the merged document, for a branch), a 503 says the validator could not run."""
     settings = ctx.settings
-    from ..packings import stage_input
-    items = []
+    from ..branch import stage_submission
+    staged = []
     with ctx.db.read() as s:
         for doc, prefix in zip(docs, loc_prefixes):
             try:
-                items.append((doc, stage_input(settings, s, user, doc)))
+                staged.append(stage_submission(settings, s, user, doc))
             except JobDocumentError as e:
                 raise _invalid(e, prefix) from None
     try:
-        return analyse_many(items, str(settings.job_schema), settings.engine_command(), settings.worker_memory_bytes)
+        facts = analyse_many([(st.document, st.input_file) for st in staged], str(settings.job_schema),
+                             settings.engine_command(), settings.worker_memory_bytes)
     except JobDocumentError as e:
         raise _invalid(e, loc_prefixes[e.index]) from None
     except ValidatorUnavailable as e:
         raise HTTPException(503, f"cannot check jobs now: {e}") from None
+    for f, st in zip(facts, staged):
+        f.lineage = st.lineage
+    return facts
 
 
 def analyse_or_422(ctx: Context, user: Principal, doc, loc_prefix: tuple) -> JobFacts:
     return analyse_all_or_422(ctx, user, [doc], [loc_prefix])[0]
+
+
+def analyse_as_is(ctx: Context, doc, input_file=None) -> JobFacts:
+    """A document the service made itself (a continuation's: its parent's, already merged
+    and staged), validated as it is, with input_file (the service's own) for an hdf5
+    insertion; nothing is staged or merged again. JobDocumentError, or a 503."""
+    settings = ctx.settings
+    try:
+        return analyse_many([(doc, input_file)], str(settings.job_schema), settings.engine_command(),
+                            settings.worker_memory_bytes)[0]
+    except ValidatorUnavailable as e:
+        raise HTTPException(503, f"cannot check jobs now: {e}") from None
 
 
 def check_quota(s: Session, user: Principal, settings: Settings, facts: list[JobFacts]) -> None:

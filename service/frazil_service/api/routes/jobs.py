@@ -14,16 +14,20 @@ from frazil_proto.recording_index import RECORDING_NAME, complete_length
 
 from ... import crud, plots
 from ... import queue as q
+from ...branch import ContinuationError, plan_continuation
+from ...crud import next_member_index
+from ...errors import FieldError
 from ...file_snapshot import FileSnapshot
 from ...job_files import delete_job_files, placed_inputs
-from ...jobdoc import restitution_with_defaults
-from ...models import Job
+from ...jobdoc import JobDocumentError, restitution_with_defaults
+from ...models import Job, Study
 from ...plot_cache import cached_png
 from ...results import RESULT, NoResult, SeriesSource, series_csv, series_json, series_source
-from ...schemas import (CLASSIC_PLOTS, JobCreate, JobDetail, JobPage, JobPublic, PlotName, RecordingState, SeriesFormat,
-                        SeriesOut, State, ts)
+from ...schemas import (CLASSIC_PLOTS, ContinueCreate, JobCreate, JobDetail, JobPage, JobPublic, PlotName,
+                        RecordingState, SeriesFormat, SeriesOut, State, ts)
 from ...settings import Settings
-from ..admission import analyse_or_422, check_quota
+from ...studies import job_name, member_id
+from ..admission import analyse_as_is, analyse_or_422, check_quota
 from ..deps import CtxDep, CurrentUser, DatabaseDep, SessionDep, SettingsDep, visible_job
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -55,7 +59,7 @@ def job_out(job: Job, owner: str, detail: bool = False, job_dir: Optional[pathli
         engine_id=job.engine_id, attempt=job.attempt, lost=job.lost, message=job.message or "",
         particles=job.particles, steps=job.steps, created_at=ts(job.created_at), started_at=ts(job.started_at),
         finished_at=ts(job.finished_at), summary=job.summary, wall_seconds=job.wall_seconds,
-        links=job_links(job.id))
+        lineage=job.lineage, links=job_links(job.id))
     if detail:
         return JobDetail(job=job.document, recording=recording_state(job.id, job_dir) if job_dir else None, **data)
     return JobPublic(**data)
@@ -76,6 +80,55 @@ def create_job(body: JobCreate, user: CurrentUser, response: Response, ctx: CtxD
             s.flush()
     ctx.metrics.jobs_submitted.inc()
     response.headers["Location"] = job_links(job_id)["self"]
+    return job_out(job, user.name, detail=True)
+
+
+@router.post("/{job_id}/continue", operation_id="continue_job", status_code=201, response_model=JobDetail,
+             summary="Continue a finished job to a later end time (a new job, from the parent's final checkpoint)",
+             description="The new job's document is the parent's with `time.duration = until`; it starts from the "
+                         "parent's final checkpoint with every contact's history, so its result equals one run to "
+                         "`until` bit for bit. A continuation of a study member joins that study.",
+             responses={404: {"description": "No such job of yours"},
+                        422: {"description": "until is not later than the parent's end (field until), or the "
+                                             "parent has not finished or has no final checkpoint (field job)"},
+                        429: {"description": "Quota exceeded"}})
+def continue_job(job_id: str, body: ContinueCreate, user: CurrentUser, response: Response, ctx: CtxDep):
+    with ctx.db.read() as s:
+        parent = visible_job(s, job_id, user)
+        try:
+            plan = plan_continuation(ctx.settings, parent, body.until, body.name)
+        except ContinuationError as e:
+            loc = ["path", "job_id"] if e.field == "job" else ["body", e.field]
+            raise FieldError(422, f"{e.field}: {e.msg}", field=e.field, loc=loc, kind="continuation") from None
+        study_id, parent_label, parent_name = parent.study_id, parent.label, parent.name
+    try:
+        facts = analyse_as_is(ctx, plan.document, plan.validation_input)
+    except JobDocumentError as e:
+        # The parent's document was valid: what the engine refuses now is the new end
+        # (e.g. the particle-step bound), or the parent's document under today's rules.
+        field = "until" if e.field.startswith("time") else "job"
+        raise FieldError(422, f"{field}: the continued job is not valid: {e.field}: {e.why}", field=field,
+                         loc=["body", "until"] if field == "until" else ["path", "job_id"], kind="continuation") from None
+    facts.input_file, facts.checkpoint_file, facts.lineage = None, plan.checkpoint, plan.lineage
+    name = body.name or f"{parent_name} to {body.until:g} s"
+    now = time.time()
+    with ctx.db.write() as s:
+        check_quota(s, user, ctx.settings, [facts])
+        if study_id is not None and s.get(Study, study_id) is not None:
+            # A continuation belongs to its parent's study: its overlay plots and summary.
+            index = next_member_index(s, study_id)
+            label = f"{parent_label or parent_name} to {body.until:g} s"
+            new_id = member_id(study_id, index, index + 1)
+            study_name = s.get(Study, study_id).name
+            job = crud.new_job(user, facts, body.priority, now, job_id=new_id, study_id=study_id, index=index,
+                               label=label, name=body.name or job_name(study_name, label))
+        else:
+            job = crud.new_job(user, facts, body.priority, now, job_id=q.new_job_id(), name=name)
+        with placed_inputs(ctx.settings, [(job.id, facts)]):
+            s.add(job)
+            s.flush()
+    ctx.metrics.jobs_submitted.inc()
+    response.headers["Location"] = job_links(job.id)["self"]
     return job_out(job, user.name, detail=True)
 
 

@@ -20,8 +20,8 @@ from ...jobdoc import restitution_with_defaults
 from ...models import Job, Study
 from ...plot_cache import cached_png
 from ...results import NoResult, series_source
-from ...schemas import (CLASSIC_PLOTS, PlotName, Preset, SeriesFormat, StudyCreate, StudyDetail, StudyMember, StudyPage,
-                        StudyPublic, StudySummary, SummaryRow, ts)
+from ...schemas import (CLASSIC_PLOTS, PlotName, Preset, SeriesFormat, StudyCreate, StudyDetail, StudyMember,
+                        StudyMembersAdd, StudyPage, StudyPublic, StudySummary, SummaryRow, ts)
 from ..admission import analyse_all_or_422, check_quota
 from ..deps import CtxDep, CurrentUser, SessionDep, SettingsDep, visible_study
 
@@ -57,11 +57,12 @@ def member_styles(spec: dict, members: list[Job]) -> dict[str, dict]:
     if len(axes) != 2:
         return {}
     n2 = len(axes[1]["values"])
+    swept = len(axes[0]["values"]) * n2
     styles = ["--", "-", ":", "-."]
     out = {}
     for j in members:
-        if j.study_index is None:
-            continue
+        if j.study_index is None or j.study_index >= swept:
+            continue  # a member added later (a continuation, a rerun): the default cycle
         i1, i2 = divmod(j.study_index, n2)
         out[j.id] = {"color": f"C{i1 % 10}", "linestyle": styles[i2 % len(styles)]}
     return out
@@ -121,6 +122,42 @@ def create_study(body: StudyCreate, user: CurrentUser, response: Response, ctx: 
     ctx.metrics.jobs_submitted.inc(len(jobs))
     response.headers["Location"] = study_links(study_id)["self"]
     return _study_out(study, user.name, jobs, detail=True)
+
+
+@router.post("/{study_id}/members", operation_id="add_study_members", status_code=201, response_model=StudyDetail,
+             summary="Add member jobs to one of your studies (each may be a branch: insertion.from_job)",
+             responses={404: {"description": "No such study of yours"},
+                        422: {"description": "An invalid member document (the message names member and field)"},
+                        429: {"description": "Quota exceeded"}})
+def add_study_members(study_id: str, body: StudyMembersAdd, user: CurrentUser, response: Response, ctx: CtxDep):
+    with ctx.db.read() as s:
+        study = visible_study(s, study_id, user)
+        have = len(crud.study_members(s, study_id))
+    if have + len(body.members) > ctx.settings.max_study_jobs:
+        raise RequestValidationError([{"type": "study", "loc": ("body", "members"), "input": None,
+                                       "msg": f"{have} members + {len(body.members)} new exceed max_study_jobs = "
+                                              f"{ctx.settings.max_study_jobs}"}])
+    facts = analyse_all_or_422(ctx, user, [m.job for m in body.members],
+                               [("body", "members", k, "job") for k in range(len(body.members))])
+    now = time.time()
+    with ctx.db.write() as s:
+        study = visible_study(s, study_id, user)  # again: it may have gone meanwhile
+        check_quota(s, user, ctx.settings, facts)
+        first = crud.next_member_index(s, study_id)
+        jobs = []
+        for k, (m, f) in enumerate(zip(body.members, facts)):
+            index = first + k
+            # After every member there already: the FIFO keeps them in index order too.
+            jobs.append(crud.new_job(user, f, body.priority, now + k * 1e-6,
+                                     job_id=st.member_id(study_id, index, index + 1), study_id=study_id,
+                                     index=index, label=m.label, name=st.job_name(study.name, m.label)))
+        with placed_inputs(ctx.settings, [(j.id, f) for j, f in zip(jobs, facts)]):
+            s.add_all(jobs)
+            s.flush()
+        out = _study_out(study, crud.owner_name(s, study.owner_id), crud.study_members(s, study_id), detail=True)
+    ctx.metrics.jobs_submitted.inc(len(jobs))
+    response.headers["Location"] = study_links(study_id)["self"]
+    return out
 
 
 @router.get("", operation_id="list_studies", response_model=StudyPage, summary="List studies (yours; an admin sees all)")
