@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import pathlib
+import re
 
 import h5py
 import numpy as np
@@ -60,9 +61,8 @@ def digest(folder: pathlib.Path) -> dict[str, str]:
 
 @pytest.fixture(scope="module")
 def bed(lab) -> Job:
-    with lab.client() as c:
-        job = c.submit(BED_JOB).wait(poll=0.2, timeout=300)
-    return job
+    with lab.client() as c:  # open for the module: the tests call the bed's own methods
+        yield c.submit(BED_JOB).wait(poll=0.2, timeout=300)
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +74,7 @@ def bed_result(bed, tmp_path_factory) -> pathlib.Path:
 
 def test_continue_equals_one_longer_run(lab, tmp_path):
     """`frazil continue` to 0.1 s of a 0.06 s job: bit for bit the job run to 0.1 s at once
-    (final state and every series row they share), linked to its parent."""
+    (final state, series, impact counts), linked to its parent."""
     base = {**BED_JOB, "name": "short", "time": {"duration": 0.06},
             "output": {"diagnostics_every": 100, "snapshot_interval": 0.02, "checkpoint_interval": 0.02}}
     with lab.client() as c:
@@ -91,16 +91,16 @@ def test_continue_equals_one_longer_run(lab, tmp_path):
         assert child.parent().id == parent.id and parent.lineage is None and once.lineage is None
         a, b = child.result(tmp_path / "child.h5"), once.result(tmp_path / "once.h5")
         a.close(), b.close()
+        child_impacts, once_impacts = (j.impacts().model_dump(exclude={"job_id"}) for j in (child, once))
     got, want = snapshots(tmp_path / "child.h5")[-1], snapshots(tmp_path / "once.h5")[-1]
     assert got["time"] == want["time"] == pytest.approx(0.1)
     for k in ("positions", "velocities"):
         np.testing.assert_array_equal(got[k], want[k], err_msg=k)
     sa, sb = series(tmp_path / "child.h5"), series(tmp_path / "once.h5")
-    assert sa["time"][-1] == sb["time"][-1]
-    shared = np.isin(sb["time"], sa["time"])
-    assert shared.sum() >= 2 and np.isin(sa["time"], sb["time"]).all()  # the child's rows are rows of the one run
-    for k in ("kinetic_energy", "mean_speed", "packing_fraction", "step"):
-        np.testing.assert_array_equal(sa[k][np.isin(sa["time"], sb["time"])], sb[k][shared], err_msg=k)
+    assert set(sa) == set(sb) and sa["time"][0] == 0.0 and len(sb["time"]) > 10  # the whole history, from t = 0
+    for k in sb:
+        np.testing.assert_array_equal(sa[k], sb[k], err_msg=k)
+    assert child_impacts == once_impacts and sum(map(sum, once_impacts["pair"]["speed"])) > 0
     r = lab.frazil("show", child_id)
     assert r.returncode == 0 and json.loads(r.stdout)["lineage"]["parent"] == parent.id, r.stdout
     assert f"{child_id} continues {parent.id} at t = 0.06 s" in r.stderr, r.stderr
@@ -280,8 +280,10 @@ def test_packings_upload_list_run_and_rm(lab, bed, bed_result, tmp_path):
             refusal = e.value
             assert refusal.field.startswith("insertion"), refusal
             c.delete_packing(p2.id)
-        assert refusal.status == 422 and "overlap" in refusal.message and "bound" in refusal.message, refusal
-        assert " of R" in refusal.message, refusal.message  # the figure, as a fraction of the radius
+        msg = refusal.message  # the worst pair or particle, its overlap as a fraction of R, and the bound
+        figure = re.search(r"overlaps? (?:the ground |a wall )?by (\d\.\d+) of", msg)
+        assert refusal.status == 422 and figure and float(figure.group(1)) > 0.04, msg  # 5 % of R swollen
+        assert "at most 0.01 R" in msg, msg
 
     r = lab.frazil("packings", "rm", pid)
     assert r.returncode == 0 and f"{pid} deleted" in r.stdout, r.stderr
