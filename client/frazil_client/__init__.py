@@ -9,6 +9,10 @@
         ...
     study = c.study(preset="paper", size="reduced")
     study.wait(progress=True)
+    longer = job.continue_(0.8)                    # a finished job run on (bit for bit one longer run)
+    branch = job.branch({"material": {"friction": 0.1}, "time": {"duration": 0.1}})  # from its bed
+    branch.lineage                                 # parent, parent_time, patch
+    c.upload_packing("bed.h5")                     # then {"insertion": {"kind": "hdf5", "packing": id}}
 """
 from .api import Client, FrazilError, Job, Study
 from .config import Settings, load_settings
