@@ -272,7 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
                                         "from its final checkpoint, contacts' history included")
     s.add_argument("id", metavar="ID")
     s.add_argument("--until", type=float, required=True, metavar="T", help="the new end time (s), past the job's end")
-    s.add_argument("--name", help="the new job's name (default: the parent's)")
+    s.add_argument("--name", help="the new job's name (default: the parent's, with the new end)")
     s.add_argument("--priority", type=int, default=0)
     s.add_argument("--watch", action="store_true")
     watched(s)
@@ -294,8 +294,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("packings", help="your packings (HDF5 particle files for insertion.packing): "
                                         "upload FILE.h5, list, rm ID")
     psub = s.add_subparsers(dest="action", required=True, metavar="ACTION")
-    ps = psub.add_parser("upload", help="upload HDF5 files (positions N x 3, optional radii, velocities); "
-                                        "prints each one's id")
+    ps = psub.add_parser("upload", help="upload HDF5 files (positions N x 3; optional radii, velocities, "
+                                        "angular_velocities; touching allowed up to 0.01 R); prints each one's id")
     ps.add_argument("files", nargs="+", metavar="FILE.h5")
     ps.add_argument("--name", help="the packing's name (default: the file's name without .h5)")
     ps.set_defaults(fn=cmd_packings_upload)
