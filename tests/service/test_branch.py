@@ -203,6 +203,12 @@ def test_a_continuation_equals_one_run_to_the_new_end_bit_for_bit(lab, beds):
     assert impacts_g.keys() == impacts_w.keys() and impacts_w
     for name in impacts_w:
         assert np.array_equal(impacts_g[name], impacts_w[name]), name
+    # It ran on from the parent's final checkpoint (not again from t = 0): its first
+    # snapshot is the parent's last state.
+    with h5py.File(got) as fg:
+        first = min(fg["snapshots"].keys(), key=int)
+        assert int(first) == 60000 and fg["snapshots"][first].attrs["time"] == pytest.approx(0.3)
+    assert np.array_equal(snapshot(got, "first")["positions"], snapshot(parent / "result.h5")["positions"])
     last_g, last_w = snapshot(got), snapshot(want)
     for name in ("positions", "velocities", "angular_velocities", "radii"):
         assert np.array_equal(last_g[name], last_w[name]), name
@@ -298,6 +304,19 @@ def test_a_branch_from_a_snapshot_time_runs(lab, beds):
     lab.wait_state(a, br["id"])
     first = snapshot(job_dir(lab, br["id"]) / "result.h5", "first")
     assert np.array_equal(first["positions"], want["positions"])
+    # at = the parent's end is its final state: the final checkpoint, history and all.
+    r = a.post("/v1/jobs", json={"job": branch_doc(pid, at=0.3)})
+    assert r.status_code == 201, r.text
+    end = r.json()["id"]
+    assert os.stat(job_dir(lab, end) / "input.h5").st_ino == os.stat(job_dir(lab, pid) / "checkpoint.h5").st_ino
+    # A branch of a branch: the lineage names its own parent; the patch carries down.
+    r = a.post("/v1/jobs", json={"job": branch_doc(br["id"], time={"duration": 0.01})})
+    assert r.status_code == 201, r.text
+    grand = r.json()
+    assert grand["lineage"]["parent"] == br["id"] and grand["job"]["insertion"] == {"kind": "hdf5", "from_job": br["id"]}
+    assert grand["job"]["material"] == br["job"]["material"] and grand["job"]["time"]["duration"] == 0.01
+    lab.wait_state(a, end)
+    lab.wait_state(a, grand["id"])
 
 
 def test_branch_refusals_name_the_field_and_change_nothing(lab, beds):
@@ -342,14 +361,15 @@ def test_a_settled_bed_runs_as_a_packing(lab, beds, tmp_path):
     assert r.status_code == 201, r.text
     lab.wait_state(a, r.json()["id"])
     squeezed = final["positions"].copy()
-    squeezed[:, 2] *= 0.9  # layers 10 % closer: overlaps of several % of R
+    low = squeezed[:, 2].min()
+    squeezed[:, 2] = low + 0.95 * (squeezed[:, 2] - low)  # layers 5 % closer, the lowest where it was
     with h5py.File(path, "w") as f:
         f.create_dataset("positions", data=squeezed)
         f.create_dataset("radii", data=final["radii"])
     meta2 = a.post("/v1/packings?name=squeezed", content=path.read_bytes()).json()
     r = a.post("/v1/jobs", json={"job": {**doc, "insertion": {"kind": "hdf5", "packing": meta2["id"]}}})
-    assert r.status_code == 422, r.text
-    assert "overlap" in r.json()["detail"] and "bound 0.01 R" in r.json()["detail"], r.text
+    msg = refused(r, "insertion.packing")
+    assert msg.startswith("particles ") and "overlap by" in msg and "0.01 R" in msg, msg
 
 
 # ----------------------------------------------------------------------------- studies
@@ -427,6 +447,8 @@ def test_the_final_checkpoint_comes_over_the_fabric_and_a_continuation_runs_ther
         cont = r.json()["id"]
         cluster.wait_state(c, cont)
         assert c.get(f"/v1/jobs/{cont}").json()["engine_id"] == "remote"
+        with h5py.File(cluster.data / "jobs" / cont / "result.h5") as f:  # ran on from 0.03 s
+            assert min(int(k) for k in f["snapshots"].keys()) == 6000
         assert c.get(f"/v1/jobs/{cont}/series").json()["series"] == c.get(f"/v1/jobs/{whole}/series").json()["series"]
         assert c.get(f"/v1/jobs/{cont}/impacts").json() == {**c.get(f"/v1/jobs/{whole}/impacts").json(), "job_id": cont}
     finally:
