@@ -105,6 +105,7 @@ add_executable(frazil_tests
   tests/test_friction.cpp
   tests/test_settling.cpp
   tests/test_io.cpp
+  tests/test_branch.cpp
   tests/test_bounds.cpp
   tests/test_contact_lanes.cpp
   tests/test_impact_histogram.cpp

@@ -29,14 +29,6 @@ std::string gib(double bytes) {
 double limit_bytes(double memory_bytes) { return memory_bytes > 0 ? memory_bytes : machine_memory_bytes(); }
 std::string limit_name(double memory_bytes) { return memory_bytes > 0 ? "a worker's " : "this machine's "; }
 
-double mass_of(const JobConfig& job, double r) { return job.sim.particle_material.density * 4.0 / 3.0 * M_PI * r * r * r; }
-
-// The speed an initial overlap d would give its pair if it were released: its Hertz
-// energy 2/5 K d^{5/2} (physics.md section 2) as kinetic energy of the reduced mass.
-double release_speed(const PairMaterial& m, double r_star, double m_star, double d) {
-  return std::sqrt(2 * 0.4 * hertz_stiffness(m.e_star, r_star) * std::pow(d, 2.5) / m_star);
-}
-
 void check_finite(const std::vector<double>& v, const char* what, const std::string& field) {
   for (std::size_t i = 0; i < v.size(); ++i)
     if (!std::isfinite(v[i]))
@@ -205,8 +197,6 @@ void check_particles(const JobConfig& job, const ParticleInit& init, double memo
     }
   }
   // Ground and walls: the same bound as pairs (kMaxInitialOverlap of the radius).
-  const PairMaterial wall_mat = mix(job.sim.particle_material, job.sim.wall_material);
-  double v_release = 0;
   for (std::size_t i = 0; i < n; ++i) {
     const double r = init.radius[i];
     if (!(init.z[i] > 0)) {
@@ -230,7 +220,6 @@ void check_particles(const JobConfig& job, const ParticleInit& init, double memo
           << kMaxInitialOverlap << " R (docs/job-reference.md, \"Packings with contacts\")";
       throw JobError(source, why.str());
     }
-    v_release = std::max(v_release, release_speed(wall_mat, r, mass_of(job, r), worst.d));
   }
   // The cell grids span the particles' height: one far-out particle makes it tall
   // (issue 15, finding 5), so the grid is counted before any is built.
@@ -240,7 +229,6 @@ void check_particles(const JobConfig& job, const ParticleInit& init, double memo
   // kMaxInitialOverlap of the smaller radius.
   const CellGrid grid = make_grid(dom, 2 * r_max, init.z);
   const PairList pairs = build_pairs(grid, dom, 0.0, init.x, init.y, init.z, init.radius);
-  const PairMaterial pair_mat = mix(job.sim.particle_material, job.sim.particle_material);
   double worst = 0;
   std::size_t worst_pair = 0;
   for (std::size_t q = 0; q < pairs.size(); ++q) {
@@ -259,8 +247,6 @@ void check_particles(const JobConfig& job, const ParticleInit& init, double memo
       worst = ratio;
       worst_pair = q;
     }
-    const double ma = mass_of(job, ra), mb = mass_of(job, rb);
-    v_release = std::max(v_release, release_speed(pair_mat, ra * rb / (ra + rb), ma * mb / (ma + mb), d));
   }
   if (worst > kMaxInitialOverlap) {
     const std::uint32_t a = pairs.first[worst_pair], b = pairs.second[worst_pair];
@@ -271,9 +257,9 @@ void check_particles(const JobConfig& job, const ParticleInit& init, double memo
         << kMaxInitialOverlap << " R (docs/job-reference.md, \"Packings with contacts\")";
     throw JobError(source, why.str());
   }
-  // dt against the fastest impact: free fall from the top plus the initial speed, plus the
-  // speed the most compressed initial contact would give its pair if released.
-  const double impact = std::sqrt(2 * job.sim.gravity * top) + v_init + v_release;
+  // dt against the fastest impact: free fall from the top plus the initial speed. (An
+  // initial overlap within the bound needs nothing more: kMaxInitialOverlap, insertion.hpp.)
+  const double impact = std::sqrt(2 * job.sim.gravity * top) + v_init;
   std::string why;
   const double limit = stable_dt_limit(job, r_min, impact, &why);
   if (job.sim.dt > limit) {

@@ -30,18 +30,20 @@ double machine_memory_bytes();
 ParticleInit insert_particles(const JobConfig& job, double memory_bytes = 0);
 
 // How far initial particles may overlap each other (a fraction of the smaller radius) or
-// the ground and the walls (of the radius). A settled bed touches: the overlaps carry its
-// weight, about 1e-4 R at the bottom of the seed's reduced bed (docs/job-reference.md,
-// "Packings with contacts", has the figures). 0.01 R is a head-on impact of ice at about
-// 4.5 m/s, past any impact of the seed's settle (free fall from 0.14 m: 1.7 m/s), and
-// the contact radius there, sqrt(R* d) = 0.07 R, is still small beside R, where Hertz
-// holds. The energy such overlaps store enters the dt check as a release speed.
+// the ground and the walls (of the radius). A settled bed touches: its overlaps carry its
+// weight, about 1e-4 R in the seed's beds (docs/job-reference.md, "Packings with contacts",
+// has the figures), so 0.01 R passes them a hundredfold. Why 0.01 R, from Hertz
+// (physics.md sections 2 and 5): an overlap d stores 2/5 K d^{5/2}, for ice at 0.01 R
+// the energy of a head-on impact at 4.4 m/s, past any impact of the seed's settle (free
+// fall from 0.14 m: 1.7 m/s). Released, it is a collision whose contact time is 3.8
+// Rayleigh times (the ratio goes as (d/R)^{-1/4} whatever the material), so the dt the
+// Rayleigh time allows resolves it: the first steps are as stable as any later one. And
+// the contact radius, sqrt(R* d) = 0.07 R, is still small beside R, where Hertz holds.
 constexpr double kMaxInitialOverlap = 0.01;
 
 // Checks that need the particles: finite numbers, inside the domain, the cost with the
 // particles' real height, overlaps within kMaxInitialOverlap (the worst pair or
-// particle named), dt below the stability limit with the initial overlaps' release
-// speed added to the fastest impact. Throws JobError naming the field.
+// particle named), dt below the stability limit. Throws JobError naming the field.
 void check_particles(const JobConfig& job, const ParticleInit& init, double memory_bytes = 0);
 
 }  // namespace frazil
