@@ -56,7 +56,18 @@ def leaves(doc, prefix=""):
 
 
 def digest(folder: pathlib.Path) -> dict[str, str]:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir()) if p.is_file()}
+    """The job's files by content; not series-stream.jsonl, the service's copy of the live
+    stream, which may still take late rows after the job has finished."""
+    files = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir()) if p.is_file()}
+    files.pop("series-stream.jsonl", None)
+    assert {"result.h5", "checkpoint.h5", "job.json"} <= set(files), files
+    return files
+
+
+def record(job: Job) -> dict:
+    """What a refusal must leave as it was on the service's record of a job."""
+    return job.refresh().model_dump(include={"state", "job", "steps", "particles", "finished_at", "lineage",
+                                             "study_id", "message"})
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +119,7 @@ def test_continue_equals_one_longer_run(lab, tmp_path):
 
 def test_continue_refusals_name_the_field_and_leave_the_parent(lab, bed):
     folder = lab.cluster.data / "jobs" / bed.id
-    before, info = digest(folder), bed.refresh().model_dump()
+    before, info = digest(folder), record(bed)
     with lab.client() as c:
         with pytest.raises(FrazilError) as e:
             bed.continue_(0.2)  # not past the end
@@ -127,7 +138,7 @@ def test_continue_refusals_name_the_field_and_leave_the_parent(lab, bed):
             assert e.value.status == 404, e.value
     r = lab.frazil("continue", bed.id)
     assert r.returncode == 2 and "--until" in r.stderr, r.stderr  # argparse: the flag is required
-    assert digest(folder) == before and bed.refresh().model_dump() == info
+    assert digest(folder) == before and record(bed) == info
 
 
 def test_branch_inherits_the_document_and_starts_from_the_bed(lab, bed, bed_result, tmp_path):
@@ -168,7 +179,7 @@ def test_branch_inherits_the_document_and_starts_from_the_bed(lab, bed, bed_resu
 
 def test_branch_at_a_snapshot_and_the_refusals(lab, bed, bed_result, tmp_path):
     folder = lab.cluster.data / "jobs" / bed.id
-    before, info = digest(folder), bed.refresh().model_dump()
+    before, info = digest(folder), record(bed)
     with lab.client() as c:
         child = bed.branch(SHORT, at=0.1).wait(poll=0.2)
         assert child.lineage["parent_time"] == pytest.approx(0.1) and child.lineage["patch"] == SHORT
@@ -211,7 +222,7 @@ def test_branch_at_a_snapshot_and_the_refusals(lab, bed, bed_result, tmp_path):
     assert r.returncode == 2 and "time.duration" in r.stderr, r.stderr
     r = lab.frazil("branch", bed.id, "--at", "0.123")
     assert r.returncode == 2 and "insertion.at" in r.stderr, r.stderr
-    assert digest(folder) == before and bed.refresh().model_dump() == info  # nothing of the parent changed
+    assert digest(folder) == before and record(bed) == info  # nothing of the parent changed
 
 
 def test_sweep_from_one_bed_members_added_and_a_continuation_joins(lab, bed, bed_result, tmp_path):
