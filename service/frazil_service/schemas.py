@@ -109,7 +109,8 @@ class RecordingState(BaseModel):
 
 
 class JobDetail(JobPublic):
-    job: dict[str, Any] = Field(description="The job document as submitted.")
+    job: dict[str, Any] = Field(description="The job document as stored and run: as submitted, or for a branch "
+                                            "(insertion.from_job) the patch merged on the parent's filled document.")
     recording: Optional[RecordingState] = Field(None, description="The Rerun recording, once there is one.")
 
 

@@ -18,7 +18,7 @@ import h5py
 import numpy as np
 import pytest
 
-from svc_harness import TINY_JOB, started_cluster
+from svc_harness import ENGINE, TINY_JOB, started_cluster, stop_process, wait_for
 
 # A frictional bed: 8 x 8 x 6 spheres 2 cm above the ground, in contact from about 0.06 s.
 # dt is the default (5e-6 s): 0.3 s is 60,000 steps, which diagnostics_every = 1000 and the
@@ -57,6 +57,25 @@ def beds(lab):
 
 
 # ----------------------------------------------------------------------------- helpers
+
+class ThreadedWorker:
+    """A worker on the lab's DATA with `threads` threads (the harness's have one)."""
+
+    def __init__(self, lab, engine_id: str, threads: int):
+        import subprocess
+        self.engine_id = engine_id
+        self.log = lab.data / f"worker-{engine_id}.log"
+        argv = [str(ENGINE), "serve", "--zenoh", str(lab.service.client_config()), "--data", str(lab.data),
+                "--engine-id", engine_id, "--threads", str(threads), "--poll-interval", "0.2"]
+        self.proc = subprocess.Popen(argv, stdout=open(self.log, "a"), stderr=subprocess.STDOUT)
+        lab.workers[engine_id] = self  # stopped with the lab
+        assert wait_for(lambda: engine_id in [e["engine_id"] for e in lab.alice.get("/v1/engines").json()], 30), \
+            self.log.read_text()[-2000:]
+
+    def kill(self, sig=None):
+        import signal
+        stop_process(self.proc, sig or signal.SIGKILL)
+
 
 def job_dir(lab, job_id: str) -> pathlib.Path:
     return lab.data / "jobs" / job_id
@@ -181,7 +200,11 @@ def test_a_packing_keeps_its_angular_velocities(app_client, tmp_path):
 # ----------------------------------------------------------------------------- continue
 
 def test_a_continuation_equals_one_run_to_the_new_end_bit_for_bit(lab, beds):
+    """The beds ran on one thread; the continuation runs on a worker with two."""
+    import signal
     a = lab.alice
+    lab.workers.pop("w1").kill(signal.SIGTERM)
+    ThreadedWorker(lab, "w2", threads=2)
     parent = job_dir(lab, beds["p03"])
     before = folder_state(parent)
     record = a.get(f"/v1/jobs/{beds['p03']}").json()
@@ -192,7 +215,8 @@ def test_a_continuation_equals_one_run_to_the_new_end_bit_for_bit(lab, beds):
     assert cont["lineage"] == {"kind": "continue", "parent": beds["p03"], "parent_time": pytest.approx(0.3),
                                "patch": None}
     assert cont["job"]["time"]["duration"] == 0.5 and cont["owner"] == "alice"
-    lab.wait_state(a, cont["id"], timeout=120)
+    assert lab.wait_state(a, cont["id"], timeout=120)["engine_id"] == "w2"
+    assert a.get(f"/v1/jobs/{beds['r05']}").json()["engine_id"] == "w1"
     got, want = job_dir(lab, cont["id"]) / "result.h5", job_dir(lab, beds["r05"]) / "result.h5"
     with h5py.File(got) as fg, h5py.File(want) as fw:
         series_g, series_w = datasets(fg["series"]), datasets(fw["series"])
