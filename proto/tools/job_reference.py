@@ -10,6 +10,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 SCHEMA = ROOT / "proto" / "job.schema.json"
+# Prose that the fields' descriptions point to: starting from a settled bed (packings with
+# contacts, branches, continuations), written by hand and appended to the table.
+SETTLED_BED = Path(__file__).resolve().parent / "settled_bed.md"
 
 
 def resolve(schema: dict, node: dict) -> dict:
@@ -80,7 +83,7 @@ def render() -> str:
     for path, typ, lim, default, desc in rows(schema, schema, ""):
         desc = desc.replace("|", "\\|").replace("\n", " ")
         lines.append(f"| `{path}` | {typ} | {lim} | {default} | {desc} |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n" + SETTLED_BED.read_text()
 
 
 if __name__ == "__main__":

@@ -215,3 +215,47 @@ def test_a_recorder_on_another_host_records_from_the_fabric_alone(lab):
         return index is not None and index.final
     assert wait_for(final, 60, 0.2), (host.dir / "recorder.log").read_text()[-3000:]
     assert recording.stat().st_size > 1000
+
+
+def test_a_continuation_runs_on_another_worker_from_the_shipped_final_checkpoint(lab, tmp_path):
+    """A job finished on one worker is continued on the other (issue 26): the worker offers
+    its final checkpoint, the service keeps it and ships it to the next worker, and the
+    continuation is bitwise one run to the new end (series, impact windows, final state)."""
+    parent_job = copy.deepcopy(QUICK)
+    parent_job["time"]["duration"] = 0.15  # 30,000 steps: a diagnostics step (every 200)
+    with lab.http() as c:
+        parent = submit(c, parent_job)
+        first = lab.wait_state(c, parent, timeout=180)["engine_id"]
+        # The final checkpoint came over the fabric with the results.
+        assert wait_for(lambda: lab.service_file(parent, "checkpoint.h5").exists(), 30, 0.1), lab.logs()
+        with h5py.File(lab.service_file(parent, "checkpoint.h5"), "r") as f:
+            assert int(f.attrs["finished"]) == 1
+        # Only the other worker is left to take the continuation.
+        stopped = lab.worker_procs[first]
+        stopped.send_signal(signal.SIGTERM)
+        stopped.wait(timeout=60)
+        r = c.post(f"/v1/jobs/{parent}/continue", json={"until": 0.25})
+        assert r.status_code == 201, r.text
+        cont = r.json()
+        assert cont["lineage"]["parent"] == parent and cont["lineage"]["kind"] == "continue", cont
+        j = lab.wait_state(c, cont["id"], timeout=180)
+        second = j["engine_id"]
+        assert second != first, j
+        log = (node(lab, second).dir / "worker.log").read_text()
+        assert f"job {cont['id']}: resuming" in log, log
+        served = lab.service_file(cont["id"])
+        assert sha256(served) == sha256(lab.worker_file(node(lab, second), cont["id"]))
+        # The parent is untouched, and legitimate work still flows after it.
+        assert c.get(f"/v1/jobs/{parent}").json()["state"] == "finished"
+    straight = straight_run(tmp_path, QUICK)
+    with h5py.File(straight, "r") as a, h5py.File(served, "r") as b:
+        assert sorted(a["series"]) == sorted(b["series"])
+        for name in a["series"]:
+            if name != "neighbor_rebuilds":  # a restore lists once without a rebuild
+                assert a["series"][name][:].tobytes() == b["series"][name][:].tobytes(), name
+        for name in ("pair/speed", "pair/restitution", "wall/speed", "wall/restitution"):
+            assert a["impacts"][name][:].tobytes() == b["impacts"][name][:].tobytes(), name
+        last = max(a["snapshots"], key=int)
+        assert max(b["snapshots"], key=int) == last
+        for ds in ("positions", "velocities", "angular_velocities"):
+            assert a[f"snapshots/{last}/{ds}"][:].tobytes() == b[f"snapshots/{last}/{ds}"][:].tobytes(), ds
