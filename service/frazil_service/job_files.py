@@ -6,6 +6,7 @@ import contextlib
 import shutil
 from typing import Iterator
 
+from .errors import FieldError
 from .jobdoc import JobFacts
 from .packings import CHECKPOINT_FILE, place_input
 from .settings import Settings
@@ -21,10 +22,15 @@ def placed_inputs(settings: Settings, jobs: list[tuple[str, JobFacts]]) -> Itera
         for job_id, facts in jobs:
             if facts.input_file is not None or facts.checkpoint_file is not None:
                 placed.append(job_id)
-            if facts.input_file is not None:
-                place_input(settings, job_id, facts.input_file)
-            if facts.checkpoint_file is not None:
-                place_input(settings, job_id, facts.checkpoint_file, CHECKPOINT_FILE)
+            try:
+                if facts.input_file is not None:
+                    place_input(settings, job_id, facts.input_file)
+                if facts.checkpoint_file is not None:
+                    place_input(settings, job_id, facts.checkpoint_file, CHECKPOINT_FILE)
+            except FileNotFoundError:
+                # Deleted between the check and now: the parent job or the packing.
+                raise FieldError(409, "the job or packing this job starts from was deleted meanwhile; "
+                                      "nothing was submitted") from None
         yield
     except BaseException:
         for job_id in placed:

@@ -130,6 +130,19 @@ def snapshot(result: pathlib.Path, which: str = "last") -> dict[str, np.ndarray]
         return {n: f[f"snapshots/{key}/{n}"][()] for n in f[f"snapshots/{key}"].keys()}
 
 
+def first_window(result: pathlib.Path) -> dict[str, int]:
+    """Contacts in touch at t = 0 (series row 0) and those the first impact window counted
+    as new (the t = 0 row of /impacts), pair and wall."""
+    with h5py.File(result, "r") as f:
+        return {"pairs_touching": int(f["series/contacts"][0]), "walls_touching": int(f["series/wall_contacts"][0]),
+                "pairs_new": int(f["impacts/pair/speed"][0].sum()), "walls_new": int(f["impacts/wall/speed"][0].sum())}
+
+
+def worst_residual(result: pathlib.Path) -> float:
+    with h5py.File(result, "r") as f:
+        return float(np.abs(f["series/energy_residual"][()]).max())
+
+
 def refused(r, field: str) -> str:
     """The 422's message, after checking it names `field` (problem details, the one shape)."""
     assert r.status_code == 422, r.text
@@ -308,6 +321,12 @@ def test_a_branch_inherits_the_parents_filled_document_but_the_patch(lab, beds):
     assert branch["material"]["friction"] == 0.1 and branch["wall"]["material"]["friction"] == 0.1
     assert branch["insertion"]["kind"] == "hdf5" and branch["insertion"]["from_job"] == pid
     assert branch["domain"] == parent_doc["domain"] and branch["restitution"] == parent_doc["restitution"]
+    # A new friction: the contacts in touch start fresh, and the first window counts them;
+    # the energy ledger closes as in a fresh run (the parent's own residual).
+    win = first_window(job_dir(lab, br["id"]) / "result.h5")
+    assert win["pairs_touching"] > 300 and win["walls_touching"] > 30, win
+    assert win["pairs_new"] == win["pairs_touching"] and win["walls_new"] == win["walls_touching"], win
+    assert worst_residual(job_dir(lab, br["id"]) / "result.h5") < 2 * worst_residual(job_dir(lab, pid) / "result.h5")
 
 
 def test_a_branch_from_a_snapshot_time_runs(lab, beds):
@@ -433,6 +452,13 @@ def test_a_sweep_from_one_bed_and_members_added_later(lab, beds):
     assert a.get(f"/v1/jobs/{new_ids[0]}").json()["lineage"]["parent_time"] == pytest.approx(0.1)
     for jid in members + new_ids:
         lab.wait_state(a, jid)
+    # Friction 0 is a new material: every contact starts fresh and the first window counts
+    # it. Friction 0.3 is the parent's own document: the contacts keep their history, and
+    # none is new.
+    fresh, carried = (first_window(job_dir(lab, jid) / "result.h5") for jid in members)
+    assert fresh["pairs_touching"] == carried["pairs_touching"] > 300, (fresh, carried)
+    assert fresh["pairs_new"] == fresh["pairs_touching"] and fresh["walls_new"] == fresh["walls_touching"], fresh
+    assert carried["pairs_new"] == 0 and carried["walls_new"] == 0, carried
     # A continuation of a member joins the study.
     r = a.post(f"/v1/jobs/{members[0]}/continue", json={"until": 0.04})
     assert r.status_code == 201, r.text
