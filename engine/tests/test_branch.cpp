@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <omp.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <filesystem>
@@ -44,17 +45,18 @@ nlohmann::json bed_job(double duration) {
 }
 
 std::string write_json(const std::string& name, const nlohmann::json& doc) {
-  const fs::path p = fs::temp_directory_path() / ("frazil-branch-" + name + ".json");
+  const fs::path p = fs::temp_directory_path() / ("frazil-branch-" + name + "-" + std::to_string(getpid()) + ".json");
   std::ofstream(p) << doc.dump();
   return p.string();
 }
 
 int run(const std::string& args) { return WEXITSTATUS(std::system((kBin + " " + args + " --quiet 2>/dev/null").c_str())); }
 
-// The settled parent every branch test starts from: run once per test binary.
+// The settled parent every branch test starts from: run once per test process (ctest
+// runs each test in a process of its own, several at once: each its own folder).
 const fs::path& parent_run() {
   static const fs::path dir = [] {
-    const fs::path d = scratch("parent");
+    const fs::path d = scratch("parent-" + std::to_string(getpid()));
     EXPECT_EQ(run("run " + write_json("parent", bed_job(0.3)) + " --out " + d.string() + " --threads 2"), 0);
     return d;
   }();
