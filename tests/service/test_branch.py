@@ -277,12 +277,16 @@ def test_continuation_refusals_name_the_field_and_change_nothing(lab, beds):
 
 
 def test_a_job_without_a_final_checkpoint_is_branched_from_its_final_snapshot(lab):
-    """A job that finished before the engine kept its final checkpoint (or whose worker
-    never sent it): no continuation, and a branch starts from its final snapshot."""
+    """A job that finished before this service version (no final checkpoint, no filled
+    document on its record): no continuation, and a branch starts from its final
+    snapshot, merged on the engine's filled document in its result.h5."""
+    import sqlite3
     a = lab.alice
     jid = a.post("/v1/jobs", json={"job": TINY_JOB}).json()["id"]
     lab.wait_state(a, jid)
     (job_dir(lab, jid) / "checkpoint.h5").unlink()
+    with sqlite3.connect(lab.data / "frazil.db", timeout=30) as db:
+        assert db.execute("UPDATE jobs SET filled_document = NULL WHERE id = ?", (jid,)).rowcount == 1
     assert "no final checkpoint" in refused(a.post(f"/v1/jobs/{jid}/continue", json={"until": 0.05}), "job")
     r = a.post("/v1/jobs", json={"job": branch_doc(jid)})
     assert r.status_code == 201, r.text
@@ -294,6 +298,8 @@ def test_a_job_without_a_final_checkpoint_is_branched_from_its_final_snapshot(la
     for name, value in staged.items():
         assert np.array_equal(value, final[name]), name
     lab.wait_state(a, bid)
+    changed = differing(filled_job(job_dir(lab, jid) / "result.h5"), filled_job(job_dir(lab, bid) / "result.h5"))
+    assert {k for k in changed if not k.startswith("insertion.")} == {"time.duration", "output.diagnostics_every"}
 
 
 # ----------------------------------------------------------------------------- branch
