@@ -36,6 +36,8 @@ import pathlib
 from dataclasses import dataclass
 from typing import Any, Optional
 
+from frazil_proto import file_transfer as ft
+
 from . import packings
 from .jobdoc import JobDocumentError, with_defaults
 
@@ -74,7 +76,7 @@ def final_checkpoint(job_dir: pathlib.Path) -> Optional[pathlib.Path]:
     """The job's checkpoint.h5 if it is the final one of a finished run (attribute
     finished), else None."""
     import h5py
-    path = job_dir / packings.CHECKPOINT_FILE
+    path = job_dir / ft.CHECKPOINT_FILE
     if not path.is_file():
         return None
     try:

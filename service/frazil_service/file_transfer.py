@@ -36,7 +36,7 @@ from frazil_proto import file_transfer as ft
 
 log = logging.getLogger("frazil.transfer")
 
-CHECKPOINT = "checkpoint.h5"
+CHECKPOINT = ft.CHECKPOINT_FILE
 # Files whose arrival may complete a finished run: its result files, and its final
 # checkpoint, which the worker offers just before result.h5 (a continuation starts from it).
 FINISH_AFTER = (*ft.RESULT_FILES, CHECKPOINT)
@@ -349,8 +349,8 @@ class FileTransfers:
         """What a worker without DATA needs of this job: its packing and what a resume
         continues from (the checkpoint and the snapshots), with sizes and SHA-256."""
         jdir = self.settings.job_dir(job_id)
-        names = [n for n in ("input.h5", "checkpoint.h5") if (jdir / n).is_file()]
-        if (jdir / "checkpoint.h5").is_file() and (jdir / "snapshots").is_dir():
+        names = [n for n in (ft.INPUT_FILE, CHECKPOINT) if (jdir / n).is_file()]
+        if (jdir / CHECKPOINT).is_file() and (jdir / "snapshots").is_dir():
             names += sorted(f"snapshots/{p.name}" for p in (jdir / "snapshots").iterdir()
                             if ft.NAME_RE.match(f"snapshots/{p.name}"))
         out = []

@@ -6,9 +6,11 @@ import contextlib
 import shutil
 from typing import Iterator
 
+from frazil_proto import file_transfer as ft
+
 from .errors import FieldError
 from .jobdoc import JobFacts
-from .packings import CHECKPOINT_FILE, place_input
+from .packings import place_input
 from .settings import Settings
 
 
@@ -26,7 +28,7 @@ def placed_inputs(settings: Settings, jobs: list[tuple[str, JobFacts]]) -> Itera
                 if facts.input_file is not None:
                     place_input(settings, job_id, facts.input_file)
                 if facts.checkpoint_file is not None:
-                    place_input(settings, job_id, facts.checkpoint_file, CHECKPOINT_FILE)
+                    place_input(settings, job_id, facts.checkpoint_file, ft.CHECKPOINT_FILE)
             except FileNotFoundError:
                 # Deleted between the check and now: the parent job or the packing.
                 raise FieldError(409, "the job or packing this job starts from was deleted meanwhile; "

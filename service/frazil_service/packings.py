@@ -28,11 +28,11 @@ import time
 from typing import Optional
 
 import numpy as np
+from frazil_proto import file_transfer as ft
 
 from .jobdoc import JobDocumentError
 
-JOB_INPUT_FILE = "input.h5"  # proto/keys.md, "Job files"
-CHECKPOINT_FILE = "checkpoint.h5"  # the engine's own (docs/engine.md, format frazil-checkpoint)
+JOB_INPUT_FILE = ft.INPUT_FILE  # proto/keys.md, "Job files"
 PACKING_ID = re.compile(r"^pk-[0-9a-f]{16}$")
 # name -> columns (0: one-dimensional): a particle file of docs/engine.md (insertion.path)
 DATASETS = {"positions": 3, "radii": 0, "velocities": 3, "angular_velocities": 3}

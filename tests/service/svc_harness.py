@@ -145,14 +145,15 @@ class WorkerProc:
     """A worker on the service's DATA, or (data=) on a data dir of its own, whose files then
     travel over the fabric."""
 
-    def __init__(self, service: ServiceProc, engine_id: str, real: bool, data: Optional[pathlib.Path] = None):
+    def __init__(self, service: ServiceProc, engine_id: str, real: bool, data: Optional[pathlib.Path] = None,
+                 threads: int = 1):
         self.engine_id = engine_id
         self.data = data or service.data
         self.data.mkdir(parents=True, exist_ok=True)
         self.log = self.data / f"worker-{engine_id}.log"
         cfg = service.client_config()
         argv = [str(ENGINE), "serve", "--zenoh", str(cfg), "--data", str(self.data), "--engine-id", engine_id,
-                "--threads", "1", "--poll-interval", "0.2"]
+                "--threads", str(threads), "--poll-interval", "0.2"]
         self.proc = subprocess.Popen(argv, stdout=open(self.log, "a"), stderr=subprocess.STDOUT,
                                      env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
@@ -196,8 +197,8 @@ class Cluster:
         return self
 
     def add_worker(self, engine_id: str, wait=True, client: Optional[httpx.Client] = None,
-                   data: Optional[pathlib.Path] = None) -> WorkerProc:
-        w = WorkerProc(self.service, engine_id, self.real_worker, data)
+                   data: Optional[pathlib.Path] = None, threads: int = 1) -> WorkerProc:
+        w = WorkerProc(self.service, engine_id, self.real_worker, data, threads)
         self.workers[engine_id] = w
         if wait:
             c = client or self.client()

@@ -79,18 +79,28 @@ def test_service_viewer_and_demo_use_the_listed_names():
 
 
 def test_the_service_never_opens_the_engines_checkpoint():
-    """checkpoint.h5 is the engine's private resume format: the service stores it and hands
-    it back for a resume (file_transfer.py, the one module whose code names it), and reads
-    series from result.h5 or its record of the statistics stream (the behaviour:
-    test_service_api, test_service_e2e)."""
+    """checkpoint.h5 is the engine's private resume format: the service stores it, hands it
+    back for a resume, and links a finished job's to its continuations and branches
+    (file_transfer.py, job_files.py, branch.py: the modules that name it, through
+    frazil_proto.file_transfer.CHECKPOINT_FILE). Its one look inside is branch.final_checkpoint,
+    which reads two root attributes (format, finished) to know it holds a finished run's
+    final state, and nothing else; series come from result.h5 or the service's record of
+    the statistics stream (the behaviour: test_service_api, test_service_e2e)."""
     import ast
+    import inspect
+
+    from frazil_service import branch
     naming = set()
     for path in (ROOT / "service" / "frazil_service").rglob("*.py"):
         tree = ast.parse(path.read_text())
         docstrings = {id(n.body[0].value) for n in ast.walk(tree)
                       if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
                       and n.body and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
-        if any(isinstance(n, ast.Constant) and isinstance(n.value, str) and "checkpoint.h5" in n.value
-               and id(n) not in docstrings for n in ast.walk(tree)):
+        literal = any(isinstance(n, ast.Constant) and isinstance(n.value, str) and "checkpoint.h5" in n.value
+                      and id(n) not in docstrings for n in ast.walk(tree))
+        assert not literal, f"{path.name} spells checkpoint.h5 out: use frazil_proto.file_transfer.CHECKPOINT_FILE"
+        if any(isinstance(n, ast.Attribute) and n.attr == "CHECKPOINT_FILE" for n in ast.walk(tree)):
             naming.add(path.relative_to(ROOT / "service").as_posix())
-    assert naming == {"frazil_service/file_transfer.py"}, naming
+    assert naming == {"frazil_service/file_transfer.py", "frazil_service/job_files.py", "frazil_service/branch.py"}, naming
+    look = inspect.getsource(branch.final_checkpoint)
+    assert "f.attrs" in look and "f[" not in look and ".keys()" not in look, look

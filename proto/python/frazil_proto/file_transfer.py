@@ -40,6 +40,10 @@ MAX_OFFER_BYTES = 2048
 # The only names a file may have on the fabric, relative to its job folder.
 NAME_RE = re.compile(r"^(job\.json|input\.h5|checkpoint\.h5|result\.h5|result\.xdmf|snapshots/step_[0-9]{12}\.h5)$")
 SHA256_RE = re.compile(r"^[0-9a-f]{64}$")
+# Two of those names, which the service places itself (proto/keys.md, "Job files"): a job's
+# initial particles (an upload, a parent's state) and the engine's own resume format.
+INPUT_FILE = "input.h5"
+CHECKPOINT_FILE = "checkpoint.h5"
 # The files a finished run must have delivered before the service counts it finished.
 RESULT_FILES = ("result.h5", "result.xdmf")
 
