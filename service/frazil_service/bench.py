@@ -6,6 +6,10 @@
 3. simultaneous clients polling status: N clients each GET /v1/jobs/{id} once a second
    (open loop, staggered) for a while; achieved rate, p50/p99 latency, errors; and the
    closed-loop maximum request rate.
+4. continuation -> first step (`--only continue`; minutes: it settles a bed first): a
+   finished parent (default the paper's 135,000 spheres, 0.5 s) continued over REST; time
+   from the POST to the worker's "resuming" status and to its first status with progress
+   past the parent's end (one advance: at most 64 steps), checkpoint load included.
 
 Each part starts its own service (subprocess, fresh data dir, free ports). Prints figures;
 asserts nothing. The load generator runs on the same machine and shares its cores.
@@ -37,7 +41,11 @@ def add_arguments(p) -> None:
     p.add_argument("--poll-seconds", type=float, default=10.0, help="duration of each polling step")
     p.add_argument("--engine", default=None, help="frazil-engine binary (default build/bin/frazil-engine)")
     p.add_argument("--worker-poll-interval", type=float, default=1.0, help="the worker's --poll-interval")
-    p.add_argument("--skip", default="", help="comma list of parts to skip: accept,latency,polling")
+    p.add_argument("--skip", default="continue", help="comma list of parts to skip: accept,latency,polling,continue")
+    p.add_argument("--only", default="", help="comma list of the only parts to run (overrides --skip)")
+    p.add_argument("--continue-grid", default="75,75,24", help="the continued parent's insertion grid (paper: 75,75,24)")
+    p.add_argument("--continue-duration", type=float, default=0.5, help="the parent's duration, s")
+    p.add_argument("--continue-threads", type=int, default=0, help="the worker's threads (0: every core)")
 
 
 def _free_port() -> int:
@@ -120,6 +128,10 @@ def _hostport(url: str) -> tuple[str, int]:
     hp = url.split("//", 1)[1].split("/", 1)[0]
     h, p = hp.rsplit(":", 1)
     return h, int(p)
+
+
+def _s(seconds) -> str:
+    return "(not seen)" if seconds is None else f"{seconds:.2f} s"
 
 
 def _pct(xs, q):
@@ -220,6 +232,69 @@ def _latency(svc: _Service, engine: str, runs: int, poll_interval: float) -> dic
     return {"first_frame_s": frames, "first_running_s": running, "poll_interval_s": poll_interval}
 
 
+# ----------------------------------------------------------------------------- 4. continuation
+
+def _continuation(svc: _Service, engine: str, grid: list[int], duration: float, threads: int) -> dict:
+    """A parent settled through the stack, then continued by 200 steps: seconds from the
+    POST to the continuation's first Running status and to its first progress past the
+    parent's end, seen on the status stream as the recorder sees it."""
+    import httpx
+    import zenoh
+    from frazil_proto import codec, keys
+    statuses: list[tuple[float, str, float, str]] = []
+    lock = threading.Lock()
+    z = zenoh.open(zenoh.Config.from_file(str(svc.worker_config("recorder"))))
+
+    def on_status(s):
+        st = codec.decode_status(s.payload.to_bytes())
+        with lock:
+            statuses.append((time.perf_counter(), st.job_id, st.progress, st.message))
+
+    sub = z.declare_subscriber(keys.job_wildcard("status"), on_status)
+    w = subprocess.Popen([engine, "serve", "--zenoh", str(svc.worker_config()), "--data", str(svc.data),
+                          "--engine-id", "bench-w1", "--threads", str(threads or os.cpu_count()), "--poll-interval", "0.2"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        c = httpx.Client(base_url=svc.url, timeout=60)
+        parent_doc = {"name": "continued parent", "insertion": {"grid": grid}, "time": {"duration": duration}}
+        parent = c.post("/v1/jobs", json={"job": parent_doc}).json()
+        t_parent = time.perf_counter()
+        while c.get(f"/v1/jobs/{parent['id']}").json()["state"] not in ("finished", "failed", "cancelled"):
+            time.sleep(1.0)
+        parent = c.get(f"/v1/jobs/{parent['id']}").json()
+        if parent["state"] != "finished":
+            return {"note": f"the parent ended {parent['state']}: {parent.get('message')}"}
+        parent_s = time.perf_counter() - t_parent
+        dt = 5e-6
+        until = duration + 200 * dt  # 200 steps: the continuation ends soon after its first advance
+        time.sleep(2.0)  # the worker idle again, polling
+        t0 = time.perf_counter()
+        r = c.post(f"/v1/jobs/{parent['id']}/continue", json={"until": until})
+        t_accepted = time.perf_counter()
+        if r.status_code != 201:
+            return {"note": f"continue answered {r.status_code}: {r.text[:300]}"}
+        jid = r.json()["id"]
+        while c.get(f"/v1/jobs/{jid}").json()["state"] not in ("finished", "failed", "cancelled"):
+            time.sleep(0.1)
+        end_fraction = duration / until
+        with lock:
+            mine = [(t - t0, p, m) for t, j, p, m in statuses if j == jid]
+        running = next((t for t, p, m in mine if m.startswith("resuming")), None)
+        stepped = next((t for t, p, m in mine if p > end_fraction + 1e-9), None)
+        ckpt = svc.data / "jobs" / parent["id"] / "checkpoint.h5"
+        return {"particles": parent["particles"], "parent_s": parent_s, "accepted_s": t_accepted - t0,
+                "running_s": running, "first_step_s": stepped, "checkpoint_mb": ckpt.stat().st_size / 1e6,
+                "threads": threads or os.cpu_count()}
+    finally:
+        w.send_signal(signal.SIGTERM)
+        try:
+            w.wait(30)
+        except subprocess.TimeoutExpired:
+            w.kill()
+        sub.undeclare()
+        z.close()
+
+
 # ----------------------------------------------------------------------------- 3. polling clients
 
 async def _poll(url: str, job_id: str, n: int, seconds: float) -> dict:
@@ -288,6 +363,8 @@ def main(args) -> int:
         pass
     root = pathlib.Path(tempfile.mkdtemp(prefix="frazil-bench-"))
     skip = set(filter(None, args.skip.split(",")))
+    if args.only:
+        skip = {"accept", "latency", "polling", "continue"} - set(filter(None, args.only.split(",")))
     engine = args.engine or str(pathlib.Path(__file__).resolve().parents[2] / "build" / "bin" / "frazil-engine")
     print(f"frazil-service bench on {os.cpu_count()} cores ({root})")
     try:
@@ -332,6 +409,20 @@ def main(args) -> int:
                     if not ok:
                         break
                 print(f"status polling: holds {held} clients polling once a second (p99 < 1 s, no errors)")
+            finally:
+                svc.stop()
+        if "continue" not in skip:
+            svc = _Service(root)
+            try:
+                grid = [int(x) for x in args.continue_grid.split(",")]
+                res = _continuation(svc, engine, grid, args.continue_duration, args.continue_threads)
+                if "note" in res:
+                    print(f"continuation: {res['note']}")
+                else:
+                    print(f"continuation of a {res['particles']}-sphere parent ({args.continue_duration} s, settled in "
+                          f"{res['parent_s']:.0f} s on {res['threads']} threads; checkpoint {res['checkpoint_mb']:.0f} MB): "
+                          f"POST answered in {res['accepted_s']:.2f} s, the worker resuming after {_s(res['running_s'])}, "
+                          f"first step (progress past the parent's end) after {_s(res['first_step_s'])}")
             finally:
                 svc.stop()
     finally:
