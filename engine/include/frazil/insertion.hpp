@@ -31,8 +31,8 @@ ParticleInit insert_particles(const JobConfig& job, double memory_bytes = 0);
 
 // How far initial particles may overlap each other (a fraction of the smaller radius) or
 // the ground and the walls (of the radius). A settled bed touches: its overlaps carry its
-// weight, about 1e-4 R in the seed's beds (docs/job-reference.md, "Packings with contacts",
-// has the figures), so 0.01 R passes them a hundredfold. Why 0.01 R, from Hertz
+// weight, a few 1e-4 R (docs/job-reference.md, "Packings with contacts", has the figures),
+// so 0.01 R passes them twentyfold and more. Why 0.01 R, from Hertz
 // (physics.md sections 2 and 5): an overlap d stores 2/5 K d^{5/2}, for ice at 0.01 R
 // the energy of a head-on impact at 4.4 m/s, past any impact of the seed's settle (free
 // fall from 0.14 m: 1.7 m/s). Released, it is a collision whose contact time is 3.8
