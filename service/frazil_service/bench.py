@@ -88,6 +88,21 @@ class _Service:
                 self.proc.kill()
 
 
+def _start_worker(svc: _Service, engine: str, threads: int, poll_interval: float) -> subprocess.Popen:
+    """An engine worker on the service's DATA, with the config the service wrote."""
+    return subprocess.Popen([engine, "serve", "--zenoh", str(svc.worker_config()), "--data", str(svc.data),
+                             "--engine-id", "bench-w1", "--threads", str(threads), "--poll-interval", str(poll_interval)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _stop_worker(w: subprocess.Popen, wait_s: float = 10) -> None:
+    w.send_signal(signal.SIGTERM)
+    try:
+        w.wait(wait_s)
+    except subprocess.TimeoutExpired:
+        w.kill()
+
+
 class _Conn:
     """A minimal HTTP/1.1 keep-alive client on asyncio streams. httpx's async client costs
     several times the service's own CPU per request; on a 2-core machine shared by the
@@ -194,9 +209,7 @@ def _latency(svc: _Service, engine: str, runs: int, poll_interval: float) -> dic
 
     subs = [z.declare_subscriber(keys.job_wildcard("frames"), on_frame),
             z.declare_subscriber(keys.job_wildcard("status"), on_status)]
-    w = subprocess.Popen([engine, "serve", "--zenoh", str(svc.worker_config()), "--data", str(svc.data),
-                          "--engine-id", "bench-w1", "--threads", "1", "--poll-interval", str(poll_interval)],
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    w = _start_worker(svc, engine, threads=1, poll_interval=poll_interval)
     frames, running = [], []
     try:
         c = httpx.Client(base_url=svc.url, timeout=30)
@@ -221,11 +234,7 @@ def _latency(svc: _Service, engine: str, runs: int, poll_interval: float) -> dic
                 if jid in first_running:
                     running.append(first_running[jid] - t0)
     finally:
-        w.send_signal(signal.SIGTERM)
-        try:
-            w.wait(10)
-        except subprocess.TimeoutExpired:
-            w.kill()
+        _stop_worker(w)
         for s in subs:
             s.undeclare()
         z.close()
@@ -251,9 +260,7 @@ def _continuation(svc: _Service, engine: str, grid: list[int], duration: float, 
             statuses.append((time.perf_counter(), st.job_id, st.progress, st.message))
 
     sub = z.declare_subscriber(keys.job_wildcard("status"), on_status)
-    w = subprocess.Popen([engine, "serve", "--zenoh", str(svc.worker_config()), "--data", str(svc.data),
-                          "--engine-id", "bench-w1", "--threads", str(threads or os.cpu_count()), "--poll-interval", "0.2"],
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    w = _start_worker(svc, engine, threads=threads or os.cpu_count(), poll_interval=0.2)
     try:
         c = httpx.Client(base_url=svc.url, timeout=60)
         parent_doc = {"name": "continued parent", "insertion": {"grid": grid}, "time": {"duration": duration}}
@@ -286,11 +293,7 @@ def _continuation(svc: _Service, engine: str, grid: list[int], duration: float, 
                 "running_s": running, "first_step_s": stepped, "checkpoint_mb": ckpt.stat().st_size / 1e6,
                 "threads": threads or os.cpu_count()}
     finally:
-        w.send_signal(signal.SIGTERM)
-        try:
-            w.wait(30)
-        except subprocess.TimeoutExpired:
-            w.kill()
+        _stop_worker(w, wait_s=30)  # a worker that stops waits for its results to be fetched
         sub.undeclare()
         z.close()
 
