@@ -126,6 +126,20 @@ nlohmann::json without_extension_fields(nlohmann::json doc) {
   return doc;
 }
 
+// The dotted path of the first field in which two documents differ ("" if none), so that
+// a refusal says what to undo.
+std::string first_difference(const nlohmann::json& a, const nlohmann::json& b, const std::string& prefix = "") {
+  if (!a.is_object() || !b.is_object()) return a == b ? "" : (prefix.empty() ? "(document)" : prefix);
+  for (const auto* side : {&a, &b})
+    for (auto it = side->begin(); it != side->end(); ++it) {
+      const std::string path = prefix.empty() ? it.key() : prefix + "." + it.key();
+      if (!a.contains(it.key()) || !b.contains(it.key())) return path;
+      const std::string inner = first_difference(a[it.key()], b[it.key()], path);
+      if (!inner.empty()) return inner;
+    }
+  return "";
+}
+
 // The job's set-up with this run's engine options.
 SimConfig with_options(SimConfig c, const RunOptions& opt) {
   c.steps_per_sweep = opt.steps_per_sweep;
@@ -160,20 +174,10 @@ RunOutcome run_job(const JobConfig& job, const RunOptions& opt) {
 }
 
 void check_extension(const nlohmann::json& parent, std::int64_t parent_step, const JobConfig& extension) {
-  const nlohmann::json a = without_extension_fields(parent), b = without_extension_fields(extension.document);
-  if (a != b) {
-    // Name the first field that differs, so the message says what to undo.
-    std::string field = "(document)";
-    for (auto it = b.begin(); it != b.end(); ++it)
-      if (!a.contains(it.key()) || a[it.key()] != it.value()) { field = it.key(); break; }
-    for (auto it = a.begin(); field == "(document)" && it != a.end(); ++it)
-      if (!b.contains(it.key())) field = it.key();
-    if (field != "(document)" && a.contains(field) && b.contains(field) && a[field].is_object() && b[field].is_object())
-      for (auto it = b[field].begin(); it != b[field].end(); ++it)
-        if (!a[field].contains(it.key()) || a[field][it.key()] != it.value()) { field += "." + it.key(); break; }
+  const std::string field = first_difference(without_extension_fields(parent), without_extension_fields(extension.document));
+  if (!field.empty())
     throw JobError(field, "a continuation changes only time.duration (and name); to change " + field +
                               ", branch from the job instead (insertion.from_job)");
-  }
   if (extension.total_steps() < parent_step) {
     std::ostringstream why;
     why.precision(6);
