@@ -74,17 +74,21 @@ int validate_batch(const std::string& path, bool with_particles, double memory_b
       // The file the service staged for insertion.packing or insertion.from_job.
       if (item.contains("input") && job.insertion.kind == frazil::InsertionSpec::Kind::hdf5 && job.insertion.path.empty())
         job.insertion.path = item["input"].get<std::string>();
-      double n = 0, bytes = 0;
+      double n = 0, bytes = 0, cells = 0;
       if (with_particles) {
         const frazil::ParticleInit init = frazil::insert_particles(job, memory_bytes);
         frazil::check_particles(job, init, memory_bytes);
         n = static_cast<double>(init.size());
         const auto [lo, hi] = std::minmax_element(init.z.begin(), init.z.end());
         const double r_max = *std::max_element(init.radius.begin(), init.radius.end());
-        bytes = frazil::estimate_cost(n, job.sim.domain, r_max, *hi - *lo).total();
+        const frazil::CostEstimate cost = frazil::estimate_cost(n, job.sim.domain, r_max, *hi - *lo);
+        bytes = cost.total();
+        // A step's time follows the cell grid as well as the particles: the service
+        // charges both (issue 27, finding 13).
+        cells = cost.cells;
       }
       out.push_back({{"ok", true}, {"job", job.document}, {"particles", n}, {"steps", job.total_steps()},
-                     {"estimated_bytes", bytes}});
+                     {"estimated_bytes", bytes}, {"cells", cells}});
     } catch (const frazil::JobError& e) {
       out.push_back({{"ok", false}, {"field", e.field()}, {"error", e.why()}});
     }
@@ -168,8 +172,8 @@ int main(int argc, char** argv) {
                        "Memory to check the job against (default: this machine's)")->check(CLI::PositiveNumber);
   validate->add_flag("--batch", batch,
                      "JOB holds a JSON array of {job, input}: a job and, for insertion.packing or .from_job, the "
-                     "file it names; print one JSON array of verdicts, {ok, job, particles, steps, estimated_bytes} "
-                     "or {ok: false, field, error} (the service's validator)");
+                     "file it names; print one JSON array of verdicts, {ok, job, particles, steps, estimated_bytes, "
+                     "cells} or {ok: false, field, error} (the service's validator)");
 
   // impact
   auto* impact = app.add_subcommand("impact", "Simulate one normal (or oblique) collision and print one JSON object");
