@@ -629,9 +629,11 @@ class Dispatcher:
     # ------------------------------------------------------------------ maintenance
 
     def _maintenance_loop(self) -> None:
+        from .wall_time import cancel_overruns
         while not self._stop.wait(1.0):
             try:
                 self.sweep()
+                cancel_overruns(self)  # max_job_wall_s (issue 27, finding 13)
             except Exception:  # noqa: BLE001
                 log.exception("maintenance")
 
