@@ -56,7 +56,9 @@ def new_job(user: Principal, facts: JobFacts, priority: int, now: float, job_id:
     doc = facts.document
     return Job(id=job_id or q.new_job_id(), owner_id=user.id, study_id=study_id, study_index=index, label=label,
                name=(name or str(doc.get("name", "job")))[:200], state=q.QUEUED, priority=priority, document=doc,
-               particles=facts.particles, steps=facts.steps, cost=facts.particle_steps, created_at=now,
+               particles=facts.particles, steps=facts.steps,
+               cost=facts.particle_steps if facts.charged_cost is None else facts.charged_cost,
+               output_bytes=facts.output_bytes, created_at=now,
                updated_at=now, attempt=0, lost=0, requeues=0, progress=0.0, eta_s=-1.0, message="",
                summary=None, summary_step=-1, lineage=facts.lineage, filled_document=facts.full)
 

@@ -220,6 +220,12 @@ class JobFacts:
     # checkpoint.h5, which the worker continues from (docs/service.md, "Continue and branch").
     checkpoint_file: Optional[pathlib.Path] = None
     lineage: Optional[dict] = None  # the job record's lineage (models.Job.lineage)
+    # The neighbour-search grid's cells, as the engine's cost estimate counts them: a
+    # step's time follows them too (issue 27, finding 13).
+    cells: float = 0.0
+    # Set by the admission (api/admission.py, charge): what the quotas count of this job.
+    charged_cost: Optional[float] = None   # particle-steps, the cell grid's included
+    output_bytes: float = 0.0              # the files it is expected to leave in DATA
 
     @property
     def particle_steps(self) -> float:
@@ -265,6 +271,18 @@ def engine_verdicts(items: list[tuple[dict, Optional[pathlib.Path]]], engine_bin
     return out
 
 
+# docs/engine.md, "Bounds": estimated_bytes = particles x (210 + 8 x 140) B + 8 B x cells.
+_PARTICLE_BYTES, _CELL_BYTES = 210.0 + 8 * 140.0, 8.0
+
+
+def verdict_cells(v: dict) -> float:
+    """The cells of a verdict's cost estimate: its `cells`, or (an engine built before
+    issue 27 reports none) what its estimated_bytes holds beyond the particles'."""
+    if "cells" in v:
+        return float(v["cells"])
+    return max(0.0, (float(v.get("estimated_bytes", 0)) - _PARTICLE_BYTES * float(v.get("particles", 0))) / _CELL_BYTES)
+
+
 def analyse_many(items: list[tuple[dict, Optional[pathlib.Path]]], schema_path: str, engine_bin: str,
                  worker_memory_bytes: int) -> list[JobFacts]:
     """Validates job documents (each with its staged input file, or None): the schema here,
@@ -283,7 +301,7 @@ def analyse_many(items: list[tuple[dict, Optional[pathlib.Path]]], schema_path: 
             e.index = k
             raise e
         facts.append(JobFacts(document=doc, full=v["job"], particles=int(v["particles"]), steps=int(v["steps"]),
-                              input_file=path))
+                              input_file=path, cells=verdict_cells(v)))
     return facts
 
 

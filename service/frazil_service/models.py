@@ -53,7 +53,10 @@ class Job(Base):
     document: Mapped[dict] = mapped_column(JSON)
     particles: Mapped[int] = mapped_column(BigInteger)
     steps: Mapped[int] = mapped_column(BigInteger)
-    cost: Mapped[float] = mapped_column(Float)                   # particles x steps, for quotas
+    # For quotas: steps x (particles + cell_step_weight x cells), the charged particle-steps
+    # (issue 27, finding 13); and the bytes its files are expected to take (migration 0004).
+    cost: Mapped[float] = mapped_column(Float)
+    output_bytes: Mapped[Optional[float]] = mapped_column(Float, nullable=True)
     created_at: Mapped[float] = mapped_column(Float, default=time.time)
     started_at: Mapped[Optional[float]] = mapped_column(Float, nullable=True)
     finished_at: Mapped[Optional[float]] = mapped_column(Float, nullable=True)

@@ -75,7 +75,19 @@ class Settings(BaseSettings):
     # --- quotas (non-admin users) and limits
     max_queued_jobs: int = Field(default=1000, ge=1, description="Queued + running jobs per user.")
     max_particle_steps: float = Field(default=2e11, gt=0,
-                                      description="Particles x steps summed over a user's queued + running jobs.")
+                                      description="Charged particle-steps summed over a user's queued + running jobs: "
+                                      "steps x (particles + cell_step_weight x the neighbour-search grid's cells).")
+    # Issue 27, finding 13: a step's time follows the dense cell grid too (4 particles in
+    # a 300 m domain cost thousands of times more per particle-step). Measured 2026-12-24
+    # (AMD EPYC, one thread): 3.7e-11 s per cell-step against 4.1e-9 s per particle-step
+    # of a bed in flight (the cheapest), so a cell-step is charged 0.01 particle-step.
+    cell_step_weight: float = Field(default=0.01, ge=0, description="Particle-steps charged per cell-step.")
+    max_job_wall_s: float = Field(default=3 * 86400.0, gt=0,
+                                  description="Wall time one run of a job may take on a worker; the service cancels "
+                                  "a job running longer (issue 27, finding 13).")
+    max_output_bytes: float = Field(default=float(64 << 30), gt=0,
+                                    description="Expected output bytes (snapshots, checkpoints, series) summed over "
+                                    "a user's jobs that still have files (issue 27, finding 12).")
     max_study_jobs: int = Field(default=500, ge=1)
     max_priority: int = 10
     worker_memory_bytes: int = Field(default_factory=_physical_memory_bytes,
@@ -88,6 +100,12 @@ class Settings(BaseSettings):
     # --- uploaded packings (POST /v1/packings)
     max_upload_bytes: int = Field(default=256 << 20, description="Largest packing upload (413 above).")
     max_packing_particles: int = Field(default=10_000_000, ge=1, description="Most particles in one packing.")
+    # Issue 27, finding 11: a 1.9 KB upload declaring 2 M particles was kept as 112 MB.
+    max_packing_expansion: float = Field(default=16.0, ge=1,
+                                         description="The packing kept may be at most this many times the upload's "
+                                         "bytes (float32 doubles, compression gains the rest).")
+    max_packing_bytes: float = Field(default=float(4 << 30), gt=0,
+                                     description="Bytes of the packings one user keeps, all together.")
 
     @field_validator("zenoh_listen", "zenoh_connect", "fabric_hosts", mode="before")
     @classmethod

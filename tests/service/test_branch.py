@@ -183,7 +183,7 @@ def test_merge_patch_is_rfc_7396_with_the_model_and_wall_rules():
 
 def test_migrations_reach_0003(app_client):
     from frazil_service.migrations import current
-    assert current(app_client.app.state.ctx.db.engine) == "0003"  # 0003: lineage, filled documents
+    assert current(app_client.app.state.ctx.db.engine) >= "0003"  # 0003: lineage, filled documents (and later ones)
 
 
 def test_a_packing_keeps_its_angular_velocities(app_client, tmp_path):

@@ -115,7 +115,8 @@ def test_auth_isolation_and_401(app_factory):
     assert client.get("/healthz").status_code == 200 and client.get("/metrics").status_code == 200
     assert client.get("/v1/me", headers=A).json() == {
         "name": "alice", "is_admin": False, "auth": "token", "queued_or_running": 10,
-        "particle_steps_active": pytest.approx(10 * 144 * 30000), "quota_jobs": settings.max_queued_jobs,
+        # Charged: steps x (particles + 0.01 x the 196 cells of the tiny bed's grid) (issue 27, finding 13).
+        "particle_steps_active": pytest.approx(10 * 30000 * (144 + 0.01 * 196)), "quota_jobs": settings.max_queued_jobs,
         "quota_particle_steps": settings.max_particle_steps}
 
 
@@ -333,7 +334,7 @@ def test_running_job_of_an_engine_that_never_returns_is_requeued(app_factory, tm
 
 def test_migrations_reach_head(app_client):
     from frazil_service.migrations import current
-    assert current(app_client.app.state.ctx.db.engine) == "0003"  # 0003: lineage and filled documents
+    assert current(app_client.app.state.ctx.db.engine) == "0004"  # 0004: expected output bytes (issue 27)
 
 
 def test_series_and_plots_from_the_stream_record_never_the_checkpoint(app_client):
