@@ -54,9 +54,13 @@ def cmd_serve(args) -> int:
 
 
 def _db(args):
+    from . import private_data_dir
     from .db import Database
     s = _settings(args)
-    s.data_dir.mkdir(parents=True, exist_ok=True)
+    # users add may be the first command a lab runs: DATA and frazil.db are private from
+    # the start, as serve makes them (issue 27, finding 16).
+    os.umask(private_data_dir.UMASK)
+    private_data_dir.prepare(s.data_dir, private_data_dir.sqlite_file_of(s.db_url))
     db = Database(s.db_url)
     db.migrate()
     return db

@@ -4,7 +4,6 @@ models.py, created and upgraded by the Alembic migrations in migrations/ (see mi
 from __future__ import annotations
 
 import contextlib
-import pathlib
 import threading
 from typing import Iterator
 
@@ -15,9 +14,11 @@ from sqlalchemy.orm import Session, sessionmaker
 
 def make_engine(url: str) -> Engine:
     if url.startswith("sqlite"):
-        path = url.split("///", 1)[-1]
-        if path and path != ":memory:":
-            pathlib.Path(path).parent.mkdir(parents=True, exist_ok=True)
+        from .private_data_dir import private_sqlite_file, sqlite_file_of
+        path = sqlite_file_of(url)
+        if path is not None:
+            # Made 0600 before SQLite opens it, whoever opens it first (issue 27, finding 16).
+            private_sqlite_file(path)
         eng = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30},
                             pool_size=20, max_overflow=40)
 
