@@ -83,9 +83,10 @@ if(FRAZIL_WITH_ZENOH)
     worker/file_shelf.cpp
     worker/input_fetch.cpp
     worker/sha256.cpp
+    worker/message_mac.cpp
   )
   target_include_directories(frazil_worker PUBLIC worker)
-  find_package(OpenSSL REQUIRED)  # SHA-256 of the files that travel over the fabric
+  find_package(OpenSSL REQUIRED)  # SHA-256 of the files over the fabric; HMAC of statuses and statistics
   target_link_libraries(frazil_worker PUBLIC frazil_core frazil::zenoh frazil::proto OpenSSL::Crypto)
   target_compile_options(frazil_worker PRIVATE -Wall -Wextra)
   target_sources(frazil-engine PRIVATE apps/serve_command.cpp)

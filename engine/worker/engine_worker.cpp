@@ -26,6 +26,7 @@
 #include "frazil/job_input.hpp"
 #include "frazil/run_driver.hpp"
 #include "job_envelope.hpp"
+#include "message_mac.hpp"
 
 namespace frazil::worker {
 
@@ -127,7 +128,7 @@ class JobRun {
       return;
     }
     job_id_ = env.job_id;
-    FramePublisher pub(session_, env.job_id, {opt_.engine_id, env.token});
+    FramePublisher pub(session_, env.job_id, {opt_.engine_id, env.token, message_mac_key(env.control_token)});
     try {
       execute(env, pub);
     } catch (const JobError& e) {
@@ -327,8 +328,14 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
         const JobEnvelope env = parse_envelope(payload);
         flatbuffers::FlatBufferBuilder b;
         const std::string message = "engine busy: " + opt.engine_id + " runs another job";
-        wire::encode_status(b, {.job_id = env.job_id, .state = JobState::Failed, .progress = 0, .eta_s = -1,
-                                .message = message, .engine_id = opt.engine_id, .token = env.token});
+        wire::StatusData busy_status{.job_id = env.job_id, .state = JobState::Failed, .progress = 0, .eta_s = -1,
+                                     .message = message, .engine_id = opt.engine_id, .token = env.token};
+        MessageMac mac{};
+        if (!env.control_token.empty()) {
+          mac = status_mac(message_mac_key(env.control_token), busy_status);
+          busy_status.mac = mac;
+        }
+        wire::encode_status(b, busy_status);
         session.put(keys::job_status(env.job_id), wire::bytes_of(b));
       } catch (const std::exception& e) {
         log("rejected a pushed job while busy: %s%s", e.what());
@@ -346,6 +353,7 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
 
   constexpr long kWorkReplyTimeoutMs = 5000;
   auto next_poll = Clock::now();
+  std::string last_refusal;  // the service's last reason to refuse work, logged once
   std::vector<std::string> finished_over_fabric;
   while (!stop.load()) {
     std::optional<std::string> job;
@@ -366,7 +374,16 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
         // it until its next request re-queues it (proto/keys.md), and a loaded service can
         // take over a second to answer. With no service the get returns at once.
         for (const z::Reply& r : session.get(selector, std::chrono::milliseconds(kWorkReplyTimeoutMs))) {
-          if (!r.is_error && !r.payload.empty()) {
+          if (r.is_error) {
+            // The service refuses work under this id (issue 27, finding 1: the id is bound to
+            // another process's secret): say why once, not every poll.
+            std::string why(r.payload.begin(), r.payload.end());
+            if (why != last_refusal) log("work request refused: %s%s", why);
+            last_refusal = std::move(why);
+            continue;
+          }
+          last_refusal.clear();
+          if (!r.payload.empty()) {
             job = std::string(r.payload.begin(), r.payload.end());
             break;
           }

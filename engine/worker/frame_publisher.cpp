@@ -5,6 +5,8 @@
 
 #include <frazil/keys.hpp>
 
+#include "message_mac.hpp"
+
 #include "frazil/simulation.hpp"
 
 namespace frazil::worker {
@@ -144,9 +146,14 @@ void FramePublisher::loop() {
     const auto t0 = std::chrono::steady_clock::now();
     try {
       for (const OwnedStatus& s : status) {
-        wire::encode_status(small_builder_, {.job_id = job_id_, .state = s.state, .progress = s.progress,
-                                             .eta_s = s.eta_s, .message = s.message,
-                                             .engine_id = assignment_.engine_id, .token = assignment_.token});
+        wire::StatusData data{.job_id = job_id_, .state = s.state, .progress = s.progress, .eta_s = s.eta_s,
+                              .message = s.message, .engine_id = assignment_.engine_id, .token = assignment_.token};
+        MessageMac mac{};
+        if (!assignment_.mac_key.empty()) {
+          mac = status_mac(assignment_.mac_key, data);
+          data.mac = mac;
+        }
+        wire::encode_status(small_builder_, data);
         status_pub_.put(wire::bytes_of(small_builder_));
       }
       for (const OwnedStats& s : stats) {
@@ -159,9 +166,14 @@ void FramePublisher::loop() {
           const int pair = static_cast<int>(ImpactKind::pair), wall = static_cast<int>(ImpactKind::wall);
           impacts = wire::ImpactData{c.speed[pair], c.restitution[pair], c.speed[wall], c.restitution[wall]};
         }
-        wire::encode_stats(small_builder_, {.job_id = job_id_, .step = s.step, .time = s.time, .values = values,
-                                            .engine_id = assignment_.engine_id, .token = assignment_.token,
-                                            .impacts = impacts});
+        wire::StatsData data{.job_id = job_id_, .step = s.step, .time = s.time, .values = values,
+                             .engine_id = assignment_.engine_id, .token = assignment_.token, .impacts = impacts};
+        MessageMac mac{};
+        if (!assignment_.mac_key.empty()) {
+          mac = stats_mac(assignment_.mac_key, data);
+          data.mac = mac;
+        }
+        wire::encode_stats(small_builder_, data);
         stats_pub_.put(wire::bytes_of(small_builder_));
       }
       if (frame) put_frame(*frame, frame->send_radii);

@@ -48,9 +48,12 @@ struct OwnedStatus {
 };
 
 // Who sends, and the token of the assignment (the work reply's): carried by every message.
+// mac_key (message_mac_key of the control token) signs every status and statistic: the
+// token is readable by every viewer (issue 27, finding 10). Empty: no MACs.
 struct Assignment {
   std::string engine_id;
   std::string token;
+  std::string mac_key;
 };
 
 class FramePublisher {

@@ -115,6 +115,15 @@ def examples():
         "values": [{"name": k, "value": v} for k, v in stats[:2]], **assigned(True),
         "impacts": {k: [int(x) for x in v] for k, v in impacts.items()},
     }
+    mac = codec.stats_mac(CONTROL_TOKEN, "job-0001", 2500, 0.0125, stats[:2], ENGINE, TOKEN, impacts)
+    yield "stats_signed", codec.encode_stats("job-0001", 2500, 0.0125, stats[:2], impacts=impacts,
+                                             **assigned(True), mac=mac), {
+        "type": "Statistics", "file_identifier": "FZST", "schema_version": 1,
+        "job_id": "job-0001", "step": 2500, "time": 0.0125,
+        "values": [{"name": k, "value": v} for k, v in stats[:2]], **assigned(True),
+        "impacts": {k: [int(x) for x in v] for k, v in impacts.items()},
+        "mac": mac.hex(), "mac_control_token": CONTROL_TOKEN,
+    }
     yield "stats_assigned", codec.encode_stats("job-0001", 2500, 0.0125, stats[:2], **assigned(True)), {
         "type": "Statistics", "file_identifier": "FZST", "schema_version": 1,
         "job_id": "job-0001", "step": 2500, "time": 0.0125,
@@ -135,6 +144,16 @@ def examples():
     yield "status_assigned", codec.encode_status("job-0001", "running", 0.5, 10.0, "", **assigned(True)), {
         "type": "JobStatus", "file_identifier": "FZJS", "schema_version": 1,
         "job_id": "job-0001", "state": "running", "progress": 0.5, "eta_s": 10.0, "message": "", **assigned(True),
+    }
+
+    # Signed by the assignment (proto/keys.md, "Message MACs"; issue 27, finding 10): the
+    # mac is HMAC-SHA256 under the key derived from CONTROL_TOKEN; both suites check it.
+    msg = "NaN in velocities at step 10001 (particle 17)"
+    mac = codec.status_mac(CONTROL_TOKEN, "job-0001", "failed", 0.5, -1.0, msg, ENGINE, TOKEN)
+    yield "status_signed", codec.encode_status("job-0001", "failed", 0.5, -1.0, msg, **assigned(True), mac=mac), {
+        "type": "JobStatus", "file_identifier": "FZJS", "schema_version": 1,
+        "job_id": "job-0001", "state": "failed", "progress": 0.5, "eta_s": -1.0, "message": msg, **assigned(True),
+        "mac": mac.hex(), "mac_control_token": CONTROL_TOKEN,
     }
 
     yield "engine", codec.encode_announcement("engine-a1b2", "0.1.0+g5472268", 2, "worker-1.local"), {

@@ -21,6 +21,16 @@ One Zenoh session. Callbacks run on Zenoh's threads:
 - A work request under an engine id that still holds running jobs re-queues them only if
   it repeats the secret that engine sent when it got them (so a peer posing as that
   engine cannot take its job away).
+- An engine id is bound to the secret of its first work request (a claim) for as long as
+  that process asks for work or reports on its job; a request under a bound id with
+  another secret is refused with an error reply and gets nothing, idle worker or busy
+  (issue 27, finding 1). A job handed out must hear from its engine within
+  FIRST_STATUS_S, else it goes back to the queue: no job waits for good at progress 0.
+- /v1/engines lists to users only engines that proved themselves (alive and holding a
+  claim), at most MAX_LISTED; the service tracks at most MAX_ENGINES (finding 9).
+- Statuses and statistics must carry the MAC of their fields under the assignment's
+  control token (codec.status_authentic): the token alone is read by every viewer
+  (finding 10).
 - The session is the closed fabric of fabric_config.py: mutual TLS with the role
   certificates of fabric_credentials.py (made under DATA on first start) and the
   access-control rules of the roles.
@@ -46,7 +56,7 @@ import pathlib
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Callable, Optional
 
 from sqlalchemy import select, update
 
@@ -67,6 +77,22 @@ log = logging.getLogger("frazil.dispatch")
 DROP_REASONS = ("bad_key", "undecodable", "wrong_engine", "bad_token", "not_running")
 
 LATE = "late"  # a message of the job's own assignment after the job ended: ignored, not counted
+
+# Issue 27, finding 1: how long an engine id stays bound to its process's secret without a
+# work request or a checked status or statistic from it. An idle worker asks every poll
+# interval (1 s by default), a busy one reports about every second.
+CLAIM_IDLE_S = 30.0
+# A job handed out whose engine sent no checked status or statistic in this long goes back
+# to the queue (counted as an attempt): whoever took it is not running it.
+FIRST_STATUS_S = 60.0
+# Issue 27, finding 9: engines tracked (liveliness tokens and claims), and listed to users.
+MAX_ENGINES = 1024
+MAX_LISTED = 256
+
+
+class WorkRefused(Exception):
+    """A work request the service refuses; its text is the error reply the worker logs."""
+
 
 # How long a checked (job, engine, token) is trusted for statistics and progress without
 # reading the database again; the flush's update is conditional on the token anyway.
@@ -107,6 +133,13 @@ class EngineInfo:
 
 
 @dataclass
+class _Claim:
+    """An engine id bound to one process: the hash of its secret, and when it last spoke."""
+    secret_hash: str
+    seen: float  # time.monotonic()
+
+
+@dataclass
 class _Pending:
     progress: Optional[float] = None
     eta_s: Optional[float] = None
@@ -136,7 +169,10 @@ class Dispatcher:
         self._decls = []
         self.started_at = time.monotonic()
         self.ready = threading.Event()
-        self._verified: dict[str, tuple[str, str, float]] = {}  # job -> (engine, token, checked at)
+        # job -> (engine, token, control token, checked at)
+        self._verified: dict[str, tuple[str, str, str, float]] = {}
+        self._claims: dict[str, _Claim] = {}              # engine id -> its process (finding 1)
+        self._awaiting: dict[str, tuple[str, float]] = {}  # job -> (token, hand-out time): no word yet
         self.credentials = FabricCredentials(settings.fabric_dir)
         self.transfers = FileTransfers(self)
         self.data_id = ""
@@ -206,8 +242,53 @@ class Dispatcher:
             return self._jobs_run.get(engine_id, 0)
 
     def is_alive(self, engine_id: str) -> bool:
+        """Its liveliness token is seen, or (when too many engines are tracked for its token to
+        be) its claim is fresh."""
         with self._lock:
-            return engine_id in self.engines
+            return engine_id in self.engines or self._claim_fresh(engine_id)
+
+    def _claim_fresh(self, engine_id: str) -> bool:
+        claim = self._claims.get(engine_id)
+        return claim is not None and time.monotonic() - claim.seen < CLAIM_IDLE_S
+
+    def _room_for_engine(self) -> bool:
+        """Under self._lock: whether one more engine may be tracked; when full, an engine
+        that never proved itself (no fresh claim) makes room, the oldest first (finding 9)."""
+        if len(self.engines) < MAX_ENGINES:
+            return True
+        unproven = [e for e in self.engines.values() if not self._claim_fresh(e.engine_id)]
+        if not unproven:
+            return False
+        del self.engines[min(unproven, key=lambda e: e.alive_since).engine_id]
+        return True
+
+    def proven(self, engine_id: str) -> bool:
+        """Alive and bound to a process that asks for work or reports on its job: what users
+        see in /v1/engines (issue 27, finding 9)."""
+        with self._lock:
+            return engine_id in self.engines and self._claim_fresh(engine_id)
+
+    def listed_engines(self, everyone: bool) -> list[EngineInfo]:
+        """/v1/engines: for an admin every tracked engine (at most MAX_ENGINES), else the
+        MAX_LISTED longest-alive proven ones; sorted by id."""
+        with self._lock:
+            alive = list(self.engines.values())
+            if not everyone:
+                alive = sorted((e for e in alive if self._claim_fresh(e.engine_id)),
+                               key=lambda e: e.alive_since)[:MAX_LISTED]
+        return sorted(alive, key=lambda e: e.engine_id)
+
+    def _claim_seen(self, engine_id: str, secret_hash: Optional[str]) -> None:
+        """A checked message of a job handed to (engine_id, secret_hash): its claim is fresh
+        (made again after a service restart, from the job's stored secret hash)."""
+        if not secret_hash:
+            return
+        with self._lock:
+            claim = self._claims.get(engine_id)
+            if claim is None and len(self._claims) < MAX_ENGINES:
+                self._claims[engine_id] = _Claim(secret_hash, time.monotonic())
+            elif claim is not None and claim.secret_hash == secret_hash:
+                claim.seen = time.monotonic()
 
     def _on_liveliness(self, sample) -> None:
         import zenoh
@@ -219,6 +300,10 @@ class Dispatcher:
         if sample.kind == zenoh.SampleKind.PUT:
             with self._lock:
                 self._gone.discard(eid)
+                if eid not in self.engines and not self._room_for_engine():
+                    log.warning("engine %s: not tracked, %d engines are (MAX_ENGINES); its work requests "
+                                "still count", eid, len(self.engines))
+                    return
                 if eid not in self.engines:
                     self.engines[eid] = EngineInfo(eid, time.time())
             log.info("engine %s alive", eid)
@@ -226,6 +311,11 @@ class Dispatcher:
         else:
             with self._lock:
                 self.engines.pop(eid, None)
+                # Its process is gone: the id is free for the next process that asks (a
+                # worker restarted with the same --engine-id).
+                self._claims.pop(eid, None)
+                if len(self._gone) > MAX_ENGINES:
+                    self._gone.clear()
                 self._gone.add(eid)  # so a late start-up liveliness get does not revive it
             log.warning("engine %s gone", eid)
             # A worker stopping on SIGTERM publishes status Queued ("interrupted") and then
@@ -254,7 +344,7 @@ class Dispatcher:
             except ValueError:
                 continue
             with self._lock:
-                new = eid not in self.engines and eid not in self._gone
+                new = eid not in self.engines and eid not in self._gone and self._room_for_engine()
                 if new:
                     self.engines[eid] = EngineInfo(eid, time.time())
             if new:
@@ -315,8 +405,16 @@ class Dispatcher:
         except ValueError:
             query.reply(keys.WORK_REQUEST, b"")
             return
+        secret = query.parameters.get("secret") or ""
         try:
-            payload = self.hand_out(eid, query.parameters.get("secret") or "", query.parameters.get("data_id") or "")
+            if not secret:
+                self._drop("wrong_engine")
+                raise WorkRefused(f"a work request must carry the worker's secret (engine_id={eid};secret=...); "
+                                  "frazil-engine serve sends one")
+            payload = self.hand_out(eid, secret, query.parameters.get("data_id") or "")
+        except WorkRefused as e:
+            query.reply_err(str(e).encode())
+            return
         except Exception:  # noqa: BLE001 - never leave a worker without an answer
             log.exception("work request of %s", eid)
             payload = b""
@@ -336,20 +434,29 @@ class Dispatcher:
             info = self.engines.get(eid)
             if info is not None:
                 info.last_request = now
+        presented = secret_hash(secret)
         with self._work_lock, self.db.write() as s:
             stale = s.execute(select(Job).where(Job.state == q.RUNNING, Job.engine_id == eid)).scalars().all()
-            presented = secret_hash(secret)
             if any(not hmac.compare_digest((job.engine_secret_hash or "").encode(), (presented or "").encode())
                    for job in stale):
                 log.warning("work request under engine id %s does not repeat that engine's secret: dropped "
                             "(its running jobs %s stay)", eid, ", ".join(j.id for j in stale))
                 self._drop("wrong_engine")
-                return b""
+                # The running job's process holds the id (also just after a service restart).
+                self._claim_seen(eid, stale[0].engine_secret_hash)
+                if presented is None:
+                    return b""
+                raise WorkRefused(f"engine id {eid} is running a job handed to another worker process; start this "
+                                  "worker with an --engine-id of its own")
+            if presented is not None:
+                self._claim(eid, presented)  # WorkRefused when another process holds eid
             for job in stale:
                 self._resolve_stale(job, eid)
             job = q.pick_next(s, eid, now, engine_secret_hash=presented)
             if job is None:
                 return b""
+            if presented is not None:
+                self._awaiting[job.id] = (job.assignment_token, time.monotonic())
             envelope = {"schema_version": 1, "job_id": job.id, "job": job.document,
                         "token": job.assignment_token, "control_token": job.control_token}
             # A new assignment: what an earlier one had begun to send is void.
@@ -362,6 +469,32 @@ class Dispatcher:
         with self._lock:
             self._jobs_run[eid] = self._jobs_run.get(eid, 0) + 1
         return json.dumps(envelope, separators=(",", ":")).encode()
+
+    def _claim(self, eid: str, presented: str) -> None:
+        """Binds eid to this secret if it is free, refreshes it if it is this secret's, and
+        raises WorkRefused if another process holds it (issue 27, finding 1: a peer asking
+        under an idle worker's id got that worker's job and stranded it)."""
+        now = time.monotonic()
+        with self._lock:
+            claim = self._claims.get(eid)
+            if claim is not None and claim.secret_hash != presented and now - claim.seen < CLAIM_IDLE_S:
+                refused = True
+            else:
+                refused = False
+                if claim is None and len(self._claims) >= MAX_ENGINES:
+                    for other in [k for k, c in self._claims.items() if now - c.seen >= CLAIM_IDLE_S]:
+                        del self._claims[other]
+                    if len(self._claims) >= MAX_ENGINES:
+                        self._drop("wrong_engine")
+                        raise WorkRefused(f"engine id {eid}: {MAX_ENGINES} engines are serving this service "
+                                          "already (MAX_ENGINES); try again later")
+                self._claims[eid] = _Claim(presented, now)
+        if refused:
+            log.warning("work request under engine id %s with another secret than the process that holds that "
+                        "id: refused (someone else asks under %s)", eid, eid)
+            self._drop("wrong_engine")
+            raise WorkRefused(f"engine id {eid} is held by another worker process (its work requests carry another "
+                              f"secret); start this worker with an --engine-id of its own")
 
     def _resolve_stale(self, job: Job, eid: str) -> None:
         if self.transfers.finishing(job.id):
@@ -408,35 +541,53 @@ class Dispatcher:
         return msg
 
     @staticmethod
-    def _mismatch(job: Optional[Job], engine_id: str, token: str) -> Optional[str]:
+    def _mismatch(job: Optional[Job], engine_id: str, token: str,
+                  authentic: Optional[Callable[[str], bool]] = None) -> Optional[str]:
         """Why (engine_id, token) does not hold job now (one of DROP_REASONS), LATE for a
-        late message of the job's own, ended assignment (ignored, not counted), or None."""
+        late message of the job's own, ended assignment (ignored, not counted), or None.
+        `authentic(control_token)` checks the message's MAC (every status and statistic
+        from the fabric: the token alone is read by every viewer; issue 27, finding 10)."""
         if job is None or not job.assignment_token:
             return "not_running"
         if job.engine_id != engine_id:
             return "wrong_engine"
         if not hmac.compare_digest(job.assignment_token.encode(), token.encode()):
             return "bad_token"
+        if authentic is not None and not authentic(job.control_token or ""):
+            return "bad_token"
         if job.state != q.RUNNING:
             return LATE
         return None
 
-    def _holds(self, job_id: str, engine_id: str, token: str) -> Optional[str]:
-        """As _mismatch, from a recent check or the database (no write transaction)."""
+    def _holds(self, job_id: str, engine_id: str, token: str,
+               authentic: Optional[Callable[[str], bool]] = None) -> Optional[str]:
+        """As _mismatch, from a recent check or the database (no write transaction). The MAC
+        is checked on every message, the cached control token as key."""
         now = time.monotonic()
         seen = self._verified.get(job_id)
-        if seen is not None and seen[0] == engine_id and seen[1] == token and now - seen[2] < _VERIFIED_S:
+        if seen is not None and seen[0] == engine_id and seen[1] == token and now - seen[3] < _VERIFIED_S:
+            if authentic is not None and not authentic(seen[2]):
+                return "bad_token"
+            self._heard(job_id, engine_id, seen[4])
             return None
         with self.db.read() as s:
-            row = s.execute(select(Job.state, Job.engine_id, Job.assignment_token)
-                            .where(Job.id == job_id)).first()
-        why = self._mismatch(None if row is None else Job(state=row[0], engine_id=row[1],
-                                                          assignment_token=row[2]), engine_id, token)
+            row = s.execute(select(Job.state, Job.engine_id, Job.assignment_token, Job.control_token,
+                                   Job.engine_secret_hash).where(Job.id == job_id)).first()
+        job = None if row is None else Job(state=row[0], engine_id=row[1], assignment_token=row[2],
+                                           control_token=row[3], engine_secret_hash=row[4])
+        why = self._mismatch(job, engine_id, token, authentic)
         if why is None:
             if len(self._verified) > 10000:
                 self._verified.clear()
-            self._verified[job_id] = (engine_id, token, now)
+            self._verified[job_id] = (engine_id, token, job.control_token or "", now, job.engine_secret_hash)
+            self._heard(job_id, engine_id, job.engine_secret_hash)
         return why
+
+    def _heard(self, job_id: str, engine_id: str, secret_hash: Optional[str]) -> None:
+        """A checked message of the job's assignment: its engine runs it (no longer awaited)
+        and its claim on the engine id is fresh (issue 27, finding 1)."""
+        self._awaiting.pop(job_id, None)
+        self._claim_seen(engine_id, secret_hash)
 
     def _on_status(self, sample) -> None:
         from frazil_proto import codec
@@ -445,7 +596,8 @@ class Dispatcher:
             return
         try:
             why = self.apply_status(st.job_id, st.state_name, st.progress, st.eta_s, st.message,
-                                    engine_id=st.engine_id, token=st.token)
+                                    engine_id=st.engine_id, token=st.token,
+                                    authentic=lambda control_token: codec.status_authentic(st, control_token))
         except Exception:  # noqa: BLE001
             log.exception("status of %s", st.job_id)
             return
@@ -457,14 +609,15 @@ class Dispatcher:
                         st.engine_id, why)
 
     def apply_status(self, job_id: str, state: str, progress: float, eta_s: float, message: str,
-                     engine_id: Optional[str] = None, token: Optional[str] = None) -> Optional[str]:
+                     engine_id: Optional[str] = None, token: Optional[str] = None,
+                     authentic: Optional[Callable[[str], bool]] = None) -> Optional[str]:
         """Applies an engine's status. With a token (every status from Zenoh) it counts only
         when (engine_id, token) holds the running job; returns the drop reason, or None.
         Without one it is trusted (in-process callers)."""
         bound = token is not None
         if state == q.RUNNING:
             if bound:
-                why = self._holds(job_id, engine_id or "", token)
+                why = self._holds(job_id, engine_id or "", token, authentic)
                 if why is not None:
                     return why if why == LATE else self._drop(why)
             with self._pending_lock:
@@ -477,9 +630,10 @@ class Dispatcher:
         with self.db.write() as s:
             job = s.get(Job, job_id)
             if bound:
-                why = self._mismatch(job, engine_id or "", token)
+                why = self._mismatch(job, engine_id or "", token, authentic)
                 if why is not None:
                     return why if why == LATE else self._drop(why)
+                self._heard(job_id, engine_id or "", job.engine_secret_hash)
             if job is None:
                 return None  # deleted here; its files are the API's to remove, never a message's
             if job.state != q.RUNNING:
@@ -572,7 +726,8 @@ class Dispatcher:
         st = self._decode_bound(sample, "stats", codec.decode_stats)
         if st is None:
             return
-        why = self._holds(st.job_id, st.engine_id, st.token)
+        why = self._holds(st.job_id, st.engine_id, st.token,
+                          lambda control_token: codec.stats_authentic(st, control_token))
         if why == LATE:
             return
         if why is not None:
@@ -646,6 +801,29 @@ class Dispatcher:
         orphans = {eid for _, eid in rows if eid and not self.is_alive(eid)}
         for eid in orphans:
             self._engine_lost(eid, f"engine {eid} is not alive (not seen since the service started)")
+        self._requeue_unheard()
+
+    def _requeue_unheard(self) -> None:
+        """Jobs whose engine sent no checked message within FIRST_STATUS_S of taking them go
+        back to the queue (issue 27, finding 1): whoever took the job is not running it, and
+        the job must not wait at progress 0 for good."""
+        now = time.monotonic()
+        late = [(job_id, tok) for job_id, (tok, at) in list(self._awaiting.items()) if now - at > FIRST_STATUS_S]
+        for job_id, tok in late:
+            self._awaiting.pop(job_id, None)
+            with self.db.write() as s:
+                job = s.get(Job, job_id)
+                if job is None or job.state != q.RUNNING or job.assignment_token != tok:
+                    continue
+                eid = job.engine_id
+                self._revoke(job)
+                self.transfers.forget(job.id)
+                new = q.requeue(job, counted=True, max_attempts=self.settings.max_attempts,
+                                reason=f"engine {eid} took the job and sent no status within {FIRST_STATUS_S:.0f} s")
+            self._verified.pop(job_id, None)
+            log.warning("job %s: engine %s sent no status within %.0f s of taking it -> %s",
+                        job_id, eid, FIRST_STATUS_S, new)
+            self._count("requeued" if new == q.QUEUED else "failed_lost")
 
     # ------------------------------------------------------------------ control
 

@@ -70,16 +70,28 @@ def check_stats(s, d):
         assert set(s.impacts) == set(codec.IMPACT_FIELDS) == set(d["impacts"])
         for name, counts in d["impacts"].items():
             assert s.impacts[name].dtype == np.uint64 and s.impacts[name].tolist() == counts, name
+    check_mac(s, d, codec.stats_authentic)
     return codec.encode_stats(s.job_id, s.step, s.time, s.values, engine_id=s.engine_id, token=s.token,
-                              impacts=s.impacts)
+                              impacts=s.impacts, mac=s.mac)
 
 
 def check_status(s, d):
     assert s.job_id == d["job_id"] and s.state_name == d["state"]
     assert (s.progress, s.eta_s, s.message) == (d["progress"], d["eta_s"], d["message"])
     assert (s.engine_id, s.token) == (d.get("engine_id", ""), d.get("token", ""))
+    check_mac(s, d, codec.status_authentic)
     return codec.encode_status(s.job_id, s.state, s.progress, s.eta_s, s.message,
-                               engine_id=s.engine_id, token=s.token)
+                               engine_id=s.engine_id, token=s.token, mac=s.mac)
+
+
+def check_mac(s, d, authentic):
+    """The mac (issue 27, finding 10) is the HMAC of the fields under the example's control
+    token, and no other token's; an example without one has none."""
+    assert s.mac.hex() == d.get("mac", "")
+    if "mac_control_token" in d:
+        assert authentic(s, d["mac_control_token"])
+        assert not authentic(s, "0" * len(d["mac_control_token"]))
+        assert not authentic(s, d["token"])  # the token a viewer reads is not the key
 
 
 def check_announcement(a, d):

@@ -45,7 +45,7 @@ def test_engine_credentials_under_a_real_engines_id_do_not_requeue_its_job(clust
     for selector in (keys.work_request_selector("w1"), keys.work_request_selector("w1", "0" * 32),
                      keys.work_request_selector("w1", "deadbeef")):
         for _ in range(2):
-            assert ask(evil, selector) == [b""]  # "no work", and nothing changed
+            assert ask(evil, selector) == []  # refused (an error reply), and nothing changed
     assert wait_for(lambda: dropped(c)["wrong_engine"] == wrong0 + 6, 10), dropped(c)
     j = c.get(f"/v1/jobs/{victim}").json()
     assert (j["state"], j["engine_id"], j["attempt"], j["lost"]) == ("running", "w1", before["attempt"], 0), j
@@ -76,8 +76,9 @@ def test_a_work_reply_carries_the_assignment_and_binds_it(cluster, attacker):
     assert wait_for(lambda: dropped(c)["bad_token"] == bad0 + 1, 10), dropped(c)
     assert c.get(f"/v1/jobs/{victim}").json()["state"] == "running"
     # Its own job, with its own token, it may report on (that is what an engine is for).
+    mac = codec.status_mac(env["control_token"], mine, "failed", 0, -1, "evil-1 gave up", "evil-1", env["token"])
     evil.put(keys.job_status(mine), codec.encode_status(mine, "failed", 0, -1, "evil-1 gave up",
-                                                        engine_id="evil-1", token=env["token"]),
+                                                        engine_id="evil-1", token=env["token"], mac=mac),
              congestion_control=zenoh.CongestionControl.BLOCK)
     got = cluster.wait_state(c, mine, ("failed",), timeout=20)
     assert got["message"] == "evil-1 gave up"

@@ -4,6 +4,7 @@
 // means C++ and Python build byte-identical messages.
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -44,6 +45,19 @@ std::vector<float> f32(const json& a) {
 
 // engine_id and token (added in v1 later) are optional in the .json descriptions.
 std::string opt(const json& d, const char* field) { return d.value(field, std::string()); }
+
+// A status's or statistic's mac (issue 27, finding 10): bytes in the buffer, hex in the .json.
+std::span<const std::uint8_t> mac_of(const flatbuffers::Vector<std::uint8_t>* mac, const json& d) {
+  std::string hex;
+  if (mac)
+    for (std::uint8_t c : *mac) {
+      char two[3];
+      std::snprintf(two, sizeof two, "%02x", c);
+      hex += two;
+    }
+  EXPECT_EQ(hex, opt(d, "mac"));
+  return mac ? std::span<const std::uint8_t>(mac->data(), mac->size()) : std::span<const std::uint8_t>{};
+}
 
 template <class T>
 std::vector<T> to_vec(std::span<const T> s) {
@@ -119,7 +133,8 @@ std::vector<std::uint8_t> reencode_stats(const w::v1::Statistics& s, const json&
     impacts = w::ImpactData{counts[0], counts[1], counts[2], counts[3]};
   }
   w::encode_stats(b, {.job_id = w::view(s.job_id()), .step = s.step(), .time = s.time(), .values = values,
-                      .engine_id = w::view(s.engine_id()), .token = w::view(s.token()), .impacts = impacts});
+                      .engine_id = w::view(s.engine_id()), .token = w::view(s.token()), .impacts = impacts,
+                      .mac = mac_of(s.mac(), d)});
   auto out = w::bytes_of(b);
   return {out.begin(), out.end()};
 }
@@ -137,7 +152,8 @@ std::vector<std::uint8_t> reencode_status(const w::v1::JobStatus& s, const json&
                        .eta_s = s.eta_s(),
                        .message = w::view(s.message()),
                        .engine_id = w::view(s.engine_id()),
-                       .token = w::view(s.token())});
+                       .token = w::view(s.token()),
+                       .mac = mac_of(s.mac(), d)});
   EXPECT_EQ(w::view(s.engine_id()), opt(d, "engine_id"));
   EXPECT_EQ(w::view(s.token()), opt(d, "token"));
   auto out = w::bytes_of(b);

@@ -10,6 +10,9 @@ identical content (tests/proto/test_wire_examples.py and the C++ wire test check
 """
 from __future__ import annotations
 
+import hashlib
+import hmac
+import struct
 from dataclasses import dataclass, field
 from typing import Iterable, Mapping, Optional, Union
 
@@ -89,6 +92,7 @@ class Stats:
     # Impact statistics of the window ending here (proto/impacts.json): None, or
     # {"pair_speed": (52,) uint64, "pair_restitution": (20,), "wall_speed", "wall_restitution"}.
     impacts: Optional[dict] = None
+    mac: bytes = b""                         # stats_mac of the fields (proto/keys.md, "Message MACs")
 
 
 @dataclass
@@ -100,6 +104,7 @@ class Status:
     message: str = ""
     engine_id: str = ""
     token: str = ""
+    mac: bytes = b""                         # status_mac of the fields (proto/keys.md, "Message MACs")
 
     @property
     def state_name(self) -> str:
@@ -237,7 +242,7 @@ def _impact_columns() -> dict:
 
 def encode_stats(job_id: str, step: int, time: float,
                  values: Union[Mapping[str, float], Iterable[tuple]], engine_id: str = "", token: str = "",
-                 impacts: Optional[Mapping] = None) -> bytes:
+                 impacts: Optional[Mapping] = None, mac: bytes = b"") -> bytes:
     items = list(values.items()) if isinstance(values, Mapping) else list(values)
     counts = None
     if impacts is not None:
@@ -271,6 +276,7 @@ def encode_stats(job_id: str, step: int, time: float,
         for add, off in zip(_IMPACT_ADD, vec_offs):
             add(b, off)
         imp_off = _ic.End(b)
+    mac_off = b.CreateByteVector(bytes(mac)) if mac else None
     _stats.Start(b)
     _stats.AddSchemaVersion(b, SCHEMA_VERSION)
     _stats.AddJobId(b, job)
@@ -283,6 +289,8 @@ def encode_stats(job_id: str, step: int, time: float,
         _stats.AddToken(b, tok_off)
     if imp_off is not None:
         _stats.AddImpacts(b, imp_off)
+    if mac_off is not None:
+        _stats.AddMac(b, mac_off)
     b.Finish(_stats.End(b), file_identifier=STATS_ID)
     return bytes(b.Output())
 
@@ -308,19 +316,21 @@ def decode_stats(buf: Buffer) -> Stats:
                 raise WireError(f"Statistics.impacts.{name}: {a.shape[0]} counts, want {want[name]}")
             impacts[name] = a
     return Stats(job_id=_str(t.JobId()), step=t.Step(), time=t.Time(), values=values,
-                 engine_id=_str(t.EngineId()), token=_str(t.Token()), impacts=impacts)
+                 engine_id=_str(t.EngineId()), token=_str(t.Token()), impacts=impacts,
+                 mac=b"" if t.MacIsNone() else t.MacAsNumpy().tobytes())
 
 
 # ----------------------------------------------------------------------------- job status
 
 def encode_status(job_id: str, state: int, progress: float = 0.0, eta_s: float = -1.0,
-                  message: str = "", engine_id: str = "", token: str = "") -> bytes:
+                  message: str = "", engine_id: str = "", token: str = "", mac: bytes = b"") -> bytes:
     if isinstance(state, str):
         state = job_state_from_name(state)
     b = flatbuffers.Builder(128 + len(message))
     job = b.CreateString(job_id)
     msg = b.CreateString(message)
     eid_off, tok_off = _opt_str(b, engine_id), _opt_str(b, token)
+    mac_off = b.CreateByteVector(bytes(mac)) if mac else None
     _st.Start(b)
     _st.AddSchemaVersion(b, SCHEMA_VERSION)
     _st.AddJobId(b, job)
@@ -332,6 +342,8 @@ def encode_status(job_id: str, state: int, progress: float = 0.0, eta_s: float =
         _st.AddEngineId(b, eid_off)
     if tok_off is not None:
         _st.AddToken(b, tok_off)
+    if mac_off is not None:
+        _st.AddMac(b, mac_off)
     b.Finish(_st.End(b), file_identifier=STATUS_ID)
     return bytes(b.Output())
 
@@ -344,7 +356,88 @@ def decode_status(buf: Buffer) -> Status:
     if state not in JOB_STATE_NAMES:
         raise WireError(f"JobStatus: unknown state {state}")
     return Status(job_id=_str(t.JobId()), state=state, progress=t.Progress(), eta_s=t.EtaS(),
-                  message=_str(t.Message()), engine_id=_str(t.EngineId()), token=_str(t.Token()))
+                  message=_str(t.Message()), engine_id=_str(t.EngineId()), token=_str(t.Token()),
+                  mac=b"" if t.MacIsNone() else t.MacAsNumpy().tobytes())
+
+
+# ----------------------------------------------------------------------------- message MACs
+
+# Issue 27, finding 10: the assignment token travels in every status, statistic and frame,
+# so every viewer (the recorder role) reads it; a token a viewer can read cannot
+# authenticate a status. A status and a statistic also carry `mac`, an HMAC-SHA256 of their
+# fields under a key derived from the assignment's control token, which only the service
+# and the assigned engine hold (it is in the work reply only). The input is a fixed byte
+# layout of the decoded fields (proto/keys.md, "Message MACs"), the same as
+# engine/worker/message_mac.cpp: strings as u32 length + UTF-8, numbers little-endian.
+MAC_KEY_LABEL = b"frazil/v1/message-mac"
+MAC_SIZE = 32
+
+
+def message_mac_key(control_token: str) -> bytes:
+    """The MAC key of an assignment: HMAC-SHA256(control_token, "frazil/v1/message-mac")."""
+    return hmac.new(control_token.encode(), MAC_KEY_LABEL, hashlib.sha256).digest()
+
+
+def _mac_str(value: str) -> bytes:
+    raw = value.encode("utf-8")
+    return struct.pack("<I", len(raw)) + raw
+
+
+def status_mac_input(job_id: str, state: int, progress: float, eta_s: float, message: str,
+                     engine_id: str, token: str) -> bytes:
+    if isinstance(state, str):
+        state = job_state_from_name(state)
+    return (STATUS_ID + _mac_str(job_id) + _mac_str(engine_id) + _mac_str(token)
+            + struct.pack("<bdd", int(state), float(progress), float(eta_s)) + _mac_str(message))
+
+
+def stats_mac_input(job_id: str, step: int, time: float, values: Union[Mapping[str, float], Iterable[tuple]],
+                    engine_id: str, token: str, impacts: Optional[Mapping] = None) -> bytes:
+    items = list(values.items()) if isinstance(values, Mapping) else list(values)
+    parts = [STATS_ID, _mac_str(job_id), _mac_str(engine_id), _mac_str(token),
+             struct.pack("<Qd", int(step), float(time)), struct.pack("<I", len(items))]
+    for name, value in items:
+        parts += [_mac_str(name), struct.pack("<d", float(value))]
+    if impacts is None:
+        parts.append(b"\x00")
+    else:
+        parts.append(b"\x01")
+        for name in IMPACT_FIELDS:
+            a = np.ascontiguousarray(impacts[name], dtype="<u8").reshape(-1)
+            parts += [struct.pack("<I", a.shape[0]), a.tobytes()]
+    return b"".join(parts)
+
+
+def mac_of(key: bytes, data: bytes) -> bytes:
+    return hmac.new(key, data, hashlib.sha256).digest()
+
+
+def status_mac(control_token: str, job_id: str, state, progress: float, eta_s: float, message: str,
+               engine_id: str, token: str) -> bytes:
+    """The `mac` of a status (what an engine sends; tests that play an engine use it)."""
+    return mac_of(message_mac_key(control_token),
+                  status_mac_input(job_id, state, progress, eta_s, message, engine_id, token))
+
+
+def stats_mac(control_token: str, job_id: str, step: int, time: float, values, engine_id: str, token: str,
+              impacts: Optional[Mapping] = None) -> bytes:
+    return mac_of(message_mac_key(control_token),
+                  stats_mac_input(job_id, step, time, values, engine_id, token, impacts))
+
+
+def status_authentic(st: Status, control_token: str) -> bool:
+    """Whether st.mac is the status MAC of st's fields under this assignment's control token."""
+    if not control_token or len(st.mac) != MAC_SIZE:
+        return False
+    want = status_mac(control_token, st.job_id, st.state, st.progress, st.eta_s, st.message, st.engine_id, st.token)
+    return hmac.compare_digest(want, st.mac)
+
+
+def stats_authentic(st: Stats, control_token: str) -> bool:
+    if not control_token or len(st.mac) != MAC_SIZE:
+        return False
+    want = stats_mac(control_token, st.job_id, st.step, st.time, st.values, st.engine_id, st.token, st.impacts)
+    return hmac.compare_digest(want, st.mac)
 
 
 def job_state_from_name(name: str) -> int:

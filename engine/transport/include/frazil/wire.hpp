@@ -80,6 +80,9 @@ struct StatsData {
   std::string_view engine_id;
   std::string_view token;
   std::optional<ImpactData> impacts;  // written only when present (added in v1 later)
+  // HMAC-SHA256 of the fields (proto/keys.md, "Message MACs"; issue 27, finding 10);
+  // written only when non-empty.
+  std::span<const std::uint8_t> mac;
 };
 
 struct StatusData {
@@ -90,6 +93,7 @@ struct StatusData {
   std::string_view message;
   std::string_view engine_id;
   std::string_view token;
+  std::span<const std::uint8_t> mac;  // as StatsData::mac
 };
 
 struct AnnouncementData {
@@ -213,6 +217,8 @@ inline void encode_stats(flatbuffers::FlatBufferBuilder& b, const StatsData& s) 
     ib.add_wall_restitution(wr);
     imp = ib.Finish();
   }
+  flatbuffers::Offset<flatbuffers::Vector<std::uint8_t>> mac;
+  if (!s.mac.empty()) mac = b.CreateVector(s.mac.data(), s.mac.size());
   v1::StatisticsBuilder t(b);
   t.add_schema_version(kSchemaVersion);
   t.add_job_id(job);
@@ -222,6 +228,7 @@ inline void encode_stats(flatbuffers::FlatBufferBuilder& b, const StatsData& s) 
   if (!eid.IsNull()) t.add_engine_id(eid);
   if (!tok.IsNull()) t.add_token(tok);
   if (s.impacts) t.add_impacts(imp);
+  if (!s.mac.empty()) t.add_mac(mac);
   v1::FinishStatisticsBuffer(b, t.Finish());
 }
 
@@ -231,6 +238,8 @@ inline void encode_status(flatbuffers::FlatBufferBuilder& b, const StatusData& s
   auto msg = detail::str(b, s.message);
   auto eid = detail::opt_str(b, s.engine_id);
   auto tok = detail::opt_str(b, s.token);
+  flatbuffers::Offset<flatbuffers::Vector<std::uint8_t>> mac;
+  if (!s.mac.empty()) mac = b.CreateVector(s.mac.data(), s.mac.size());
   v1::JobStatusBuilder t(b);
   t.add_schema_version(kSchemaVersion);
   t.add_job_id(job);
@@ -240,6 +249,7 @@ inline void encode_status(flatbuffers::FlatBufferBuilder& b, const StatusData& s
   t.add_message(msg);
   if (!eid.IsNull()) t.add_engine_id(eid);
   if (!tok.IsNull()) t.add_token(tok);
+  if (!s.mac.empty()) t.add_mac(mac);
   v1::FinishJobStatusBuffer(b, t.Finish());
 }
 

@@ -84,7 +84,34 @@ class JobStatus(object):
             return self._tab.String(o + self._tab.Pos)
         return None
 
-def JobStatusStart(builder): builder.StartObject(8)
+    # JobStatus
+    def Mac(self, j):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(20))
+        if o != 0:
+            a = self._tab.Vector(o)
+            return self._tab.Get(flatbuffers.number_types.Uint8Flags, a + flatbuffers.number_types.UOffsetTFlags.py_type(j * 1))
+        return 0
+
+    # JobStatus
+    def MacAsNumpy(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(20))
+        if o != 0:
+            return self._tab.GetVectorAsNumpy(flatbuffers.number_types.Uint8Flags, o)
+        return 0
+
+    # JobStatus
+    def MacLength(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(20))
+        if o != 0:
+            return self._tab.VectorLen(o)
+        return 0
+
+    # JobStatus
+    def MacIsNone(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(20))
+        return o == 0
+
+def JobStatusStart(builder): builder.StartObject(9)
 def Start(builder):
     return JobStatusStart(builder)
 def JobStatusAddSchemaVersion(builder, schemaVersion): builder.PrependUint16Slot(0, schemaVersion, 0)
@@ -111,6 +138,12 @@ def AddEngineId(builder, engineId):
 def JobStatusAddToken(builder, token): builder.PrependUOffsetTRelativeSlot(7, flatbuffers.number_types.UOffsetTFlags.py_type(token), 0)
 def AddToken(builder, token):
     return JobStatusAddToken(builder, token)
+def JobStatusAddMac(builder, mac): builder.PrependUOffsetTRelativeSlot(8, flatbuffers.number_types.UOffsetTFlags.py_type(mac), 0)
+def AddMac(builder, mac):
+    return JobStatusAddMac(builder, mac)
+def JobStatusStartMacVector(builder, numElems): return builder.StartVector(1, numElems, 1)
+def StartMacVector(builder, numElems):
+    return JobStatusStartMacVector(builder, numElems)
 def JobStatusEnd(builder): return builder.EndObject()
 def End(builder):
     return JobStatusEnd(builder)

@@ -106,7 +106,34 @@ class Statistics(object):
             return obj
         return None
 
-def StatisticsStart(builder): builder.StartObject(8)
+    # Statistics
+    def Mac(self, j):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(20))
+        if o != 0:
+            a = self._tab.Vector(o)
+            return self._tab.Get(flatbuffers.number_types.Uint8Flags, a + flatbuffers.number_types.UOffsetTFlags.py_type(j * 1))
+        return 0
+
+    # Statistics
+    def MacAsNumpy(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(20))
+        if o != 0:
+            return self._tab.GetVectorAsNumpy(flatbuffers.number_types.Uint8Flags, o)
+        return 0
+
+    # Statistics
+    def MacLength(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(20))
+        if o != 0:
+            return self._tab.VectorLen(o)
+        return 0
+
+    # Statistics
+    def MacIsNone(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(20))
+        return o == 0
+
+def StatisticsStart(builder): builder.StartObject(9)
 def Start(builder):
     return StatisticsStart(builder)
 def StatisticsAddSchemaVersion(builder, schemaVersion): builder.PrependUint16Slot(0, schemaVersion, 0)
@@ -136,6 +163,12 @@ def AddToken(builder, token):
 def StatisticsAddImpacts(builder, impacts): builder.PrependUOffsetTRelativeSlot(7, flatbuffers.number_types.UOffsetTFlags.py_type(impacts), 0)
 def AddImpacts(builder, impacts):
     return StatisticsAddImpacts(builder, impacts)
+def StatisticsAddMac(builder, mac): builder.PrependUOffsetTRelativeSlot(8, flatbuffers.number_types.UOffsetTFlags.py_type(mac), 0)
+def AddMac(builder, mac):
+    return StatisticsAddMac(builder, mac)
+def StatisticsStartMacVector(builder, numElems): return builder.StartVector(1, numElems, 1)
+def StartMacVector(builder, numElems):
+    return StatisticsStartMacVector(builder, numElems)
 def StatisticsEnd(builder): return builder.EndObject()
 def End(builder):
     return StatisticsEnd(builder)

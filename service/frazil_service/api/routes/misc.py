@@ -17,7 +17,10 @@ router = APIRouter()
 def engines(user: CurrentUser, ctx: CtxDep):
     if ctx.dispatcher is None:
         return []
-    alive = ctx.dispatcher.alive_engines()
+    # Users see only engines that proved themselves (alive and bound to a process that asks
+    # for work or reports), a bounded number: anyone with an engine certificate can declare
+    # liveliness tokens (issue 27, finding 9). Admins see every tracked engine.
+    alive = ctx.dispatcher.listed_engines(everyone=user.is_admin)
     running: dict = {}
     if user.is_admin:  # another user's job id is theirs to know (issue 15, finding 10)
         with ctx.db.read() as s:
@@ -25,7 +28,7 @@ def engines(user: CurrentUser, ctx: CtxDep):
     return [EngineOut(engine_id=e.engine_id, alive_since=ts(e.alive_since), host=e.host, version=e.version,
                       threads=e.threads, job_id=running.get(e.engine_id), last_request=ts(e.last_request),
                       jobs_run=ctx.dispatcher.jobs_run(e.engine_id))
-            for e in sorted(alive, key=lambda e: e.engine_id)]
+            for e in alive]
 
 
 @router.get("/v1/me", operation_id="get_me", response_model=Me, tags=["users"], summary="Who the token belongs to, and quota use")
