@@ -45,6 +45,8 @@ def _admit(settings, owner_id: int, path) -> None:
     times the upload, and the user's packings together at most max_packing_bytes."""
     upload_bytes = path.stat().st_size
     n, data_bytes = _declared(path)
+    if n > settings.max_packing_particles:
+        return  # packings.read_upload refuses it on its shapes, naming max_packing_particles
     if data_bytes > settings.max_packing_expansion * upload_bytes:
         raise FieldError(422, f"not a usable packing: its {n} particles would be kept as {data_bytes} bytes, "
                          f"{data_bytes / max(upload_bytes, 1):.3g} times the {upload_bytes} bytes uploaded; at most "
