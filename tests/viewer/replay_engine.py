@@ -4,9 +4,10 @@ It speaks the v1 contract of proto/keys.md for one job: publishes frames (radii 
 frame and after a SendRadii control), statistics (every /series row), status (Running with
 progress, then Finished), serves `latest_frame` (always with radii; an error reply before
 the first frame), writes DATA/jobs/{id}/job.json as the engine does, and records the control
-messages it receives. Frames are the result's snapshots, float32 as on the wire. There is no
-service in these tests, so it also answers the service's `announce` query for its job
-(`vouch_for`, which the real-worker test uses too).
+messages it receives. Frames are the result's snapshots, float32 as on the wire, and every
+message carries the assignment's engine id and token as the real worker's do. There is no
+service in these tests, so it also answers the service's `announce` query for its job with
+that assignment (`vouch_for`, which the real-worker test uses too).
 
 Used where no `frazil-engine serve` binary is built; with one, tests/viewer/test_live.py
 also records the real worker.
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import secrets
 import threading
 import time
 from typing import Optional
@@ -72,16 +74,21 @@ class Result:
         return out
 
 
-def vouch_for(session: zenoh.Session, job_id: str, particles: int):
-    """Answers `frazil/v1/announce/jobs/{job_id}` as the service would; keep the result."""
-    payload = announce.encode(announce.Announcement(job_id, particles, "running"))
+def vouch_for(session: zenoh.Session, job_id: str, particles: int, token: str, engine_id: str = "replay"):
+    """Answers `frazil/v1/announce/jobs/{job_id}` as the service would (the job runs on
+    engine_id under that assignment token); keep the result."""
+    payload = announce.encode(announce.Announcement(job_id, particles, "running", engine_id, token))
     return session.declare_queryable(keys.announce(job_id), lambda q: q.reply(keys.announce(job_id), payload))
 
 
 class ReplayEngine:
     def __init__(self, session: zenoh.Session, job_id: str, result: Result, data_dir: pathlib.Path,
-                 serve_latest: bool = True, radii_in_first_frame: bool = True):
+                 serve_latest: bool = True, radii_in_first_frame: bool = True, token: Optional[str] = None,
+                 engine_id: str = "replay"):
         self.session, self.job_id, self.result = session, job_id, result
+        self.token = token or secrets.token_hex(16)
+        self.engine_id = engine_id
+        self.latest_queries = 0
         self.data_dir = pathlib.Path(data_dir)
         self.serve_latest = serve_latest
         self.radii_in_first_frame = radii_in_first_frame
@@ -95,7 +102,7 @@ class ReplayEngine:
         self.frames_sent = 0
         self.control_sub = session.declare_subscriber(keys.job_control(job_id), self._on_control)
         self.queryable = session.declare_queryable(keys.job_latest_frame(job_id), self._on_latest)
-        self.announcer = vouch_for(session, job_id, result.snapshots[0]["positions"].shape[0])
+        self.announcer = vouch_for(session, job_id, result.snapshots[0]["positions"].shape[0], self.token, engine_id)
 
     def _on_control(self, sample):
         c = codec.decode_control(sample.payload.to_bytes())
@@ -106,6 +113,7 @@ class ReplayEngine:
 
     def _on_latest(self, query):
         with self._lock:
+            self.latest_queries += 1
             latest = self._latest
         if latest is None or not self.serve_latest:
             query.reply_err(b"no frame yet")
@@ -115,7 +123,8 @@ class ReplayEngine:
     def _encode(self, snap: dict, radii: bool) -> bytes:
         n = snap["positions"].shape[0]
         return codec.encode_frame(self.job_id, snap["step"], snap["time"], np.arange(n, dtype=np.uint32),
-                                  snap["positions"], snap["velocities"], radii=snap["radii"] if radii else None)
+                                  snap["positions"], snap["velocities"], radii=snap["radii"] if radii else None,
+                                  engine_id=self.engine_id, token=self.token)
 
     def wait_for_subscribers(self, timeout: float = 10.0) -> bool:
         end = time.monotonic() + timeout
@@ -131,7 +140,8 @@ class ReplayEngine:
         (d / "job.json").write_text(json.dumps(self.result.job, indent=2))
 
     def status(self, state, progress: float = 0.0, message: str = "") -> None:
-        self.pub_status.put(codec.encode_status(self.job_id, state, progress, -1.0, message))
+        self.pub_status.put(codec.encode_status(self.job_id, state, progress, -1.0, message,
+                                                engine_id=self.engine_id, token=self.token))
 
     def play(self, start: int = 0, stop: Optional[int] = None, pause_s: float = 0.005) -> int:
         """Publishes events[start:stop]; returns the index after the last one."""
@@ -140,7 +150,8 @@ class ReplayEngine:
         for k in range(start, stop):
             ev = events[k]
             if ev[0] == "stats":
-                self.pub_stats.put(codec.encode_stats(self.job_id, ev[1], ev[2], ev[3]))
+                self.pub_stats.put(codec.encode_stats(self.job_id, ev[1], ev[2], ev[3],
+                                                      engine_id=self.engine_id, token=self.token))
             else:
                 snap = ev[1]
                 with self._lock:

@@ -112,7 +112,10 @@ def test_live_recording_equals_result(tiny_result, net, recorders):
     engine.close()
 
 
-def test_joining_mid_run_logs_the_latest_frame_first(tiny_result, net, recorders):
+def test_joining_mid_run_asks_for_radii_and_never_for_the_latest_frame(tiny_result, net, recorders):
+    """A recorder that joins mid-run draws from the next frame on, asking for radii with
+    SendRadii; it never queries latest_frame (issue 27, finding 7: whoever serves that key
+    would learn every job id the recorder asks about)."""
     session, endpoint, data = net
     job_id = "late-0001"
     result = Result(tiny_result)
@@ -127,20 +130,19 @@ def test_joining_mid_run_logs_the_latest_frame_first(tiny_result, net, recorders
     assert engine.wait_for_subscribers()
     rec.wait_line("subscribed to")
     engine.status(codec.JobState.Running, 0.5)   # the recorder's first message: it opens the job
-    line = rec.wait_line("with the latest frame")
-    assert f"joined at step {events[third][1]['step']}" in line
-    engine.play(third + 1)
+    rec.wait_line(f"job {job_id}: recording to")
+    engine.play(third + 1, pause_s=0.3)          # slow enough for SendRadii to arrive in between
     engine.status(codec.JobState.Finished, 1.0)
     assert rec.wait() == 0, "\n".join(rec.lines)
+    assert engine.latest_queries == 0
+    assert any(c.command == codec.ControlCommand.SendRadii for c in engine.controls)
 
     rrd = data / "jobs" / job_id / "recording.rrd"
     _, snaps, _ = expected_from_result(tiny_result)
     frames = readback.read_frames(rrd)
-    assert [f[1] for f in frames] == [s[1] for s in snaps[2:]]     # the latest, then the rest
-    for (t, step, pos), (_, _, pos_exp) in zip(frames, snaps[2:]):
+    assert [f[1] for f in frames] == [s[1] for s in snaps[3:]]     # the frames after the join
+    for (t, step, pos), (_, _, pos_exp) in zip(frames, snaps[3:]):
         np.testing.assert_array_equal(pos, pos_exp)
-    # Radii came with the latest_frame reply: no SendRadii needed, radii logged.
-    assert engine.controls == []
     assert readback.read_component(rrd, layout.PARTICLES, "Radius", static=False)
     # Series from the join on: each value is the result's value at that time.
     series, _, _ = expected_from_result(tiny_result)
@@ -326,12 +328,13 @@ def test_records_the_real_worker(tmp_path, net, recorders):
     try:
         assert token_seen.wait(30), "the worker never declared its liveliness token"
         job_id = "worker-0001"
-        announcer = vouch_for(session, job_id, 48)          # TINY_JOB's 4 x 4 x 3 grid
+        token = "a1" * 16
+        announcer = vouch_for(session, job_id, 48, token, engine_id)   # TINY_JOB's 4 x 4 x 3 grid
         rec = Recorder(endpoint, data, "--job", job_id, "--exit-when-done")
         recorders.append(rec)
         rec.wait_line("subscribed to")
         time.sleep(0.5)
-        envelope = {"schema_version": 1, "job_id": job_id, "job": TINY_JOB}
+        envelope = {"schema_version": 1, "job_id": job_id, "job": TINY_JOB, "token": token}
         session.put(keys.engine_jobs(engine_id), json.dumps(envelope).encode())
         assert rec.wait(120) == 0, "\n".join(rec.lines)
     finally:

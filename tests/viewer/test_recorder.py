@@ -30,7 +30,7 @@ def frame(job, step, t, radii=True, ids=None):
 
 
 class Fake(LiveRecorder):
-    """No Zenoh session: latest_frame finds nothing; SendRadii requests are counted; the
+    """No Zenoh session: SendRadii requests are counted; the
     service vouches for every job id in `known` (each with N particles)."""
 
     def __init__(self, *a, known=None, **kw):
@@ -43,6 +43,7 @@ class Fake(LiveRecorder):
         self.asked.append(job_id)
         if self.known is not None and job_id not in self.known:
             return None
+        self._trusted.add(job_id)       # these messages carry no assignment token
         return announce.Announcement(job_id, N, "running")
 
     def send_radii_request(self, job_id):

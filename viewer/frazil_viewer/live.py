@@ -8,36 +8,58 @@ queue the newest is dropped and counted; statistics and status are never dropped
 A job's recording opens at its first message, once the service has vouched for the job:
 the recorder asks `frazil/v1/announce/jobs/{id}` (frazil_proto.announce) and records no job
 the service does not know (messages for an id it refused are skipped and counted, and the
-id is asked about again at most once a second). The reply's particle count bounds the
-particle ids of the job's frames: a frame with a larger id is skipped, never sized for.
-The recording is DATA/jobs/{id}/recording.rrd, written
+id is asked about again at most once a second). Every half second it also asks the same
+queryable on the scope's wildcard, which lists the running jobs: a job on that list is
+known before its first message arrives.
+
+Only the job's current assignment is recorded (issue 27, finding 6): the service's reply
+names the assignment's token, and a frame, statistic or status counts only if it carries
+that token. An engine certificate cannot read it (only the service and the assigned engine
+know it; only the recorder role may ask the announce queryable), so messages it puts on
+another job's keys are skipped. A job re-queued to another engine has a new assignment: once
+the service's list shows its token (within LIST_POLL_S), only its messages count.
+
+Memory is bounded across jobs (finding 8): messages of ids not yet vouched for share a small
+lane (MAX_UNVOUCHED_PENDING messages, MAX_UNVOUCHED_BYTES), queued frames of all jobs
+together at most MAX_QUEUED_FRAME_BYTES, and everything queued at most MAX_QUEUED_BYTES;
+past these, messages are dropped in Zenoh's thread, before a copy is kept, and counted.
+Ids the service has not listed cost at most NEW_ID_QUERIES_PER_S queries a second.
+
+The reply's particle count bounds the particle ids of the job's frames: a frame with a
+larger id is skipped, never sized for. The recording is DATA/jobs/{id}/recording.rrd, written
 append-only with its index recording.json (frazil_proto.recording_index): every few tenths
 of a second what has been logged is committed, and a reader takes the committed prefix, a
 valid .rrd at any moment. A recording that exists already (the recorder restarted, the job
 was re-queued, or it resumes on another worker) gains a new segment; nothing committed is
 ever dropped. Where another live recorder holds recording.rrd, this one writes
-recording.1.rrd (.2, ...) instead. Before anything else the recorder asks the
-engine for `latest_frame` (its reply carries radii) and logs it, so a recorder that joins
-mid-run draws at once. A frame without radii for particles whose radii were never seen
-makes it send `SendRadii` on the job's control key (at most once a second). The job
-document comes from DATA/jobs/{id}/job.json, which the engine writes as it starts; it is
-polled until it appears. A Finished, Failed or Cancelled status closes the file once no
+recording.1.rrd (.2, ...) instead. The recorder never queries `latest_frame` (finding 7:
+an engine certificate may serve that key for every job and would learn each id asked for):
+a frame without radii for particles whose radii were never seen (a recorder that joins
+mid-run) makes it send `SendRadii` on the job's control key (at most once a second). The
+job document comes from DATA/jobs/{id}/job.json, which the engine writes as it starts; it
+is polled until it appears. A Finished, Failed or Cancelled status closes the file once no
 message of the job has come for `linger_s` (frames may arrive after the status: ordering
 holds per key only); the file is then flushed, complete, and its index says final.
+
+A job folder that disappears (the job was deleted; findings 14, 15) abandons that job's
+recording: the recorder goes on with every other job, never re-creates the folder, and
+removes what it wrote for a job the service no longer knows.
 """
 from __future__ import annotations
 
+import hmac
 import json
 import logging
 import pathlib
 import queue
 import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Optional
 
 from frazil_proto import announce, codec, keys
-from frazil_proto.recording_index import RECORDING_NAME, complete_length
+from frazil_proto.recording_index import RECORDING_NAME, complete_length, index_path
 
 from . import colormap
 from .recording import JobRecording
@@ -49,6 +71,16 @@ TOPICS = ("frames", "stats", "status")
 MAX_PARALLEL_RECORDINGS = 8                # recording.rrd, recording.1.rrd, ... of one job
 REFUSED_RETRY_S = 1.0                      # ask the service again about an id it refused
 MAX_REFUSED_IDS = 4096                     # the refused ids remembered (a flood of made-up ids)
+# Issue 27, finding 8: the queue's bounds across jobs (a per-key bound let made-up ids
+# queue everything sent: 400-620 MB per 0.5 GB).
+MAX_UNVOUCHED_PENDING = 64                 # queued messages of ids the recorder does not know yet
+MAX_UNVOUCHED_BYTES = 16 << 20
+MAX_QUEUED_FRAME_BYTES = 256 << 20         # every job's queued frames together
+MAX_QUEUED_BYTES = 512 << 20               # everything queued (statistics and status included)
+NEW_ID_QUERIES_PER_S = 20.0                # announce queries for ids not on the service's list
+LIST_POLL_S = 0.5                          # how often the service's list of running jobs is asked for
+TOKEN_RECHECK_S = 1.0                      # an unopened job's assignment asked again at most this often
+MAX_CLOSED_REMEMBERED = 10000
 
 
 @dataclass(frozen=True)
@@ -77,6 +109,15 @@ class Scope:
             return job_id.startswith(self.ident + ".") and len(job_id) > len(self.ident) + 1
         return True
 
+    def announce_key(self) -> str:
+        """The service's announce queryable for this scope: one job, or a wildcard that
+        lists the scope's running jobs."""
+        if self.kind == "job":
+            return keys.announce(self.ident)
+        if self.kind == "study":
+            return f"{keys.ANNOUNCE_JOBS}/{self.ident}.$*"
+        return keys.ANNOUNCE_WILDCARD
+
 
 @dataclass
 class _Job:
@@ -91,6 +132,7 @@ class _Job:
     doc_failures: int = 0
     radii_requested: float = -1e9
     radii_requests: int = 0
+    token: str = ""                        # the assignment whose messages count
 
 
 @dataclass
@@ -102,6 +144,9 @@ class Counters:
     closed: int = 0
     radii_requests: int = 0
     unannounced: int = 0                   # messages for jobs the service does not vouch for
+    forged: int = 0                        # messages without the job's assignment token
+    overflow: int = 0                      # messages dropped by the queue's bounds across jobs
+    abandoned: int = 0                     # recordings whose folder disappeared
     late: dict = field(default_factory=dict)   # job id -> messages after its file was closed
 
 
@@ -127,28 +172,41 @@ class LiveRecorder:
     def __init__(self, scope: Scope, data_dir, *, zenoh_config=None, session=None,
                  connect: Optional[str] = None, speed_max: float = colormap.SPEED_MAX,
                  linger_s: float = 1.0, max_pending_frames: int = 8, latest_timeout_s: float = 2.0,
-                 job_json_poll_s: float = 0.5):
+                 job_json_poll_s: float = 0.5, list_poll_s: float = LIST_POLL_S):
         self.scope = scope
         self.data_dir = pathlib.Path(data_dir)
         self.connect = connect
         self.speed_max = speed_max
         self.linger_s = linger_s
         self.max_pending_frames = max_pending_frames
-        self.latest_timeout_s = latest_timeout_s
+        self.latest_timeout_s = latest_timeout_s      # how long a query of the service waits
         self.job_json_poll_s = job_json_poll_s
+        self.list_poll_s = list_poll_s
         self.counters = Counters()
         self.jobs: dict[str, _Job] = {}
-        self.closed: dict[str, pathlib.Path] = {}     # job id -> its finished recording
+        self.closed: "OrderedDict[str, pathlib.Path]" = OrderedDict()   # job id -> its finished recording
         self._queue: "queue.Queue" = queue.Queue()
-        self._pending: dict[str, int] = {}
+        self._pending: dict[str, int] = {}   # frames key -> its frames queued now
         self._dropped: dict[str, int] = {}   # frames key -> frames dropped there (the queue was full)
         self._pending_lock = threading.Lock()
+        self._unvouched_n = 0                # queued messages of ids not vouched for, and their bytes
+        self._unvouched_bytes = 0
+        self._frame_bytes = 0                # queued frames' bytes (all jobs)
+        self._queued_bytes = 0               # everything queued
         self._zenoh_config = zenoh_config
         self.announced: dict[str, announce.Announcement] = {}
+        self._listed: dict[str, announce.Announcement] = {}   # the service's running jobs (replaced whole)
         self._refused: dict[str, float] = {}       # job id -> when the service last said no
+        self._rechecked: dict[str, float] = {}     # job id -> when its assignment was last asked for
+        self._trusted: set = set()                 # vouched for by the caller (bench), not the service
+        self._gone: "OrderedDict[str, None]" = OrderedDict()   # abandoned: the folder disappeared
+        self._query_budget = NEW_ID_QUERIES_PER_S
+        self._query_budget_at = time.monotonic()
         self.session = session
         self._own_session = session is None
         self._subs = []
+        self._stop_listing = threading.Event()
+        self._lister: Optional[threading.Thread] = None
 
     # ------------------------------------------------------------------ zenoh side
 
@@ -161,74 +219,164 @@ class LiveRecorder:
             elif not isinstance(conf, zenoh.Config):
                 conf = zenoh.Config.from_file(str(conf))
             self.session = zenoh.open(conf)
+        self.refresh_listed()
         for topic in TOPICS:
             self._subs.append(self.session.declare_subscriber(self.scope.key(topic), self._callback(topic)))
+        self._lister = threading.Thread(target=self._list_loop, name="frazil-record-list", daemon=True)
+        self._lister.start()
         log.info("subscribed to %s; recordings go to %s/jobs/{id}/%s",
                  ", ".join(self.scope.key(t) for t in TOPICS), self.data_dir, RECORDING_NAME)
+
+    def _is_vouched(self, job_id: Optional[str]) -> bool:
+        return job_id is not None and (job_id in self.announced or job_id in self._listed)
 
     def _callback(self, topic: str):
         def on_sample(sample):
             try:
                 key = str(sample.key_expr)
-                data = sample.payload.to_bytes()
+                size = len(sample.payload)
             except Exception as exc:  # never let a bad sample reach zenoh's thread
-                self._queue.put(("bad", None, f"unreadable sample: {exc}"))
+                self._put_bad(f"unreadable sample: {exc}")
                 return
-            if topic == "frames":
-                with self._pending_lock:
+            try:
+                job_id = keys.parse_job_key(key)[0]
+            except ValueError:
+                job_id = None
+            vouched = self._is_vouched(job_id)
+            with self._pending_lock:
+                # Issue 27, finding 8: bounds across jobs, applied before the payload is
+                # even copied out of Zenoh's buffer.
+                if not vouched:
+                    if self._unvouched_n >= MAX_UNVOUCHED_PENDING or \
+                            self._unvouched_bytes + size > MAX_UNVOUCHED_BYTES:
+                        self.counters.overflow += 1
+                        return
+                    self._unvouched_n += 1
+                    self._unvouched_bytes += size
+                elif topic == "frames":
                     n = self._pending.get(key, 0)
-                    if n >= self.max_pending_frames:
+                    if n >= self.max_pending_frames or self._frame_bytes + size > MAX_QUEUED_FRAME_BYTES:
                         self.counters.dropped_frames += 1
-                        self._dropped[key] = self._dropped.get(key, 0) + 1
+                        if key in self._dropped or len(self._dropped) < MAX_REFUSED_IDS:
+                            self._dropped[key] = self._dropped.get(key, 0) + 1
                         return
                     self._pending[key] = n + 1
-            self._queue.put((topic, key, data))
+                    self._frame_bytes += size
+                elif self._queued_bytes + size > MAX_QUEUED_BYTES:
+                    self.counters.overflow += 1
+                    return
+                self._queued_bytes += size
+            try:
+                data = sample.payload.to_bytes()
+            except Exception as exc:
+                data = b""
+                self._put_bad(f"unreadable sample on {key}: {exc}")
+            self._queue.put((topic, key, data, vouched, size))
         return on_sample
 
-    def query_latest_frame(self, job_id: str) -> Optional[codec.Frame]:
+    def _put_bad(self, why: str) -> None:
+        with self._pending_lock:
+            if self._unvouched_n >= MAX_UNVOUCHED_PENDING:
+                self.counters.overflow += 1
+                return
+            self._unvouched_n += 1
+        self._queue.put(("bad", None, why.encode(), False, 0))
+
+    def _release(self, topic: str, key: str, vouched: bool, size: int) -> None:
+        """The queue's accounting of one item taken off it."""
+        with self._pending_lock:
+            self._queued_bytes -= size
+            if not vouched:
+                self._unvouched_n -= 1
+                self._unvouched_bytes -= size
+            elif topic == "frames":
+                self._frame_bytes -= size
+                n = self._pending.get(key, 1) - 1
+                if n > 0:
+                    self._pending[key] = n
+                else:
+                    self._pending.pop(key, None)
+
+    def _ask(self, key: str) -> tuple[list, bool]:
+        """The announcements the service replies with for `key`, and whether it said no
+        (an error reply) rather than nothing at all."""
+        found, refused = [], False
         if self.session is None:
-            return None
+            return found, refused
         try:
-            replies = self.session.get(keys.job_latest_frame(job_id), timeout=self.latest_timeout_s)
-            for reply in replies:
-                if reply.ok is not None:
-                    return codec.decode_frame(reply.ok.payload.to_bytes())
-                log.debug("job %s: latest_frame: %s", job_id, reply.err.payload.to_string())
-        except codec.WireError as exc:
-            self._skip(f"job {job_id}: latest_frame reply: {exc}")
+            for reply in self.session.get(key, timeout=self.latest_timeout_s):
+                if reply.ok is None:
+                    refused = True
+                    log.debug("%s: %s", key, reply.err.payload.to_string())
+                    continue
+                try:
+                    found.append(announce.decode(reply.ok.payload.to_bytes()))
+                except ValueError as exc:
+                    self._skip(f"{key}: {exc}")
         except Exception as exc:
-            log.warning("job %s: latest_frame query failed: %s", job_id, exc)
-        return None
+            log.warning("%s: announce query failed: %s", key, exc)
+        return found, refused
 
     def query_announcement(self, job_id: str) -> Optional[announce.Announcement]:
         """The service's word on a job id; None if it does not know it (or cannot be asked)."""
-        if self.session is None:
-            return None
-        try:
-            for reply in self.session.get(keys.announce(job_id), timeout=self.latest_timeout_s):
-                if reply.ok is not None:
-                    a = announce.decode(reply.ok.payload.to_bytes())
-                    if a.job_id == job_id:
-                        return a
-                    self._skip(f"announce/{job_id}: the reply is for job {a.job_id!r}")
-                else:
-                    log.debug("job %s: announce: %s", job_id, reply.err.payload.to_string())
-        except ValueError as exc:
-            self._skip(f"announce/{job_id}: {exc}")
-        except Exception as exc:
-            log.warning("job %s: announce query failed: %s", job_id, exc)
+        found, _ = self._ask(keys.announce(job_id))
+        for a in found:
+            if a.job_id == job_id:
+                return a
+            self._skip(f"announce/{job_id}: the reply is for job {a.job_id!r}")
         return None
 
-    def vouch(self, a: announce.Announcement) -> None:
-        """Records a job without asking the service (the caller made the data: bench)."""
-        self.announced[a.job_id] = a
+    def service_forgot(self, job_id: str) -> bool:
+        """Whether the service says it has no such job (deleted), as opposed to no answer."""
+        if self.session is None:
+            return False
+        found, refused = self._ask(keys.announce(job_id))
+        return refused and not any(a.job_id == job_id for a in found)
 
-    def _announcement(self, job_id: str, now: float) -> Optional[announce.Announcement]:
-        a = self.announced.get(job_id)
-        if a is not None:
-            return a
+    def refresh_listed(self) -> None:
+        """Asks the service for the scope's running jobs (one reply per job)."""
+        if self.session is None:
+            return
+        found, refused = self._ask(self.scope.announce_key())
+        listed = {a.job_id: a for a in found if a.token and self.scope.matches(a.job_id)}
+        if found or refused or not self._listed:
+            self._listed = listed
+
+    def _list_loop(self) -> None:
+        while not self._stop_listing.wait(self.list_poll_s):
+            try:
+                self.refresh_listed()
+            except Exception as exc:  # the session is closing
+                log.debug("listing running jobs: %s", exc)
+
+    def vouch(self, a: announce.Announcement) -> None:
+        """Records a job without asking the service (the caller made the data: bench);
+        its messages must carry a.token (empty: none)."""
+        self.announced[a.job_id] = a
+        self._trusted.add(a.job_id)
+
+    def _query_allowed(self, now: float) -> bool:
+        """A token bucket for queries about ids that are not on the service's list."""
+        elapsed = max(0.0, now - self._query_budget_at)     # callers may pass their own clock
+        self._query_budget = min(NEW_ID_QUERIES_PER_S, self._query_budget + elapsed * NEW_ID_QUERIES_PER_S)
+        self._query_budget_at = now
+        if self._query_budget < 1.0:
+            return False
+        self._query_budget -= 1.0
+        return True
+
+    def _announcement(self, job_id: str, now: float, fresh: bool = False) -> Optional[announce.Announcement]:
+        """The service's word on job_id: remembered, listed, or asked now (`fresh`: asked
+        now, whatever is remembered)."""
+        if not fresh:
+            a = self.announced.get(job_id) or self._listed.get(job_id)
+            if a is not None:
+                self.announced[job_id] = a
+                return a
         refused = self._refused.get(job_id)
         if refused is not None and now - refused < REFUSED_RETRY_S:
+            return None
+        if not self._query_allowed(now):
             return None
         a = self.query_announcement(job_id)
         if a is None:
@@ -258,11 +406,8 @@ class LiveRecorder:
         """Decodes and logs one message (the processing path; also fed directly by bench)."""
         now = time.monotonic() if now is None else now
         if topic == "bad":
-            self._skip(data)
+            self._skip(data.decode(errors="replace") if isinstance(data, bytes) else data)
             return
-        if topic == "frames":
-            with self._pending_lock:
-                self._pending[key] = max(0, self._pending.get(key, 1) - 1)
         self.counters.messages += 1
         try:
             job_id, key_topic = keys.parse_job_key(key)
@@ -271,6 +416,10 @@ class LiveRecorder:
             return
         if key_topic != topic or not self.scope.matches(job_id):
             self._skip(f"{key}: not a {topic} key of {self.scope.key(topic)}")
+            return
+        if job_id not in self.jobs and job_id not in self.closed and job_id not in self._gone \
+                and self._announcement(job_id, now) is None:
+            self.counters.unannounced += 1      # not even decoded (finding 8: made-up ids cost little)
             return
         try:
             if topic == "frames":
@@ -287,6 +436,8 @@ class LiveRecorder:
             return
         job = self._job_for(job_id, msg, now)
         if job is None:
+            return
+        if not self._of_assignment(job_id, job, msg, now):
             return
         job.last_message = now
         if topic == "frames" and not self._ids_fit(key, job, msg):
@@ -305,6 +456,33 @@ class LiveRecorder:
                     job.terminal_at = None
         except Exception as exc:
             self._skip(f"{key}: could not log it: {type(exc).__name__}: {exc}")
+
+    @staticmethod
+    def _token_is(msg, token: str) -> bool:
+        return hmac.compare_digest(str(msg.token).encode(), token.encode())
+
+    def _forged(self, job_id: str, msg, why: str) -> None:
+        self.counters.forged += 1
+        if self.counters.forged <= 100 or self.counters.forged % 1000 == 0:
+            log.warning("job %s: skipped a %s from engine %r: %s (%d so far)", job_id, type(msg).__name__.lower(),
+                        msg.engine_id, why, self.counters.forged)
+
+    def _of_assignment(self, job_id: str, job: _Job, msg, now: float) -> bool:
+        """Issue 27, finding 6: whether msg carries the token of the job's current
+        assignment. Another token counts only once the service lists it as the job's
+        assignment (the job went to another engine); the processing path asks nothing
+        for it, so forged messages cost no query."""
+        if self._token_is(msg, job.token):
+            return True
+        listed = self._listed.get(job_id)
+        if listed is not None and listed.token and listed.token != job.token and self._token_is(msg, listed.token):
+            log.info("job %s: a new assignment (engine %s): only its messages count from now on",
+                     job_id, listed.engine_id)
+            job.token = listed.token
+            self.announced[job_id] = listed
+            return True
+        self._forged(job_id, msg, "not the token of the job's current assignment")
+        return False
 
     def _ids_fit(self, where: str, job: _Job, frame: codec.Frame) -> bool:
         top = int(frame.ids.max()) if frame.ids.shape[0] else -1
@@ -325,21 +503,43 @@ class LiveRecorder:
         except Exception as exc:
             log.warning("job %s: SendRadii failed: %s", job_id, exc)
 
+    def _remember_closed(self, job_id: str, path: pathlib.Path) -> None:
+        self.closed[job_id] = path
+        self.closed.move_to_end(job_id)
+        while len(self.closed) > MAX_CLOSED_REMEMBERED:
+            self.closed.popitem(last=False)
+
     def _job_for(self, job_id: str, msg, now: float) -> Optional[_Job]:
         job = self.jobs.get(job_id)
         if job is not None:
             return job
         is_status = isinstance(msg, codec.Status)
         restart = is_status and msg.state in (codec.JobState.Queued, codec.JobState.Running)
-        if job_id in self.closed and not restart:
+        if (job_id in self.closed and not restart) or job_id in self._gone:
             n = self.counters.late.get(job_id, 0) + 1
+            if len(self.counters.late) >= MAX_REFUSED_IDS and job_id not in self.counters.late:
+                self.counters.late.clear()
             self.counters.late[job_id] = n
             if n == 1:
                 log.warning("job %s: messages after its recording was closed are skipped", job_id)
             return None
         vouched = self._announcement(job_id, now)
+        listed = self._listed.get(job_id)
+        if vouched is not None and listed is not None and self._token_is(msg, listed.token):
+            vouched = self.announced[job_id] = listed
+        elif vouched is not None and not self._token_is(msg, vouched.token) \
+                and now - self._rechecked.get(job_id, -1e9) >= TOKEN_RECHECK_S:
+            # Perhaps a newer assignment than the one remembered: the service's word now.
+            if len(self._rechecked) >= MAX_REFUSED_IDS:
+                self._rechecked.clear()
+            self._rechecked[job_id] = now
+            vouched = self._announcement(job_id, now, fresh=True) or vouched
         if vouched is None:
             self.counters.unannounced += 1
+            return None
+        if not (vouched.token or job_id in self._trusted) or not self._token_is(msg, vouched.token):
+            # Issue 27, finding 6: no assignment (the job is queued), or another one's token.
+            self._forged(job_id, msg, "not the token of the job's current assignment; no recording opened")
             return None
         jdir = self.data_dir / "jobs" / job_id
         path = jdir / RECORDING_NAME
@@ -349,23 +549,20 @@ class LiveRecorder:
             # A finished job announced again (e.g. re-sent to a worker that found its result):
             # its recording is already complete, keep it.
             log.info("job %s: %s, and %s is final: kept", job_id, msg.state_name, path)
-            self.closed[job_id] = path
+            self._remember_closed(job_id, path)
             return None
         try:
             rec = open_recording(job_id, jdir, connect=self.connect, speed_max=self.speed_max)
         except (RecordingBusy, OSError, ValueError) as exc:
             self._skip(f"job {job_id}: cannot open its recording: {exc}")
             return None
-        job = _Job(rec=rec, dir=jdir, particles=vouched.particles, opened=now, last_message=now)
+        job = _Job(rec=rec, dir=jdir, particles=vouched.particles, opened=now, last_message=now,
+                   token=vouched.token)
         self.jobs[job_id] = job
         self.closed.pop(job_id, None)
         self.counters.opened += 1
         log.info("job %s: recording to %s (segment %d)", job_id, rec.path, rec.segments)
         self._load_job_doc(job_id, job, now)
-        latest = self.query_latest_frame(job_id)
-        if latest is not None and latest.job_id == job_id and self._ids_fit("latest_frame", job, latest):
-            rec.log_frame(latest)
-            log.info("job %s: joined at step %d (t = %.4g s) with the latest frame", job_id, latest.step, latest.time)
         return job
 
     def _load_job_doc(self, job_id: str, job: _Job, now: float) -> None:
@@ -389,25 +586,73 @@ class LiveRecorder:
     def housekeeping(self, now: Optional[float] = None) -> None:
         now = time.monotonic() if now is None else now
         for job_id, job in list(self.jobs.items()):
-            if not job.doc_loaded and now >= job.doc_next_check:
-                self._load_job_doc(job_id, job, now)
-            if job.terminal_at is not None and now - max(job.terminal_at, job.last_message) >= self.linger_s:
-                self.close_job(job_id)
-            else:
-                job.rec.commit()
+            try:
+                if not job.doc_loaded and now >= job.doc_next_check:
+                    self._load_job_doc(job_id, job, now)
+                if job.terminal_at is not None and now - max(job.terminal_at, job.last_message) >= self.linger_s:
+                    self.close_job(job_id)
+                else:
+                    job.rec.commit()
+            except OSError as exc:
+                # Issue 27, findings 14 and 15: the job's folder went (the job was deleted);
+                # that job's recording ends here, every other one goes on.
+                self._abandon(job_id, exc)
+
+    def _abandon(self, job_id: str, exc: BaseException) -> None:
+        """Ends a recording whose file cannot be written (its folder disappeared): closes
+        it without re-creating anything, and removes what is left of it if the service no
+        longer knows the job."""
+        job = self.jobs.pop(job_id, None)
+        if job is None:
+            return
+        try:
+            job.rec.close(final=False)
+        except Exception as close_exc:  # noqa: BLE001  the file is gone: nothing more to write
+            log.debug("job %s: closing an abandoned recording: %s", job_id, close_exc)
+        self.announced.pop(job_id, None)
+        self._gone[job_id] = None
+        while len(self._gone) > MAX_CLOSED_REMEMBERED:
+            self._gone.popitem(last=False)
+        self.counters.abandoned += 1
+        log.warning("job %s: its recording %s cannot be written (%s: %s): the job's folder was removed "
+                    "(deleted?); that recording ends, the others go on", job_id, job.rec.path,
+                    type(exc).__name__, exc)
+        self._remove_if_forgotten(job_id, job)
+
+    def _remove_if_forgotten(self, job_id: str, job: _Job) -> None:
+        """A job deleted while it was recorded: the recording must not outlive it (nor
+        leave a folder behind that the service removed)."""
+        if not self.service_forgot(job_id):
+            return
+        for p in (job.rec.path, index_path(job.rec.path)):
+            try:
+                p.unlink()
+            except FileNotFoundError:
+                pass
+            except OSError as exc:
+                log.warning("job %s: cannot remove %s: %s", job_id, p, exc)
+        try:
+            job.dir.rmdir()          # only if empty: never anything but the recorder's own files
+        except OSError:
+            pass
+        log.info("job %s: the service no longer knows it: its recording is removed", job_id)
 
     def close_job(self, job_id: str) -> None:
         """Closes a job's recording: final if the job ended, else (the recorder stops while
         it runs) open for the next recorder to append to."""
-        job = self.jobs.pop(job_id)
+        job = self.jobs[job_id]
         if not job.doc_loaded:
             self._load_job_doc(job_id, job, time.monotonic())
         final = job.terminal_at is not None
-        job.rec.close(final=final)
+        try:
+            job.rec.close(final=final)
+        except OSError as exc:
+            self._abandon(job_id, exc)
+            return
+        del self.jobs[job_id]
         self.announced.pop(job_id, None)      # asked again if the job comes back
-        self.closed[job_id] = job.rec.path
+        self._remember_closed(job_id, job.rec.path)
         self.counters.closed += 1
-        from frazil_proto import keys
         with self._pending_lock:
             dropped = self._dropped.pop(keys.job_frames(job_id), 0)
         # Frames are display data and may be dropped when the recorder falls behind
@@ -415,6 +660,13 @@ class LiveRecorder:
         log.info("job %s: closed %s (%d frames, %d statistics, status %s, %s; %d frames dropped while behind)",
                  job_id, job.rec.path, job.rec.frames, job.rec.stats, job.rec.status_text or "none",
                  "final" if final else "not final: the job may still run", dropped)
+        if not job.dir.is_dir():
+            self._remove_if_forgotten(job_id, job)
+
+    def _take(self, item) -> None:
+        topic, key, data, vouched, size = item
+        self._release(topic, key, vouched, size)
+        self.handle(topic, key, data)
 
     def run(self, stop: threading.Event, idle_s: float = 0.1) -> None:
         """Processes messages until `stop` is set; then drains what is queued."""
@@ -425,25 +677,29 @@ class LiveRecorder:
             except queue.Empty:
                 item = None
             if item is not None:
-                self.handle(*item)
+                self._take(item)
             now = time.monotonic()
             if now >= next_house:
                 self.housekeeping(now)
                 next_house = now + 0.1
         while True:
             try:
-                self.handle(*self._queue.get_nowait())
+                self._take(self._queue.get_nowait())
             except queue.Empty:
                 break
 
     def close(self) -> None:
         """Closes every open recording (flushed, complete) and the Zenoh session."""
+        self._stop_listing.set()
         for sub in self._subs:
             try:
                 sub.undeclare()
             except Exception:
                 pass
         self._subs = []
+        if self._lister is not None:
+            self._lister.join(timeout=self.latest_timeout_s + 1)
+            self._lister = None
         for job_id in list(self.jobs):
             self.close_job(job_id)
         if self.session is not None and self._own_session:
@@ -451,3 +707,6 @@ class LiveRecorder:
             self.session = None
         if self.counters.dropped_frames:
             log.warning("%d frames dropped (the recorder fell behind)", self.counters.dropped_frames)
+        if self.counters.overflow or self.counters.forged:
+            log.warning("%d messages dropped by the queue's bounds, %d without their job's assignment token",
+                        self.counters.overflow, self.counters.forged)

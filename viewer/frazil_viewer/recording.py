@@ -374,10 +374,16 @@ class JobRecording:
     def close(self, final: bool = True) -> None:
         """Flushes and closes the file, complete and readable when this returns. `final`:
         the job's recording is over (False when the recorder stops while the job runs)."""
-        self.send_series()
-        self._flush_all()
-        self.commit()
-        self.out.disconnect()
-        if self._file is not None:
-            self.commit()             # whatever the stream wrote as it disconnected
-            self._file.close(final)
+        try:
+            self.send_series()
+            self._flush_all()
+            self.commit()
+        finally:
+            # Even when the file cannot be written (its folder was removed: issue 27,
+            # findings 14, 15), the stream and the file descriptor are let go.
+            self.out.disconnect()
+            if self._file is not None:
+                try:
+                    self.commit()             # whatever the stream wrote as it disconnected
+                finally:
+                    self._file.close(final)

@@ -17,6 +17,7 @@ from . import keys
 
 MAX_PARTICLES = 2 ** 31 - 1     # the engine's own limit (job.schema.json counts fit an int32)
 MAX_BYTES = 1024
+MAX_TOKEN_BYTES = 128           # as the envelope's token (proto/keys.md)
 
 
 @dataclass(frozen=True)
@@ -24,11 +25,15 @@ class Announcement:
     job_id: str
     particles: int
     state: str
+    engine_id: str = ""
+    token: str = ""
 
 
 def encode(a: Announcement) -> bytes:
-    return json.dumps({"job_id": keys.check_id(a.job_id), "particles": int(a.particles),
-                       "state": str(a.state)}).encode()
+    doc = {"job_id": keys.check_id(a.job_id), "particles": int(a.particles), "state": str(a.state)}
+    if a.engine_id or a.token:
+        doc["engine_id"], doc["token"] = str(a.engine_id), str(a.token)
+    return json.dumps(doc).encode()
 
 
 def decode(data: bytes) -> Announcement:
@@ -46,4 +51,8 @@ def decode(data: bytes) -> Announcement:
         raise ValueError(f"announcement: particles {particles!r} not in [0, {MAX_PARTICLES}]")
     if not isinstance(state, str):
         raise ValueError(f"announcement: state {state!r} is not a string")
-    return Announcement(keys.check_id(job_id), particles, state)
+    engine_id, token = doc.get("engine_id", ""), doc.get("token", "")
+    for name, value in (("engine_id", engine_id), ("token", token)):
+        if not isinstance(value, str) or len(value.encode()) > MAX_TOKEN_BYTES:
+            raise ValueError(f"announcement: {name} {value!r} is not a string of at most {MAX_TOKEN_BYTES} bytes")
+    return Announcement(keys.check_id(job_id), particles, state, engine_id, token)
