@@ -10,6 +10,7 @@ import pathlib
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from typing import Optional
 
@@ -21,6 +22,7 @@ from .auth import Authenticator
 from .context import Context
 from .db import Database
 from .dispatch import Dispatcher
+from .job_files import EngineStops
 from .metrics import Metrics, method_label, status_label
 from .settings import Settings
 
@@ -107,7 +109,7 @@ def _die_with_parent() -> None:
         pass
 
 
-def start_recorder(settings: Settings, dispatcher: Dispatcher) -> Optional[subprocess.Popen]:
+def recorder_argv(settings: Settings, dispatcher: Dispatcher) -> Optional[list[str]]:
     # On PATH, or beside this interpreter (the venv's bin, when run as .venv/bin/frazil-service).
     cmd = shutil.which(settings.record_command) or shutil.which(settings.record_command,
                                                                 path=os.path.dirname(sys.executable))
@@ -116,13 +118,90 @@ def start_recorder(settings: Settings, dispatcher: Dispatcher) -> Optional[subpr
                     "or set FRAZIL_RECORD=false)", settings.record_command)
         return None
     cfg = dispatcher.client_config_path("recorder")
-    argv = [cmd, "--zenoh", str(cfg), "--all", "--data", str(settings.data_dir.resolve())]
-    log.info("recorder: %s", " ".join(argv))
-    try:
-        return subprocess.Popen(argv, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
-    except OSError as e:
-        log.warning("cannot start the recorder %s: %s", cmd, e)
-        return None
+    return [cmd, "--zenoh", str(cfg), "--all", "--data", str(settings.data_dir.resolve())]
+
+
+class RecorderSupervisor:
+    """Runs the recorder and starts it again whenever it exits (issue 27, finding 15: a
+    recorder that died was not restarted, and from then on nobody's jobs were recorded).
+
+    A recorder that exits after running a while is started again RESTART_DELAY_S later (it
+    records again within a few seconds: it opens each running job at its next message and
+    appends a segment to its recording). One that keeps exiting at once (a broken install)
+    is started with a delay that doubles up to MAX_RESTART_DELAY_S, and each exit is logged
+    with its exit status."""
+
+    RESTART_DELAY_S = 0.5
+    MAX_RESTART_DELAY_S = 30.0
+    HEALTHY_AFTER_S = 30.0     # a recorder that ran this long resets the delay
+    WATCH_S = 0.2
+
+    def __init__(self, argv: list[str]):
+        self.argv = argv
+        self.proc: Optional[subprocess.Popen] = None
+        self.restarts = 0
+        self._started_at = 0.0
+        self._delay = self.RESTART_DELAY_S
+        self._quick_exits = 0       # exits in a row, each before HEALTHY_AFTER_S
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._watch, name="frazil-recorder-supervisor", daemon=True)
+
+    def start(self) -> "RecorderSupervisor":
+        self._spawn()
+        self._thread.start()
+        return self
+
+    def _spawn(self) -> None:
+        log.info("recorder: %s", " ".join(self.argv))
+        self._started_at = time.monotonic()
+        try:
+            self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+        except OSError as e:
+            log.warning("cannot start the recorder %s: %s (trying again)", self.argv[0], e)
+            self.proc = None
+
+    def _watch(self) -> None:
+        while not self._stop.wait(self.WATCH_S):
+            proc = self.proc
+            if proc is not None and proc.poll() is None:
+                continue
+            ran = time.monotonic() - self._started_at
+            if ran >= self.HEALTHY_AFTER_S or not self._quick_exits:
+                self._delay = self.RESTART_DELAY_S
+            else:
+                self._delay = min(self.MAX_RESTART_DELAY_S, 2 * self._delay)
+            self._quick_exits = 0 if ran >= self.HEALTHY_AFTER_S else self._quick_exits + 1
+            log.warning("the recorder exited (status %s) after %.1f s; starting it again in %.1f s",
+                        None if proc is None else proc.returncode, ran, self._delay)
+            if self._stop.wait(self._delay):
+                return
+            self.restarts += 1
+            self._spawn()
+
+    def poll(self) -> Optional[int]:
+        return None if self.proc is None else self.proc.poll()
+
+    @property
+    def pid(self) -> Optional[int]:
+        return None if self.proc is None else self.proc.pid
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2 * self.WATCH_S + 1)
+        proc = self.proc
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def start_recorder(settings: Settings, dispatcher: Dispatcher) -> Optional[RecorderSupervisor]:
+    argv = recorder_argv(settings, dispatcher)
+    return None if argv is None else RecorderSupervisor(argv).start()
 
 
 def create_app(settings: Optional[Settings] = None) -> FastAPI:
@@ -145,17 +224,18 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
             ctx.dispatcher.start()
             ctx.dispatcher.client_config_path("engine")
             ctx.dispatcher.client_config_path("recorder")
+            # Before anything can be deleted: DELETE waits for the engine's last word
+            # (issue 27, finding 14; job_files.EngineStops).
+            ctx.engine_stops = EngineStops(ctx.dispatcher.session)
             if settings.record:
                 ctx.recorder = start_recorder(settings, ctx.dispatcher)
         try:
             yield
         finally:
-            if ctx.recorder is not None and ctx.recorder.poll() is None:
-                ctx.recorder.terminate()
-                try:
-                    ctx.recorder.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    ctx.recorder.kill()
+            if ctx.recorder is not None:
+                ctx.recorder.stop()
+            if ctx.engine_stops is not None:
+                ctx.engine_stops.close()
             if ctx.dispatcher is not None:
                 ctx.dispatcher.stop()
             db.dispose()

@@ -4,10 +4,9 @@ and keeps it at `app.state.ctx`; routes get it (or a part of it) through the typ
 dependencies of api/deps.py, never from app.state directly."""
 from __future__ import annotations
 
-import subprocess
 import time
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Any, Optional
 
 from .auth import Authenticator
 from .db import Database
@@ -23,5 +22,6 @@ class Context:
     auth: Authenticator
     metrics: Metrics
     dispatcher: Optional[Dispatcher] = None
-    recorder: Optional[subprocess.Popen] = None
+    recorder: Optional[Any] = None           # app.RecorderSupervisor (the recorder, restarted when it exits)
+    engine_stops: Optional[Any] = None       # job_files.EngineStops (what DELETE waits for)
     started: float = field(default_factory=time.time)

@@ -18,7 +18,7 @@ from ...branch import ContinuationError, plan_continuation
 from ...crud import next_member_index
 from ...errors import FieldError
 from ...file_snapshot import FileSnapshot
-from ...job_files import delete_job_files, placed_inputs
+from ...job_files import STOP_WAIT_S, delete_job_files, placed_inputs
 from ...jobdoc import JobDocumentError, restitution_with_defaults
 from ...models import Job, Study
 from ...plot_cache import cached_png
@@ -190,15 +190,41 @@ def cancel_job(job_id: str, user: CurrentUser, ctx: CtxDep):
     return out
 
 
-@router.delete("/{job_id}", operation_id="delete_job", status_code=204, summary="Delete a job and its files (a running job is cancelled first)")
+@router.delete("/{job_id}", operation_id="delete_job", status_code=204,
+               summary="Delete a job and its files (a running job is cancelled first, and removed once its engine stopped)",
+               responses={409: {"description": "The job's engine has not stopped within the wait; the job is "
+                                               "cancelled and its files are kept: delete it again later"}})
 def delete_job(job_id: str, user: CurrentUser, ctx: CtxDep):
+    # Issue 27, finding 14: the folder goes only once the job's engine has stopped writing
+    # it (else its last checkpoint re-created the folder, owned by no job). A running job is
+    # cancelled first; a job cancelled moments ago may still be stopping: both wait for the
+    # engine's last status (job_files.EngineStops), at most STOP_WAIT_S.
+    holder = None
     with ctx.db.write() as s:
         job = visible_job(s, job_id, user)
-        tell = job.state == q.RUNNING
-        control_token = job.control_token or ""  # the row goes; the engine needs it to stop
-        s.delete(job)
-    if tell and ctx.dispatcher is not None:
-        ctx.dispatcher.cancel(job_id, f"deleted by {user.name}", control_token)
+        running = job.state == q.RUNNING
+        stopping = (job.state == q.CANCELLED and job.engine_id and job.assignment_token
+                    and time.time() - (job.updated_at or 0) < STOP_WAIT_S)
+        if (running or stopping) and ctx.dispatcher is not None and ctx.engine_stops is not None:
+            holder = (job.engine_id or "", job.assignment_token or "", job.control_token or "")
+            if running:
+                q.transition(job, q.CANCELLED, message=f"deleted by {user.name}")
+        else:
+            s.delete(job)
+    if holder is not None:
+        engine_id, token, control_token = holder
+        if running:
+            ctx.dispatcher.cancel(job_id, f"deleted by {user.name}", control_token)
+        if not ctx.engine_stops.wait(job_id, engine_id, token, STOP_WAIT_S, ctx.dispatcher.is_alive):
+            raise HTTPException(409, f"job {job_id} is cancelled, but its engine {engine_id} has not said it "
+                                     f"stopped within {STOP_WAIT_S:g} s; its files are kept until it has: "
+                                     "delete the job again later")
+        with ctx.db.write() as s:
+            job = s.get(Job, job_id)
+            if job is not None:
+                s.delete(job)
+    if ctx.dispatcher is not None:
+        ctx.dispatcher.transfers.forget(job_id)   # nothing fetched for it lands in its folder again
     delete_job_files(ctx.settings, job_id)
     return Response(status_code=204)
 

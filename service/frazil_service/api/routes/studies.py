@@ -15,7 +15,7 @@ from typing_extensions import Annotated
 from ... import crud, plots
 from ... import queue as q
 from ... import studies as st
-from ...job_files import delete_job_files, placed_inputs
+from ...job_files import STOP_WAIT_S, delete_job_files, placed_inputs
 from ...jobdoc import restitution_with_defaults
 from ...models import Job, Study
 from ...plot_cache import cached_png
@@ -199,12 +199,21 @@ def delete_study(study_id: str, user: CurrentUser, ctx: CtxDep):
     with ctx.db.write() as s:
         study = visible_study(s, study_id, user)
         members = crud.study_members(s, study_id)
-        tell = [(j.id, j.control_token or "") for j in members if j.state == q.RUNNING]
+        tell = [(j.id, j.engine_id or "", j.assignment_token or "", j.control_token or "")
+                for j in members if j.state == q.RUNNING]
         ids = [j.id for j in members]
         crud.delete_study(s, study, members)
     if ctx.dispatcher is not None:
-        for job_id, control_token in tell:
+        for job_id, _, _, control_token in tell:
             ctx.dispatcher.cancel(job_id, f"deleted by {user.name}", control_token)
+        # Issue 27, finding 14: a running member's folder goes once its engine stopped
+        # writing it (at most STOP_WAIT_S in all), as for DELETE /v1/jobs/{id}.
+        end = time.monotonic() + STOP_WAIT_S
+        for job_id, engine_id, token, _ in tell:
+            if ctx.engine_stops is not None:
+                ctx.engine_stops.wait(job_id, engine_id, token, max(0.0, end - time.monotonic()),
+                                      ctx.dispatcher.is_alive)
+            ctx.dispatcher.transfers.forget(job_id)
     for job_id in ids:
         delete_job_files(ctx.settings, job_id)
     shutil.rmtree(ctx.settings.data_dir / "studies" / study_id, ignore_errors=True)
