@@ -18,6 +18,19 @@ a restarted service carries on where it stopped.
 Only offers of a job's current assignment (engine and token, as for statuses) are
 fetched; a finished run counts as finished once result.h5 and result.xdmf are here, and
 its final checkpoint.h5 (offered just before them) is no longer on its way.
+
+Every file from a worker is untrusted input (issue 27; docs/security.md): an offer of a
+name no worker writes, or larger than its job can produce (untrusted_files.OutputBounds,
+finding 5), is refused before a byte is fetched; a fetched file is checked
+(untrusted_files.check_worker_file: no links, no external storage, no filters, shapes
+within the job's bounds; findings 2 and 3) before it is renamed into DATA. A refusal is
+counted in frazil_fabric_refused_files_total{reason} and fails the job, naming the file
+and what is wrong. A fetch takes every replier's answer apart (finding 4: anyone with the
+engine certificate may answer on engines/*/files): the replier whose bytes match the
+offer's SHA-256 is the worker, and for the rest of that assignment only its answers count.
+A finished run whose result cannot be fetched is given back to the queue (counted as a
+lost attempt) after FRAZIL_TRANSFER_GIVE_UP_S seconds without it, rather than staying
+running for good.
 """
 from __future__ import annotations
 
@@ -34,6 +47,8 @@ from typing import Optional
 
 from frazil_proto import file_transfer as ft
 
+from . import untrusted_files
+
 log = logging.getLogger("frazil.transfer")
 
 CHECKPOINT = ft.CHECKPOINT_FILE
@@ -44,6 +59,25 @@ FINISH_AFTER = (*ft.RESULT_FILES, CHECKPOINT)
 # A chunk is asked for again this many times (1 s apart) before the offer is left for
 # later (a worker cut off, or gone: its job is then re-queued anyway).
 _TRIES = 30
+# An offer whose bytes match its SHA-256 from no replier, or that no replier serves, is
+# fetched again at most this many times, then given up (issue 27, finding 4).
+_ATTEMPTS = 3
+# Repliers whose answers to one fetch are kept apart at most (the worker, and whoever else
+# answers on engines/{id}/files: issue 27, finding 4).
+_MAX_REPLIERS = 8
+# Rounds in which every replier says the offer is gone before the service believes it.
+_GONE_ROUNDS = 3
+# The fixed reasons of frazil_fabric_refused_files_total.
+REFUSE_REASONS = ("not_a_worker_file", "too_large", "bad_file", "unfetchable")
+
+
+def give_up_s() -> float:
+    """Seconds a finished run's result may be missing, nothing of it on its way, before the
+    job goes back to the queue (issue 27, finding 4). FRAZIL_TRANSFER_GIVE_UP_S, default 300."""
+    try:
+        return max(1.0, float(os.environ.get("FRAZIL_TRANSFER_GIVE_UP_S", "300")))
+    except ValueError:
+        return 300.0
 
 
 def _flat(name: str) -> str:
@@ -63,6 +97,23 @@ class FileTransfers:
         self._sha_cache: dict[str, tuple[int, int, str]] = {}  # path -> (size, mtime_ns, sha256)
         self._ended: dict[str, str] = {}  # job -> token of the interrupted assignment that gave it back
         self._inflight: dict[tuple[str, str], int] = {}  # (job, name) -> offers queued or being fetched
+        # (job, token) -> the replier id whose bytes matched an offer of that assignment: the
+        # worker itself; only its answers count for the assignment's later offers.
+        self._repliers: dict[tuple[str, str], str] = {}
+        self._attempts: dict[tuple[str, str, int], int] = {}  # (job, name, seq) -> fetches that failed
+        self._abandoned: dict[str, dict[str, str]] = {}  # job -> {name: why its offer was given up}
+        self._finishing_since: dict[str, float] = {}  # job -> monotonic time its Finished came
+        self._bounds: dict[str, untrusted_files.OutputBounds] = {}
+        self._give_up_s = give_up_s()
+        self.refused = None
+        if getattr(dispatcher, "metrics", None) is not None:
+            from prometheus_client import Counter
+            self.refused = Counter("frazil_fabric_refused_files",
+                                   "Files from workers refused: a name no worker writes, larger than the job can "
+                                   "produce, not the engine's output, or not fetchable from the worker",
+                                   ["reason"], registry=dispatcher.metrics.registry)
+            for reason in REFUSE_REASONS:
+                self.refused.labels(reason)
 
     # ------------------------------------------------------------------ life cycle
 
@@ -107,11 +158,19 @@ class FileTransfers:
                 try:
                     doc = json.loads(fin.read_text())
                     self._finishing[job_id] = (doc["engine_id"], doc["token"], doc.get("message", ""))
+                    self._finishing_since[job_id] = time.monotonic()
+                except (ValueError, KeyError, OSError):
+                    pass
+            rep = tdir / "replier.json"
+            if rep.is_file():
+                try:
+                    doc = json.loads(rep.read_text())
+                    self._repliers[(job_id, str(doc["token"]))] = str(doc["replier"])
                 except (ValueError, KeyError, OSError):
                     pass
             offers = []
             for state in tdir.glob("*.json"):
-                if state.name == "finish.json":
+                if state.name in ("finish.json", "replier.json"):
                     continue
                 try:
                     offers.append(ft.Offer(**json.loads(state.read_text())))
@@ -145,10 +204,144 @@ class FileTransfers:
                 self.d.revoke_if_stale(o.job_id, o.token)
                 log.warning("dropped the offer of %s of job %s from engine %r: %s", o.name, o.job_id, o.engine_id, why)
             return
+        refusal = self._refusal(o)
+        if refusal is not None:
+            self._refuse(o, *refusal)
+            return
         tdir = self._transfer_dir(o.job_id)
         tdir.mkdir(parents=True, exist_ok=True)
         self._state(o).write_text(json.dumps(o.__dict__))
         self._enqueue(o)
+
+    # ------------------------------------------------------------------ untrusted files (issue 27)
+
+    def _output_bounds(self, job_id: str) -> untrusted_files.OutputBounds:
+        """What the job can write (finding 5), from its row: particles, steps, and the
+        document with every default (its diagnostics and snapshot intervals)."""
+        b = self._bounds.get(job_id)
+        if b is None:
+            from sqlalchemy import select
+            from .models import Job
+            with self.d.db.read() as s:
+                row = s.execute(select(Job.particles, Job.steps, Job.filled_document, Job.document)
+                                .where(Job.id == job_id)).first()
+            if row is None:
+                return untrusted_files.OutputBounds(particles=1, rows=2, snapshots=2, document_bytes=0)
+            b = untrusted_files.OutputBounds.of_job(row[0] or 1, row[1] or 1,
+                                                     row[2] if isinstance(row[2], dict) else row[3])
+            if len(self._bounds) > 10000:
+                self._bounds.clear()
+            self._bounds[job_id] = b
+        return b
+
+    def _refusal(self, o: ft.Offer) -> Optional[tuple[str, str]]:
+        """(reason, message) when an offer is refused before anything of it is fetched."""
+        if not untrusted_files.WORKER_FILES.match(o.name):
+            return "not_a_worker_file", (f"engine {o.engine_id} offered {o.name}, which is no file a worker writes "
+                                         f"(it may offer its checkpoint, result.h5, result.xdmf and snapshots)")
+        most = self._output_bounds(o.job_id).file_bytes(o.name)
+        if o.size > most:
+            return "too_large", (f"engine {o.engine_id} offered {o.name} of {o.size} bytes, more than this job can "
+                                 f"produce ({most} bytes: twice what its particles, steps, diagnostics and snapshot "
+                                 f"intervals make, plus 1 MiB; docs/security.md)")
+        return None
+
+    def _refuse(self, o: ft.Offer, reason: str, message: str) -> None:
+        """Counts a refused file, drops what was fetched of it, and fails the job if that
+        assignment still holds it (a worker whose files are not the engine's output has
+        nothing the job can use; the Cancel stops its run)."""
+        if self.refused is not None:
+            self.refused.labels(reason).inc()
+        log.warning("job %s: refused %s from engine %s: %s", o.job_id, o.name, o.engine_id, message)
+        self._part(o).unlink(missing_ok=True)
+        self._state(o).unlink(missing_ok=True)
+        from . import queue as q
+        from .models import Job
+        control = None
+        with self.d.db.write() as s:
+            job = s.get(Job, o.job_id)
+            if self.d._mismatch(job, o.engine_id, o.token) is not None:
+                return
+            q.transition(job, q.FAILED, message=f"refused a file from the worker: {message}")
+            control = job.control_token
+        self.d._verified.pop(o.job_id, None)
+        self.forget(o.job_id)
+        try:
+            self.d.cancel(o.job_id, reason="a file of this run was refused by the service", control_token=control)
+        except Exception as e:  # noqa: BLE001 - the session may be closing
+            log.debug("cancel of %s: %s", o.job_id, e)
+
+    def _trusted(self, o: ft.Offer) -> Optional[str]:
+        with self._cv:
+            return self._repliers.get((o.job_id, o.token))
+
+    def _trust(self, o: ft.Offer, replier: str) -> None:
+        with self._cv:
+            self._repliers[(o.job_id, o.token)] = replier
+            if len(self._repliers) > 10000:
+                self._repliers.pop(next(iter(self._repliers)))
+        try:
+            (self._transfer_dir(o.job_id) / "replier.json").write_text(json.dumps({"token": o.token,
+                                                                                  "replier": replier}))
+        except OSError:
+            pass
+
+    def _failed(self, o: ft.Offer, why: str) -> None:
+        """A fetch of the offer failed: fetched again up to _ATTEMPTS times, then given up."""
+        k = (o.job_id, o.name, o.seq)
+        with self._cv:
+            self._attempts[k] = n = self._attempts.get(k, 0) + 1
+        if n < _ATTEMPTS:
+            log.warning("job %s: %s (attempt %d of %d); fetching it again", o.job_id, why, n, _ATTEMPTS)
+            self._enqueue(o)
+            return
+        self._abandon(o, why)
+
+    def _abandon(self, o: ft.Offer, why: str) -> None:
+        if self.refused is not None:
+            self.refused.labels("unfetchable").inc()
+        log.warning("job %s: gave up %s (offer %d) from engine %s: %s", o.job_id, o.name, o.seq, o.engine_id, why)
+        self._part(o).unlink(missing_ok=True)
+        self._state(o).unlink(missing_ok=True)
+        with self._cv:
+            self._attempts.pop((o.job_id, o.name, o.seq), None)
+            if o.name in ft.RESULT_FILES:
+                self._abandoned.setdefault(o.job_id, {})[o.name] = why
+
+    def _check_stuck(self) -> None:
+        """Finished runs whose result is not here and not on its way (given up, or never
+        offered) go back to the queue after give_up_s (issue 27, finding 4)."""
+        now = time.monotonic()
+        with self._cv:
+            jobs = [(j, self._finishing_since.get(j, now)) for j in self._finishing]
+        for job_id, since in jobs:
+            jdir = self.settings.job_dir(job_id)
+            missing = [n for n in ft.RESULT_FILES if not (jdir / n).is_file()]
+            with self._cv:
+                busy = any(self._inflight.get((job_id, n)) for n in FINISH_AFTER)
+                given_up = {n: w for n, w in self._abandoned.get(job_id, {}).items() if n in missing}
+            if not missing or busy or now - since < self._give_up_s:
+                continue
+            why = "; ".join(f"{n}: {w}" for n, w in given_up.items()) or "never offered"
+            self._give_up(job_id, f"{', '.join(missing)} not fetched in {self._give_up_s:.0f} s ({why})")
+
+    def _give_up(self, job_id: str, why: str) -> None:
+        from . import queue as q
+        from .models import Job
+        with self._cv:
+            pending = self._finishing.get(job_id)
+        if pending is None:
+            return
+        engine_id, token, _ = pending
+        with self.d.db.write() as s:
+            job = s.get(Job, job_id)
+            if self.d._mismatch(job, engine_id, token) is None:
+                self.d._revoke(job)
+                new = q.requeue(job, counted=True, reason=f"its result could not be fetched from engine {engine_id}: "
+                                f"{why}", max_attempts=self.settings.max_attempts)
+                log.warning("job %s: result of engine %s not fetched (%s) -> %s", job_id, engine_id, why, new)
+        self.d._verified.pop(job_id, None)
+        self.forget(job_id)
 
     def _enqueue(self, o: ft.Offer) -> None:
         with self._cv:
@@ -157,6 +350,7 @@ class FileTransfers:
                 self._newest[k] = o.seq
             self._queue.append(o)
             self._inflight[k] = self._inflight.get(k, 0) + 1
+            self._abandoned.get(o.job_id, {}).pop(o.name, None)
             self._cv.notify_all()
 
     def _part(self, o: ft.Offer) -> pathlib.Path:
@@ -175,14 +369,28 @@ class FileTransfers:
                 f.unlink(missing_ok=True)
 
     def _loop(self) -> None:
+        checked = time.monotonic()
         while not self._stop.is_set():
             with self._cv:
                 while not self._queue and not self._stop.is_set():
                     self._cv.wait(1.0)
+                    if time.monotonic() - checked >= 1.0:
+                        break
                 if self._stop.is_set():
                     return
-                o = self._queue.popleft()
-                superseded = self._newest.get((o.job_id, o.name), -1) > o.seq
+                if not self._queue:
+                    o = None
+                else:
+                    o = self._queue.popleft()
+                    superseded = self._newest.get((o.job_id, o.name), -1) > o.seq
+            if time.monotonic() - checked >= 1.0:
+                checked = time.monotonic()
+                try:
+                    self._check_stuck()
+                except Exception:  # noqa: BLE001
+                    log.exception("checking finished runs whose result is missing")
+            if o is None:
+                continue
             try:
                 if not superseded:
                     self._fetch(o)
@@ -223,41 +431,89 @@ class FileTransfers:
         return self._why_not(o) is None
 
     def _fetch(self, o: ft.Offer) -> None:
+        """Fetches the offer chunk by chunk. Each replier's answers are kept apart (issue 27,
+        finding 4: anyone with the engine certificate may answer on engines/{id}/files);
+        the one whose bytes match the offer's SHA-256 wins, and is then the only replier
+        heard for the assignment's later offers (whose fetch resumes where it stopped)."""
         import zenoh
         state = self._state(o)
         part = self._part(o)
         if not self._current(o):
             return
         self._drop_older(o)
-        # What a previous attempt (or service process) fetched of this very offer stays.
-        have = part.stat().st_size if part.exists() else 0
-        if have > o.size:
-            part.unlink()
-            have = 0
-        h = ft.hash_file(part) if have else hashlib.sha256()
+        trusted = self._trusted(o)
+        cand_dir = self._transfer_dir(o.job_id) / "candidates" / f"{_flat(o.name)}.{o.seq}"
+        shutil.rmtree(cand_dir, ignore_errors=True)
+        # replier id -> [path, file, hash]
+        candidates: dict[str, list] = {}
+        offset = 0
+        if trusted is not None:
+            # What a previous attempt (or service process) fetched of this very offer stays.
+            have = part.stat().st_size if part.exists() else 0
+            if have > o.size:
+                part.unlink()
+                have = 0
+            candidates[trusted] = [part, open(part, "ab"), ft.hash_file(part) if have else hashlib.sha256()]
+            offset = have
+        else:
+            part.unlink(missing_ok=True)  # whose bytes these were is not known: start anew
         rate = self.settings.transfer_rate
         started, fetched = time.monotonic(), 0
-        with open(part, "ab") as out:
-            offset = have
+        try:
+            if o.size == 0:  # nothing to ask anyone for: the offer's digest says whether it is empty
+                part.write_bytes(b"")
+                candidates.setdefault(trusted or "", [part, open(part, "ab"), hashlib.sha256()])
             while offset < o.size:
                 if self._stop.is_set():
                     return
                 n = min(ft.CHUNK_BYTES, o.size - offset)
-                body = self._chunk(o, offset, n, zenoh)
-                if body is None:
-                    return  # left for later (state and part stay)
-                out.write(body)
-                h.update(body)
+                bodies = self._chunk(o, offset, n, zenoh, trusted, set(candidates) if offset else None)
+                if bodies is None:
+                    return  # no longer wanted, or given up (_chunk says which)
+                for rid in list(candidates):
+                    if rid not in bodies:  # a replier that skipped a chunk has no whole file
+                        c = candidates.pop(rid)
+                        c[1].close()
+                        c[0].unlink(missing_ok=True)
+                for rid, body in bodies.items():
+                    if rid not in candidates:
+                        if offset or len(candidates) >= _MAX_REPLIERS:
+                            continue
+                        cand_dir.mkdir(parents=True, exist_ok=True)
+                        path = cand_dir / f"{len(candidates)}.part"
+                        candidates[rid] = [path, open(path, "wb"), hashlib.sha256()]
+                    candidates[rid][1].write(body)
+                    candidates[rid][2].update(body)
                 offset += n
                 fetched += n
                 if rate > 0:
                     ahead = fetched / rate - (time.monotonic() - started)
                     if ahead > 0:
                         time.sleep(ahead)
-        if h.hexdigest() != o.sha256:
-            log.warning("job %s: %s does not match the offer's SHA-256; fetching it again", o.job_id, o.name)
-            part.unlink(missing_ok=True)
-            self._enqueue(o)
+            for c in candidates.values():
+                c[1].close()
+            winner = next((rid for rid, c in candidates.items() if c[2].hexdigest() == o.sha256), None)
+            if winner is None:
+                part.unlink(missing_ok=True)
+                self._failed(o, f"{o.name} from {len(candidates)} replier(s) matches the offer's SHA-256 from none")
+                return
+            if candidates[winner][0] != part:
+                os.replace(candidates[winner][0], part)
+            if trusted is None and winner:
+                self._trust(o, winner)
+                if len(candidates) > 1:
+                    log.warning("job %s: %d repliers answered for %s of engine %s; the one whose bytes match the "
+                                "offer's SHA-256 is kept", o.job_id, len(candidates), o.name, o.engine_id)
+        finally:
+            for c in candidates.values():
+                c[1].close()
+            shutil.rmtree(cand_dir, ignore_errors=True)
+        # The file as it arrived, before DATA has it: the engine's output, within what the
+        # job can produce (issue 27, findings 2, 3 and 5).
+        try:
+            untrusted_files.check_worker_file(part, o.name, self._output_bounds(o.job_id))
+        except (untrusted_files.UntrustedFileError, OSError) as e:
+            self._refuse(o, "bad_file", f"engine {o.engine_id}'s {o.name} is not the engine's output: {e}")
             return
         # The check and the rename under the hand-out lock: a job handed out meanwhile lists
         # its inputs either before this file arrived or after, never half-way.
@@ -271,30 +527,64 @@ class FileTransfers:
             except FileNotFoundError:
                 return  # forgotten meanwhile (the job was handed out again)
             state.unlink(missing_ok=True)
+        with self._cv:
+            self._attempts.pop((o.job_id, o.name, o.seq), None)
         log.info("job %s: %s from engine %s (%d bytes, %.2f s)", o.job_id, o.name, o.engine_id, o.size,
                  time.monotonic() - started)
 
-    def _chunk(self, o: ft.Offer, offset: int, n: int, zenoh) -> Optional[bytes]:
+    def _chunk(self, o: ft.Offer, offset: int, n: int, zenoh, trusted: Optional[str],
+               wanted: Optional[set]) -> Optional[dict[str, bytes]]:
+        """{replier id: chunk} of the repliers that answered with a well-formed chunk: only
+        `trusted` once it is known, else every replier (`wanted`: those still in the race,
+        None at the first chunk). None when the offer is no longer wanted, or gone: then
+        _failed or _abandon has taken care of it."""
         selector = ft.offer_chunk_selector(o, offset, n)
-        last = "no reply"
+        last, gone_rounds = "no reply", 0
         for attempt in range(_TRIES):
             if self._stop.is_set() or not self._current(o):
                 return None
+            with self._cv:
+                if self._newest.get((o.job_id, o.name), -1) > o.seq:
+                    return None  # superseded by a newer offer of the file
             if attempt:
                 time.sleep(1.0)
+            bodies: dict[str, bytes] = {}
+            errors: dict[str, str] = {}
             try:
-                for reply in self.d.session.get(selector, timeout=10.0, priority=zenoh.Priority.BACKGROUND):
-                    if reply.ok is None:
-                        last = reply.err.payload.to_string() if reply.err is not None else "error"
-                        if "no such offer" in last:
-                            log.info("job %s: offer %d of %s is gone (%s)", o.job_id, o.seq, o.name, last)
-                            return None
+                # Every replier's answer (no consolidation, which would keep one of them).
+                for reply in self.d.session.get(selector, timeout=10.0, priority=zenoh.Priority.BACKGROUND,
+                                                target=zenoh.QueryTarget.ALL,
+                                                consolidation=zenoh.ConsolidationMode.NONE):
+                    rid = str(reply.replier_id) if reply.replier_id is not None else ""
+                    if trusted is not None and rid != trusted:
                         continue
-                    return ft.unpack_chunk(reply.ok.payload.to_bytes(), n)
-            except Exception as e:  # noqa: BLE001 - a bad chunk, or the session reconnecting
+                    if reply.ok is None:
+                        errors[rid] = reply.err.payload.to_string() if reply.err is not None else "error"
+                    else:
+                        try:
+                            bodies[rid] = ft.unpack_chunk(reply.ok.payload.to_bytes(), n)
+                        except ValueError as e:  # one replier's bad chunk: the others' still count
+                            errors[rid] = str(e)
+                    if trusted is not None:
+                        break  # the worker answered; nobody else is heard
+            except Exception as e:  # noqa: BLE001 - the session reconnecting
                 last = str(e)
-        log.warning("job %s: cannot fetch %s from engine %s at %d: %s; left for later", o.job_id, o.name,
-                    o.engine_id, offset, last)
+                continue
+            if wanted is not None:
+                bodies = {rid: b for rid, b in bodies.items() if rid in wanted}
+            if bodies:
+                return bodies
+            if errors:
+                last = "; ".join(sorted(set(errors.values())))[:300]
+            # "no such offer" decides only when the worker itself says so, or when every
+            # replier says so round after round (a worker restarted, the offer dropped).
+            if errors and all("no such offer" in e for e in errors.values()):
+                gone_rounds += 1
+                if trusted is not None or gone_rounds >= _GONE_ROUNDS:
+                    log.info("job %s: offer %d of %s is gone (%s)", o.job_id, o.seq, o.name, last)
+                    self._abandon(o, f"the worker no longer has it ({last})")
+                    return None
+        self._failed(o, f"cannot fetch {o.name} from engine {o.engine_id} at {offset}: {last}")
         return None
 
     # ------------------------------------------------------------------ finishing
@@ -306,6 +596,7 @@ class FileTransfers:
         (tdir / "finish.json").write_text(json.dumps({"engine_id": engine_id, "token": token, "message": message}))
         with self._cv:
             self._finishing[job_id] = (engine_id, token, message)
+            self._finishing_since.setdefault(job_id, time.monotonic())
         self._maybe_finish(job_id)
 
     def finishing(self, job_id: str) -> bool:
@@ -338,9 +629,26 @@ class FileTransfers:
         """Ends every transfer of the job (handed out anew, lost, or done)."""
         with self._cv:
             self._finishing.pop(job_id, None)
+            self._finishing_since.pop(job_id, None)
+            self._abandoned.pop(job_id, None)
+            self._bounds.pop(job_id, None)
+            for k in [k for k in self._repliers if k[0] == job_id]:
+                del self._repliers[k]
+            for k in [k for k in self._attempts if k[0] == job_id]:
+                del self._attempts[k]
             self._ended.pop(job_id, None)
+            # What is still queued is dropped, and the newest seqs are forgotten: a new
+            # assignment's offers (a worker's seqs start anew) are never taken for stale ones.
+            dropped = [x for x in self._queue if x.job_id == job_id]
+            if dropped:
+                self._queue = deque(x for x in self._queue if x.job_id != job_id)
+                for x in dropped:
+                    k = (x.job_id, x.name)
+                    self._inflight[k] -= 1
+                    if not self._inflight[k]:
+                        del self._inflight[k]
             for k in [k for k in self._newest if k[0] == job_id]:
-                self._newest[k] = 2 ** 63  # anything still queued is superseded
+                del self._newest[k]
         shutil.rmtree(self._transfer_dir(job_id), ignore_errors=True)
 
     # ------------------------------------------------------------------ inputs (service -> worker)

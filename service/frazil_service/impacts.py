@@ -17,7 +17,7 @@ import numpy as np
 
 from frazil_proto import impacts as impact_bins
 
-from . import stream_series
+from . import stream_series, untrusted_files
 from .results import RESULT, NoResult, series_source
 
 # The plot's phases: the run cut into thirds of its simulated time, each the sum of the
@@ -36,11 +36,11 @@ class ImpactSource:
         """The rows; NoResult if there are none (an engine from before impact statistics)
         or the file cannot be read."""
         try:
-            data = (impact_bins.read(self.path) if self.kind == RESULT
+            data = (read_result_impacts(self.path) if self.kind == RESULT
                     else stream_series.read_impacts(self.path.parent))
         except stream_series.RecordError as e:
             raise NoResult(str(e)) from None
-        except (OSError, KeyError, ValueError) as e:
+        except (OSError, KeyError, ValueError) as e:  # UntrustedFileError is a ValueError
             raise NoResult(f"cannot read the impact statistics of {self.path.name}: {e}") from None
         if data is None:
             raise NoResult(f"{self.path.name} has no impact statistics (an engine from before them)")
@@ -48,6 +48,27 @@ class ImpactSource:
 
     def mtime(self) -> float:
         return self.path.stat().st_mtime
+
+
+def read_result_impacts(path: pathlib.Path) -> Optional[impact_bins.Impacts]:
+    """result.h5 /impacts as frazil_proto.impacts.read lays it out, the file opened as a
+    worker's, untrusted (untrusted_files.py; issue 27, findings 2 and 3): hard links only,
+    unfiltered and fully stored, so no read makes more bytes than the file holds."""
+    budget = path.stat().st_size
+    with untrusted_files.open_file(path) as f:
+        g = untrusted_files.member(f, impact_bins.GROUP)
+        if g is None:
+            return None
+
+        def column(name: str, dtype):
+            a = untrusted_files.read_dataset(g, name, max_bytes=budget, dtype=dtype, what=f"/impacts/{name}")
+            if a is None:
+                raise KeyError(f"/impacts/{name} is missing")
+            return a
+
+        return impact_bins.Impacts(time=column("time", np.float64),
+                                   **{f"{k}_{q}": column(f"{k}/{q}", np.uint64)
+                                      for k in impact_bins.KINDS for q in impact_bins.QUANTITIES})
 
 
 def impact_source(job_dir: pathlib.Path) -> Optional[ImpactSource]:

@@ -30,6 +30,7 @@ from typing import Optional
 import numpy as np
 from frazil_proto import file_transfer as ft
 
+from . import untrusted_files
 from .jobdoc import JobDocumentError
 
 JOB_INPUT_FILE = ft.INPUT_FILE  # proto/keys.md, "Job files"
@@ -74,44 +75,46 @@ def _write_packing(path: pathlib.Path, arrays: dict[str, np.ndarray]) -> None:
 
 
 def read_upload(path: pathlib.Path, max_particles: int) -> dict[str, np.ndarray]:
-    """The checked arrays of an uploaded HDF5 file, or PackingError."""
-    import h5py
+    """The checked arrays of an uploaded HDF5 file, or PackingError. The file is opened as
+    any file from outside is (untrusted_files.py, shared with the workers' results: issue
+    27, finding 2); an upload may be compressed (deflate, shuffle, fletcher32, lzf), and
+    its bounded N is what bounds the bytes its datasets decompress to."""
     try:
-        f = h5py.File(path, "r")
-    except OSError:
+        f = untrusted_files.open_file(path)
+    except untrusted_files.UntrustedFileError:
         raise PackingError("not an HDF5 file") from None
-    with f:
-        if "positions" not in f.keys():
-            raise PackingError("no dataset 'positions' (N x 3, m)")
-        shapes: dict[str, tuple] = {}
-        for name in DATASETS:
-            if name not in f.keys():
-                continue
-            link = f.get(name, getlink=True)
-            if not isinstance(link, h5py.HardLink):
-                raise PackingError(f"'{name}' is a soft or external link; store the data in the file itself")
-            ds = f[name]
-            if not isinstance(ds, h5py.Dataset):
-                raise PackingError(f"'{name}' must be a dataset")
-            if ds.is_virtual or ds.external:
-                raise PackingError(f"'{name}' keeps its data in other files; store it in the file itself")
-            if ds.dtype.kind not in "fiu":
-                raise PackingError(f"'{name}' must hold real numbers, not {ds.dtype}")
-            shapes[name] = ds.shape
-        n = shapes["positions"][0] if len(shapes["positions"]) == 2 else -1
-        if len(shapes["positions"]) != 2 or shapes["positions"][1] != 3:
-            raise PackingError(f"dataset 'positions' must be N x 3, not {' x '.join(map(str, shapes['positions']))}")
-        if n < 1:
-            raise PackingError("dataset 'positions' holds no particles")
-        if n > max_particles:
-            raise PackingError(f"{n} particles are more than max_packing_particles = {max_particles}")
-        if "radii" in shapes and shapes["radii"] != (n,):
-            raise PackingError(f"dataset 'radii' must have N = {n} entries")
-        for name in ("velocities", "angular_velocities"):
-            if name in shapes and shapes[name] != (n, 3):
-                raise PackingError(f"dataset '{name}' must be N x 3 with N = {n}, not "
-                                   f"{' x '.join(map(str, shapes[name]))}")
-        arrays = {name: np.asarray(f[name][()], dtype=np.float64) for name in shapes}
+    try:
+        with f:
+            if "positions" not in f.keys():
+                raise PackingError("no dataset 'positions' (N x 3, m)")
+            shapes: dict[str, tuple] = {}
+            found = {}
+            for name in DATASETS:
+                if name not in f.keys():
+                    continue
+                ds = untrusted_files.member(f, name)
+                # The layout first, the size after N is checked (the message names the bound).
+                untrusted_files.check_dataset(ds, name, max_bytes=None, filters=untrusted_files.UPLOAD_FILTERS,
+                                              dtypes=None)
+                shapes[name], found[name] = ds.shape, ds
+            n = shapes["positions"][0] if len(shapes["positions"]) == 2 else -1
+            if len(shapes["positions"]) != 2 or shapes["positions"][1] != 3:
+                raise PackingError(f"dataset 'positions' must be N x 3, not {' x '.join(map(str, shapes['positions']))}")
+            if n < 1:
+                raise PackingError("dataset 'positions' holds no particles")
+            if n > max_particles:
+                raise PackingError(f"{n} particles are more than max_packing_particles = {max_particles}")
+            if "radii" in shapes and shapes["radii"] != (n,):
+                raise PackingError(f"dataset 'radii' must have N = {n} entries")
+            for name in ("velocities", "angular_velocities"):
+                if name in shapes and shapes[name] != (n, 3):
+                    raise PackingError(f"dataset '{name}' must be N x 3 with N = {n}, not "
+                                       f"{' x '.join(map(str, shapes[name]))}")
+            arrays = {name: np.asarray(ds[()], dtype=np.float64) for name, ds in found.items()}
+    except untrusted_files.UntrustedFileError as e:
+        raise PackingError(str(e).replace("which the engine does not write", "not real numbers")) from None
+    except OSError as e:
+        raise PackingError(f"cannot read the file: {e}") from None
     for name, a in arrays.items():
         bad = np.flatnonzero(~np.isfinite(a).reshape(n, -1).all(axis=1))
         if bad.size:
@@ -183,12 +186,18 @@ def delete(settings, owner_id: int, packing_id: str) -> bool:
 def snapshot_state(result: pathlib.Path, step: Optional[int] = None) -> dict[str, np.ndarray]:
     """positions, radii, velocities, angular_velocities of one snapshot of a result.h5
     (docs/engine.md; the last one when step is None)."""
-    import h5py
-    with h5py.File(result, "r") as f:
-        snaps = f["snapshots"]
-        key = max(snaps.keys(), key=int) if step is None else str(int(step))
-        g = snaps[key]
-        return {name: np.asarray(g[name][()], dtype=np.float64) for name in DATASETS if name in g}
+    # A worker wrote it: read as untrusted (issue 27, finding 2), no read past the file's size.
+    with untrusted_files.open_file(result) as f:
+        snaps = untrusted_files.member(f, "snapshots")
+        if snaps is None:
+            raise untrusted_files.UntrustedFileError(f"{result.name} has no snapshots")
+        key = max((k for k in snaps.keys() if k.isdigit()), key=int) if step is None else str(int(step))
+        g = untrusted_files.member(snaps, key, f"/snapshots/{key}")
+        if g is None:
+            raise KeyError(f"no snapshot at step {key}")
+        budget = result.stat().st_size
+        return {name: untrusted_files.read_dataset(g, name, max_bytes=budget, what=f"/snapshots/{key}/{name}")
+                for name in DATASETS if name in g}
 
 
 def final_state(result: pathlib.Path) -> dict[str, np.ndarray]:

@@ -17,7 +17,7 @@ from typing import Optional
 
 import numpy as np
 
-from . import stream_series
+from . import stream_series, untrusted_files
 
 SUMMARY_FIELDS = ("kinetic_energy", "mean_speed", "packing_fraction", "packing_fraction_p99",
                   "coordination_number", "bed_height_max", "max_speed", "contacts", "time", "step")
@@ -25,11 +25,6 @@ SUMMARY_FIELDS = ("kinetic_energy", "mean_speed", "packing_fraction", "packing_f
 
 class NoResult(LookupError):
     pass
-
-
-def _h5():
-    import h5py
-    return h5py
 
 
 RESULT = "result"  # SeriesOut.source: result.h5 /series
@@ -68,18 +63,30 @@ def series_source(job_dir: pathlib.Path) -> Optional[SeriesSource]:
 
 
 def read_series(path: pathlib.Path, names: Optional[list[str]] = None) -> dict[str, np.ndarray]:
-    """result.h5 /series as columns: time, step, then the other names sorted."""
-    h5py = _h5()
+    """result.h5 /series as columns: time, step, then the other names sorted. The file is a
+    worker's: opened as untrusted (untrusted_files.py; issue 27, findings 2 and 3), every
+    column a hard-linked, unfiltered, fully stored 1-D dataset of real numbers, so the read
+    makes at most as many bytes as the file holds."""
     try:
-        with h5py.File(path, "r") as f:
-            if "series" not in f:
+        with untrusted_files.open_file(path) as f:
+            grp = untrusted_files.member(f, "series")
+            if grp is None:
                 return {}
-            grp = f["series"]
             keys = list(grp.keys())
             order = [k for k in ("time", "step") if k in keys] + sorted(k for k in keys if k not in ("time", "step"))
             if names:
                 order = [k for k in order if k in names or k in ("time", "step")]
-            return {k: np.asarray(grp[k][:], dtype=float) for k in order}
+            budget = path.stat().st_size
+            out = {}
+            for k in order:
+                ds = untrusted_files.member(grp, k, f"/series/{k}")
+                budget -= untrusted_files.check_dataset(ds, f"/series/{k}", max_bytes=budget)
+                if len(ds.shape) != 1:
+                    raise untrusted_files.UntrustedFileError(f"'/series/{k}' must be one column, not {ds.shape}")
+                out[k] = np.asarray(ds[()], dtype=float)
+            return out
+    except untrusted_files.UntrustedFileError as e:
+        raise NoResult(f"{path.name} is not a result the engine wrote: {e}") from None
     except OSError as e:
         raise NoResult(f"cannot read {path.name}: {e}") from None
 
@@ -90,15 +97,12 @@ def last_row(series: dict[str, np.ndarray]) -> dict[str, float]:
 
 def result_summary(path: pathlib.Path) -> tuple[dict, Optional[float], int]:
     """(last series row, wall_seconds, last step) of a result.h5."""
-    h5py = _h5()
     row = last_row(read_series(path))
-    wall = None
     try:
-        with h5py.File(path, "r") as f:
-            if "wall_seconds" in f.attrs:
-                wall = float(f.attrs["wall_seconds"])
-    except OSError:
-        pass
+        with untrusted_files.open_file(path) as f:
+            wall = untrusted_files.read_scalar_attr(f, "wall_seconds")
+    except (untrusted_files.UntrustedFileError, OSError):
+        wall = None
     return clean(row), wall, int(row.get("step", -1))
 
 
@@ -123,11 +127,20 @@ def series_csv(series: dict[str, np.ndarray]) -> str:
 
 
 def final_snapshot(path: pathlib.Path) -> dict[str, np.ndarray]:
-    h5py = _h5()
-    with h5py.File(path, "r") as f:
-        last = sorted(f["snapshots"], key=int)[-1]
-        g = f[f"snapshots/{last}"]
-        return {k: g[k][:] for k in g}
+    """The datasets of the last snapshot of a result.h5, read as untrusted (read_series)."""
+    try:
+        with untrusted_files.open_file(path) as f:
+            snaps = untrusted_files.member(f, "snapshots")
+            steps = [k for k in (snaps.keys() if snaps is not None else ()) if k.isdigit()]
+            if not steps:
+                raise NoResult(f"{path.name} has no snapshots")
+            last = max(steps, key=int)
+            g = untrusted_files.member(snaps, last, f"/snapshots/{last}")
+            budget = path.stat().st_size
+            return {k: untrusted_files.read_dataset(g, k, max_bytes=budget, dtype=None, what=f"/snapshots/{last}/{k}")
+                    for k in g.keys()}
+    except untrusted_files.UntrustedFileError as e:
+        raise NoResult(f"{path.name} is not a result the engine wrote: {e}") from None
 
 
 def job_document_json(doc: dict) -> str:

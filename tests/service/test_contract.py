@@ -82,9 +82,10 @@ def test_the_service_never_opens_the_engines_checkpoint():
     """checkpoint.h5 is the engine's private resume format: the service stores it, hands it
     back for a resume, and links a finished job's to its continuations and branches
     (file_transfer.py, job_files.py, branch.py: the modules that name it, through
-    frazil_proto.file_transfer.CHECKPOINT_FILE). Its one look inside is branch.final_checkpoint,
+    frazil_proto.file_transfer.CHECKPOINT_FILE). Its looks inside are branch.final_checkpoint,
     which reads two root attributes (format, finished) to know it holds a finished run's
-    final state, and nothing else; series come from result.h5 or the service's record of
+    final state, and untrusted_files.check_worker_file, which checks the links, layouts and
+    shapes of one that a worker sent before it is kept (issue 27, findings 2, 3, 5), never its data; series come from result.h5 or the service's record of
     the statistics stream (the behaviour: test_service_api, test_service_e2e)."""
     import ast
     import inspect
@@ -101,6 +102,7 @@ def test_the_service_never_opens_the_engines_checkpoint():
         assert not literal, f"{path.name} spells checkpoint.h5 out: use frazil_proto.file_transfer.CHECKPOINT_FILE"
         if any(isinstance(n, ast.Attribute) and n.attr == "CHECKPOINT_FILE" for n in ast.walk(tree)):
             naming.add(path.relative_to(ROOT / "service").as_posix())
-    assert naming == {"frazil_service/file_transfer.py", "frazil_service/job_files.py", "frazil_service/branch.py"}, naming
+    assert naming == {"frazil_service/file_transfer.py", "frazil_service/job_files.py", "frazil_service/branch.py",
+                      "frazil_service/untrusted_files.py"}, naming
     look = inspect.getsource(branch.final_checkpoint)
     assert "f.attrs" in look and "f[" not in look and ".keys()" not in look, look
