@@ -249,7 +249,7 @@ def _continuation(svc: _Service, engine: str, grid: list[int], duration: float, 
     parent's end, seen on the status stream as the recorder sees it."""
     import httpx
     import zenoh
-    from frazil_proto import codec, keys
+    from frazil_proto import codec, file_transfer, keys
     statuses: list[tuple[float, str, float, str]] = []
     lock = threading.Lock()
     z = zenoh.open(zenoh.Config.from_file(str(svc.worker_config("recorder"))))
@@ -288,7 +288,7 @@ def _continuation(svc: _Service, engine: str, grid: list[int], duration: float, 
             mine = [(t - t0, p, m) for t, j, p, m in statuses if j == jid]
         running = next((t for t, p, m in mine if m.startswith("resuming")), None)
         stepped = next((t for t, p, m in mine if p > end_fraction + 1e-9), None)
-        ckpt = svc.data / "jobs" / parent["id"] / "checkpoint.h5"
+        ckpt = svc.data / "jobs" / parent["id"] / file_transfer.CHECKPOINT_FILE
         return {"particles": parent["particles"], "parent_s": parent_s, "accepted_s": t_accepted - t0,
                 "running_s": running, "first_step_s": stepped, "checkpoint_mb": ckpt.stat().st_size / 1e6,
                 "threads": threads or os.cpu_count()}

@@ -102,7 +102,8 @@ def test_the_service_never_opens_the_engines_checkpoint():
         assert not literal, f"{path.name} spells checkpoint.h5 out: use frazil_proto.file_transfer.CHECKPOINT_FILE"
         if any(isinstance(n, ast.Attribute) and n.attr == "CHECKPOINT_FILE" for n in ast.walk(tree)):
             naming.add(path.relative_to(ROOT / "service").as_posix())
+    # bench.py only reads the size of the checkpoint it measured a continuation from.
     assert naming == {"frazil_service/file_transfer.py", "frazil_service/job_files.py", "frazil_service/branch.py",
-                      "frazil_service/untrusted_files.py"}, naming
+                      "frazil_service/untrusted_files.py", "frazil_service/bench.py"}, naming
     look = inspect.getsource(branch.final_checkpoint)
     assert "f.attrs" in look and "f[" not in look and ".keys()" not in look, look
