@@ -38,7 +38,7 @@ from typing import Any, Optional
 
 from frazil_proto import file_transfer as ft
 
-from . import packings
+from . import packings, untrusted_files
 from .jobdoc import JobDocumentError, with_defaults
 
 DISCRIMINATOR = "model"  # an object whose model changes is replaced whole, not merged
@@ -89,11 +89,18 @@ def final_checkpoint(job_dir: pathlib.Path) -> Optional[pathlib.Path]:
 
 
 def snapshot_times(result: pathlib.Path) -> list[tuple[int, float]]:
-    """(step, time) of every snapshot in a result.h5, in time order."""
-    import h5py
-    with h5py.File(result, "r") as f:
-        snaps = f["snapshots"]
-        out = [(int(k), float(snaps[k].attrs["time"])) for k in snaps.keys()]
+    """(step, time) of every snapshot in a result.h5, in time order; the file is opened as
+    untrusted (a worker wrote it: hard links only, issue 27, finding 2)."""
+    with untrusted_files.open_file(result) as f:
+        snaps = untrusted_files.member(f, "snapshots")
+        if snaps is None:
+            raise KeyError("no /snapshots")
+        out = []
+        for k in snaps.keys():
+            t = untrusted_files.read_scalar_attr(untrusted_files.member(snaps, k, f"snapshots/{k}"), "time")
+            if t is None:
+                raise ValueError(f"snapshot {k} has no time")
+            out.append((int(k), t))
     return sorted(out, key=lambda st: st[0])
 
 

@@ -245,7 +245,9 @@ class Dispatcher:
         """Its liveliness token is seen, or (when too many engines are tracked for its token to
         be) its claim is fresh."""
         with self._lock:
-            return engine_id in self.engines or self._claim_fresh(engine_id)
+            # A token seen to go (self._gone) outweighs a claim: the service's own checks of
+            # offers still in transfer refresh a claim after its engine has gone.
+            return engine_id in self.engines or (engine_id not in self._gone and self._claim_fresh(engine_id))
 
     def _claim_fresh(self, engine_id: str) -> bool:
         claim = self._claims.get(engine_id)
@@ -285,6 +287,8 @@ class Dispatcher:
             return
         with self._lock:
             claim = self._claims.get(engine_id)
+            if claim is None and engine_id in self._gone:
+                return  # its process went (liveliness): nothing to make again
             if claim is None and len(self._claims) < MAX_ENGINES:
                 self._claims[engine_id] = _Claim(secret_hash, time.monotonic())
             elif claim is not None and claim.secret_hash == secret_hash:

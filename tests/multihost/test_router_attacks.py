@@ -67,9 +67,12 @@ def test_attacks_through_the_router_fail_and_the_job_still_finishes(lab):
         assert probe(attacker.ns, engine, "get", files_sel).get("replies") == []
         r = probe(attacker.ns, engine, "get", inputs_sel)
         assert all(not x["ok"] for x in r["replies"]), r
-        # It poses as the victim engine to take its job: no work, the job stays.
-        r = probe(attacker.ns, engine, "get", f"frazil/v1/work/request?engine_id={victim}")
-        assert all(x["bytes"] == 0 for x in r["replies"]), r
+        # It poses as the victim engine to take its job, without a secret and with one of its
+        # own: no work (an error reply says why), the job stays (issue 27, finding 1).
+        for sel in (f"frazil/v1/work/request?engine_id={victim}",
+                    f"frazil/v1/work/request?engine_id={victim};secret={'ab' * 16}"):
+            r = probe(attacker.ns, engine, "get", sel)
+            assert r["replies"] and all(not x["ok"] for x in r["replies"]), (sel, r)
         # A forged offer for the job: dropped, nothing fetched from the attacker.
         from frazil_proto import file_transfer as ft
         forged = ft.encode_offer(ft.Offer(job_id, attacker.name, "00" * 16, "result.h5", 10, "0" * 64, 1))
