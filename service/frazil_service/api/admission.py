@@ -4,14 +4,12 @@ validator cannot run), and the user's quotas (429): jobs, charged particle-steps
 cell grid's share, expected output bytes (issue 27, findings 12 and 13)."""
 from __future__ import annotations
 
-import math
-
 from fastapi import HTTPException
 from fastapi.exceptions import RequestValidationError
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from .. import crud
+from .. import crud, untrusted_files
 from ..auth import Principal
 from ..context import Context
 from ..errors import FieldError
@@ -83,30 +81,24 @@ def analyse_as_is(ctx: Context, doc, input_file=None) -> JobFacts:
 # JSON in the service's stream record. A checkpoint holds each particle's state and
 # contacts (215 B a particle measured in flight; 1 KB allowed for a bed's contacts), twice
 # while the next one is renamed into place.
-SNAPSHOT_BYTES_PER_PARTICLE, SNAPSHOT_OVERHEAD_BYTES = 80.0, 4096.0
+# A snapshot's 80 B per particle is untrusted_files.SNAPSHOT_BYTES_PER_PARTICLE, which
+# bounds what a worker may offer; the counts of rows and snapshots are its OutputBounds'.
+SNAPSHOT_OVERHEAD_BYTES = 4096.0
 ROW_BYTES = 5120.0
 CHECKPOINT_BYTES_PER_PARTICLE = 1024.0
 JOB_FIXED_BYTES = 65536.0
 
 
-def snapshot_count(full: dict, steps: int) -> float:
-    """Snapshots a run writes: one every output.snapshot_interval of simulated time, plus
-    the first and the last, at most one a step."""
-    interval = float(full.get("output", {}).get("snapshot_interval", 0.05))
-    duration = float(full.get("time", {}).get("duration", 0.0))
-    if interval <= 0:
-        return 2.0
-    return min(float(steps) + 1.0, math.ceil(duration / interval) + 2.0)
-
-
 def output_terms(facts: JobFacts) -> dict[str, float]:
-    """The expected bytes of a job's files by the field that sets them."""
-    n, steps = float(facts.particles), float(facts.steps)
-    every = max(1, int(facts.full.get("output", {}).get("diagnostics_every", 200)))
+    """The expected bytes of a job's files by the field that sets them, from the rows and
+    snapshots it writes (untrusted_files.OutputBounds: one count for the quota and for the
+    bound on a worker's offers)."""
+    n = float(facts.particles)
+    written = untrusted_files.OutputBounds.of_job(facts.particles, facts.steps, facts.full)
     return {
-        "output.snapshot_interval": 2 * snapshot_count(facts.full, facts.steps)
-        * (SNAPSHOT_BYTES_PER_PARTICLE * n + SNAPSHOT_OVERHEAD_BYTES),
-        "output.diagnostics_every": (math.floor(steps / every) + 2) * ROW_BYTES,
+        "output.snapshot_interval": 2 * written.snapshots
+        * (untrusted_files.SNAPSHOT_BYTES_PER_PARTICLE * n + SNAPSHOT_OVERHEAD_BYTES),
+        "output.diagnostics_every": written.rows * ROW_BYTES,
         "insertion": 2 * CHECKPOINT_BYTES_PER_PARTICLE * n + JOB_FIXED_BYTES,
     }
 
