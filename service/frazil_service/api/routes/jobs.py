@@ -10,6 +10,7 @@ from typing import Optional
 from fastapi import APIRouter, Header, HTTPException, Query, Response
 from typing_extensions import Annotated
 
+from frazil_proto import diagnostics
 from frazil_proto.recording_index import RECORDING_NAME, complete_length
 
 from ... import crud, plots
@@ -256,8 +257,14 @@ def _series_source(job: Job, settings: Settings) -> SeriesSource:
 
 
 def _series(job: Job, settings: Settings, names: Optional[str]):
-    src = _series_source(job, settings)
     wanted = [n.strip() for n in names.split(",") if n.strip()] if names else None
+    # A misspelt name was dropped without a word (issue 29): it is a 422 that lists them all.
+    unknown = [n for n in wanted or () if n not in diagnostics.series()]
+    if unknown:
+        raise FieldError(422, f"names: no series {', '.join(map(repr, unknown))}; the series are "
+                              f"{', '.join(diagnostics.series())} (proto/diagnostics.json)",
+                         field="names", loc=["query", "names"], kind="unknown_series")
+    src = _series_source(job, settings)
     try:
         data = src.read(wanted)
     except NoResult as e:
