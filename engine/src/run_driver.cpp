@@ -196,12 +196,24 @@ RunOutcome resume_job(const RunOptions& opt, const JobConfig* extension) {
   const bool extend = c.finished && extension != nullptr && extension->total_steps() != step;
   if (extend) check_extension(parent, step, *extension);
   const JobConfig job = extend ? *extension : parse_job(parent);
-  if (c.finished && !extend) {
+  if (c.finished && !extend && fs::exists(opt.out_dir + "/result.h5")) {
     if (opt.progress) std::fprintf(stderr, "[frazil] '%s' has already finished\n", opt.out_dir.c_str());
     return RunOutcome::finished;
   }
   Simulation sim = Simulation::restore(with_options(job.sim, opt), std::move(c.snapshot));
   ResultWriter writer(opt.out_dir, job);
+  if (c.finished && !extend) {
+    // The final checkpoint without its result: a job whose last status was lost, handed out
+    // again with the checkpoint and snapshots its worker had shipped. Its work is done: the
+    // result is assembled again from them (the wall time is not known here: 0).
+    writer.finish(c.series, sim, 0.0);
+    if (opt.on_file) {
+      opt.on_file("result.h5");
+      opt.on_file("result.xdmf");
+    }
+    if (opt.progress) std::fprintf(stderr, "[frazil] '%s' had finished; result.h5 assembled again\n", opt.out_dir.c_str());
+    return RunOutcome::finished;
+  }
   writer.discard_snapshots_after(step);
   Series series = std::move(c.series);
   if (extend) {

@@ -299,3 +299,22 @@ TEST(Packing, OverlapsPastTheBoundAreRefusedNamingTheWorst) {
   EXPECT_NE(wall.find("particle 0"), std::string::npos) << wall;
   EXPECT_NE(wall.find("the wall x = 0 by 0.05 of its radius"), std::string::npos) << wall;
 }
+
+// A job whose final status was lost is handed out again with the final checkpoint its
+// worker had shipped, and no result.h5: resuming assembles the result from the
+// checkpoint's series (and whatever snapshots came with it) instead of returning empty.
+TEST(Continue, AFinishedCheckpointWithoutItsResultGetsItsResultAgain) {
+  const fs::path again = scratch("again");
+  fs::create_directories(again);
+  fs::copy_file(parent_run() / "checkpoint.h5", again / "checkpoint.h5");
+  ASSERT_EQ(run("resume " + again.string()), 0);
+  ASSERT_TRUE(fs::exists(again / "result.h5"));
+  h5::Handle a = h5::open_file((parent_run() / "result.h5").string()), b = h5::open_file((again / "result.h5").string());
+  for (const char* n : {"series/time", "series/kinetic_energy", "series/contacts"})
+    EXPECT_TRUE(frazil::testing::same(h5::read_doubles(a, n), h5::read_doubles(b, n))) << n;
+  EXPECT_TRUE(h5::read_u64(a, "impacts/pair/speed") == h5::read_u64(b, "impacts/pair/speed"));
+  // A folder that has its result is left as it is.
+  const auto written = fs::last_write_time(again / "result.h5");
+  ASSERT_EQ(run("resume " + again.string()), 0);
+  EXPECT_EQ(fs::last_write_time(again / "result.h5"), written);
+}

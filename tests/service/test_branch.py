@@ -491,8 +491,12 @@ def test_the_final_checkpoint_comes_over_the_fabric_and_a_continuation_runs_ther
         cluster.add_worker("remote", client=c, data=tmp_path / "remote")
         short = c.post("/v1/jobs", json={"job": TINY_JOB}).json()["id"]
         whole = c.post("/v1/jobs", json={"job": {**TINY_JOB, "time": {"duration": 0.05}}}).json()["id"]
-        cluster.wait_state(c, short)
-        cluster.wait_state(c, whole)
+        # A status lost in transit (a link reset) leaves a job running until its idle worker
+        # asks for work, a minute after it stopped waiting for its result to be fetched;
+        # then it is handed out again and its result assembled from the shipped final
+        # checkpoint (engine test Continue.AFinishedCheckpointWithoutItsResultGetsItsResultAgain).
+        cluster.wait_state(c, short, timeout=180)
+        cluster.wait_state(c, whole, timeout=180)
         # Here once the job counts as finished: the service waits for it as for result.h5.
         checkpoint = cluster.data / "jobs" / short / "checkpoint.h5"
         assert checkpoint.is_file(), cluster.logs()
