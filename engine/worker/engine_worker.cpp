@@ -143,31 +143,9 @@ class JobRun {
 
  private:
   void execute(const JobEnvelope& env, FramePublisher& pub) {
-    JobConfig job = parse_job(env.job);  // JobError names the field
-    const std::string dir = opt_.data_dir + "/jobs/" + env.job_id;
-    if (env.over_fabric && !read_data_id(opt_.data_dir).empty())
-      throw JobError("--data", "'" + opt_.data_dir + "' holds the data-id of another service's DATA; give this "
-                                                     "worker a data dir of its own (docs/service.md, several hosts)");
-    if (env.over_fabric) {
-      // The service's copy is the job's state: whatever an earlier attempt left here goes,
-      // and the inputs (a packing, the checkpoint and snapshots to resume from) come first.
-      fs::remove_all(dir);
-      fs::create_directories(dir);
-      if (!env.files.empty()) {
-        pub.status({JobState::Running, 0, -1, "fetching " + std::to_string(env.files.size()) + " input files"});
-        try {
-          fetch_inputs(session_, env.job_id, opt_.engine_id, env.token, env.files, dir);
-        } catch (const std::runtime_error& e) {
-          throw JobError("files", e.what());
-        }
-      }
-    }
-    resolve_job_input(job, opt_.data_dir, env.job_id);
-    const JobFolder folder = inspect(dir);
-    if (folder == JobFolder::finished) {
-      pub.status({JobState::Finished, 1, 0, "already finished"});
-      return;
-    }
+    // Subscribed before anything else: the service may cancel the job the moment it is
+    // handed out, and a Cancel put before this subscriber exists would be lost (the worker
+    // would then run a cancelled job to its end while the lab waits).
     std::atomic<bool> cancel{false}, send_radii{true}, job_stop{false};
     std::atomic<double> progress{0.0};
     z::Subscriber control = session_.declare_subscriber(keys::job_control(env.job_id), [&](const z::Sample& s) {
@@ -193,6 +171,31 @@ class JobRun {
       }
     });
 
+    JobConfig job = parse_job(env.job);  // JobError names the field
+    const std::string dir = opt_.data_dir + "/jobs/" + env.job_id;
+    if (env.over_fabric && !read_data_id(opt_.data_dir).empty())
+      throw JobError("--data", "'" + opt_.data_dir + "' holds the data-id of another service's DATA; give this "
+                                                     "worker a data dir of its own (docs/service.md, several hosts)");
+    if (env.over_fabric) {
+      // The service's copy is the job's state: whatever an earlier attempt left here goes,
+      // and the inputs (a packing, the checkpoint and snapshots to resume from) come first.
+      fs::remove_all(dir);
+      fs::create_directories(dir);
+      if (!env.files.empty()) {
+        pub.status({JobState::Running, 0, -1, "fetching " + std::to_string(env.files.size()) + " input files"});
+        try {
+          fetch_inputs(session_, env.job_id, opt_.engine_id, env.token, env.files, dir);
+        } catch (const std::runtime_error& e) {
+          throw JobError("files", e.what());
+        }
+      }
+    }
+    resolve_job_input(job, opt_.data_dir, env.job_id);
+    const JobFolder folder = inspect(dir);
+    if (folder == JobFolder::finished) {
+      pub.status({JobState::Finished, 1, 0, "already finished"});
+      return;
+    }
     const std::int64_t frame_every = std::max<std::int64_t>(1, std::llround(opt_.frame_interval / job.sim.dt));
     auto last_status = Clock::now() - std::chrono::seconds(10);
     // What publishing costs the time loop itself (capturing frames, queueing messages).

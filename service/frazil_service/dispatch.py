@@ -76,6 +76,7 @@ log = logging.getLogger("frazil.dispatch")
 # Why a status or statistic was dropped: the fixed label set of frazil_fabric_dropped_messages.
 DROP_REASONS = ("bad_key", "undecodable", "wrong_engine", "bad_token", "not_running")
 
+LATE_CANCEL_S = 2.0   # a Cancel sent again to an assignment still running an ended job, at most this often
 LATE = "late"  # a message of the job's own assignment after the job ended: ignored, not counted
 
 # Issue 27, finding 1: how long an engine id stays bound to its process's secret without a
@@ -178,6 +179,7 @@ class Dispatcher:
         self.data_id = ""
         # (job, token) of assignments taken from their engine -> (control token, last Cancel sent)
         self._revoked: dict[tuple[str, str], list] = {}
+        self._late_cancels: dict[tuple[str, str], float] = {}   # (job, token) -> last Cancel sent again
 
     # ------------------------------------------------------------------ life cycle
 
@@ -607,6 +609,8 @@ class Dispatcher:
             return
         if why == LATE:
             log.info("job %s: late %s status of its ended assignment ignored", st.job_id, st.state_name)
+            if st.state_name == q.RUNNING:
+                self.stop_ended(st.job_id, st.token)
         elif why is not None:
             self.revoke_if_stale(st.job_id, st.token)
             log.warning("dropped a %s status of job %s from engine %r: %s", st.state_name, st.job_id,
@@ -700,6 +704,30 @@ class Dispatcher:
             self.cancel(job_id, reason="revoked: the job was given to another engine", control_token=entry[0])
         except Exception as e:  # noqa: BLE001
             log.debug("revoking %s: %s", job_id, e)
+
+    def stop_ended(self, job_id: str, token: str) -> None:
+        """An assignment says it is running a job that ended here (cancelled, failed on its
+        wall-time bound): its Cancel was lost (put before the worker subscribed to the job's
+        control key, or dropped on the way). Sent again, at most every LATE_CANCEL_S per
+        assignment, with the control token its messages were checked against; otherwise the
+        worker runs a cancelled job to its end and the lab's queue waits on it."""
+        now = time.monotonic()
+        last = self._late_cancels.get((job_id, token))
+        if last is not None and now - last < LATE_CANCEL_S:
+            return
+        with self.db.read() as s:
+            row = s.execute(select(Job.state, Job.assignment_token, Job.control_token)
+                            .where(Job.id == job_id)).first()
+        if row is None or row[0] == q.RUNNING or not row[1] or not hmac.compare_digest(row[1].encode(), token.encode()):
+            return
+        if len(self._late_cancels) > 10000:
+            self._late_cancels.clear()
+        self._late_cancels[(job_id, token)] = now
+        log.warning("job %s is %s here, and its engine still runs it: sending the Cancel again", job_id, row[0])
+        try:
+            self.cancel(job_id, reason=f"the job is {row[0]} on the service", control_token=row[2] or "")
+        except Exception as e:  # noqa: BLE001 - the session may be closing
+            log.debug("cancelling %s again: %s", job_id, e)
 
     def _finish(self, job: Job, message: str) -> None:
         res = self.settings.job_dir(job.id) / "result.h5"

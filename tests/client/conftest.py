@@ -32,9 +32,14 @@ class Lab:
         return env
 
     def frazil(self, *args, env: dict | None = None, timeout: float = 180, cwd=None) -> subprocess.CompletedProcess:
-        """Runs the `frazil` command line as a user would."""
-        return subprocess.run([*venv_command("frazil", "frazil_client"), *map(str, args)], capture_output=True,
-                              text=True, env=env or self.env(), timeout=timeout, cwd=cwd)
+        """Runs the `frazil` command line as a user would; past `timeout` the failure carries
+        the cluster's logs (a job that never ends says why)."""
+        try:
+            return subprocess.run([*venv_command("frazil", "frazil_client"), *map(str, args)], capture_output=True,
+                                  text=True, env=env or self.env(), timeout=timeout, cwd=cwd)
+        except subprocess.TimeoutExpired as exc:
+            raise AssertionError(f"frazil {' '.join(map(str, args))}: no end after {timeout} s; stdout "
+                                 f"{exc.stdout!r}, stderr {exc.stderr!r}\n{self.cluster.logs()}") from None
 
     def client(self, **kw):
         from frazil_client import Client

@@ -220,6 +220,26 @@ def test_cancel_a_running_job(cluster):
     assert c.get(f"/v1/jobs/{job_id}").json()["state"] == "cancelled"
 
 
+def test_a_lost_cancel_is_sent_again(cluster):
+    """A Cancel can be lost (put before the worker subscribed to the job's control key): the
+    job's state here says cancelled while its worker runs it on to its end, and the lab's
+    queue waits on that worker. Here the service's Cancel is never sent (the job is marked
+    cancelled in the database behind its back); the worker's next running status makes the
+    service send it, and the worker takes the next job within seconds, not after minutes."""
+    import sqlite3
+    c = cluster.client()
+    cluster.add_worker("w1")
+    long_job = {**MID_JOB, "name": "long", "time": {"duration": 30.0}}
+    job_id = submit(c, long_job)
+    cluster.wait_state(c, job_id, ("running",))
+    with sqlite3.connect(cluster.data / "frazil.db") as db:
+        db.execute("UPDATE jobs SET state = 'cancelled' WHERE id = ?", (job_id,))
+    nxt = submit(c, TINY_JOB)
+    assert cluster.wait_state(c, nxt, timeout=60)["engine_id"] == "w1"
+    assert "sending the Cancel again" in cluster.service.log.read_text()
+    assert c.get(f"/v1/jobs/{job_id}").json()["state"] == "cancelled"
+
+
 def test_users_see_only_their_own_jobs(cluster):
     ta = cluster.add_user("alice")
     tb = cluster.add_user("bob")
