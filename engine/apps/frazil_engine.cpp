@@ -55,7 +55,7 @@ nlohmann::json read_json(std::istream& in, const std::string& what) {
 
 // The one implementation of the job checks, for the service too (service/frazil_service/
 // jobdoc.py runs this on every document it accepts): a verdict per document.
-int validate_batch(const std::string& path, bool with_particles, double memory_bytes) {
+int validate_batch(const std::string& path, double memory_bytes) {
   nlohmann::json docs;
   if (path == "-") {
     docs = read_json(std::cin, "JOB");
@@ -74,19 +74,15 @@ int validate_batch(const std::string& path, bool with_particles, double memory_b
       // The file the service staged for insertion.packing or insertion.from_job.
       if (item.contains("input") && job.insertion.kind == frazil::InsertionSpec::Kind::hdf5 && job.insertion.path.empty())
         job.insertion.path = item["input"].get<std::string>();
-      double n = 0, bytes = 0, cells = 0;
-      if (with_particles) {
-        const frazil::ParticleInit init = frazil::insert_particles(job, memory_bytes);
-        frazil::check_particles(job, init, memory_bytes);
-        n = static_cast<double>(init.size());
-        const auto [lo, hi] = std::minmax_element(init.z.begin(), init.z.end());
-        const double r_max = *std::max_element(init.radius.begin(), init.radius.end());
-        const frazil::CostEstimate cost = frazil::estimate_cost(n, job.sim.domain, r_max, *hi - *lo);
-        bytes = cost.total();
-        // A step's time follows the cell grid as well as the particles: the service
-        // charges both (issue 27, finding 13).
-        cells = cost.cells;
-      }
+      const frazil::ParticleInit init = frazil::prepare_particles(job, memory_bytes);
+      const double n = static_cast<double>(init.size());
+      const auto [lo, hi] = std::minmax_element(init.z.begin(), init.z.end());
+      const double r_max = *std::max_element(init.radius.begin(), init.radius.end());
+      const frazil::CostEstimate cost = frazil::estimate_cost(n, job.sim.domain, r_max, *hi - *lo);
+      const double bytes = cost.total();
+      // A step's time follows the cell grid as well as the particles: the service
+      // charges both (issue 27, finding 13).
+      const double cells = cost.cells;
       out.push_back({{"ok", true}, {"job", job.document}, {"particles", n}, {"steps", job.total_steps()},
                      {"estimated_bytes", bytes}, {"cells", cells}});
     } catch (const frazil::JobError& e) {
@@ -162,12 +158,16 @@ int main(int argc, char** argv) {
   resume->add_option("--simd", simd, simd_help)->check(CLI::IsMember({"automatic", "scalar", "avx2", "avx512"}));
 
   // validate
-  auto* validate = app.add_subcommand("validate", "Check a job file; prints the job with every default filled in");
+  auto* validate = app.add_subcommand("validate", "Check a job file with every check run makes (the particles, overlaps, dt); prints the job with every "
+                                   "default filled in");
   validate->add_option("JOB", job_path, "Job file ('-': standard input)")->required();
   bool with_particles = false, batch = false;
   double memory_bytes = 0;
+  // The particles are always made and checked now (issue 30); the flag stays for the
+  // scripts and the service that pass it.
   validate->add_flag("--particles", with_particles,
-                     "Also make and check the initial particles, as run does (domain, overlaps, dt, memory)");
+                     "Accepted for older scripts: validate always makes and checks the initial particles, as run does "
+                     "(domain, overlaps, dt against the stability limit, memory)");
   validate->add_option("--memory-bytes", memory_bytes,
                        "Memory to check the job against (default: this machine's)")->check(CLI::PositiveNumber);
   validate->add_flag("--batch", batch,
@@ -262,10 +262,10 @@ int main(int argc, char** argv) {
     }
 #endif
     if (*validate) {
-      if (batch) return validate_batch(job_path, with_particles, memory_bytes);
+      if (batch) return validate_batch(job_path, memory_bytes);
       const frazil::JobConfig job = job_path == "-" ? frazil::parse_job(read_json(std::cin, "JOB"))
                                                     : frazil::parse_job_file(job_path);
-      if (with_particles) frazil::check_particles(job, frazil::insert_particles(job, memory_bytes), memory_bytes);
+      frazil::prepare_particles(job, memory_bytes);  // every check run makes (issue 30)
       std::cout << job.document.dump(2) << "\n";
       return 0;
     }

@@ -270,4 +270,10 @@ void check_particles(const JobConfig& job, const ParticleInit& init, double memo
   }
 }
 
+ParticleInit prepare_particles(const JobConfig& job, double memory_bytes) {
+  ParticleInit init = insert_particles(job, memory_bytes);
+  check_particles(job, init, memory_bytes);
+  return init;
+}
+
 }  // namespace frazil

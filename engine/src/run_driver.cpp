@@ -151,8 +151,7 @@ SimConfig with_options(SimConfig c, const RunOptions& opt) {
 
 RunOutcome run_job(const JobConfig& job, const RunOptions& opt) {
   // Everything that can reject the job happens before anything is written.
-  const ParticleInit init = insert_particles(job);
-  check_particles(job, init);
+  const ParticleInit init = prepare_particles(job);
   if (fs::exists(opt.out_dir + "/checkpoint.h5") || fs::exists(opt.out_dir + "/result.h5"))
     throw JobError("--out", "'" + opt.out_dir + "' already holds a run; continue it with 'frazil-engine resume " +
                                 opt.out_dir + "' or choose another directory");

@@ -46,4 +46,10 @@ constexpr double kMaxInitialOverlap = 0.01;
 // particle named), dt below the stability limit. Throws JobError naming the field.
 void check_particles(const JobConfig& job, const ParticleInit& init, double memory_bytes = 0);
 
+// The job's initial particles, made and checked: every check that needs them, in the
+// order run applies them. `run`, `validate` and the service's validator (`validate
+// --batch`) all call this one function, so a job that validate passes is one that run
+// starts (issue 30: validate passed a dt above the stability limit that run refused).
+ParticleInit prepare_particles(const JobConfig& job, double memory_bytes = 0);
+
 }  // namespace frazil
