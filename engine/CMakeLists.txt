@@ -60,6 +60,7 @@ add_library(frazil_core STATIC
   src/io/h5_file.cpp
   src/io/result_writer.cpp
   src/io/checkpoint.cpp
+  src/io/provenance.cpp
   src/landing_forecast.cpp
   src/run_driver.cpp
   src/bench/cases.cpp

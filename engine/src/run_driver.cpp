@@ -1,5 +1,7 @@
 #include "frazil/run_driver.hpp"
 
+#include <omp.h>
+
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -9,7 +11,9 @@
 
 #include "frazil/insertion.hpp"
 #include "frazil/io/checkpoint.hpp"
+#include "frazil/io/provenance.hpp"
 #include "frazil/io/result_writer.hpp"
+#include "frazil/simd.hpp"
 
 namespace fs = std::filesystem;
 
@@ -31,8 +35,21 @@ std::int64_t interval_steps(double interval, double dt) {
   return interval > 0 ? std::max<std::int64_t>(1, std::llround(interval / dt)) : 0;
 }
 
+// This process's segment of the run, after the segments before it (a resume's checkpoint).
+RunSegment begin_segment(const char* kind, const Simulation& sim, const RunOptions& opt) {
+  RunSegment g;
+  g.kind = kind;
+  g.worker_id = opt.worker_id;
+  g.host = host_name();
+  g.simd = simd_name(sim.simd_path());
+  g.threads = omp_get_max_threads();
+  g.started = utc_now();
+  g.first_step = g.last_step = sim.step_index();
+  return g;
+}
+
 RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWriter& writer,
-                 const RunOptions& opt) {
+                 const RunOptions& opt, Provenance provenance, const char* kind) {
   const std::int64_t total = job.total_steps();
   const std::int64_t diag_every = job.output.diagnostics_every;
   const std::int64_t snap_every = interval_steps(job.output.snapshot_interval, job.sim.dt);
@@ -45,6 +62,12 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
   ProgressMeter meter(first_step, total, job.sim.dt);
   meter.set_landing(first_step, forecast_landing(sim.state(), sim.config()));
   auto elapsed = [&] { return std::chrono::duration<double>(Clock::now() - t0).count(); };
+  provenance.segments.push_back(begin_segment(kind, sim, opt));
+  auto record = [&]() -> const Provenance& {
+    provenance.segments.back().last_step = sim.step_index();
+    provenance.segments.back().wall_seconds = elapsed();
+    return provenance;
+  };
 
   // Every step something observes (diagnostics, snapshots, checkpoints, the observer's
   // own period, the test triggers, the last) ends an advance; between them Simulation::run
@@ -78,7 +101,7 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
     if (k == opt.crash_at_step) std::_Exit(137);
     const bool stop = (opt.stop && opt.stop->load()) || k == opt.stop_at_step;
     if ((ckpt_every && k % ckpt_every == 0 && k != total) || stop) {
-      write_checkpoint(ckpt, job, sim, series, false);
+      write_checkpoint(ckpt, job, sim, series, false, record());
       if (opt.on_file) opt.on_file("checkpoint.h5");
     }
     if (stop) {
@@ -96,8 +119,8 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
     }
   }
   const double wall = elapsed();
-  writer.finish(series, sim, wall);
-  write_checkpoint(ckpt, job, sim, series, true);
+  writer.finish(series, sim, wall, record());
+  write_checkpoint(ckpt, job, sim, series, true, provenance);
   if (opt.on_file) {
     opt.on_file("checkpoint.h5");
     opt.on_file("result.h5");
@@ -169,7 +192,7 @@ RunOutcome run_job(const JobConfig& job, const RunOptions& opt) {
   if (opt.progress)
     std::fprintf(stderr, "[frazil] %s: %zu particles, %lld steps of %.3g s\n", job.name.c_str(), init.size(),
                  static_cast<long long>(job.total_steps()), job.sim.dt);
-  return drive(job, sim, series, writer, opt);
+  return drive(job, sim, series, writer, opt, Provenance{}, "run");
 }
 
 void check_extension(const nlohmann::json& parent, std::int64_t parent_step, const JobConfig& extension) {
@@ -205,7 +228,7 @@ RunOutcome resume_job(const RunOptions& opt, const JobConfig* extension) {
     // The final checkpoint without its result: a job whose last status was lost, handed out
     // again with the checkpoint and snapshots its worker had shipped. Its work is done: the
     // result is assembled again from them (the wall time is not known here: 0).
-    writer.finish(c.series, sim, 0.0);
+    writer.finish(c.series, sim, 0.0, c.provenance);
     if (opt.on_file) {
       opt.on_file("result.h5");
       opt.on_file("result.xdmf");
@@ -225,7 +248,7 @@ RunOutcome resume_job(const RunOptions& opt, const JobConfig* extension) {
   if (opt.progress)
     std::fprintf(stderr, "[frazil] %s %s at step %lld of %lld\n", extend ? "continuing" : "resuming", job.name.c_str(),
                  static_cast<long long>(step), static_cast<long long>(job.total_steps()));
-  return drive(job, sim, series, writer, opt);
+  return drive(job, sim, series, writer, opt, std::move(c.provenance), extend ? "continue" : "resume");
 }
 
 }  // namespace frazil

@@ -22,6 +22,7 @@
 #include "frame_publisher.hpp"
 #include "frazil/build_info.hpp"
 #include "frazil/io/h5_file.hpp"
+#include "frazil/io/provenance.hpp"
 #include "frazil/job.hpp"
 #include "frazil/job_input.hpp"
 #include "frazil/run_driver.hpp"
@@ -41,12 +42,6 @@ void log(const char* fmt, const std::string& a, const std::string& b = "") {
   std::fprintf(stderr, "[frazil-worker] ");
   std::fprintf(stderr, fmt, a.c_str(), b.c_str());
   std::fprintf(stderr, "\n");
-}
-
-std::string host_name() {
-  char buf[256] = {0};
-  if (gethostname(buf, sizeof buf - 1) != 0) return "unknown";
-  return buf;
 }
 
 // What a job folder holds already: nothing, an unfinished run (resume it), or a result.
@@ -203,6 +198,7 @@ class JobRun {
     const auto run_start = Clock::now();
     RunOptions ro;
     ro.out_dir = dir;
+    ro.worker_id = opt_.engine_id;
     // What offering files costs the time loop itself (opening each; hashing and sending
     // are the shelf's and Zenoh's threads').
     double loop_offer_s = 0;

@@ -30,6 +30,8 @@ def test_pushed_job_streams_frames_and_stats_equal_to_its_result(hub, workers, t
     assert hub.states("job-push")[0] == "running"
 
     with result_of(tmp_path / "data", "job-push") as f:
+        # Provenance (issue 29): the worker that ran it, by its engine id.
+        assert f.attrs["worker_id"].decode() == w.engine_id == json.loads(f.attrs["provenance"])["segments"][0]["worker_id"]
         series = {k: f["series"][k][:] for k in f["series"]}
         # Every statistic, every diagnostics row, same names, same values (float64 on the wire).
         assert [s.step for s in stats] == list(series["step"].astype(int))

@@ -34,6 +34,9 @@ struct RunOptions {
   // branch starts from), then result.h5 and result.xdmf. (The worker offers them over the
   // fabric.)
   std::function<void(const std::string& name)> on_file;
+  // Who runs it, for the result's provenance (io/provenance.hpp): the worker's engine id;
+  // empty on the command line.
+  std::string worker_id;
 };
 
 // Fresh run into out_dir (which must not hold a run yet). Throws JobError on bad input.

@@ -45,7 +45,7 @@ std::vector<ContactHistory> read_history(hid_t g) {
 }  // namespace
 
 void write_checkpoint(const std::string& path, const JobConfig& job, const Simulation& sim,
-                      const Series& series, bool finished) {
+                      const Series& series, bool finished, const Provenance& provenance) {
   const std::string tmp = path + ".tmp";
   {
     h5::Handle f = h5::create_file(tmp);
@@ -58,6 +58,7 @@ void write_checkpoint(const std::string& path, const JobConfig& job, const Simul
     h5::set_attr(f, "initial_energy", sim.initial_energy());
     h5::set_attr(f, "initial_potential", sim.initial_potential());
     h5::set_attr(f, "finished", std::int64_t{finished ? 1 : 0});
+    if (!provenance.segments.empty()) h5::set_attr(f, "provenance", provenance.dump());
     // The insertion RNG is consumed before step 0; its seed is in the job document.
     h5::set_attr(f, "rng", std::string("mt19937_64 seed ") + std::to_string(job.insertion.seed) + ", consumed at insertion");
     Simulation::Snapshot snap = sim.snapshot();
@@ -107,6 +108,7 @@ Checkpoint read_checkpoint(const std::string& path) {
   Checkpoint c;
   c.job_document = h5::attr_string(f, "job");
   c.finished = h5::attr_int(f, "finished") != 0;
+  if (H5Aexists(f, "provenance") > 0) c.provenance = Provenance::parse(h5::attr_string(f, "provenance"));
   Simulation::Snapshot& snap = c.snapshot;
   snap.step = h5::attr_int(f, "step");
   snap.rebuilds = h5::attr_int(f, "rebuilds");

@@ -173,7 +173,7 @@ static void attach_time_scale(hid_t series_group, const std::vector<std::string>
   }
 }
 
-void ResultWriter::finish(const Series& series, const Simulation& sim, double wall_seconds) {
+void ResultWriter::finish(const Series& series, const Simulation& sim, double wall_seconds, const Provenance& provenance) {
   const std::string path = result_path(), tmp = path + ".tmp";
   std::vector<std::string> snaps;
   for (const auto& entry : fs::directory_iterator(out_dir_ + "/snapshots"))
@@ -190,7 +190,18 @@ void ResultWriter::finish(const Series& series, const Simulation& sim, double wa
     h5::set_attr(f, "particles", static_cast<std::int64_t>(sim.state().size()));
     h5::set_attr(f, "dt", job_.sim.dt);
     h5::set_attr(f, "steps", static_cast<std::int64_t>(sim.step_index()));
-    h5::set_attr(f, "wall_seconds", wall_seconds);
+    h5::set_attr(f, "wall_seconds", provenance.segments.empty() ? wall_seconds : provenance.wall_seconds());
+    if (!provenance.segments.empty()) {
+      // Issue 29: who ran it and how, every segment (provenance), and the one that
+      // finished it as plain attributes for a quick look (h5dump -A, h5py attrs).
+      const RunSegment& last = provenance.segments.back();
+      h5::set_attr(f, "provenance", provenance.dump());
+      h5::set_attr(f, "simd_path", last.simd);
+      h5::set_attr(f, "threads", static_cast<std::int64_t>(last.threads));
+      h5::set_attr(f, "host", last.host);
+      h5::set_attr(f, "worker_id", last.worker_id);
+      h5::set_attr(f, "segments", static_cast<std::int64_t>(provenance.segments.size()));
+    }
     h5::set_attr(f, "neighbor_rebuilds", static_cast<std::int64_t>(sim.rebuilds()));
     const std::time_t now = std::time(nullptr);
     char stamp[32];

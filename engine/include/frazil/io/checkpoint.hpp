@@ -15,10 +15,11 @@ struct Checkpoint {
   Simulation::Snapshot snapshot;
   Series series;
   bool finished = false;
+  Provenance provenance;     // the segments that ran it so far (none: an older engine's)
 };
 
 void write_checkpoint(const std::string& path, const JobConfig& job, const Simulation& sim,
-                      const Series& series, bool finished);
+                      const Series& series, bool finished, const Provenance& provenance = {});
 Checkpoint read_checkpoint(const std::string& path);
 
 }  // namespace frazil

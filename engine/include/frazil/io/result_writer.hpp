@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "frazil/io/provenance.hpp"
 #include "frazil/job.hpp"
 #include "frazil/simulation.hpp"
 
@@ -38,8 +39,9 @@ class ResultWriter {
   void write_snapshot(const Simulation& sim);
   // Drops snapshot files past `step` (a resumed run writes them again).
   void discard_snapshots_after(std::int64_t step);
-  // result.h5 (with every snapshot and the series) and result.xdmf.
-  void finish(const Series& series, const Simulation& sim, double wall_seconds);
+  // result.h5 (with every snapshot and the series) and result.xdmf. With a provenance,
+  // wall_seconds is every segment's together and the last segment says who finished it.
+  void finish(const Series& series, const Simulation& sim, double wall_seconds, const Provenance& provenance = {});
   std::string result_path() const { return out_dir_ + "/result.h5"; }
   // The snapshot of a step, relative to the run's folder: snapshots/step_NNNNNNNNNNNN.h5.
   static std::string snapshot_name(std::int64_t step);
