@@ -129,6 +129,7 @@ class EngineInfo:
     alive_since: float
     host: str = ""
     version: str = ""
+    commit: str = ""
     threads: int = 0
     last_request: Optional[float] = None
 
@@ -202,7 +203,7 @@ class Dispatcher:
             s.declare_subscriber(keys.job_wildcard("stats"), self._on_stats),
             s.liveliness().declare_subscriber(keys.ENGINES_WILDCARD, self._on_liveliness, history=True),
             s.declare_queryable(keys.WORK_REQUEST, self._on_work),
-            declare_announcer(s, self.db),
+            *declare_announcer(s, self.db, self.settings),
             *self.transfers.declarations(s),
         ]
         self.transfers.start()
@@ -371,7 +372,7 @@ class Dispatcher:
                 with self._lock:
                     info = self.engines.get(eid)
                     if info is not None:
-                        info.host, info.version, info.threads = ann.host, ann.version, ann.threads
+                        info.host, info.version, info.threads, info.commit = ann.host, ann.version, ann.threads, ann.commit
                 return
         except Exception as e:  # noqa: BLE001 - the session may be closing
             log.debug("announcement of %s: %s", eid, e)

@@ -106,6 +106,12 @@ class RecordingState(BaseModel):
     final: bool = Field(description="True once the recorder has closed the recording; false while the job "
                                     "runs (a download is then the part complete so far, itself a valid .rrd).")
     bytes: int = Field(description="Bytes a download returns now.")
+    dropped: int = Field(0, description="Frames the live stream dropped while the recorder was behind (every "
+                                        "segment); each is filled in from result.h5 before the recording is final.")
+    filled: int = Field(0, description="Frames filled in from result.h5 before the recording was made final.")
+    complete: Optional[bool] = Field(None, description="Once final: whether every snapshot of result.h5 has a "
+                                                       "frame in the recording; null while not final, or when "
+                                                       "there was no result (a failed or cancelled job).")
 
 
 class JobDetail(JobPublic):
@@ -268,6 +274,8 @@ class EngineOut(BaseModel):
     alive_since: dt.datetime
     host: str
     version: str
+    commit: str = Field("", description="The git commit the engine was built from (its announcement); empty "
+                        "for engines built before they said it.")
     threads: int
     job_id: Optional[str] = Field(None, description="The job it runs now; null when idle, and always null "
                                   "for a user who is not an admin.")

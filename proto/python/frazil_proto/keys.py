@@ -102,11 +102,39 @@ def work_request_selector(engine_id: str, secret: str = "", data_id: str = "") -
 ANNOUNCE_JOBS = f"{PREFIX}/announce/jobs"
 ANNOUNCE_WILDCARD = f"{ANNOUNCE_JOBS}/*"
 _ANNOUNCE_KEY_RE = re.compile(r"^frazil/v1/announce/jobs/([^/]+)$")
+ANNOUNCE_SUB_TOPICS = ("document", "snapshots")
+_ANNOUNCE_SUB_RE = re.compile(r"^frazil/v1/announce/jobs/([^/]+)/(document|snapshots)$")
 
 
 def announce(job_id: str) -> str:
     """The service's queryable that vouches for a job (reply: frazil_proto.announce JSON)."""
     return f"{ANNOUNCE_JOBS}/{check_id(job_id)}"
+
+
+def announce_document(job_id: str) -> str:
+    """The service's queryable of a job's filled document (issue 28: a recorder off the
+    server reads no job.json): reply `{"job_id", "document"}` JSON."""
+    return f"{announce(job_id)}/document"
+
+
+def announce_snapshots(job_id: str) -> str:
+    """The service's queryable of a finished job's snapshots (issue 28: a recording is filled
+    in from result.h5 before it is final): no parameter, the listing JSON; `?step=N`, that
+    snapshot as a v1 Frame."""
+    return f"{announce(job_id)}/snapshots"
+
+
+def announce_snapshot_selector(job_id: str, step: int) -> str:
+    return f"{announce_snapshots(job_id)}?step={int(step)}"
+
+
+def parse_announce_sub_key(key: str) -> tuple[str, str]:
+    """'frazil/v1/announce/jobs/J/document' -> ('J', 'document'); likewise 'snapshots';
+    raises ValueError otherwise."""
+    m = _ANNOUNCE_SUB_RE.match(str(key))
+    if not m:
+        raise ValueError(f"not a frazil v1 announce document or snapshots key: {key!r}")
+    return check_id(m.group(1)), m.group(2)
 
 
 def parse_announce_key(key: str) -> str:

@@ -5,7 +5,15 @@ The recorder (viewer/) writes the .rrd append-only and, after each append, the i
     {"format": "frazil-recording-index", "version": 1,
      "length": 123456,      # bytes of recording.rrd that are complete: whole Rerun messages
      "final": false,        # true once the recorder closed the job's recording
-     "segments": 2}         # recorder sessions in the file (one per time a recorder opened it)
+     "segments": 2,         # recorder sessions in the file (one per time a recorder opened it)
+     "dropped": 3,          # frames the live stream dropped (the recorder fell behind), all segments
+     "filled": 3,           # frames filled in from result.h5 before the recording was made final
+     "complete": true,      # once final: every snapshot of result.h5 has a frame in the recording;
+                            # null while not final, or when there was no result (failed, cancelled)
+     "frame_steps": [0, 1000, 2000]}   # the steps with a frame in the recording, all segments
+
+The last four fields (issue 28) are optional: an index without them (an older recorder)
+reads as dropped 0, filled 0, complete null and no frame steps known.
 
 Readers (the service) serve `recording.rrd[0:length]`: a prefix that is always a valid
 .rrd, however far the recorder has got with the bytes after it. The index is replaced by
@@ -41,12 +49,20 @@ class RecordingIndex:
     length: int
     final: bool
     segments: int
+    dropped: int = 0
+    filled: int = 0
+    complete: Optional[bool] = None
+    frame_steps: tuple = ()
 
 
 def index_path(recording: pathlib.Path) -> pathlib.Path:
     """recording.rrd -> recording.json (recording.2.rrd -> recording.2.json)."""
     recording = pathlib.Path(recording)
     return recording.with_suffix(".json")
+
+
+def _count(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
 
 
 def read_index(recording: pathlib.Path) -> Optional[RecordingIndex]:
@@ -60,17 +76,22 @@ def read_index(recording: pathlib.Path) -> Optional[RecordingIndex]:
     if doc.get("version") != VERSION:
         raise ValueError(f"{index_path(recording)}: version {doc.get('version')!r}, this code reads {VERSION}")
     length, final, segments = doc.get("length"), doc.get("final"), doc.get("segments")
-    if not (isinstance(length, int) and length >= 0 and isinstance(final, bool)
-            and isinstance(segments, int) and segments >= 0):
+    dropped, filled = doc.get("dropped", 0), doc.get("filled", 0)
+    complete, steps = doc.get("complete"), doc.get("frame_steps", [])
+    if not (_count(length) and isinstance(final, bool) and _count(segments) and _count(dropped)
+            and _count(filled) and (complete is None or isinstance(complete, bool))
+            and isinstance(steps, list) and all(_count(x) for x in steps)):
         raise ValueError(f"{index_path(recording)}: bad fields {doc!r}")
-    return RecordingIndex(length, final, segments)
+    return RecordingIndex(length, final, segments, dropped, filled, complete, tuple(sorted(set(steps))))
 
 
 def write_index(recording: pathlib.Path, index: RecordingIndex) -> None:
     """Replaces the index atomically (a unique temporary file in the same folder, then rename)."""
     target = index_path(recording)
     doc = {"format": FORMAT, "version": VERSION, "length": int(index.length), "final": bool(index.final),
-           "segments": int(index.segments)}
+           "segments": int(index.segments), "dropped": int(index.dropped), "filled": int(index.filled),
+           "complete": None if index.complete is None else bool(index.complete),
+           "frame_steps": sorted({int(x) for x in index.frame_steps})}
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
     try:
         with os.fdopen(fd, "w") as f:
