@@ -3,11 +3,13 @@
 It speaks the v1 contract of proto/keys.md for one job: publishes frames (radii in the first
 frame and after a SendRadii control), statistics (every /series row), status (Running with
 progress, then Finished), serves `latest_frame` (always with radii; an error reply before
-the first frame), writes DATA/jobs/{id}/job.json as the engine does, and records the control
-messages it receives. Frames are the result's snapshots, float32 as on the wire, and every
+the first frame), and records the control messages it receives. Frames are the result's snapshots, float32 as on the wire, and every
 message carries the assignment's engine id and token as the real worker's do. There is no
 service in these tests, so it also answers the service's `announce` query for its job with
-that assignment (`vouch_for`, which the real-worker test uses too).
+that assignment (`vouch_for`, which the real-worker test uses too), and, as the service
+does (issue 28), its `document` and `snapshots` queryables: the job document, and the
+result's snapshots once the job is finished, which the recorder fills in before it makes a
+recording final.
 
 Used where no `frazil-engine serve` binary is built; with one, tests/viewer/test_live.py
 also records the real worker.
@@ -46,6 +48,7 @@ class Result:
     """The messages one result.h5 makes, in step order."""
 
     def __init__(self, path: pathlib.Path):
+        self.path = pathlib.Path(path)
         with h5py.File(path, "r") as f:
             self.job = json.loads(f.attrs["job"])
             self.series = {n: f["series"][n][:] for n in f["series"]}
@@ -74,11 +77,76 @@ class Result:
         return out
 
 
-def vouch_for(session: zenoh.Session, job_id: str, particles: int, token: str, engine_id: str = "replay"):
-    """Answers `frazil/v1/announce/jobs/{job_id}` as the service would (the job runs on
-    engine_id under that assignment token); keep the result."""
-    payload = announce.encode(announce.Announcement(job_id, particles, "running", engine_id, token))
-    return session.declare_queryable(keys.announce(job_id), lambda q: q.reply(keys.announce(job_id), payload))
+class StandInService:
+    """The service's announce queryables for one job: `announce/jobs/{id}` (that assignment),
+    `.../document` (document: a dict, or a callable giving one or None) and `.../snapshots`
+    (from the result.h5 at `result` once `ready()`), answered as service/frazil_service/
+    announce.py does."""
+
+    def __init__(self, session: zenoh.Session, job_id: str, particles: int, token: str, engine_id: str = "replay",
+                 result: Optional[pathlib.Path] = None, document=None, ready=None):
+        self.job_id, self.particles = job_id, particles
+        self.result = pathlib.Path(result) if result is not None else None
+        self.document = document
+        self.ready = ready if ready is not None else (lambda: self.result is not None and self.result.is_file())
+        self.document_queries = 0
+        self.snapshot_queries: list = []          # the steps asked for
+        payload = announce.encode(announce.Announcement(job_id, particles, "running", engine_id, token))
+        self.decls = [
+            session.declare_queryable(keys.announce(job_id), lambda q: q.reply(keys.announce(job_id), payload)),
+            session.declare_queryable(keys.announce_document(job_id), self._on_document),
+            session.declare_queryable(keys.announce_snapshots(job_id), self._on_snapshots),
+        ]
+
+    def _on_document(self, query):
+        self.document_queries += 1
+        doc = self.document() if callable(self.document) else self.document
+        if doc is None:
+            query.reply_err(b"no document")
+            return
+        query.reply(keys.announce_document(self.job_id), json.dumps({"job_id": self.job_id, "document": doc}))
+
+    def _on_snapshots(self, query):
+        step = query.parameters.get("step")
+        ready = bool(self.ready())
+        if step is None:
+            steps, times = [], []
+            if ready:
+                with h5py.File(self.result, "r") as f:
+                    for k in sorted(f["snapshots"], key=int):
+                        steps.append(int(f["snapshots"][k].attrs["step"]))
+                        times.append(float(f["snapshots"][k].attrs["time"]))
+            query.reply(keys.announce_snapshots(self.job_id), json.dumps(
+                {"job_id": self.job_id, "state": "finished" if ready else "running", "ready": ready,
+                 "steps": steps, "times": times}))
+            return
+        self.snapshot_queries.append(int(step))
+        if not ready:
+            query.reply_err(b"no result yet")
+            return
+        with h5py.File(self.result, "r") as f:
+            if str(int(step)) not in f["snapshots"]:
+                query.reply_err(f"no snapshot at step {step}".encode())
+                return
+            snap = f["snapshots"][str(int(step))]
+            n = snap["positions"].shape[0]
+            frame = codec.encode_frame(self.job_id, int(step), float(snap.attrs["time"]), np.arange(n, dtype=np.uint32),
+                                       snap["positions"][:], snap["velocities"][:], radii=snap["radii"][:])
+        query.reply(keys.announce_snapshots(self.job_id), frame)
+
+    def undeclare(self):
+        for d in self.decls:
+            try:
+                d.undeclare()
+            except Exception:
+                pass
+
+
+def vouch_for(session: zenoh.Session, job_id: str, particles: int, token: str, engine_id: str = "replay",
+              **kw) -> StandInService:
+    """Answers `frazil/v1/announce/jobs/{job_id}` (and its document and snapshots) as the
+    service would (the job runs on engine_id under that assignment token); keep the result."""
+    return StandInService(session, job_id, particles, token, engine_id, **kw)
 
 
 class ReplayEngine:
@@ -102,7 +170,9 @@ class ReplayEngine:
         self.frames_sent = 0
         self.control_sub = session.declare_subscriber(keys.job_control(job_id), self._on_control)
         self.queryable = session.declare_queryable(keys.job_latest_frame(job_id), self._on_latest)
-        self.announcer = vouch_for(session, job_id, result.snapshots[0]["positions"].shape[0], self.token, engine_id)
+        self.finished = False                  # once its Finished status went out: the result is "here"
+        self.announcer = vouch_for(session, job_id, result.snapshots[0]["positions"].shape[0], self.token, engine_id,
+                                   result=result.path, document=result.job, ready=lambda: self.finished)
 
     def _on_control(self, sample):
         c = codec.decode_control(sample.payload.to_bytes())
@@ -134,12 +204,9 @@ class ReplayEngine:
             time.sleep(0.02)
         return False
 
-    def write_job_json(self) -> None:
-        d = self.data_dir / "jobs" / self.job_id
-        d.mkdir(parents=True, exist_ok=True)
-        (d / "job.json").write_text(json.dumps(self.result.job, indent=2))
-
     def status(self, state, progress: float = 0.0, message: str = "") -> None:
+        if state == codec.JobState.Finished:
+            self.finished = True
         self.pub_status.put(codec.encode_status(self.job_id, state, progress, -1.0, message,
                                                 engine_id=self.engine_id, token=self.token))
 
@@ -165,7 +232,6 @@ class ReplayEngine:
         return stop
 
     def run_all(self, pause_s: float = 0.005) -> None:
-        self.write_job_json()
         self.status(codec.JobState.Running)
         self.play(pause_s=pause_s)
         self.status(codec.JobState.Finished, 1.0)

@@ -23,6 +23,7 @@ from viewer_support import (TINY_JOB, check_recording, engine_bin, expected_from
 from replay_engine import ReplayEngine, Result, config_json5, peer_config, vouch_for
 
 from frazil_proto import codec, keys
+from frazil_proto.recording_index import read_index
 from frazil_viewer import layout, readback
 
 
@@ -120,7 +121,6 @@ def test_joining_mid_run_asks_for_radii_and_never_for_the_latest_frame(tiny_resu
     job_id = "late-0001"
     result = Result(tiny_result)
     engine = ReplayEngine(session, job_id, result, data)
-    engine.write_job_json()
     engine.status(codec.JobState.Running)
     events = result.events()
     third = [i for i, e in enumerate(events) if e[0] == "frame"][2]
@@ -140,9 +140,15 @@ def test_joining_mid_run_asks_for_radii_and_never_for_the_latest_frame(tiny_resu
     rrd = data / "jobs" / job_id / "recording.rrd"
     _, snaps, _ = expected_from_result(tiny_result)
     frames = readback.read_frames(rrd)
-    assert [f[1] for f in frames] == [s[1] for s in snaps[3:]]     # the frames after the join
-    for (t, step, pos), (_, _, pos_exp) in zip(frames, snaps[3:]):
-        np.testing.assert_array_equal(pos, pos_exp)
+    # The frames after the join came live; the three before it were filled in from the
+    # result before the recording was made final (issue 28).
+    assert sorted(f[1] for f in frames) == [s[1] for s in snaps]
+    by_step = {f[1]: f[2] for f in frames}
+    for _, step, pos_exp in snaps:
+        np.testing.assert_array_equal(by_step[step], pos_exp)
+    idx = read_index(rrd)
+    assert idx.final and idx.complete is True and idx.filled == 3 and idx.dropped == 0, idx
+    assert sorted(engine.announcer.snapshot_queries) == [s[1] for s in snaps[:3]]
     assert readback.read_component(rrd, layout.PARTICLES, "Radius", static=False)
     # Series from the join on: each value is the result's value at that time.
     series, _, _ = expected_from_result(tiny_result)
@@ -161,7 +167,6 @@ def test_missing_radii_makes_the_recorder_send_send_radii(tiny_result, net, reco
     # No latest_frame answer and the first frame long gone: the recorder sees frames
     # without radii and must ask for them.
     engine = ReplayEngine(session, job_id, result, data, serve_latest=False)
-    engine.write_job_json()
     engine.status(codec.JobState.Running)
     first = [i for i, e in enumerate(result.events()) if e[0] == "frame"][0]
     engine.play(0, first + 1, pause_s=0)
@@ -220,7 +225,6 @@ def test_all_records_many_jobs_and_sigterm_closes_cleanly(tiny_result, net, reco
     # A third job still running when the recorder is stopped.
     engine = ReplayEngine(session, "job-running", result, data)
     assert engine.wait_for_subscribers()
-    engine.write_job_json()
     engine.status(codec.JobState.Running)
     frames_at = [i for i, e in enumerate(result.events()) if e[0] == "frame"]
     engine.play(0, frames_at[1] + 1, pause_s=0)
@@ -329,7 +333,13 @@ def test_records_the_real_worker(tmp_path, net, recorders):
         assert token_seen.wait(30), "the worker never declared its liveliness token"
         job_id = "worker-0001"
         token = "a1" * 16
-        announcer = vouch_for(session, job_id, 48, token, engine_id)   # TINY_JOB's 4 x 4 x 3 grid
+        jdir = data / "jobs" / job_id
+        # The stand-in service knows the document as the worker ran it (the job.json the
+        # worker writes); the recorder itself reads nothing of DATA but its recordings.
+        announcer = vouch_for(session, job_id, 48, token, engine_id,   # TINY_JOB's 4 x 4 x 3 grid
+                              result=jdir / "result.h5",
+                              document=lambda: json.loads((jdir / "job.json").read_text())
+                              if (jdir / "job.json").is_file() else None)
         rec = Recorder(endpoint, data, "--job", job_id, "--exit-when-done")
         recorders.append(rec)
         rec.wait_line("subscribed to")
@@ -351,8 +361,9 @@ def test_records_the_real_worker(tmp_path, net, recorders):
     series, snaps, _ = expected_from_result(result)
     s = readback.summarize(rrd)
     assert s.recording_id == job_id
-    # The job document came from the job.json the worker wrote into the shared data dir.
+    # The job document came over the fabric (the stand-in service's `document` queryable).
     assert {layout.JOB, layout.COR_PROFILE, layout.DOMAIN} <= s.static_entities
+    assert announcer.document_queries >= 1
     for n, (t, v) in s.series.items():       # every statistics message equals its /series row
         idx = np.searchsorted(series["time"], t - 1e-12)
         np.testing.assert_allclose(series["time"][idx], t, atol=1e-9, err_msg=n)
@@ -361,7 +372,10 @@ def test_records_the_real_worker(tmp_path, net, recorders):
     # Frames every snapshot interval: the ones at snapshot times equal the snapshots in float32.
     frames = {step: pos for _, step, pos in readback.read_frames(rrd)}
     common = [sn for sn in snaps if sn[1] in frames]
-    assert len(common) >= len(snaps) - 1, (sorted(frames), [sn[1] for sn in snaps])
+    # Issue 28: every snapshot has its frame, those the live stream missed filled in.
+    assert len(common) == len(snaps), (sorted(frames), [sn[1] for sn in snaps])
+    idx = read_index(rrd)
+    assert idx.final and idx.complete is True and set(idx.frame_steps) >= {sn[1] for sn in snaps}, idx
     for t, step, pos in common:
         np.testing.assert_allclose(frames[step], pos, rtol=0, atol=1e-6)
     assert readback.read_texts(rrd)[-1] == "finished"

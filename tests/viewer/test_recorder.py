@@ -31,13 +31,38 @@ def frame(job, step, t, radii=True, ids=None):
 
 class Fake(LiveRecorder):
     """No Zenoh session: SendRadii requests are counted; the
-    service vouches for every job id in `known` (each with N particles)."""
+    service vouches for every job id in `known` (each with N particles), gives the
+    documents in `documents` (job id -> document) and, with `results` (job id -> {step:
+    time}; a job left out has no result yet), the snapshots of the jobs' results."""
 
-    def __init__(self, *a, known=None, **kw):
+    def __init__(self, *a, known=None, documents=None, results=None, **kw):
         super().__init__(*a, **kw)
         self.sent = []
         self.known = known
         self.asked = []
+        self.documents = {} if documents is None else documents
+        self.results = results
+        self.snapshot_asked = []
+
+    def query_document(self, job_id):
+        return self.documents.get(job_id)
+
+    def can_fill(self, job_id):
+        return self.results is not None
+
+    def query_snapshots(self, job_id):
+        res = self.results.get(job_id)
+        if res is None:
+            return {"job_id": job_id, "state": "running", "ready": False, "steps": [], "times": []}
+        return {"job_id": job_id, "state": "finished", "ready": True, "steps": sorted(res),
+                "times": [res[k] for k in sorted(res)]}
+
+    def query_snapshot(self, job_id, step):
+        self.snapshot_asked.append(step)
+        res = self.results.get(job_id) or {}
+        if step not in res:
+            return None, f"no snapshot at step {step}"
+        return codec.decode_frame(frame(job_id, step, res[step])), ""
 
     def query_announcement(self, job_id):
         self.asked.append(job_id)
@@ -259,21 +284,144 @@ def test_a_second_recorder_writes_its_own_file(tmp_path):
     assert list(readback.summarize(rec.path).frame_steps) == [1]
 
 
-def test_job_document_read_when_it_appears(tmp_path):
-    r = Fake(Scope("job", "j6"), tmp_path, job_json_poll_s=0.5)
+def test_job_document_comes_from_the_service_when_it_has_it(tmp_path):
+    """Issue 28: the document comes over the fabric (the service's `document` queryable),
+    asked again every doc_poll_s until it comes; a job.json on disk is never read."""
+    r = Fake(Scope("job", "j6"), tmp_path, doc_poll_s=0.5)
+    (tmp_path / "jobs" / "j6").mkdir(parents=True)
+    (tmp_path / "jobs" / "j6" / "job.json").write_text(json.dumps({"name": "from disk"}))
     feed(r, "j6", "frames", frame("j6", 1, 0.0), now=1.0)
     assert not r.jobs["j6"].doc_loaded
     job = {"name": "later", "domain": {"size_x": 0.2, "size_y": 0.1},
            "restitution": {"model": "higa", "e_max": 0.89, "v_c": 0.5},
            "insertion": {"grid": [2, 2, 2], "radius": 0.015, "base_height": 0.14, "spacing": 0.036}}
-    (tmp_path / "jobs" / "j6" / "job.json").write_text(json.dumps(job))
+    r.documents["j6"] = job
     r.housekeeping(now=1.2)
-    assert not r.jobs["j6"].doc_loaded          # polled every 0.5 s
+    assert not r.jobs["j6"].doc_loaded          # asked every 0.5 s
     r.housekeeping(now=1.6)
     assert r.jobs["j6"].doc_loaded
     r.close()
     s = readback.summarize(tmp_path / "jobs" / "j6" / "recording.rrd")
     assert {layout.JOB, layout.COR_PROFILE, layout.DOMAIN, layout.SLICE_PLANE} <= s.static_entities
+    text = readback.read_component(tmp_path / "jobs" / "j6" / "recording.rrd", layout.JOB, "Text", static=True)
+    assert "later" in text[-1][0] and "from disk" not in text[-1][0]
+
+
+# ----------------------------------------------------------------------------- completeness (issue 28)
+
+class Sample:
+    """What Zenoh hands a subscriber callback."""
+
+    class _Payload(bytes):
+        def to_bytes(self):
+            return bytes(self)
+
+    def __init__(self, key, data):
+        self.key_expr, self.payload = key, Sample._Payload(data)
+
+
+def drop_frames(r, job, steps):
+    """Frames through the Zenoh callback while the processing thread takes nothing: past
+    max_pending_frames they are dropped; returns the ones queued (taken by `take`)."""
+    on_frame = r._callback("frames")
+    for st in steps:
+        on_frame(Sample(keys.job_frames(job), frame(job, st, st * 1e-3)))
+
+
+def take(r):
+    while not r._queue.empty():
+        topic, key, data, vouched, size = r._queue.get_nowait()
+        r._release(topic, key, vouched, size)
+        r.handle(topic, key, data, now=1.0)
+
+
+def test_a_finished_recording_is_filled_in_from_the_result_before_it_is_final(tmp_path):
+    results = {"j7": {k: k * 1e-3 for k in range(0, 100, 10)}}        # 10 snapshots
+    r = Fake(Scope("all"), tmp_path, linger_s=0.5, max_pending_frames=2, results=results)
+    r.announced["j7"] = announce.Announcement("j7", N, "running")
+    r._trusted.add("j7")                       # the messages carry no token; can_fill is the Fake's
+    drop_frames(r, "j7", range(0, 100, 10))    # 2 queued, 8 dropped
+    take(r)
+    assert r.counters.dropped_frames == 8
+    feed(r, "j7", "status", codec.encode_status("j7", "finished", 1.0), now=2.0)
+    r.housekeeping(now=2.1)                    # lingering: nothing asked yet
+    assert r.snapshot_asked == [] and "j7" in r.jobs
+    rrd = tmp_path / "jobs" / "j7" / "recording.rrd"
+    assert read_index(rrd).dropped == 8 and not read_index(rrd).final and read_index(rrd).complete is None
+    r.housekeeping(now=2.6)                    # FILL_PER_PASS (4) snapshots per pass
+    assert len(r.snapshot_asked) == 4 and "j7" in r.jobs
+    r.housekeeping(now=2.7)                    # the last 4: then final
+    assert "j7" not in r.jobs and sorted(r.snapshot_asked) == list(range(20, 100, 10))
+    idx = read_index(rrd)
+    assert idx.final and idx.complete is True and idx.dropped == 8 and idx.filled == 8, idx
+    assert list(idx.frame_steps) == list(range(0, 100, 10))
+    assert list(readback.summarize(rrd).frame_steps) == list(range(0, 100, 10))
+    r.close()
+
+
+def test_drops_and_frames_count_across_segments_and_only_the_missing_are_filled(tmp_path):
+    results = {"j8": {k: k * 1e-3 for k in range(1, 9)}}
+    r = Fake(Scope("all"), tmp_path, max_pending_frames=1, results=results)
+    r.announced["j8"] = announce.Announcement("j8", N, "running")
+    r._trusted.add("j8")
+    drop_frames(r, "j8", [1, 2, 3])            # 1 logged, 2 dropped
+    take(r)
+    r.close()                                  # the recorder stops while the job runs: not final
+    rrd = tmp_path / "jobs" / "j8" / "recording.rrd"
+    idx = read_index(rrd)
+    assert not idx.final and idx.dropped == 2 and list(idx.frame_steps) == [1] and idx.complete is None
+    r2 = Fake(Scope("all"), tmp_path, max_pending_frames=1, results=results, linger_s=0.0)
+    r2.announced["j8"] = announce.Announcement("j8", N, "running")
+    r2._trusted.add("j8")
+    drop_frames(r2, "j8", [5, 6])              # 5 logged, 6 dropped
+    take(r2)
+    feed(r2, "j8", "status", codec.encode_status("j8", "finished", 1.0), now=1.0)
+    for k in range(5):
+        r2.housekeeping(now=2.0 + k)
+    assert "j8" not in r2.jobs
+    assert sorted(r2.snapshot_asked) == [2, 3, 4, 6, 7, 8]     # not 1 (segment 1), not 5 (this one)
+    idx = read_index(rrd)
+    assert idx.final and idx.segments == 2 and idx.dropped == 3 and idx.filled == 6 and idx.complete is True
+    assert list(idx.frame_steps) == list(range(1, 9))
+    assert sorted(set(readback.summarize(rrd).frame_steps)) == list(range(1, 9))
+    r2.close()
+
+
+def test_a_failed_job_is_closed_without_a_fill_and_complete_is_null(tmp_path):
+    r = Fake(Scope("all"), tmp_path, linger_s=0.0, results={"j9f": {1: 0.0, 2: 0.001}})
+    feed(r, "j9f", "frames", frame("j9f", 1, 0.0), now=1.0)
+    feed(r, "j9f", "status", codec.encode_status("j9f", "failed", 0.5, message="boom"), now=1.1)
+    r.housekeeping(now=2.0)
+    assert "j9f" not in r.jobs and r.snapshot_asked == []
+    idx = read_index(tmp_path / "jobs" / "j9f" / "recording.rrd")
+    assert idx.final and idx.complete is None and idx.filled == 0
+    r.close()
+
+
+def test_a_result_that_never_comes_closes_final_but_not_complete(tmp_path):
+    r = Fake(Scope("all"), tmp_path, linger_s=0.0, fill_timeout_s=5.0, results={})
+    feed(r, "j10", "frames", frame("j10", 1, 0.0), now=1.0)
+    feed(r, "j10", "status", codec.encode_status("j10", "finished", 1.0), now=1.1)
+    r.housekeeping(now=2.0)
+    r.housekeeping(now=5.0)
+    assert "j10" in r.jobs                     # waiting: the worker's files may still be in transfer
+    r.housekeeping(now=7.1)
+    assert "j10" not in r.jobs
+    idx = read_index(tmp_path / "jobs" / "j10" / "recording.rrd")
+    assert idx.final and idx.complete is False
+    r.close()
+
+
+def test_an_index_without_the_issue_28_fields_reads_with_their_defaults(tmp_path):
+    rrd = tmp_path / "recording.rrd"
+    index_path(rrd).write_text(json.dumps({"format": "frazil-recording-index", "version": 1, "length": 12,
+                                           "final": True, "segments": 1}))
+    idx = read_index(rrd)
+    assert (idx.dropped, idx.filled, idx.complete, idx.frame_steps) == (0, 0, None, ())
+    index_path(rrd).write_text(json.dumps({"format": "frazil-recording-index", "version": 1, "length": 12,
+                                           "final": True, "segments": 1, "dropped": -1}))
+    with pytest.raises(ValueError):
+        read_index(rrd)
 
 
 @pytest.mark.parametrize("job_id,member", [("st-1.01", True), ("st-1.x", True), ("st-10.01", False),

@@ -46,12 +46,16 @@ def record_parser() -> argparse.ArgumentParser:
     which.add_argument("--study", metavar="ID", help="record every job of a study (ids ID.<nn>)")
     which.add_argument("--all", action="store_true", help="record every job, one after another, until stopped")
     p.add_argument("--data", required=True, metavar="DIR", type=pathlib.Path,
-                   help="data dir shared with the engines: recordings go to DIR/jobs/{id}/recording.rrd, "
-                        "job documents are read from DIR/jobs/{id}/job.json")
+                   help="where recordings go: DIR/jobs/{id}/recording.rrd (job documents and the snapshots "
+                        "that complete a recording come from the service over Zenoh)")
     p.add_argument("--connect", metavar="URL",
                    help="also stream live to a Rerun viewer, e.g. rerun+http://HOST:9876/proxy")
     p.add_argument("--linger", type=float, default=1.0, metavar="S",
                    help="close a finished job's file after S seconds without its messages (default 1)")
+    p.add_argument("--fill-timeout", type=float, default=None, metavar="S",
+                   help="before a finished job's recording is made final, wait at most S seconds for the "
+                        "service to hold its result.h5, whose snapshots fill in the frames the live stream "
+                        "dropped (default 300)")
     p.add_argument("--exit-when-done", action="store_true",
                    help="with --job: exit once that job's recording is closed")
     _common(p)
@@ -61,10 +65,11 @@ def record_parser() -> argparse.ArgumentParser:
 def cmd_record(argv) -> int:
     args = record_parser().parse_args(argv)
     _setup_logging(args.verbose)
-    from .live import LiveRecorder, Scope
+    from .live import FILL_TIMEOUT_S, LiveRecorder, Scope
     scope = Scope("job", args.job) if args.job else Scope("study", args.study) if args.study else Scope("all")
     recorder = LiveRecorder(scope, args.data, zenoh_config=args.zenoh, connect=args.connect,
-                            speed_max=args.speed_max, linger_s=args.linger)
+                            speed_max=args.speed_max, linger_s=args.linger,
+                            fill_timeout_s=FILL_TIMEOUT_S if args.fill_timeout is None else args.fill_timeout)
     stop = threading.Event()
 
     def on_signal(signum, _frame):

@@ -36,10 +36,22 @@ recording.1.rrd (.2, ...) instead. The recorder never queries `latest_frame` (fi
 an engine certificate may serve that key for every job and would learn each id asked for):
 a frame without radii for particles whose radii were never seen (a recorder that joins
 mid-run) makes it send `SendRadii` on the job's control key (at most once a second). The
-job document comes from DATA/jobs/{id}/job.json, which the engine writes as it starts; it
-is polled until it appears. A Finished, Failed or Cancelled status closes the file once no
+job document comes over the fabric from the service's `frazil/v1/announce/jobs/{id}/document`
+(issue 28: a recorder on another host has no access to the server's DATA), asked again every
+`doc_poll_s` until it comes. A Finished, Failed or Cancelled status closes the file once no
 message of the job has come for `linger_s` (frames may arrive after the status: ordering
 holds per key only); the file is then flushed, complete, and its index says final.
+
+A recording is complete when it says final (issue 28). Frames the queue dropped are counted
+per job, across segments, in the index (`dropped`). Before a Finished job's recording is
+made final, the recorder asks the service's `frazil/v1/announce/jobs/{id}/snapshots` for the
+snapshots of the job's result.h5, waiting (at most `fill_timeout_s`) while the service does
+not have the result yet (a worker's files may still be in transfer), and logs every snapshot
+the recording lacks in any segment, at its own time, as the engine's frame of that step
+(`filled`); the index then says `complete` (every snapshot of the result has a frame). At
+most FILL_PER_PASS snapshots are asked for per housekeeping pass over all jobs, so the
+other jobs' messages wait at most that long. A failed or cancelled job is closed as it is
+(`complete` null: there is no result to compare with).
 
 A job folder that disappears (the job was deleted; findings 14, 15) abandons that job's
 recording: the recorder goes on with every other job, never re-creates the folder, and
@@ -50,6 +62,7 @@ from __future__ import annotations
 import hmac
 import json
 import logging
+import os
 import pathlib
 import queue
 import threading
@@ -81,6 +94,16 @@ NEW_ID_QUERIES_PER_S = 20.0                # announce queries for ids not on the
 LIST_POLL_S = 0.5                          # how often the service's list of running jobs is asked for
 TOKEN_RECHECK_S = 1.0                      # an unopened job's assignment asked again at most this often
 MAX_CLOSED_REMEMBERED = 10000
+# Issue 28: filling a finished job's recording in from its result before it is final.
+FILL_TIMEOUT_S = 300.0                     # how long the service may take to hold the result
+FILL_POLL_S = 0.5                          # how often the snapshot listing is asked for while not ready
+FILL_PER_PASS = 4                          # snapshots asked for per housekeeping pass, all jobs together
+SHUTDOWN_FILL_S = 10.0                     # a stopping recorder fills each finished job at most this long
+MAX_DOC_BYTES = 1 << 20                    # a document reply
+MAX_LISTING_BYTES = 8 << 20                # a snapshot listing reply
+# A test setting, never for production: seconds slept before each live message is logged,
+# so that a test can make the recorder fall behind and drop frames (docs/viewer.md).
+RECORD_DELAY_ENV = "FRAZIL_RECORD_DELAY_S"
 
 
 @dataclass(frozen=True)
@@ -133,6 +156,19 @@ class _Job:
     radii_requested: float = -1e9
     radii_requests: int = 0
     token: str = ""                        # the assignment whose messages count
+    fill: Optional["_Fill"] = None          # filling in from the result (a Finished job)
+
+
+@dataclass
+class _Fill:
+    """Where filling a finished job's recording in from its result.h5 stands."""
+    started: float
+    next_ask: float = 0.0
+    result_steps: Optional[list] = None    # the result's snapshot steps, once the service holds it
+    missing: list = field(default_factory=list)
+    unreadable: int = 0                    # snapshots the service could not give
+    done: bool = False
+    complete: Optional[bool] = None
 
 
 @dataclass
@@ -172,7 +208,8 @@ class LiveRecorder:
     def __init__(self, scope: Scope, data_dir, *, zenoh_config=None, session=None,
                  connect: Optional[str] = None, speed_max: float = colormap.SPEED_MAX,
                  linger_s: float = 1.0, max_pending_frames: int = 8, latest_timeout_s: float = 2.0,
-                 job_json_poll_s: float = 0.5, list_poll_s: float = LIST_POLL_S):
+                 doc_poll_s: float = 0.5, list_poll_s: float = LIST_POLL_S,
+                 fill_timeout_s: float = FILL_TIMEOUT_S, record_delay_s: Optional[float] = None):
         self.scope = scope
         self.data_dir = pathlib.Path(data_dir)
         self.connect = connect
@@ -180,7 +217,14 @@ class LiveRecorder:
         self.linger_s = linger_s
         self.max_pending_frames = max_pending_frames
         self.latest_timeout_s = latest_timeout_s      # how long a query of the service waits
-        self.job_json_poll_s = job_json_poll_s
+        self.doc_poll_s = doc_poll_s
+        self.fill_timeout_s = fill_timeout_s
+        if record_delay_s is None:
+            record_delay_s = float(os.environ.get(RECORD_DELAY_ENV) or 0.0)
+        self.record_delay_s = max(0.0, record_delay_s)
+        if self.record_delay_s:
+            log.warning("%s=%g: each live message waits that long before it is logged (a test setting)",
+                        RECORD_DELAY_ENV, self.record_delay_s)
         self.list_poll_s = list_poll_s
         self.counters = Counters()
         self.jobs: dict[str, _Job] = {}
@@ -333,6 +377,78 @@ class LiveRecorder:
         found, refused = self._ask(keys.announce(job_id))
         return refused and not any(a.job_id == job_id for a in found)
 
+    def _get(self, selector: str) -> tuple[list, list]:
+        """(payloads of the good replies, texts of the error replies) of one query."""
+        ok, errors = [], []
+        if self.session is None:
+            return ok, errors
+        try:
+            for reply in self.session.get(selector, timeout=self.latest_timeout_s):
+                if reply.ok is None:
+                    errors.append(reply.err.payload.to_string())
+                else:
+                    ok.append(reply.ok.payload.to_bytes())
+        except Exception as exc:
+            log.warning("%s: query failed: %s", selector, exc)
+            errors.append(f"query failed: {exc}")
+        return ok, errors
+
+    def _json_reply(self, selector: str, job_id: str, max_bytes: int) -> Optional[dict]:
+        ok, errors = self._get(selector)
+        for data in ok:
+            if len(data) > max_bytes:
+                self._skip(f"{selector}: a reply of {len(data)} bytes (at most {max_bytes})")
+                continue
+            try:
+                doc = json.loads(data.decode())
+            except (UnicodeDecodeError, ValueError) as exc:
+                self._skip(f"{selector}: the reply is not JSON: {exc}")
+                continue
+            if isinstance(doc, dict) and doc.get("job_id") == job_id:
+                return doc
+            self._skip(f"{selector}: the reply is not for job {job_id}")
+        if errors:
+            log.debug("%s: %s", selector, "; ".join(errors))
+        return None
+
+    def query_document(self, job_id: str) -> Optional[dict]:
+        """The job's filled document, from the service (None: not now)."""
+        doc = self._json_reply(keys.announce_document(job_id), job_id, MAX_DOC_BYTES)
+        document = doc.get("document") if doc is not None else None
+        return document if isinstance(document, dict) else None
+
+    def query_snapshots(self, job_id: str) -> Optional[dict]:
+        """The service's listing of the job's result snapshots: {"state", "ready", "steps",
+        "times"}; None when it gives none now."""
+        doc = self._json_reply(keys.announce_snapshots(job_id), job_id, MAX_LISTING_BYTES)
+        if doc is None:
+            return None
+        steps = doc.get("steps")
+        if not isinstance(doc.get("ready"), bool) or not isinstance(steps, list) or \
+                not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in steps):
+            self._skip(f"{keys.announce_snapshots(job_id)}: a malformed listing")
+            return None
+        return doc
+
+    def query_snapshot(self, job_id: str, step: int) -> tuple[Optional[codec.Frame], str]:
+        """One snapshot of the job's result as a frame; (None, why) when the service gives
+        none (why starts with "busy" when it asks to be asked again)."""
+        selector = keys.announce_snapshot_selector(job_id, step)
+        ok, errors = self._get(selector)
+        for data in ok:
+            try:
+                frame = codec.decode_frame(data)
+            except Exception as exc:  # WireError, or a buffer flatbuffers cannot walk
+                return None, f"not a frame: {type(exc).__name__}: {exc}"
+            if frame.job_id != job_id or int(frame.step) != int(step):
+                return None, f"a frame of job {frame.job_id!r} step {frame.step}"
+            return frame, ""
+        return None, "; ".join(errors) or "no reply"
+
+    def can_fill(self, job_id: str) -> bool:
+        """Whether a service can be asked for the job's result (not for data the caller made: bench)."""
+        return self.session is not None and job_id not in self._trusted
+
     def refresh_listed(self) -> None:
         """Asks the service for the scope's running jobs (one reply per job)."""
         if self.session is None:
@@ -442,6 +558,8 @@ class LiveRecorder:
         job.last_message = now
         if topic == "frames" and not self._ids_fit(key, job, msg):
             return
+        if self.record_delay_s:
+            time.sleep(self.record_delay_s)   # FRAZIL_RECORD_DELAY_S: a test setting
         try:
             if topic == "frames":
                 if not job.rec.log_frame(msg):
@@ -454,6 +572,7 @@ class LiveRecorder:
                     job.terminal_at = now
                 else:
                     job.terminal_at = None
+                    job.fill = None           # it runs again: the fill starts over when it ends
         except Exception as exc:
             self._skip(f"{key}: could not log it: {type(exc).__name__}: {exc}")
 
@@ -566,33 +685,103 @@ class LiveRecorder:
         return job
 
     def _load_job_doc(self, job_id: str, job: _Job, now: float) -> None:
-        job.doc_next_check = now + self.job_json_poll_s
-        path = job.dir / "job.json"
-        try:
-            doc = json.loads(path.read_text())
-        except FileNotFoundError:
-            return
-        except (OSError, ValueError) as exc:  # perhaps still being written: try again
+        """The job document from the service (issue 28: never from the server's disk)."""
+        job.doc_next_check = now + self.doc_poll_s
+        doc = self.query_document(job_id)
+        if doc is None:
             job.doc_failures += 1
             if job.doc_failures == 20:
-                log.warning("job %s: %s unreadable: %s", job_id, path, exc)
-            return
-        if not isinstance(doc, dict):
-            job.doc_failures += 1
+                log.warning("job %s: the service gives no job document yet (asked %d times); asking on",
+                            job_id, job.doc_failures)
             return
         job.rec.log_job(doc)
         job.doc_loaded = True
 
+    def _move_drops(self, job_id: str, job: _Job) -> None:
+        """The frames of the job that the queue dropped since the last pass, into its index."""
+        with self._pending_lock:
+            n = self._dropped.pop(keys.job_frames(job_id), 0)
+        job.rec.count_dropped(n)
+
+    def _fill_pass(self, job_id: str, job: _Job, now: float, budget: int) -> int:
+        """Moves the fill of a Finished job on by at most `budget` snapshot queries; returns
+        how many it asked. Sets job.fill.done once the recording may be made final."""
+        f = job.fill
+        if f is None:
+            f = job.fill = _Fill(started=now)
+            if job.rec.state != codec.JobState.Finished or not self.can_fill(job_id):
+                f.done = True                 # no result to fill from (failed, cancelled; bench)
+                return 0
+        if f.done:
+            return 0
+        if f.result_steps is None:
+            if now < f.next_ask:
+                return 0
+            f.next_ask = now + FILL_POLL_S
+            listing = self.query_snapshots(job_id)
+            if listing is not None and listing.get("state") in ("failed", "cancelled"):
+                log.info("job %s: the service says %s: closed without a fill", job_id, listing["state"])
+                f.done = True
+                return 0
+            if listing is not None and listing["ready"]:
+                f.result_steps = sorted(set(listing["steps"]))
+                f.missing = [st for st in f.result_steps if st not in job.rec.recorded_steps()]
+                if f.missing:
+                    log.info("job %s: %d of the result's %d snapshots are not in the recording: filling them in",
+                             job_id, len(f.missing), len(f.result_steps))
+            elif now - f.started >= self.fill_timeout_s:
+                log.warning("job %s: the service has not held its result for %.0f s: closed without a fill, "
+                            "not complete", job_id, now - f.started)
+                f.done, f.complete = True, False
+                return 0
+            else:
+                return 0
+        used = 0
+        while f.missing and used < budget:
+            step = f.missing[0]
+            used += 1
+            frame, why = self.query_snapshot(job_id, step)
+            if frame is None and why.startswith("busy") and now - f.started < self.fill_timeout_s:
+                break                         # the service asks to be asked again
+            f.missing.pop(0)
+            if frame is None or not self._ids_fit(f"snapshot {step}", job, frame):
+                f.unreadable += 1
+                log.warning("job %s: snapshot %d of the result could not be filled in: %s", job_id, step,
+                            why or "particle ids out of range")
+                continue
+            job.rec.log_filled_frame(frame)
+        if not f.missing:
+            f.done = True
+            f.complete = set(f.result_steps) <= job.rec.recorded_steps()
+        return used
+
+    def _fill_until(self, job_id: str, job: _Job, deadline: float) -> None:
+        while True:
+            now = time.monotonic()
+            self._fill_pass(job_id, job, now, FILL_PER_PASS)
+            if job.fill.done:
+                return
+            if now >= deadline:
+                log.warning("job %s: the recorder stops before the fill is done: closed final, not complete",
+                            job_id)
+                job.fill.done, job.fill.complete = True, False
+                return
+            time.sleep(0.05)
+
     def housekeeping(self, now: Optional[float] = None) -> None:
         now = time.monotonic() if now is None else now
+        budget = FILL_PER_PASS
         for job_id, job in list(self.jobs.items()):
             try:
+                self._move_drops(job_id, job)
                 if not job.doc_loaded and now >= job.doc_next_check:
                     self._load_job_doc(job_id, job, now)
                 if job.terminal_at is not None and now - max(job.terminal_at, job.last_message) >= self.linger_s:
-                    self.close_job(job_id)
-                else:
-                    job.rec.commit()
+                    budget -= self._fill_pass(job_id, job, now, budget)
+                    if job.fill.done:
+                        self.close_job(job_id)
+                        continue
+                job.rec.commit()
             except OSError as exc:
                 # Issue 27, findings 14 and 15: the job's folder went (the job was deleted);
                 # that job's recording ends here, every other one goes on.
@@ -644,8 +833,10 @@ class LiveRecorder:
         if not job.doc_loaded:
             self._load_job_doc(job_id, job, time.monotonic())
         final = job.terminal_at is not None
+        self._move_drops(job_id, job)
+        complete = job.fill.complete if final and job.fill is not None else None
         try:
-            job.rec.close(final=final)
+            job.rec.close(final=final, complete=complete)
         except OSError as exc:
             self._abandon(job_id, exc)
             return
@@ -653,13 +844,13 @@ class LiveRecorder:
         self.announced.pop(job_id, None)      # asked again if the job comes back
         self._remember_closed(job_id, job.rec.path)
         self.counters.closed += 1
-        with self._pending_lock:
-            dropped = self._dropped.pop(keys.job_frames(job_id), 0)
         # Frames are display data and may be dropped when the recorder falls behind
-        # (proto/keys.md); say how many, so that none is lost silently.
-        log.info("job %s: closed %s (%d frames, %d statistics, status %s, %s; %d frames dropped while behind)",
+        # (proto/keys.md); say how many, and how many were filled in from the result.
+        log.info("job %s: closed %s (%d frames, %d statistics, status %s, %s; %d frames dropped while behind "
+                 "in all segments, %d filled in from the result, complete %s)",
                  job_id, job.rec.path, job.rec.frames, job.rec.stats, job.rec.status_text or "none",
-                 "final" if final else "not final: the job may still run", dropped)
+                 "final" if final else "not final: the job may still run", job.rec.dropped, job.rec.filled,
+                 {True: "yes", False: "no", None: "not known"}[complete])
         if not job.dir.is_dir():
             self._remove_if_forgotten(job_id, job)
 
@@ -700,8 +891,16 @@ class LiveRecorder:
         if self._lister is not None:
             self._lister.join(timeout=self.latest_timeout_s + 1)
             self._lister = None
-        for job_id in list(self.jobs):
-            self.close_job(job_id)
+        for job_id, job in list(self.jobs.items()):
+            if job.terminal_at is not None:
+                # A finished job is filled in before it is made final, for a bounded time:
+                # its recording would otherwise stay without its last frames for good.
+                try:
+                    self._fill_until(job_id, job, time.monotonic() + SHUTDOWN_FILL_S)
+                except OSError as exc:
+                    self._abandon(job_id, exc)
+            if job_id in self.jobs:
+                self.close_job(job_id)
         if self.session is not None and self._own_session:
             self.session.close()
             self.session = None

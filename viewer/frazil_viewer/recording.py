@@ -89,6 +89,7 @@ class JobRecording:
         self.stats = 0                     # statistics messages logged
         self.last_frame_step: Optional[int] = None   # the newest step logged
         self._frame_steps: set = set()
+        self._uncommitted_steps: set = set()   # logged, not yet named in the index's frame_steps
         self.state: Optional[int] = None
         self.status_text: Optional[str] = None
         self.job: Optional[dict] = None
@@ -264,6 +265,7 @@ class JobRecording:
         if step in self._frame_steps:
             return True
         self._frame_steps.add(step)
+        self._uncommitted_steps.add(step)
         self.last_frame_step = step if self.last_frame_step is None else max(step, self.last_frame_step)
         self._set_time(frame.time, frame.step)
         ids = frame.ids
@@ -340,6 +342,36 @@ class JobRecording:
     def finished(self) -> bool:
         return self.state in TERMINAL_STATES
 
+    # ------------------------------------------------------------------ completeness (issue 28)
+
+    def recorded_steps(self) -> set:
+        """The steps with a frame in the recording: every segment of the file, this one's too."""
+        prior = self._file.frame_steps if self._file is not None else set()
+        return prior | self._frame_steps
+
+    def count_dropped(self, n: int) -> None:
+        """Frames of this job the live stream dropped (counted in the index, all segments)."""
+        if self._file is not None and n > 0:
+            self._file.dropped += int(n)
+
+    @property
+    def dropped(self) -> int:
+        return self._file.dropped if self._file is not None else 0
+
+    @property
+    def filled(self) -> int:
+        return self._file.filled if self._file is not None else 0
+
+    def log_filled_frame(self, frame: codec.Frame) -> bool:
+        """A snapshot of the job's result that the live stream did not bring: logged at its
+        own time like any frame, and counted as filled. Returns whether it was logged."""
+        if int(frame.step) in self.recorded_steps():
+            return False
+        self.log_frame(frame)
+        if self._file is not None:
+            self._file.filled += 1
+        return True
+
     def commit(self) -> int:
         """Writes what has been logged to the file as whole messages; returns the bytes added.
         Statistics still waiting for their batch stay queued (send_series sends them).
@@ -347,7 +379,11 @@ class JobRecording:
         commit takes what rerun has already passed on (LIVE_FLUSH_TIMEOUT_S says why)."""
         if self._file is None or self._file.closed:
             return 0
+        steps, self._uncommitted_steps = self._uncommitted_steps, set()
         data = self._file_bytes.read(flush=not self.live)
+        # Named in the index with the bytes that hold them (with a live viewer attached, a
+        # frame rerun has not passed on yet is named one commit early).
+        self._file.frame_steps |= steps
         return self._file.append(data) if data else 0
 
     @property
@@ -371,9 +407,11 @@ class JobRecording:
         self._flush_all()
         self.commit()
 
-    def close(self, final: bool = True) -> None:
+    def close(self, final: bool = True, complete: Optional[bool] = None) -> None:
         """Flushes and closes the file, complete and readable when this returns. `final`:
-        the job's recording is over (False when the recorder stops while the job runs)."""
+        the job's recording is over (False when the recorder stops while the job runs);
+        `complete`: with final, whether every snapshot of the job's result has a frame here
+        (None: no result to compare with, e.g. a failed job)."""
         try:
             self.send_series()
             self._flush_all()
@@ -386,4 +424,5 @@ class JobRecording:
                 try:
                     self.commit()             # whatever the stream wrote as it disconnected
                 finally:
-                    self._file.close(final)
+                    self._file.frame_steps |= self._uncommitted_steps
+                    self._file.close(final, complete)

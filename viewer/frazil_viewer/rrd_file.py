@@ -42,7 +42,7 @@ import functools
 import os
 import pathlib
 import struct
-from typing import BinaryIO
+from typing import BinaryIO, Optional
 
 import rerun as rr
 
@@ -188,9 +188,14 @@ class AppendOnlyRrd:
             if size > self.length:
                 os.ftruncate(self._fd, self.length)
             self.segments = segments + 1
+            # Issue 28: what the earlier segments dropped, filled and hold carries over, so
+            # the final index counts every segment and the fill knows what is there.
+            self.dropped = index.dropped if index is not None else 0
+            self.filled = index.filled if index is not None else 0
+            self.frame_steps: set = set(index.frame_steps) if index is not None else set()
             # Before any byte of the new segment: a kill from here on leaves an index that
             # still names only the committed bytes.
-            write_index(self.path, RecordingIndex(self.length, False, self.segments))
+            self._write_index(False)
         except FramingError as exc:
             os.close(self._fd)
             raise RecordingBusy(f"{self.path} is not a Rerun stream this writer can append to: {exc}") from None
@@ -217,17 +222,23 @@ class AppendOnlyRrd:
             while view:
                 view = view[os.write(self._fd, view):]
         self.length += added
-        write_index(self.path, RecordingIndex(self.length, False, self.segments))
+        self._write_index(False)
         return added
 
-    def close(self, final: bool) -> None:
+    def _write_index(self, final: bool, complete: Optional[bool] = None) -> None:
+        write_index(self.path, RecordingIndex(self.length, final, self.segments, self.dropped, self.filled,
+                                              complete if final else None, tuple(self.frame_steps)))
+
+    def close(self, final: bool, complete: Optional[bool] = None) -> None:
         """Syncs the file and writes the index a last time (`final`: the job's recording is
-        complete; False when the recorder stops while the job may still run)."""
+        over; False when the recorder stops while the job may still run). `complete`: with
+        final, whether every snapshot of the job's result has a frame here (None: no result
+        to compare with)."""
         if self.closed:
             return
         try:
             os.fsync(self._fd)
-            write_index(self.path, RecordingIndex(self.length, final, self.segments))
+            self._write_index(final, complete)
         finally:
             os.close(self._fd)
             self._fd = -1
