@@ -12,7 +12,7 @@ import os
 import pathlib
 import tempfile
 import time
-from typing import TYPE_CHECKING, Any, Iterable, Mapping, Optional, Sequence, Union
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator, Mapping, Optional, Sequence, Union
 
 import httpx
 from frazil_proto import codec
@@ -20,13 +20,15 @@ from frazil_service.schemas import (ImpactsOut, JobDetail, JobPage, Me, PackingO
                                     StudyMember, StudyPage, StudySummary)
 
 from .config import ConfigError, Settings, config_path, load_settings
+from .live import LiveView, SSEDecoder, ViewerError, open_sink
 
 if TYPE_CHECKING:  # heavy imports only where used
     import h5py
     import pandas
     import xarray
 
-__all__ = ["Client", "Job", "Study", "FrazilError", "JobFailed", "TERMINAL", "STUDY_TERMINAL", "branch_document"]
+__all__ = ["Client", "Job", "Study", "FrazilError", "JobFailed", "StreamRefused", "LiveView", "TERMINAL",
+           "STUDY_TERMINAL", "branch_document"]
 
 # Job states are proto's (common.fbs JobState); a study also ends finished_partly or empty.
 TERMINAL = tuple(codec.JOB_STATE_NAMES[s] for s in (codec.JobState.Finished, codec.JobState.Failed,
@@ -46,6 +48,18 @@ class FrazilError(Exception):
         self.message, self.status, self.field, self.hint = message, status, field, hint
         self.problem = problem or {}
         super().__init__(f"{message}\n  {hint}" if hint else message)
+
+
+class StreamRefused(FrazilError):
+    """The service does not offer this stream: an older service without the route (404, 405,
+    501), a proxy in between that refuses it, the cap on your open streams (429), or no
+    connection for it at all. `Job.wait()` and `frazil watch` poll instead (issue 28)."""
+
+
+# Answers that refuse an event stream, where polling still works (issue 28).
+STREAM_REFUSED = (404, 405, 429, 501)
+# A stream that breaks off is opened again this many times in a row before giving up.
+STREAM_RETRIES = 5
 
 
 class JobFailed(FrazilError):
@@ -129,14 +143,20 @@ class Client:
         try:
             r = self._http.request(method, path, **kw)
         except httpx.TransportError as e:
-            raise FrazilError(
-                f"cannot reach the Frazil service at {self.url} ({type(e).__name__}: {e})",
-                hint=f"is it running (`frazil-service serve`)? The URL comes from {self.settings.source}; "
-                     f"set FRAZIL_URL or url in {config_path()}") from None
+            raise self._unreachable(e) from None
         if r.status_code not in expect:
-            msg, field, body = _problem_message(r)
-            raise FrazilError(msg, status=r.status_code, field=field, hint=self._hint(r.status_code), problem=body)
+            raise self._error(r)
         return r
+
+    def _error(self, r: httpx.Response, cls: type = FrazilError) -> FrazilError:
+        msg, field, body = _problem_message(r)
+        return cls(msg, status=r.status_code, field=field, hint=self._hint(r.status_code), problem=body)
+
+    def _unreachable(self, e: Exception, what: str = "") -> FrazilError:
+        return FrazilError(
+            f"cannot reach the Frazil service at {self.url}{what} ({type(e).__name__}: {e})",
+            hint=f"is it running (`frazil-service serve`)? The URL comes from {self.settings.source}; "
+                 f"set FRAZIL_URL or url in {config_path()}")
 
     def _json(self, method: str, path: str, **kw) -> Any:
         return self.request(method, path, **kw).json()
@@ -166,6 +186,89 @@ class Client:
                 os.unlink(tmp)
             raise
         return dest
+
+    # ------------------------------------------------------------------ live streams (issue 28)
+    def events(self, path: str, last_event_id: Optional[str] = None, timeout: Optional[float] = None,
+               heartbeats: bool = False) -> Iterator[Optional[dict]]:
+        """The Server-Sent Events of `path` (a job's or a study's `/events`), parsed: dicts
+        {"event", "id", "data"}, until the `end` event (yielded last). A connection that breaks
+        off, or closes before `end`, is opened again with `Last-Event-ID`: the service sends
+        what came after that event, so nothing repeats and nothing is lost. With `heartbeats`,
+        the service's keep-alive comments come through as None. Raises StreamRefused where the
+        service does not offer the stream, TimeoutError after `timeout` seconds."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        last, failures, delay, connected = last_event_id, 0, 0.5, False
+
+        def left() -> Optional[float]:
+            if deadline is None:
+                return None
+            rest = deadline - time.monotonic()
+            if rest <= 0:
+                raise TimeoutError(f"{path}: no end after {timeout} s")
+            return rest
+
+        while True:
+            headers = {"Accept": "text/event-stream", "Cache-Control": "no-cache"}
+            if last is not None:
+                headers["Last-Event-ID"] = last
+            rest = left()
+            # The service sends a heartbeat while idle; a minute of silence is a dead connection.
+            read = 60.0 if rest is None else max(0.05, min(60.0, rest))
+            got = False
+            try:
+                with self._http.stream("GET", path, headers=headers, timeout=httpx.Timeout(30.0, read=read)) as r:
+                    if r.status_code != 200:
+                        r.read()
+                        raise self._error(r, StreamRefused if r.status_code in STREAM_REFUSED else FrazilError)
+                    if not r.headers.get("content-type", "").startswith("text/event-stream"):
+                        raise StreamRefused(f"{path} answers {r.headers.get('content-type')!r}, not an event stream",
+                                            status=r.status_code)
+                    connected = True
+                    dec = SSEDecoder(last)
+                    for chunk in r.iter_bytes():
+                        for item in dec.feed(chunk):
+                            if item is None:
+                                if heartbeats:
+                                    yield None
+                            else:
+                                got, failures = True, 0
+                                last = item["id"] if item["id"] is not None else last
+                                yield item
+                                if item["event"] == "end":
+                                    return
+                            left()
+                    if dec.retry_ms is not None:
+                        delay = dec.retry_ms / 1000.0
+            except httpx.TransportError as e:
+                if not connected:
+                    raise StreamRefused(f"no event stream at {self.url}{path} ({type(e).__name__}: {e})") from None
+                if isinstance(e, httpx.TimeoutException):
+                    left()
+            if not got:
+                failures += 1
+                if failures > STREAM_RETRIES:
+                    raise FrazilError(f"the event stream {path} broke off {failures} times in a row",
+                                      hint="is the service restarting? `frazil watch ID` follows it again")
+            rest = left()
+            time.sleep(delay if rest is None else min(delay, rest))
+
+    def follow(self, path: str, resume: bool = False, final: Optional[Callable[[], bool]] = None) -> "Follow":
+        """The live stream of a recording (`path` with `?follow=true`), connected now: an error
+        answer raises here. Iterate it for the bytes; see Follow."""
+        return Follow(self, path, resume=resume, final=final)
+
+    def view(self, path: str, what: str, *, resume: bool = False, final: Optional[Callable[[], bool]] = None,
+             viewer: Union[str, Sequence[str], None] = None, notebook: Optional[bool] = None) -> LiveView:
+        stream = self.follow(path, resume=resume, final=final)  # refused before a viewer opens
+        try:
+            sink = open_sink(viewer, notebook)
+        except ViewerError as e:
+            stream.close()
+            raise FrazilError(str(e)) from None
+        except BaseException:
+            stream.close()
+            raise
+        return LiveView(stream, sink, what)
 
     # ------------------------------------------------------------------ jobs
     def submit(self, job: JobInput, priority: int = 0) -> "Job":
@@ -346,6 +449,80 @@ def _frame(series: SeriesOut) -> "pandas.DataFrame":
     return df
 
 
+class Follow:
+    """The bytes of a recording's live stream (`GET path?follow=true`) as the service commits
+    them, until the recording is final; `close()` (from any thread) ends it at once.
+
+    A job's stream is its final recording.rrd byte for byte, so with `resume` a connection
+    that breaks off is opened again and the bytes already had are skipped (`Range` does not go
+    with follow); a clean end before the recording is final (the service's idle limit, or an
+    older service that sends what is there and stops) reads on the same way, after `final()`
+    says it is not final. A study's stream interleaves its members as their bytes come, so it
+    cannot resume."""
+
+    def __init__(self, client: Client, path: str, resume: bool = False, final: Optional[Callable[[], bool]] = None):
+        self.client, self.path, self.resume, self._final = client, path, resume, final
+        self.bytes = 0
+        self._closed = False
+        self._resp: Optional[httpx.Response] = None
+        self._resp = self._connect()
+
+    def _connect(self) -> httpx.Response:
+        http = self.client._http
+        req = http.build_request("GET", self.path, params={"follow": "true"},
+                                 timeout=httpx.Timeout(30.0, read=None))  # a queued job may be silent for long
+        try:
+            r = http.send(req, stream=True)
+        except httpx.TransportError as e:
+            raise self.client._unreachable(e, f" for {self.path}") from None
+        if r.status_code != 200:
+            r.read()
+            r.close()
+            raise self.client._error(r)
+        self.following = r.headers.get("x-frazil-follow") == "true"
+        return r
+
+    def __iter__(self) -> Iterator[bytes]:
+        failures = 0
+        while not self._closed:
+            r, skip = self._resp, self.bytes
+            try:
+                if r is None:
+                    r = self._resp = self._connect()
+                with r:
+                    for chunk in r.iter_bytes():
+                        if skip:
+                            if len(chunk) <= skip:
+                                skip -= len(chunk)
+                                continue
+                            chunk, skip = chunk[skip:], 0
+                        self.bytes += len(chunk)
+                        failures = 0
+                        yield chunk
+                if not self.resume or self._closed or self._final is None or self._final():
+                    return
+            except httpx.TransportError as e:
+                if self._closed:
+                    return
+                failures += 1
+                if not self.resume or failures > STREAM_RETRIES:
+                    raise FrazilError(f"the live stream {self.path} broke off after {self.bytes} bytes ({e})",
+                                      hint="open it again (`frazil view ID`); the recording itself is complete "
+                                           "on the service") from None
+            finally:
+                self._resp = None
+            time.sleep(min(0.5 * 2 ** failures, 5.0))
+
+    def close(self) -> None:
+        self._closed = True
+        r = self._resp
+        if r is not None:
+            try:
+                r.close()
+            except Exception:  # closing a response another thread reads: it ends that read, as meant
+                pass
+
+
 class Job:
     """One job of the service. `info` is the service's JobDetail as last read."""
 
@@ -380,14 +557,43 @@ class Job:
 
     def wait(self, progress: bool = False, timeout: Optional[float] = None, poll: float = 1.0,
              check: bool = True) -> "Job":
-        """Waits until the job has ended, with a progress bar (rich) if `progress`. Raises
-        JobFailed if it ended failed or cancelled (unless `check` is False), TimeoutError
-        after `timeout` seconds."""
+        """Waits until the job has ended, with a progress bar (rich) if `progress`. Follows the
+        job's events; only where the service refuses them does it read the job every `poll`
+        seconds. Raises JobFailed if it ended failed or cancelled (unless `check` is False),
+        TimeoutError after `timeout` seconds."""
         from .progress import watch
         watch([self], progress=progress, timeout=timeout, poll=poll)
         if check and self.state != "finished":
             raise JobFailed(self)
         return self
+
+    def events(self, last_event_id: Optional[str] = None, timeout: Optional[float] = None) -> Iterator[dict]:
+        """The job's events as they happen (Server-Sent Events, parsed): dicts {"event", "id",
+        "data"} with event `state` (every state change, the history first), `progress`
+        (progress, eta_s), `summary` (each statistics row), and `end` last. Reconnects with
+        Last-Event-ID after a dropped connection; `last_event_id` starts after that event.
+        Raises StreamRefused where the service offers no event stream."""
+        for ev in self.client.events(f"/v1/jobs/{self.id}/events", last_event_id, timeout):
+            if ev is not None:
+                yield ev
+
+    def view(self, viewer: Union[str, Sequence[str], None] = None, *, notebook: Optional[bool] = None,
+             wait: bool = False) -> LiveView:
+        """Shows the job's recording in the Rerun viewer, live: what is recorded so far, then
+        each new frame, until the recording is final. In a notebook, rerun's notebook viewer
+        where rerun-notebook is installed; else the desktop viewer (`rerun -`, or the command
+        in FRAZIL_RERUN) reading the stream on its standard input; `viewer` names another
+        command. Returns a LiveView at once (the bytes are copied in a thread) unless `wait`."""
+        live = self.client.view(f"/v1/jobs/{self.id}/recording.rrd", self.id, resume=True,
+                                final=self._recording_final, viewer=viewer, notebook=notebook)
+        return live.wait() if wait else live
+
+    def _recording_final(self) -> bool:
+        """Whether the live stream has all there will be: the recording is final, or the job
+        ended without one."""
+        info = self.refresh()
+        rec = info.recording
+        return bool(rec is not None and rec.final) or (rec is None and info.state.value in TERMINAL)
 
     def cancel(self) -> JobDetail:
         r = self.client.request("POST", f"/v1/jobs/{self.id}/cancel")
@@ -565,10 +771,26 @@ class Study:
         return self.info
 
     def wait(self, progress: bool = False, timeout: Optional[float] = None, poll: float = 1.0) -> "Study":
-        """Waits until every member has ended (a bar for the study and one per member)."""
+        """Waits until every member has ended (a bar for the study and one per member), by the
+        study's events; polls every `poll` seconds only where the service refuses them."""
         from .progress import watch
         watch([self], progress=progress, timeout=timeout, poll=poll)
         return self
+
+    def events(self, last_event_id: Optional[str] = None, timeout: Optional[float] = None) -> Iterator[dict]:
+        """The study's events as they happen: its members' `state` and `progress` events (each
+        with its job_id), a member's `summary` when it finishes, `study` (counts by state,
+        progress, eta_s) and `end` last; as Job.events."""
+        for ev in self.client.events(f"/v1/studies/{self.id}/events", last_event_id, timeout):
+            if ev is not None:
+                yield ev
+
+    def view(self, viewer: Union[str, Sequence[str], None] = None, *, notebook: Optional[bool] = None,
+             wait: bool = False) -> LiveView:
+        """Shows every member's recording in one Rerun viewer, live, side by side (one Rerun
+        recording per member), until all are final; as Job.view."""
+        live = self.client.view(f"/v1/studies/{self.id}/recording.rrd", self.id, viewer=viewer, notebook=notebook)
+        return live.wait() if wait else live
 
     def cancel(self) -> StudyDetail:
         self.info = StudyDetail.model_validate(self.client._json("POST", f"/v1/studies/{self.id}/cancel"))

@@ -4,6 +4,8 @@
     frazil study paper --size reduced [--watch] frazil list [--studies]
     frazil study sweep BASE.json --axis material.friction=0,0.1,0.3
     frazil cancel ID...   frazil fetch ID [--out DIR]   frazil plot ID SERIES...   frazil open ID
+    frazil view ID        (the Rerun viewer on a job's or a study's live recording)
+    frazil watch ID --view
     frazil continue ID --until T [--watch]      frazil branch ID [PATCH.json] [--at T] [--watch]
     frazil packings upload FILE.h5 [--name N]   frazil packings list   frazil packings rm ID...
 
@@ -28,6 +30,8 @@ from rich.console import Console
 from rich.table import Table
 
 from .api import Client, FrazilError, Job, Study, is_study_id
+from .live import LiveView, ViewerError
+from .live import rerun_command as _rerun_command
 
 out = Console(highlight=False, soft_wrap=True)
 err = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -80,14 +84,46 @@ def show_study(s: Study) -> None:
     out.print(f"{i.id} {i.state} ({i.jobs} jobs: {counts})")
 
 
-def watch_and_report(c: Client, item, poll: float) -> int:
+def start_view(item) -> LiveView:
+    """The Rerun viewer on the item's live recording (`frazil view`, `watch --view`)."""
+    try:
+        return item.view()
+    except FrazilError as e:
+        if e.status == 404 and isinstance(item, Job):
+            e.hint = ("no recording of this job: a recorder records jobs while the service runs one "
+                      "(docs/viewer.md); `frazil list` shows your jobs")
+        raise
+
+
+def end_view(live: LiveView) -> int:
+    """Waits for the stream's end, then for the viewer to be closed; the viewer's exit status."""
+    if not live.done:
+        err.print(f"live view of {live.what}: streaming until its recording is final", markup=False)
+    live.wait()
+    if live.viewer_closed:
+        err.print(f"the viewer was closed before the recording of {live.what} was final "
+                  f"({live.bytes} bytes shown)", markup=False)
+    return live.sink.wait()
+
+
+def watch_and_report(c: Client, item, poll: float, view: bool = False) -> int:
     from .progress import watch
-    watch([item], progress=True, poll=poll, console=err)
+    live = start_view(item) if view else None
+    try:
+        watch([item], progress=True, poll=poll, console=err)
+    except BaseException:
+        if live is not None:
+            live.stop()
+        raise
     if isinstance(item, Study):
         show_study(item)
-        return 0 if item.state == "finished" else 1
-    show_job(item)
-    return 0 if item.state == "finished" else 1
+        rc = 0 if item.state == "finished" else 1
+    else:
+        show_job(item)
+        rc = 0 if item.state == "finished" else 1
+    if live is not None:
+        end_view(live)
+    return rc
 
 
 def cmd_submit(c: Client, a) -> int:
@@ -161,7 +197,18 @@ def cmd_study(c: Client, a) -> int:
 
 
 def cmd_watch(c: Client, a) -> int:
-    return watch_and_report(c, c.get(a.id), a.poll)
+    return watch_and_report(c, c.get(a.id), a.poll, view=a.view)
+
+
+def cmd_view(c: Client, a) -> int:
+    """The job's (or study's) recording, live, piped into the viewer's standard input."""
+    item = c.get(a.id)
+    live = start_view(item)
+    try:
+        return end_view(live)
+    except BaseException:
+        live.stop()
+        raise
 
 
 def cmd_list(c: Client, a) -> int:
@@ -214,13 +261,10 @@ def cmd_plot(c: Client, a) -> int:
 
 
 def rerun_command() -> list[str]:
-    if os.environ.get("FRAZIL_RERUN"):
-        return shlex.split(os.environ["FRAZIL_RERUN"])
-    exe = shutil.which("rerun") or shutil.which("rerun", path=os.path.dirname(sys.executable))
-    if exe is None:
-        raise UsageError("no `rerun` viewer found: pip install rerun-sdk (the version in requirements.lock), "
-                         "or set FRAZIL_RERUN to the viewer's command")
-    return [exe]
+    try:
+        return _rerun_command()
+    except ViewerError as e:
+        raise UsageError(str(e)) from None
 
 
 def cmd_open(c: Client, a) -> int:
@@ -319,10 +363,17 @@ def build_parser() -> argparse.ArgumentParser:
     watched(s)
     s.set_defaults(fn=cmd_study)
 
-    s = sub.add_parser("watch", help="a progress bar with ETA for a job or a whole study, until it ends")
+    s = sub.add_parser("watch", help="a progress bar with ETA for a job or a whole study, until it ends "
+                                     "(by the service's events; --poll is for a service without them)")
     s.add_argument("id")
+    s.add_argument("--view", action="store_true", help="and the Rerun viewer on its live recording (frazil view)")
     watched(s)
     s.set_defaults(fn=cmd_watch)
+
+    s = sub.add_parser("view", help="the Rerun viewer on a job's or a study's recording, live from the start "
+                                    "(piped into `rerun -`; FRAZIL_RERUN: the viewer's command)")
+    s.add_argument("id")
+    s.set_defaults(fn=cmd_view)
 
     s = sub.add_parser("list", help="your jobs (newest first), or --studies")
     s.add_argument("--state", action="append", choices=codec.JOB_STATES)

@@ -1,7 +1,10 @@
 """Progress bars (rich) for jobs and studies while they run.
 
-A job's ETA is the engine's own estimate (`eta_s`); a study's is rich's estimate from how
-fast the study's progress moves, since queued members have none yet."""
+The bars follow the item's events (Server-Sent Events, issue 28): each state change and
+progress as it happens, with no request per update; only where the service refuses the
+stream (an older service, a proxy, the cap on streams) do they read the item every `poll`
+seconds. A job's ETA is the engine's own estimate (`eta_s`); a study's is the service's
+(`eta_s` of its `study` events), else rich's estimate from how fast its progress moves."""
 from __future__ import annotations
 
 import time
@@ -12,7 +15,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, ProgressColumn, TaskProgressColumn, TextColumn
 from rich.text import Text
 
-from .api import TERMINAL
+from .api import TERMINAL, StreamRefused
 
 
 class EtaColumn(ProgressColumn):
@@ -32,14 +35,59 @@ def _new_progress(console: Optional[Console]) -> Progress:
                     console=console or Console(stderr=True), transient=False, refresh_per_second=4)
 
 
+def _apply(item, ev: dict, etas: dict) -> None:
+    """One event into the item's `info` as last read, so that its state, progress and `done`
+    are current between reads."""
+    kind, data = ev["event"], ev["data"]
+    if not isinstance(data, dict):
+        return
+    info = item.info
+    if kind == "study":
+        item.info = info.model_copy(update={k: data[k] for k in ("counts", "progress") if k in data})
+        etas[item.id] = data.get("eta_s")
+        return
+    if kind not in ("state", "progress") or not data.get("job_id"):
+        return
+    members = getattr(info, "members", None)
+    rows = list(members) if members is not None else [info]
+    for n, row in enumerate(rows):
+        if row.id != data["job_id"]:
+            continue
+        fields = type(row).model_fields
+        update = {k: data[k] for k in ("progress", "eta_s", "engine_id", "message") if k in data and k in fields}
+        if data.get("state"):
+            update["state"] = type(row.state)(data["state"])
+            if data["state"] == "finished":
+                update["progress"] = 1.0
+        rows[n] = row.model_copy(update=update)
+    item.info = info.model_copy(update={"members": rows}) if members is not None else rows[0]
+
+
+def _follow_events(item, draw, etas: dict, end: Optional[float], timeout: Optional[float]) -> None:
+    rest = None if end is None else max(0.0, end - time.monotonic())
+    try:
+        for ev in item.events(timeout=rest):
+            _apply(item, ev, etas)
+            draw(item)
+            if ev["event"] == "end":
+                break
+    except TimeoutError:
+        raise TimeoutError(f"{item.id} still running after {timeout} s") from None
+    item.refresh()  # the whole state once at the end (message, wall time, recording)
+    draw(item)
+
+
 def watch(items: Sequence, progress: bool = True, timeout: Optional[float] = None, poll: float = 1.0,
-          console: Optional[Console] = None) -> None:
-    """Polls each Job or Study until it has ended; draws bars if `progress`."""
+          console: Optional[Console] = None, events: bool = True) -> None:
+    """Follows each Job or Study until it has ended; draws bars if `progress`. One item is
+    followed by its events (unless `events` is False); several, or one whose service
+    refuses the stream, are read every `poll` seconds."""
     from .api import Study
     end = None if timeout is None else time.monotonic() + timeout
     poll = max(poll, 0.05)
     bars = _new_progress(console) if progress else None
     tasks: dict[str, int] = {}
+    etas: dict[str, Optional[float]] = {}
 
     def draw(item) -> None:
         if bars is None:
@@ -49,7 +97,7 @@ def watch(items: Sequence, progress: bool = True, timeout: Optional[float] = Non
             key = item.id
             if key not in tasks:
                 tasks[key] = bars.add_task(f"{item.id} ({info.jobs} jobs)", total=1.0, estimate=True)
-            bars.update(tasks[key], completed=info.progress, state=info.state)
+            bars.update(tasks[key], completed=info.progress, state=info.state, eta=etas.get(key))
             for m in info.members:
                 k = m.id
                 if k not in tasks:
@@ -67,10 +115,20 @@ def watch(items: Sequence, progress: bool = True, timeout: Optional[float] = Non
     if bars is not None:
         bars.start()
     try:
+        for item in items:
+            if item.info is None:
+                item.refresh()
+        if events and len(items) == 1 and not items[0].done:
+            draw(items[0])
+            try:
+                _follow_events(items[0], draw, etas, end, timeout)
+                return
+            except StreamRefused:
+                pass  # an older service, or a proxy that refuses the stream: poll
         while True:
             pending = False
             for item in items:
-                if item.info is None or not item.done:
+                if not item.done:
                     item.refresh()
                 draw(item)
                 pending = pending or not item.done
