@@ -308,7 +308,8 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
   const std::string engine_key = keys::engine(opt.engine_id);
   flatbuffers::FlatBufferBuilder ab;
   wire::encode_announcement(ab, {.engine_id = opt.engine_id, .version = engine_version(),
-                                 .threads = static_cast<std::uint32_t>(omp_get_max_threads()), .host = host_name()});
+                                 .threads = static_cast<std::uint32_t>(omp_get_max_threads()), .host = host_name(),
+                                 .commit = engine_commit()});
   const std::vector<std::uint8_t> announcement(wire::bytes_of(ab).begin(), wire::bytes_of(ab).end());
   z::Queryable announce_q = session.declare_queryable(engine_key, [&](const z::Query& q) { q.reply(announcement); });
   session.put(engine_key, announcement);

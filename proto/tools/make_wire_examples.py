@@ -156,9 +156,15 @@ def examples():
         "mac": mac.hex(), "mac_control_token": CONTROL_TOKEN,
     }
 
-    yield "engine", codec.encode_announcement("engine-a1b2", "0.1.0+g5472268", 2, "worker-1.local"), {
+    yield "engine", codec.encode_announcement("engine-a1b2", "0.1.0+g5472268", 2, "worker-1.local", "5472268"), {
         "type": "EngineAnnouncement", "file_identifier": "FZEA", "schema_version": 1,
         "engine_id": "engine-a1b2", "version": "0.1.0+g5472268", "threads": 2, "host": "worker-1.local",
+        "commit": "5472268",
+    }
+    # An engine built before the commit field: readers take it as "".
+    yield "engine_no_commit", codec.encode_announcement("engine-a1b2", "0.1.0", 2, "worker-1.local"), {
+        "type": "EngineAnnouncement", "file_identifier": "FZEA", "schema_version": 1,
+        "engine_id": "engine-a1b2", "version": "0.1.0", "threads": 2, "host": "worker-1.local",
     }
 
     yield "control_cancel", codec.encode_control("job-0001", "cancel", "cancelled by user"), {

@@ -95,8 +95,9 @@ def check_mac(s, d, authentic):
 
 
 def check_announcement(a, d):
-    assert (a.engine_id, a.version, a.threads, a.host) == (d["engine_id"], d["version"], d["threads"], d["host"])
-    return codec.encode_announcement(a.engine_id, a.version, a.threads, a.host)
+    assert (a.engine_id, a.version, a.threads, a.host, a.commit) == \
+        (d["engine_id"], d["version"], d["threads"], d["host"], d.get("commit", ""))
+    return codec.encode_announcement(a.engine_id, a.version, a.threads, a.host, a.commit)
 
 
 def check_control(c, d):

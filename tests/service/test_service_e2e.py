@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import pathlib
 import signal
+import subprocess
 import time
 
 import h5py
@@ -60,6 +61,9 @@ def test_job_runs_and_results_come_back(cluster):
     assert c.get(f"/v1/jobs/{job_id}/recording.rrd").status_code == 404
     eng = c.get("/v1/engines").json()
     assert [e["engine_id"] for e in eng] == ["w1"] and eng[0]["job_id"] is None and eng[0]["threads"] == 1
+    # the commit the worker was built from (issue 29), as the engine says it
+    built = subprocess.run([str(ENGINE), "--version"], capture_output=True, text=True).stdout
+    assert eng[0]["commit"] and f"git {eng[0]['commit']};" in built, (eng[0], built)
 
 
 def test_study_expands_and_completes(cluster):

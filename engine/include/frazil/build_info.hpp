@@ -2,5 +2,6 @@
 namespace frazil {
 const char* engine_version();
 const char* build_info();       // git revision, compiler, build type, flags
+const char* engine_commit();    // the git revision alone (short hash; "unknown" outside a checkout)
 const char* job_schema_text();  // proto/job.schema.json, embedded at build time
 }  // namespace frazil

@@ -165,11 +165,13 @@ std::vector<std::uint8_t> reencode_announcement(const w::v1::EngineAnnouncement&
   EXPECT_EQ(w::view(a.version()), d["version"].get<std::string>());
   EXPECT_EQ(a.threads(), d["threads"].get<std::uint32_t>());
   EXPECT_EQ(w::view(a.host()), d["host"].get<std::string>());
+  EXPECT_EQ(w::view(a.commit()), opt(d, "commit"));
   flatbuffers::FlatBufferBuilder b;
   w::encode_announcement(b, {.engine_id = w::view(a.engine_id()),
                              .version = w::view(a.version()),
                              .threads = a.threads(),
-                             .host = w::view(a.host())});
+                             .host = w::view(a.host()),
+                             .commit = w::view(a.commit())});
   auto out = w::bytes_of(b);
   return {out.begin(), out.end()};
 }

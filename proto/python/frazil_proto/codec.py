@@ -117,6 +117,7 @@ class Announcement:
     version: str
     threads: int
     host: str
+    commit: str = ""            # the engine's git commit ("" from engines built before it)
 
 
 @dataclass
@@ -449,17 +450,20 @@ def job_state_from_name(name: str) -> int:
 
 # ----------------------------------------------------------------------------- engine announcement
 
-def encode_announcement(engine_id: str, version: str, threads: int, host: str) -> bytes:
+def encode_announcement(engine_id: str, version: str, threads: int, host: str, commit: str = "") -> bytes:
     b = flatbuffers.Builder(128)
     eid = b.CreateString(engine_id)
     ver = b.CreateString(version)
     hst = b.CreateString(host)
+    cmt = b.CreateString(commit) if commit else None
     _ea.Start(b)
     _ea.AddSchemaVersion(b, SCHEMA_VERSION)
     _ea.AddEngineId(b, eid)
     _ea.AddVersion(b, ver)
     _ea.AddThreads(b, int(threads))
     _ea.AddHost(b, hst)
+    if cmt is not None:
+        _ea.AddCommit(b, cmt)
     b.Finish(_ea.End(b), file_identifier=ENGINE_ID)
     return bytes(b.Output())
 
@@ -469,7 +473,7 @@ def decode_announcement(buf: Buffer) -> Announcement:
     t = _ea.EngineAnnouncement.GetRootAs(data, 0)
     _check_version(t.SchemaVersion(), "EngineAnnouncement")
     return Announcement(engine_id=_str(t.EngineId()), version=_str(t.Version()),
-                        threads=t.Threads(), host=_str(t.Host()))
+                        threads=t.Threads(), host=_str(t.Host()), commit=_str(t.Commit()))
 
 
 # ----------------------------------------------------------------------------- job control

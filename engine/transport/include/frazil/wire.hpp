@@ -101,6 +101,7 @@ struct AnnouncementData {
   std::string_view version;
   std::uint32_t threads = 0;
   std::string_view host;
+  std::string_view commit;
 };
 
 struct ControlData {
@@ -258,12 +259,14 @@ inline void encode_announcement(flatbuffers::FlatBufferBuilder& b, const Announc
   auto eid = detail::str(b, a.engine_id);
   auto ver = detail::str(b, a.version);
   auto host = detail::str(b, a.host);
+  auto commit = a.commit.empty() ? flatbuffers::Offset<flatbuffers::String>() : detail::str(b, a.commit);
   v1::EngineAnnouncementBuilder t(b);
   t.add_schema_version(kSchemaVersion);
   t.add_engine_id(eid);
   t.add_version(ver);
   t.add_threads(a.threads);
   t.add_host(host);
+  if (!commit.IsNull()) t.add_commit(commit);
   v1::FinishEngineAnnouncementBuffer(b, t.Finish());
 }
 

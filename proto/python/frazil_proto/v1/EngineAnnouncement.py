@@ -63,7 +63,14 @@ class EngineAnnouncement(object):
             return self._tab.String(o + self._tab.Pos)
         return None
 
-def EngineAnnouncementStart(builder): builder.StartObject(5)
+    # EngineAnnouncement
+    def Commit(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(14))
+        if o != 0:
+            return self._tab.String(o + self._tab.Pos)
+        return None
+
+def EngineAnnouncementStart(builder): builder.StartObject(6)
 def Start(builder):
     return EngineAnnouncementStart(builder)
 def EngineAnnouncementAddSchemaVersion(builder, schemaVersion): builder.PrependUint16Slot(0, schemaVersion, 0)
@@ -81,6 +88,9 @@ def AddThreads(builder, threads):
 def EngineAnnouncementAddHost(builder, host): builder.PrependUOffsetTRelativeSlot(4, flatbuffers.number_types.UOffsetTFlags.py_type(host), 0)
 def AddHost(builder, host):
     return EngineAnnouncementAddHost(builder, host)
+def EngineAnnouncementAddCommit(builder, commit): builder.PrependUOffsetTRelativeSlot(5, flatbuffers.number_types.UOffsetTFlags.py_type(commit), 0)
+def AddCommit(builder, commit):
+    return EngineAnnouncementAddCommit(builder, commit)
 def EngineAnnouncementEnd(builder): return builder.EndObject()
 def End(builder):
     return EngineAnnouncementEnd(builder)

@@ -26,7 +26,7 @@ def engines(user: CurrentUser, ctx: CtxDep):
         with ctx.db.read() as s:
             running = crud.running_job_by_engine(s)
     return [EngineOut(engine_id=e.engine_id, alive_since=ts(e.alive_since), host=e.host, version=e.version,
-                      threads=e.threads, job_id=running.get(e.engine_id), last_request=ts(e.last_request),
+                      commit=e.commit, threads=e.threads, job_id=running.get(e.engine_id), last_request=ts(e.last_request),
                       jobs_run=ctx.dispatcher.jobs_run(e.engine_id))
             for e in alive]
 
