@@ -1,4 +1,4 @@
-"""The database tables (SQLAlchemy 2 declarative models): users, studies, jobs.
+"""The database tables (SQLAlchemy 2 declarative models): users, studies, jobs, job events.
 
 Times are float seconds since the epoch (UTC), portable across SQLite and PostgreSQL.
 The schema is created and upgraded by the Alembic migrations in migrations/; the tables
@@ -83,3 +83,19 @@ class Job(Base):
     filled_document: Mapped[Optional[dict]] = mapped_column(JSON, nullable=True)
 
     __table_args__ = (Index("ix_jobs_state_owner", "state", "owner_id"),)
+
+
+class JobEvent(Base):
+    """One state change of a job (migration 0005; issue 28): written by queue.transition and
+    queue.pick_next in the transaction that makes the change; the events streams replay them."""
+    __tablename__ = "job_events"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    job_id: Mapped[str] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"))
+    study_id: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
+    state: Mapped[str] = mapped_column(String(16))
+    attempt: Mapped[int] = mapped_column(Integer, default=0)
+    engine_id: Mapped[Optional[str]] = mapped_column(String(140), nullable=True)
+    message: Mapped[str] = mapped_column(Text, default="")
+    at: Mapped[float] = mapped_column(Float)
+
+    __table_args__ = (Index("ix_job_events_job_id", "job_id", "id"), Index("ix_job_events_study_id", "study_id", "id"))

@@ -23,9 +23,9 @@ from typing import Optional
 
 from frazil_proto import codec
 from sqlalchemy import func, select, update
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, object_session
 
-from .models import Job, User
+from .models import Job, JobEvent, User
 
 # The states of proto/v1/common.fbs (JobState), by their JSON names.
 _N = codec.JOB_STATE_NAMES
@@ -77,6 +77,18 @@ def transition(job: Job, new: str, now: Optional[float] = None, **fields) -> Non
             job.progress = 1.0
     for k, v in fields.items():
         setattr(job, k, v)
+    record_event(job, now)
+
+
+def record_event(job: Job, now: float, s: Optional[Session] = None) -> None:
+    """The job's new state as a job_events row (issue 28: the events streams replay them),
+    in the session that changes the job, so the change and its row commit together. A job
+    in no session (a bare object in a unit test) has nowhere to write it."""
+    s = s if s is not None else object_session(job)
+    if s is None:
+        return
+    s.add(JobEvent(job_id=job.id, study_id=job.study_id, state=job.state, attempt=job.attempt or 0,
+                   engine_id=job.engine_id, message=job.message or "", at=now))
 
 
 def new_job_id() -> str:
@@ -117,6 +129,7 @@ def pick_next(s: Session, engine_id: str, now: Optional[float] = None,
             if res.rowcount == 1:
                 s.execute(update(User).where(User.id == owner).values(last_served_at=now))
                 job = s.get(Job, job_id, populate_existing=True)
+                record_event(job, now, s)
                 return job
     return None
 

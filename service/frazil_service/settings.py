@@ -72,6 +72,15 @@ class Settings(BaseSettings):
     record: bool = True
     record_command: str = "frazil-record"
 
+    # --- live streams (issue 28): recording follow, study recording, events
+    max_streams_per_user: int = Field(default=8, ge=1,
+                                      description="Follow and event streams one user may hold open at once, all "
+                                      "together (429 above).")
+    stream_idle_s: float = Field(default=600.0, gt=0,
+                                 description="A stream with nothing new for this long ends (heartbeats do not count).")
+    stream_send_timeout_s: float = Field(default=30.0, gt=0,
+                                         description="A reader that does not take a chunk within this long is cut off.")
+
     # --- quotas (non-admin users) and limits
     max_queued_jobs: int = Field(default=1000, ge=1, description="Queued + running jobs per user.")
     max_particle_steps: float = Field(default=2e11, gt=0,

@@ -18,7 +18,9 @@ from ... import queue as q
 from ...branch import ContinuationError, plan_continuation
 from ...crud import next_member_index
 from ...errors import FieldError
+from ...events import BadEventId, JobCursor, JobEvents
 from ...file_snapshot import FileSnapshot
+from ...follow import JobFollow
 from ...job_files import STOP_WAIT_S, delete_job_files, placed_inputs
 from ...jobdoc import JobDocumentError, restitution_with_defaults
 from ...models import Job, Study
@@ -27,6 +29,7 @@ from ...results import RESULT, NoResult, SeriesSource, series_csv, series_json, 
 from ...schemas import (CLASSIC_PLOTS, ContinueCreate, JobCreate, JobDetail, JobPage, JobPublic, PlotName,
                         RecordingState, SeriesFormat, SeriesOut, State, ts)
 from ...settings import Settings
+from ...streams import slots_of
 from ...studies import job_name, member_id
 from ..admission import analyse_as_is, analyse_or_422, check_quota
 from ..deps import CtxDep, CurrentUser, DatabaseDep, SessionDep, SettingsDep, visible_job
@@ -324,11 +327,30 @@ def job_plot(job_id: str, name: PlotName, user: CurrentUser, s: SessionDep, sett
 
 @router.get("/{job_id}/recording.rrd", operation_id="get_job_recording", summary="The Rerun recording made by the viewer bridge",
             description="While the recorder still writes it, the part complete at this moment (a valid "
-                        ".rrd); header `X-Frazil-Recording-Final` says whether more will come.",
-            response_class=FileSnapshot, responses={200: {"content": {"application/octet-stream": {}}}})
-def recording(job_id: str, user: CurrentUser, s: SessionDep, settings: SettingsDep):
-    visible_job(s, job_id, user)
+                        ".rrd); header `X-Frazil-Recording-Final` says whether more will come. With "
+                        "`follow=true`: a chunked stream of the whole recording, from its first byte, that "
+                        "goes on with every byte the recorder commits and ends once the recording is final "
+                        "(the same bytes as the final file; `X-Frazil-Follow: true`). A follow is a stream: "
+                        "see max_streams_per_user, stream_idle_s, stream_send_timeout_s (docs/service.md).",
+            response_class=FileSnapshot, responses={200: {"content": {"application/octet-stream": {}}},
+                                                    400: {"description": "Range together with follow=true"},
+                                                    429: {"description": "Too many open streams (max_streams_per_user)"}})
+async def recording(job_id: str, user: CurrentUser, ctx: CtxDep,
+                    follow: Annotated[bool, Query(description="Stream the recording as it is written, to its end")] = False,
+                    range_header: Annotated[Optional[str], Header(alias="range", max_length=1000)] = None):
+    # Async with short inline reads (as get_job): a follow holds no thread (streams.py).
+    settings = ctx.settings
+    with ctx.db.read() as s:
+        state = visible_job(s, job_id, user).state
     path = settings.job_dir(job_id) / RECORDING_NAME
+    if follow:
+        if range_header is not None:
+            raise HTTPException(400, "Range cannot be combined with follow=true: a followed recording is sent "
+                                     "whole, from its first byte to its final one (for a part, ask without follow)")
+        if state in q.TERMINAL and not path.is_file():
+            raise HTTPException(404, f"no recording for job {job_id} (state {state})")
+        return JobFollow(slots_of(ctx), user.id, settings.stream_send_timeout_s, settings.stream_idle_s, ctx.db,
+                         settings.job_dir(job_id), job_id)
     try:
         snap = FileSnapshot(path, media_type="application/octet-stream", filename=f"{job_id}.rrd")
     except (FileNotFoundError, IsADirectoryError):
@@ -344,3 +366,26 @@ def recording(job_id: str, user: CurrentUser, s: SessionDep, settings: SettingsD
     snap.headers["content-length"] = str(length)
     snap.headers["x-frazil-recording-final"] = "true" if final else "false"
     return snap
+
+
+@router.get("/{job_id}/events", operation_id="get_job_events", response_class=Response,
+            summary="Server-Sent Events of a job: state changes, progress with ETA, statistics rows, end",
+            description="`event: state` (every state change once, from the job's history), `progress` (when it "
+                        "changed), `summary` (each statistics row as it is recorded), `end` (then the stream "
+                        "closes); each `data:` is one JSON object, each event has an `id:`. Reconnect with "
+                        "`Last-Event-ID` for every event after that one and none before. Heartbeat comments "
+                        "while idle. docs/service.md has the fields and the limits.",
+            responses={200: {"content": {"text/event-stream": {}}},
+                       400: {"description": "Last-Event-ID that is not an id of this stream"},
+                       429: {"description": "Too many open streams (max_streams_per_user)"}})
+async def job_events(job_id: str, user: CurrentUser, ctx: CtxDep,
+                     last_event_id: Annotated[Optional[str], Header(alias="last-event-id", max_length=200)] = None):
+    try:
+        cursor = JobCursor.parse(last_event_id)
+    except BadEventId as e:
+        raise FieldError(400, str(e), field="Last-Event-ID", loc=["header", "last-event-id"], kind="event_id") from None
+    with ctx.db.read() as s:
+        visible_job(s, job_id, user)
+    settings = ctx.settings
+    return JobEvents(slots_of(ctx), user.id, settings.stream_send_timeout_s, settings.stream_idle_s, ctx.db,
+                     settings.job_dir(job_id), job_id, cursor)

@@ -7,14 +7,21 @@ import io
 import shutil
 import time
 from collections import Counter
+from typing import Optional
 
-from fastapi import APIRouter, Query, Response
+from fastapi import APIRouter, Header, HTTPException, Query, Response
 from fastapi.exceptions import RequestValidationError
+from sqlalchemy import select
 from typing_extensions import Annotated
+
+from frazil_proto.recording_index import RECORDING_NAME
 
 from ... import crud, plots
 from ... import queue as q
 from ... import studies as st
+from ...errors import FieldError
+from ...events import BadEventId, StudyCursor, StudyEvents
+from ...follow import StudyRecording
 from ...job_files import STOP_WAIT_S, delete_job_files, placed_inputs
 from ...jobdoc import restitution_with_defaults
 from ...models import Job, Study
@@ -22,6 +29,7 @@ from ...plot_cache import cached_png
 from ...results import NoResult, series_source
 from ...schemas import (CLASSIC_PLOTS, PlotName, Preset, SeriesFormat, StudyCreate, StudyDetail, StudyMember,
                         StudyMembersAdd, StudyPage, StudyPublic, StudySummary, SummaryRow, ts)
+from ...streams import slots_of
 from ..admission import analyse_all_or_422, check_quota
 from ..deps import CtxDep, CurrentUser, SessionDep, SettingsDep, visible_study
 
@@ -276,3 +284,56 @@ def study_plot(study_id: str, name: PlotName, user: CurrentUser, s: SessionDep, 
         return plots.series_plot(name.value, data, title=title)
 
     return Response(cached_png(cache, mtime, render), media_type="image/png")
+
+
+# ----------------------------------------------------------------------------- live (issue 28)
+
+def _study_owner(ctx, study_id: str, user) -> int:
+    with ctx.db.read() as s:
+        return visible_study(s, study_id, user).owner_id
+
+
+@router.get("/{study_id}/recording.rrd", operation_id="get_study_recording",
+            summary="Every member's Rerun recording in one stream (one recording per member, side by side)",
+            description="One Rerun stream: one stream header, then the whole messages of each member's "
+                        "recording, interleaved at message boundaries; each member keeps its own recording id. "
+                        "Without follow: what is committed now. With `follow=true`: goes on as the members' "
+                        "recordings grow, and ends once every member's recording is final (or the member ended "
+                        "without one). A stream either way: see max_streams_per_user (docs/service.md).",
+            response_class=Response, responses={200: {"content": {"application/octet-stream": {}}},
+                                                400: {"description": "Range together with follow=true"},
+                                                429: {"description": "Too many open streams (max_streams_per_user)"}})
+async def study_recording(study_id: str, user: CurrentUser, ctx: CtxDep,
+                          follow: Annotated[bool, Query(description="Go on as the recordings grow, to their end")] = False,
+                          range_header: Annotated[Optional[str], Header(alias="range", max_length=1000)] = None):
+    if follow and range_header is not None:
+        raise HTTPException(400, "Range cannot be combined with follow=true: a followed recording is sent whole")
+    owner_id = _study_owner(ctx, study_id, user)
+    settings = ctx.settings
+    if not follow:
+        with ctx.db.read() as s:
+            ids = s.execute(select(Job.id).where(Job.study_id == study_id, Job.owner_id == owner_id)).scalars().all()
+        if not any((settings.job_dir(j) / RECORDING_NAME).is_file() for j in ids):
+            raise HTTPException(404, f"no recording yet for any member of study {study_id}")
+    return StudyRecording(slots_of(ctx), user.id, settings.stream_send_timeout_s, settings.stream_idle_s, ctx.db,
+                          settings.jobs_dir, study_id, owner_id, follow)
+
+
+@router.get("/{study_id}/events", operation_id="get_study_events", response_class=Response,
+            summary="Server-Sent Events of a study: members' state changes and final summaries, study progress, end",
+            description="`event: state` (every member's state changes), `summary` (a member's final summary when "
+                        "it finishes), `study` (counts by state, progress, ETA; when they changed), `end` once "
+                        "every member ended. Reconnect with `Last-Event-ID`. docs/service.md.",
+            responses={200: {"content": {"text/event-stream": {}}},
+                       400: {"description": "Last-Event-ID that is not an id of this stream"},
+                       429: {"description": "Too many open streams (max_streams_per_user)"}})
+async def study_events(study_id: str, user: CurrentUser, ctx: CtxDep,
+                       last_event_id: Annotated[Optional[str], Header(alias="last-event-id", max_length=200)] = None):
+    try:
+        cursor = StudyCursor.parse(last_event_id)
+    except BadEventId as e:
+        raise FieldError(400, str(e), field="Last-Event-ID", loc=["header", "last-event-id"], kind="event_id") from None
+    owner_id = _study_owner(ctx, study_id, user)
+    settings = ctx.settings
+    return StudyEvents(slots_of(ctx), user.id, settings.stream_send_timeout_s, settings.stream_idle_s, ctx.db,
+                       study_id, owner_id, cursor)
