@@ -24,7 +24,6 @@ from frazil_proto import impacts as impact_bins  # noqa: E402
 from .impacts import phases  # noqa: E402
 from .jobdoc import cor_profile, restitution_label  # noqa: E402
 
-PLOTS = ("kinetic_energy", "mean_speed", "packing_fraction", "cor_profile")
 TITLES = {
     "kinetic_energy": ("kinetic energy", "J"),
     "mean_speed": ("mean speed", "m/s"),

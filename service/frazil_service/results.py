@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import pathlib
 from dataclasses import dataclass
@@ -124,24 +123,3 @@ def series_csv(series: dict[str, np.ndarray]) -> str:
     for i in range(n):
         w.writerow([repr(float(series[k][i])) if i < len(series[k]) else "" for k in names])
     return buf.getvalue()
-
-
-def final_snapshot(path: pathlib.Path) -> dict[str, np.ndarray]:
-    """The datasets of the last snapshot of a result.h5, read as untrusted (read_series)."""
-    try:
-        with untrusted_files.open_file(path) as f:
-            snaps = untrusted_files.member(f, "snapshots")
-            steps = [k for k in (snaps.keys() if snaps is not None else ()) if k.isdigit()]
-            if not steps:
-                raise NoResult(f"{path.name} has no snapshots")
-            last = max(steps, key=int)
-            g = untrusted_files.member(snaps, last, f"/snapshots/{last}")
-            budget = path.stat().st_size
-            return {k: untrusted_files.read_dataset(g, k, max_bytes=budget, dtype=None, what=f"/snapshots/{last}/{k}")
-                    for k in g.keys()}
-    except untrusted_files.UntrustedFileError as e:
-        raise NoResult(f"{path.name} is not a result the engine wrote: {e}") from None
-
-
-def job_document_json(doc: dict) -> str:
-    return json.dumps(doc, indent=2, sort_keys=True)

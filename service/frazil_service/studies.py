@@ -152,10 +152,6 @@ def job_name(study_name: str, label: str) -> str:
     return f"{study_name}: {label}"[:200]
 
 
-def labels_of(members: list[Member]) -> list[str]:
-    return [m.label for m in members]
-
-
 def summary_row(job, owner: Optional[str] = None) -> dict:
     s = job.summary or {}
     return {

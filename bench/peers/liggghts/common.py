@@ -6,7 +6,6 @@ paper's ice). Units are SI throughout.
 from __future__ import annotations
 
 import gzip
-import math
 from pathlib import Path
 
 import numpy as np
@@ -21,10 +20,6 @@ NU = 0.31
 RADIUS = 0.015       # m, mono-sized
 SPACING = 0.036      # m, 2.4 R
 Z_LOWEST = 0.14      # m, lowest grid centres
-DT = 5e-6            # s
-GRAVITY = 9.81       # m/s2, along -z
-E_REST = 0.5
-MU_FRICTION = 0.3
 SEED = 20240517      # deterministic cloud seed
 
 
@@ -82,7 +77,3 @@ def write_h5(path: Path, pos: np.ndarray, vel: np.ndarray, radii: np.ndarray,
         f.attrs["units"] = "SI"
         for k, v in attrs.items():
             f.attrs[k] = v
-
-
-def sphere_volume(r) -> float:
-    return float(np.sum(4.0 / 3.0 * math.pi * np.asarray(r) ** 3))

@@ -114,11 +114,6 @@ def offer_chunk_selector(o: Offer, offset: int, length: int) -> str:
     return f"{keys.engine_files(o.engine_id)}?job={o.job_id};seq={o.seq};offset={offset};length={length}"
 
 
-def input_chunk_selector(job_id: str, engine_id: str, token: str, name: str, offset: int, length: int) -> str:
-    return (f"{keys.job_inputs(job_id)}?engine_id={keys.check_id(engine_id)};token={token};name={check_name(name)};"
-            f"offset={offset};length={length}")
-
-
 def hash_file(path, h=None):
     """h (a new SHA-256 by default) updated with the file's bytes, read 1 MiB at a time."""
     h = hashlib.sha256() if h is None else h

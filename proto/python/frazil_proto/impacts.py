@@ -94,17 +94,6 @@ def restitution_bin(e: float) -> int:
     return int(min(max(np.searchsorted(restitution_edges(), e, side="right") - 1, 0), n - 1))
 
 
-def speed_centres() -> np.ndarray:
-    """Geometric centre of each speed bin (50, the under- and overflow columns excluded)."""
-    e = speed_edges()
-    return np.sqrt(e[:-1] * e[1:])
-
-
-def restitution_centres() -> np.ndarray:
-    e = restitution_edges()
-    return 0.5 * (e[:-1] + e[1:])
-
-
 @dataclass
 class Impacts:
     """The /impacts rows of a result or checkpoint file (W windows)."""

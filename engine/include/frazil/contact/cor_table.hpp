@@ -22,7 +22,6 @@ class CorTable {
   double c_for(double e) const;  // e in (0, 1]
   double b() const { return b_; }
   ForceRule rule() const { return rule_; }
-  const std::vector<double>& e_nodes() const { return e_; }
 
   // Shared table per (b, rule), built on first use.
   static const CorTable& get(double b, ForceRule rule);

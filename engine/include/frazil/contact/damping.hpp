@@ -22,11 +22,6 @@ struct DampingLaw {
     if (is_tsuji()) return std::sqrt(m_star * k);  // b_m = b_K = 1/2, b_v = 0
     return std::pow(m_star, b_m()) * std::pow(k, b_k()) * std::pow(v0, b_v());
   }
-  // d^b; sqrt products for Tsuji keep the hot loop free of pow.
-  double overlap_power(double d) const {
-    if (is_tsuji()) return std::sqrt(std::sqrt(d));
-    return std::pow(d, b);
-  }
 };
 
 // Name of a damping model -> b. Returns false for an unknown name.
