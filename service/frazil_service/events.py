@@ -163,20 +163,25 @@ class _Events(LiveStream):
 
 class JobEvents(_Events):
     def __init__(self, slots: StreamSlots, user_id: int, send_timeout_s: float, idle_s: float, db: Database,
-                 job_dir: pathlib.Path, job_id: str, cursor: JobCursor):
+                 job_dir: pathlib.Path, job_id: str, cursor: JobCursor, stats_flush_s: float = 0.5):
         super().__init__(slots, user_id, send_timeout_s, idle_s, db)
         self.job_id, self.record = job_id, stream_series.record_path(job_dir)
         self.cursor = cursor
+        # The dispatcher's flush may take a job's last rows just before the job ends and
+        # append them just after (dispatch.py `_flush`, a transaction behind the finish):
+        # the end waits that long past finished_at, reading rows meanwhile.
+        self.end_linger_s = 2 * stats_flush_s + 0.5
 
-    def _rows(self) -> list[tuple[dict, int]]:
-        """Statistics rows appended after the cursor: (row, offset past its line)."""
+    def _rows(self) -> tuple[list[tuple[dict, int]], bool]:
+        """Statistics rows appended after the cursor, (row, offset past its line), and
+        whether that is all there is now (False: more than one read behind)."""
         try:
             size = os.stat(self.record).st_size
         except FileNotFoundError:
-            return []
+            return [], True
         start = self.cursor.record
         if size <= start:
-            return []
+            return [], True
         with open(self.record, "rb") as f:
             f.seek(start)
             data = f.read(min(READ_BYTES, size - start))
@@ -191,21 +196,19 @@ class JobEvents(_Events):
                 row = json.loads(line)
             except ValueError:
                 row = None
-            if isinstance(row, dict):
-                out.append((row, start + pos))
-            else:   # never written by the service; skipped, and the offset moves past it
-                out.append(({}, start + pos))
+            # A line that is not a row (never written by the service) is skipped.
+            out.append((row if isinstance(row, dict) else {}, start + pos))
         if len(data) == READ_BYTES and pos == 0:
-            # One line longer than a read: skip it rather than stall on it.
-            out.append(({}, start + len(data)))
-        return out
+            out.append(({}, start + len(data)))   # one line longer than a read: skipped, not stalled on
+        return out, start + len(data) >= size
 
     async def ticks(self):
         c, job_id = self.cursor, self.job_id
         updated = None
         while True:
             with self.db.engine.connect() as conn:
-                job = conn.execute(select(Job.state, Job.progress, Job.eta_s, Job.updated_at, Job.created_at)
+                job = conn.execute(select(Job.state, Job.progress, Job.eta_s, Job.updated_at, Job.created_at,
+                                          Job.finished_at)
                                    .where(Job.id == job_id)).first()
                 events = []
                 if job is not None and job.updated_at != updated:
@@ -221,10 +224,11 @@ class JobEvents(_Events):
                 c.event = 0
                 out.append(_event("state", {"job_id": job_id, "state": q.QUEUED, "attempt": 0, "engine_id": None,
                                             "message": "submitted", "at": job.created_at}, c))
-            for (e,) in events:
+            for e in events:
                 c.event = e.id
                 out.append(_event("state", _state_data(job_id, e), c))
-            for row, offset in self._rows():
+            rows, caught_up = self._rows()
+            for row, offset in rows:
                 c.record = offset
                 if row:
                     out.append(_event("summary", _summary_data(job_id, row), c))
@@ -233,13 +237,13 @@ class JobEvents(_Events):
             if key != c.progress:
                 c.progress = key
                 out.append(_event("progress", data, c))
-            if job.state in q.TERMINAL:
+            if job.state in q.TERMINAL and caught_up and time.time() >= (job.finished_at or 0.0) + self.end_linger_s:
                 out.append(_event("end", {"job_id": job_id, "state": job.state}, c))
                 yield out
                 yield None
                 return
             yield out
-            await anyio.sleep(POLL_S)
+            await anyio.sleep(POLL_S if caught_up else 0)
 
 
 class StudyEvents(_Events):
@@ -280,7 +284,7 @@ class StudyEvents(_Events):
                 if last is not None and last.state == q.FINISHED and last.job_id in by_id:
                     out.append(self._summary(by_id[last.job_id]))
                 c.summary_sent = 1
-            for (e,) in events:
+            for e in events:
                 c.event, c.summary_sent = e.id, 1
                 finished = e.state == q.FINISHED and e.job_id in by_id
                 if finished:

@@ -388,4 +388,4 @@ async def job_events(job_id: str, user: CurrentUser, ctx: CtxDep,
         visible_job(s, job_id, user)
     settings = ctx.settings
     return JobEvents(slots_of(ctx), user.id, settings.stream_send_timeout_s, settings.stream_idle_s, ctx.db,
-                     settings.job_dir(job_id), job_id, cursor)
+                     settings.job_dir(job_id), job_id, cursor, settings.stats_flush_s)
