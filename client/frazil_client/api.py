@@ -489,7 +489,7 @@ class Follow:
             try:
                 if r is None:
                     r = self._resp = self._connect()
-                with r:
+                try:
                     for chunk in r.iter_bytes():
                         if skip:
                             if len(chunk) <= skip:
@@ -499,6 +499,8 @@ class Follow:
                         self.bytes += len(chunk)
                         failures = 0
                         yield chunk
+                finally:
+                    r.close()
                 if not self.resume or self._closed or self._final is None or self._final():
                     return
             except httpx.TransportError as e:
