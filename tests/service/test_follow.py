@@ -139,6 +139,8 @@ def test_three_followers_get_the_final_recording(lab, tmp_path):
 
 
 def test_a_follower_reads_on_into_the_segment_of_a_resumed_job(lab, tmp_path):
+    """The worker SIGKILLed mid-run, the job resumed on another one and recorded by a new
+    recorder as a second segment: one follow from before the kill gets all of it."""
     a = lab.alice
     lab.add_worker("w1", client=a)
     job_id = submit(a, MID_JOB)
@@ -150,7 +152,11 @@ def test_a_follower_reads_on_into_the_segment_of_a_resumed_job(lab, tmp_path):
     time.sleep(0.5)
     lab.workers["w1"].kill(signal.SIGKILL)
     assert wait_for(lambda: a.get(f"/v1/jobs/{job_id}").json()["state"] == "queued", 30)
+    # The recorder goes too, so that the resumed run is a new segment of the same file (a
+    # recorder that lives on keeps the file open and just goes on writing it).
+    lab.recorders[0].kill(signal.SIGKILL)
     first_segment = read_index(rec).length
+    lab.add_recorder()
     lab.add_worker("w2", client=a)
     j = lab.wait_state(a, job_id, timeout=180)
     assert j["engine_id"] == "w2" and j["attempt"] == 2
