@@ -91,6 +91,7 @@ MAX_UNVOUCHED_BYTES = 16 << 20
 MAX_QUEUED_FRAME_BYTES = 256 << 20         # every job's queued frames together
 MAX_QUEUED_BYTES = 512 << 20               # everything queued (statistics and status included)
 NEW_ID_QUERIES_PER_S = 20.0                # announce queries for ids not on the service's list
+MAX_WANTED_IDS = 256                       # ids waiting for the lister to ask about them
 LIST_POLL_S = 0.5                          # how often the service's list of running jobs is asked for
 TOKEN_RECHECK_S = 1.0                      # an unopened job's assignment asked again at most this often
 MAX_CLOSED_REMEMBERED = 10000
@@ -250,6 +251,10 @@ class LiveRecorder:
         self._own_session = session is None
         self._subs = []
         self._stop_listing = threading.Event()
+        self._wake_lister = threading.Event()
+        self._wanted_lock = threading.Lock()
+        self._wanted: "OrderedDict[str, None]" = OrderedDict()   # ids to ask about now (lister)
+        self._prompt: "OrderedDict[str, announce.Announcement]" = OrderedDict()   # vouched by those asks
         self._lister: Optional[threading.Thread] = None
 
     # ------------------------------------------------------------------ zenoh side
@@ -272,7 +277,20 @@ class LiveRecorder:
                  ", ".join(self.scope.key(t) for t in TOPICS), self.data_dir, RECORDING_NAME)
 
     def _is_vouched(self, job_id: Optional[str]) -> bool:
-        return job_id is not None and (job_id in self.announced or job_id in self._listed)
+        return job_id is not None and (job_id in self.announced or job_id in self._listed
+                                       or job_id in self._prompt)
+
+    def _want(self, job_id: str) -> None:
+        """Issue 28: an id not vouched for yet is asked about by the lister thread at once
+        (within the query budget), not only when the processing thread reaches its first
+        message: a recorder that is behind would otherwise drop a short job's messages in
+        the shared lane of unvouched ids, its Finished status with them, for as long as the
+        job is not on the service's list."""
+        with self._wanted_lock:
+            if job_id in self._wanted or len(self._wanted) >= MAX_WANTED_IDS:
+                return
+            self._wanted[job_id] = None
+        self._wake_lister.set()
 
     def _callback(self, topic: str):
         def on_sample(sample):
@@ -287,6 +305,8 @@ class LiveRecorder:
             except ValueError:
                 job_id = None
             vouched = self._is_vouched(job_id)
+            if not vouched and job_id is not None:
+                self._want(job_id)
             with self._pending_lock:
                 # Issue 27, finding 8: bounds across jobs, applied before the payload is
                 # even copied out of Zenoh's buffer.
@@ -294,6 +314,8 @@ class LiveRecorder:
                     if self._unvouched_n >= MAX_UNVOUCHED_PENDING or \
                             self._unvouched_bytes + size > MAX_UNVOUCHED_BYTES:
                         self.counters.overflow += 1
+                        if topic == "frames" and (key in self._dropped or len(self._dropped) < MAX_REFUSED_IDS):
+                            self._dropped[key] = self._dropped.get(key, 0) + 1   # the job's count, if it is one
                         return
                     self._unvouched_n += 1
                     self._unvouched_bytes += size
@@ -459,11 +481,39 @@ class LiveRecorder:
             self._listed = listed
 
     def _list_loop(self) -> None:
-        while not self._stop_listing.wait(self.list_poll_s):
+        next_list = time.monotonic() + self.list_poll_s
+        while not self._stop_listing.is_set():
+            self._wake_lister.wait(max(0.0, next_list - time.monotonic()))
+            self._wake_lister.clear()
+            if self._stop_listing.is_set():
+                return
             try:
-                self.refresh_listed()
+                self._vouch_wanted()
+                if time.monotonic() >= next_list:
+                    next_list = time.monotonic() + self.list_poll_s
+                    self.refresh_listed()
             except Exception as exc:  # the session is closing
                 log.debug("listing running jobs: %s", exc)
+
+    def _vouch_wanted(self) -> None:
+        """Asks the service about the ids messages came for that it has not vouched for,
+        within the query budget (what the budget leaves is asked again on the next list)."""
+        with self._wanted_lock:
+            wanted, self._wanted = list(self._wanted), OrderedDict()
+        for job_id in wanted:
+            if self._is_vouched(job_id) or not self.scope.matches(job_id):
+                continue
+            now = time.monotonic()
+            refused = self._refused.get(job_id)
+            if refused is not None and now - refused < REFUSED_RETRY_S:
+                continue
+            if not self._query_allowed(now):
+                return
+            a = self.query_announcement(job_id)
+            if a is not None and a.token:
+                if len(self._prompt) >= MAX_REFUSED_IDS:
+                    self._prompt.popitem(last=False)
+                self._prompt[job_id] = a
 
     def vouch(self, a: announce.Announcement) -> None:
         """Records a job without asking the service (the caller made the data: bench);
@@ -472,7 +522,12 @@ class LiveRecorder:
         self._trusted.add(a.job_id)
 
     def _query_allowed(self, now: float) -> bool:
-        """A token bucket for queries about ids that are not on the service's list."""
+        """A token bucket for queries about ids that are not on the service's list (the
+        processing thread's and the lister's together)."""
+        with self._wanted_lock:
+            return self._take_query(now)
+
+    def _take_query(self, now: float) -> bool:
         elapsed = max(0.0, now - self._query_budget_at)     # callers may pass their own clock
         self._query_budget = min(NEW_ID_QUERIES_PER_S, self._query_budget + elapsed * NEW_ID_QUERIES_PER_S)
         self._query_budget_at = now
@@ -485,7 +540,7 @@ class LiveRecorder:
         """The service's word on job_id: remembered, listed, or asked now (`fresh`: asked
         now, whatever is remembered)."""
         if not fresh:
-            a = self.announced.get(job_id) or self._listed.get(job_id)
+            a = self.announced.get(job_id) or self._listed.get(job_id) or self._prompt.pop(job_id, None)
             if a is not None:
                 self.announced[job_id] = a
                 return a
@@ -882,6 +937,7 @@ class LiveRecorder:
     def close(self) -> None:
         """Closes every open recording (flushed, complete) and the Zenoh session."""
         self._stop_listing.set()
+        self._wake_lister.set()
         for sub in self._subs:
             try:
                 sub.undeclare()

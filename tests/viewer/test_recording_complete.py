@@ -1,0 +1,126 @@
+"""Issue 28: a recording is complete when it says final, even when the recorder falls behind.
+
+The real service with its own supervised recorder (`frazil-record --all`, slowed on purpose
+by the test setting FRAZIL_RECORD_DELAY_S so that its queue drops frames), two real engine
+workers, all over the closed fabric on loopback; the test's own Zenoh session (recorder
+certificate) counts the frames the engines publish. The tiny paper study's recordings must
+each hold a frame at every snapshot step of their result.h5, and their index must say what
+was dropped and filled in.
+"""
+from __future__ import annotations
+
+import pathlib
+import sys
+import threading
+
+import h5py
+import pytest
+import zenoh
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "tests" / "service"))
+from svc_harness import Cluster, engine_has_serve, wait_for  # noqa: E402
+
+from frazil_proto import codec, keys  # noqa: E402
+from frazil_proto.recording_index import read_index  # noqa: E402
+from frazil_viewer import layout, readback  # noqa: E402
+
+# Seconds the recorder sleeps before each live message: a tiny job publishes a few hundred
+# messages (statistics, progress, frames) within a second or two, so the recorder's queue
+# falls behind and its per-job bound on queued frames drops some.
+DELAY_S = 0.01
+
+
+class FrameCounter:
+    """Every job's published frame steps, as any viewer subscribed to them sees them."""
+
+    def __init__(self, config: pathlib.Path):
+        self.session = zenoh.open(zenoh.Config.from_file(str(config)))
+        self.steps: dict[str, set] = {}
+        self._lock = threading.Lock()
+        self._sub = self.session.declare_subscriber(keys.job_wildcard("frames"), self._on)
+
+    def _on(self, sample):
+        f = codec.decode_frame(sample.payload.to_bytes())
+        with self._lock:
+            self.steps.setdefault(f.job_id, set()).add(int(f.step))
+
+    def of(self, job_id: str) -> set:
+        with self._lock:
+            return set(self.steps.get(job_id, ()))
+
+    def close(self):
+        self._sub.undeclare()
+        self.session.close()
+
+
+@pytest.fixture
+def slowed_cluster(tmp_path):
+    assert engine_has_serve(), "frazil-engine with a 'serve' command is needed: run `make build`"
+    c = Cluster(tmp_path, True, env={"FRAZIL_RECORD": "true", "FRAZIL_RECORD_DELAY_S": str(DELAY_S)})
+    c.service.record = True
+    try:
+        yield c.start()
+    finally:
+        c.close()
+
+
+def snapshot_steps(result: pathlib.Path) -> set:
+    with h5py.File(result, "r") as f:
+        return {int(f["snapshots"][k].attrs["step"]) for k in f["snapshots"]}
+
+
+def test_the_paper_studys_recordings_hold_every_snapshot_with_the_recorder_slowed(slowed_cluster):
+    cluster = slowed_cluster
+    counter = FrameCounter(cluster.service.client_config("recorder"))
+    try:
+        cluster.add_worker("w1")
+        cluster.add_worker("w2")
+        c = cluster.client()
+        r = c.post("/v1/studies", json={"preset": "paper", "size": "tiny"})
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+
+        def done():
+            st = c.get(f"/v1/studies/{sid}").json()
+            return st if st["state"] in ("finished", "failed", "finished_partly") else None
+
+        st = wait_for(done, 300, 0.5)
+        assert st and st["state"] == "finished", (st, cluster.logs())
+        members = sorted(m["id"] for m in st["members"])
+
+        def index_of(job_id):
+            try:
+                return read_index(cluster.data / "jobs" / job_id / "recording.rrd")
+            except (OSError, ValueError):
+                return None
+
+        def all_final():
+            return all(getattr(index_of(j), "final", False) for j in members)
+
+        assert wait_for(all_final, 300, 0.5), \
+            ({j: index_of(j) for j in members}, cluster.logs())
+        dropped = filled = 0
+        for job_id in members:
+            jdir = cluster.data / "jobs" / job_id
+            rrd = jdir / "recording.rrd"
+            idx = read_index(rrd)
+            snaps = snapshot_steps(jdir / "result.h5")
+            s = readback.summarize(rrd, with_series=False)
+            frames = {int(x) for x in s.frame_steps}
+            assert snaps <= frames, (job_id, sorted(snaps - frames), idx)
+            assert idx.complete is True and idx.final, (job_id, idx)
+            assert list(idx.frame_steps) == sorted(frames), (job_id, idx)
+            # Every published frame reached the recorder and was either logged live or
+            # dropped; the rest of the recording's frames were filled in from the result.
+            published = counter.of(job_id)
+            live = len(published) - idx.dropped
+            assert idx.filled == len(frames) - live, (job_id, idx, sorted(published), sorted(frames))
+            # The document came over the fabric: the job text, the COR profile, the domain.
+            assert {layout.JOB, layout.COR_PROFILE, layout.DOMAIN} <= s.static_entities, (job_id, s.static_entities)
+            dropped += idx.dropped
+            filled += idx.filled
+        # The slowdown made the live stream drop frames, and the fill put them back.
+        assert dropped > 0 and filled > 0, (dropped, filled)
+    finally:
+        counter.close()
