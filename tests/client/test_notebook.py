@@ -1,6 +1,7 @@
 """docs/notebooks/paper_study.ipynb run end to end (nbclient, a real kernel) against a real
 service and a real engine worker: the tiny paper study submitted, watched, Figure 1 drawn
-from its series, a slice shown and that bed branched without friction."""
+from its series, a slice shown and that bed branched without friction, the branch
+viewed live (`branch.view()`) by a viewer command that saves what it reads (headless)."""
 from __future__ import annotations
 
 import pathlib
@@ -8,6 +9,8 @@ import pathlib
 import nbformat
 import pytest
 from nbclient import NotebookClient
+
+from svc_harness import wait_for
 
 NOTEBOOK = pathlib.Path(__file__).resolve().parents[2] / "docs" / "notebooks" / "paper_study.ipynb"
 
@@ -21,6 +24,11 @@ def test_paper_study_notebook_runs_end_to_end(lab, tmp_path, monkeypatch):
         if k.startswith("FRAZIL_"):
             monkeypatch.setenv(k, v)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    lab.cluster.add_recorder()
+    views = tmp_path / "views"
+    views.mkdir()
+    # The viewer of branch.view(): headless, it keeps the live stream it is given (issue 28).
+    monkeypatch.setenv("FRAZIL_RERUN", f"sh -c 'cat > \"$(mktemp {views}/view-XXXXXX.rrd)\"'")
     nb = nbformat.read(NOTEBOOK, as_version=4)
     assert nb.cells[1].metadata["tags"] == ["parameters"] and 'SIZE = "tiny"' in nb.cells[1].source
     NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
@@ -42,5 +50,13 @@ def test_paper_study_notebook_runs_end_to_end(lab, tmp_path, monkeypatch):
         assert branch.state.value == "finished" and branch.study_id is None
         assert branch.lineage.parent == c.get_study(study.id).members[1].id
         assert branch.lineage.kind == "branch" and branch.lineage.patch["material"] == {"friction": 0.0}
+    # the branch's live view (the notebook waits for it): its whole final recording
+    (seen,) = views.iterdir()
+    got = seen.read_bytes()
+    with lab.client() as c:
+        assert wait_for(lambda: (rec := c.job(branch.id).info.recording) is not None and rec.final, 60), \
+            f"{branch.id}: no final recording ({len(got)} bytes viewed)\n{lab.cluster.logs()}"
+    final = (lab.cluster.data / "jobs" / branch.id / "recording.rrd").read_bytes()
+    assert got[:4] == b"RRF2" and len(got) > 1000 and got == final, (len(got), len(final))
     # the slice came from the member's real result.h5 (downloaded into the cache)
     assert list((tmp_path / "cache" / "frazil" / "jobs").glob("*/result.h5"))
