@@ -11,7 +11,7 @@ from fastapi import APIRouter, Header, HTTPException, Query, Response
 from typing_extensions import Annotated
 
 from frazil_proto import diagnostics
-from frazil_proto.recording_index import RECORDING_NAME, complete_length
+from frazil_proto.recording_index import RECORDING_NAME, complete_length, read_index
 
 from ... import crud, plots
 from ... import queue as q
@@ -51,9 +51,13 @@ def recording_state(job_id: str, job_dir: pathlib.Path) -> Optional[RecordingSta
     path = job_dir / RECORDING_NAME
     try:
         length, final = complete_length(path, path.stat().st_size)
+        index = read_index(path)
     except (OSError, ValueError):
         return None
-    return RecordingState(href=job_links(job_id)["recording"], final=final, bytes=length)
+    # Issue 28: what the live stream dropped, what was filled in from result.h5, and
+    # whether the final recording holds every snapshot (the recorder's index says).
+    counts = {} if index is None else {"dropped": index.dropped, "filled": index.filled, "complete": index.complete}
+    return RecordingState(href=job_links(job_id)["recording"], final=final, bytes=length, **counts)
 
 
 def job_out(job: Job, owner: str, detail: bool = False, job_dir: Optional[pathlib.Path] = None):
