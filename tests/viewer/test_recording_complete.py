@@ -9,6 +9,7 @@ was dropped and filled in.
 """
 from __future__ import annotations
 
+import json
 import pathlib
 import sys
 import threading
@@ -124,3 +125,58 @@ def test_the_paper_studys_recordings_hold_every_snapshot_with_the_recorder_slowe
         assert dropped > 0 and filled > 0, (dropped, filled)
     finally:
         counter.close()
+
+
+def test_the_document_and_snapshot_queryables_answer_one_job_and_one_snapshot_per_query(tmp_path):
+    """The service's side (service/frazil_service/announce.py): the document, the listing
+    and one snapshot of a finished job, equal to its result.h5; error replies for a job it
+    does not know, a wildcard, a step it has no snapshot for and a step that is no number."""
+    import numpy as np
+    from svc_harness import TINY_JOB, started_cluster
+
+    gen = started_cluster(tmp_path, engine_has_serve())
+    cluster = next(gen)
+    session = None
+    try:
+        cluster.add_worker("w1")
+        c = cluster.client()
+        r = c.post("/v1/jobs", json={"job": TINY_JOB})
+        assert r.status_code == 201, r.text
+        job_id = r.json()["id"]
+        cluster.wait_state(c, job_id)
+        session = zenoh.open(zenoh.Config.from_file(str(cluster.service.client_config("recorder"))))
+
+        def ask(selector):
+            ok, err = [], []
+            for reply in session.get(selector, timeout=10):
+                (ok.append(reply.ok.payload.to_bytes()) if reply.ok is not None
+                 else err.append(reply.err.payload.to_string()))
+            return ok, err
+
+        ok, _ = ask(keys.announce_document(job_id))
+        doc = json.loads(ok[0])
+        assert doc["job_id"] == job_id and doc["document"]["name"] == TINY_JOB["name"]
+        assert "size_x" in doc["document"]["domain"] and "restitution" in doc["document"]
+        ok, _ = ask(keys.announce_snapshots(job_id))
+        listing = json.loads(ok[0])
+        result = cluster.data / "jobs" / job_id / "result.h5"
+        assert listing["ready"] is True and listing["state"] == "finished"
+        assert set(listing["steps"]) == snapshot_steps(result) and len(listing["times"]) == len(listing["steps"])
+        step = listing["steps"][-1]
+        ok, _ = ask(keys.announce_snapshot_selector(job_id, step))
+        frame = codec.decode_frame(ok[0])
+        with h5py.File(result, "r") as f:
+            snap = f["snapshots"][str(step)]
+            assert frame.step == step and frame.time == float(snap.attrs["time"])
+            np.testing.assert_array_equal(frame.positions, snap["positions"][:].astype(np.float32))
+            np.testing.assert_array_equal(frame.radii, snap["radii"][:].astype(np.float32))
+        for selector in (keys.announce_document("job-unknown"), keys.announce_snapshots("job-unknown"),
+                         f"{keys.ANNOUNCE_JOBS}/*/document", f"{keys.ANNOUNCE_JOBS}/*/snapshots?step=0",
+                         keys.announce_snapshot_selector(job_id, step + 1),
+                         f"{keys.announce_snapshots(job_id)}?step=last"):
+            ok, err = ask(selector)
+            assert ok == [] and err, (selector, ok, err)
+    finally:
+        if session is not None:
+            session.close()
+        gen.close()
