@@ -17,10 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import pathlib
-import shlex
-import shutil
 import subprocess
 import sys
 from typing import Any, Optional
