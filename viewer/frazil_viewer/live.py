@@ -23,7 +23,10 @@ Memory is bounded across jobs (finding 8): messages of ids not yet vouched for s
 lane (MAX_UNVOUCHED_PENDING messages, MAX_UNVOUCHED_BYTES), queued frames of all jobs
 together at most MAX_QUEUED_FRAME_BYTES, and everything queued at most MAX_QUEUED_BYTES;
 past these, messages are dropped in Zenoh's thread, before a copy is kept, and counted.
-Ids the service has not listed cost at most NEW_ID_QUERIES_PER_S queries a second.
+Ids the service has not listed cost at most NEW_ID_QUERIES_PER_S queries a second; the
+listing thread asks about such an id as soon as a message comes for it (issue 28: a
+recorder that is behind would otherwise leave a short job's messages in that small lane
+until its processing thread got there, and drop them).
 
 The reply's particle count bounds the particle ids of the job's frames: a frame with a
 larger id is skipped, never sized for. The recording is DATA/jobs/{id}/recording.rrd, written
