@@ -10,6 +10,13 @@
    finished parent (default the paper's 135,000 spheres, 0.5 s) continued over REST; time
    from the POST to the worker's "resuming" status and to its first status with progress
    past the parent's end (one advance: at most 64 steps), checkpoint load included.
+5. follow (`--only follow`; issue 28): a job recorded by the service's recorder and followed
+   by N clients over `GET /v1/jobs/{id}/recording.rrd?follow=true`. The delay from each
+   frame's publication (its arrival at a Zenoh subscriber of the bench, on the same host)
+   to the moment a follower holds the first byte count that contains it (found afterwards
+   by reading prefixes of the final recording back with rerun's chunk API, in a
+   subprocess: the service does not depend on rerun); and the service's CPU per follower
+   (utime + stime of its process over a job with N followers, less the same job without).
 
 Each part starts its own service (subprocess, fresh data dir, free ports). Prints figures;
 asserts nothing. The load generator runs on the same machine and shares its cores.
@@ -41,11 +48,14 @@ def add_arguments(p) -> None:
     p.add_argument("--poll-seconds", type=float, default=10.0, help="duration of each polling step")
     p.add_argument("--engine", default=None, help="frazil-engine binary (default build/bin/frazil-engine)")
     p.add_argument("--worker-poll-interval", type=float, default=1.0, help="the worker's --poll-interval")
-    p.add_argument("--skip", default="continue", help="comma list of parts to skip: accept,latency,polling,continue")
+    p.add_argument("--skip", default="continue,follow",
+                   help="comma list of parts to skip: accept,latency,polling,continue,follow")
     p.add_argument("--only", default="", help="comma list of the only parts to run (overrides --skip)")
     p.add_argument("--continue-grid", default="75,75,24", help="the continued parent's insertion grid (paper: 75,75,24)")
     p.add_argument("--continue-duration", type=float, default=0.5, help="the parent's duration, s")
     p.add_argument("--continue-threads", type=int, default=0, help="the worker's threads (0: every core)")
+    p.add_argument("--followers", type=int, default=20, help="followers of one job (`--only follow`)")
+    p.add_argument("--follow-duration", type=float, default=2.0, help="the followed job's simulated time, s")
 
 
 def _free_port() -> int:
@@ -55,12 +65,12 @@ def _free_port() -> int:
 
 
 class _Service:
-    def __init__(self, root: pathlib.Path):
+    def __init__(self, root: pathlib.Path, record: bool = False):
         self.data = root / f"data-{_free_port()}"
         self.port, self.zport = _free_port(), _free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.endpoint = f"tls/127.0.0.1:{self.zport}"  # the closed fabric (docs/security.md)
-        env = {**os.environ, "FRAZIL_RECORD": "false"}
+        env = {**os.environ, "FRAZIL_RECORD": "true" if record else "false", "FRAZIL_MAX_STREAMS_PER_USER": "1000"}
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "frazil_service", "serve", "--host", "127.0.0.1", "--port", str(self.port),
              "--data", str(self.data), "--zenoh-listen", self.endpoint, "--log-level", "warning"],
@@ -367,7 +377,7 @@ def main(args) -> int:
     root = pathlib.Path(tempfile.mkdtemp(prefix="frazil-bench-"))
     skip = set(filter(None, args.skip.split(",")))
     if args.only:
-        skip = {"accept", "latency", "polling", "continue"} - set(filter(None, args.only.split(",")))
+        skip = {"accept", "latency", "polling", "continue", "follow"} - set(filter(None, args.only.split(",")))
     engine = args.engine or str(pathlib.Path(__file__).resolve().parents[2] / "build" / "bin" / "frazil-engine")
     print(f"frazil-service bench on {os.cpu_count()} cores ({root})")
     try:
@@ -428,6 +438,170 @@ def main(args) -> int:
                           f"first step (progress past the parent's end) after {_s(res['first_step_s'])}")
             finally:
                 svc.stop()
+        if "follow" not in skip:
+            _print_cpu()
+            svc = _Service(root, record=True)
+            try:
+                res = _follow(svc, engine, args.followers, args.follow_duration)
+                if "note" in res:
+                    print(f"follow: {res['note']}")
+                else:
+                    d = res["delays"]
+                    print(f"follow: {args.followers} followers of one job ({res['frames']} frames, "
+                          f"{res['bytes'] / 1e6:.1f} MB recording; the recorder commits every "
+                          f"{res['commit_s']:g} s, the service polls the index every {res['poll_s']:g} s)")
+                    print(f"  frame published -> its bytes at a follower: median {statistics.median(d) * 1e3:.0f} ms, "
+                          f"p99 {_pct(d, 0.99) * 1e3:.0f} ms, max {max(d) * 1e3:.0f} ms "
+                          f"({len(d)} frame-follower pairs)")
+                    print(f"  service CPU: {res['cpu_base'] * 100:.1f}% of one core without followers, "
+                          f"{res['cpu_n'] * 100:.1f}% with {args.followers}: "
+                          f"{(res['cpu_n'] - res['cpu_base']) / args.followers * 100:.2f}% per follower")
+            finally:
+                svc.stop()
     finally:
         shutil.rmtree(root, ignore_errors=True)
     return 0
+
+
+# ----------------------------------------------------------------------------- 5. follow
+
+FOLLOW_JOB = {"name": "follow", "insertion": {"grid": [10, 10, 8], "base_height": 0.03},
+              "output": {"diagnostics_every": 200, "snapshot_interval": 0.02, "checkpoint_interval": 0.5}}
+
+
+def _print_cpu() -> None:
+    model, flags = "?", []
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name") and model == "?":
+                model = line.split(":", 1)[1].strip()
+            elif line.startswith(("flags", "Features")) and not flags:
+                flags = line.split(":", 1)[1].split()
+    except OSError:
+        pass
+    vec = [f for f in flags if f.startswith(("sse", "ssse", "avx", "fma", "neon", "asimd", "sve", "amx"))]
+    print(f"CPU: {model}, {os.cpu_count()} cores; vector flags: {' '.join(vec) or '(none listed)'}")
+
+
+def _cpu_s(pid: int) -> float:
+    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")   # utime + stime
+
+
+async def _follower(host: str, port: int, path: str, marks: list) -> None:
+    """Reads a chunked answer to its end; `marks` gets (time, body bytes so far) per chunk."""
+    r, w = await asyncio.open_connection(host, port)
+    w.write(f"GET {path} HTTP/1.1\r\nHost: {host}\r\n\r\n".encode())
+    head = await r.readuntil(b"\r\n\r\n")
+    if not head.startswith(b"HTTP/1.1 200"):
+        raise RuntimeError(f"follow answered {head[:200]!r}")
+    total = 0
+    while True:
+        size = int((await r.readline()).split(b";")[0], 16)
+        if size == 0:
+            break
+        await r.readexactly(size)
+        await r.readline()
+        total += size
+        marks.append((time.perf_counter(), total))
+    w.close()
+
+
+_PREFIX_STEPS = """
+import json, pathlib, sys, tempfile
+from frazil_viewer import readback
+src, lengths = pathlib.Path(sys.argv[1]), json.loads(sys.argv[2])
+data, out = src.read_bytes(), {}
+with tempfile.TemporaryDirectory() as d:
+    p = pathlib.Path(d) / "prefix.rrd"
+    for n in lengths:
+        p.write_bytes(data[:n])
+        try:
+            out[n] = [int(s) for s in readback.summarize(p, with_series=False).frame_steps]
+        except Exception:
+            out[n] = []
+print(json.dumps(out))
+"""
+
+
+def _follow(svc: _Service, engine: str, n: int, duration: float) -> dict:
+    import httpx
+    import zenoh
+    from frazil_proto import codec, keys
+    from frazil_proto.recording_index import read_index
+    from . import follow
+    if subprocess.run([engine, "serve", "--help"], capture_output=True).returncode != 0:
+        return {"note": f"{engine} has no 'serve' subcommand: no worker to measure"}
+    published: dict[tuple[str, int], float] = {}
+    lock = threading.Lock()
+    z = zenoh.open(zenoh.Config.from_file(str(svc.worker_config("recorder"))))
+
+    def on_frame(sample):
+        f = codec.decode_frame(sample.payload.to_bytes())
+        with lock:
+            published.setdefault((f.job_id, int(f.step)), time.perf_counter())
+
+    sub = z.declare_subscriber(keys.job_wildcard("frames"), on_frame)
+    w = _start_worker(svc, engine, threads=1, poll_interval=0.2)
+    c = httpx.Client(base_url=svc.url, timeout=30)
+    host, port = _hostport(svc.url)
+    job = {**FOLLOW_JOB, "time": {"duration": duration}}
+    try:
+        end = time.monotonic() + 30
+        while time.monotonic() < end and not c.get("/v1/engines").json():
+            time.sleep(0.1)
+
+        def run(followers: int):
+            jid = c.post("/v1/jobs", json={"job": job}).json()["id"]
+            marks: list[list] = [[] for _ in range(followers)]
+
+            async def main():
+                tasks = [asyncio.create_task(_follower(host, port, f"/v1/jobs/{jid}/recording.rrd?follow=true", m))
+                         for m in marks]
+                while c.get(f"/v1/jobs/{jid}").json()["state"] == "queued":
+                    await asyncio.sleep(0.05)
+                cpu0, t0 = _cpu_s(svc.proc.pid), time.perf_counter()
+                while c.get(f"/v1/jobs/{jid}").json()["state"] == "running":
+                    await asyncio.sleep(0.2)
+                cpu = (_cpu_s(svc.proc.pid) - cpu0) / (time.perf_counter() - t0)
+                if tasks:
+                    await asyncio.wait_for(asyncio.gather(*tasks), 120)
+                return cpu
+            cpu = asyncio.run(main())
+            return jid, marks, cpu
+
+        _, _, cpu_base = run(0)
+        jid, marks, cpu_n = run(n)
+        rec = svc.data / "jobs" / jid / "recording.rrd"
+        end = time.monotonic() + 60
+        while time.monotonic() < end and not ((read_index(rec) or None) and read_index(rec).final):
+            time.sleep(0.2)
+        lengths = sorted({b for _, b in marks[0]})
+        out = subprocess.run([sys.executable, "-c", _PREFIX_STEPS, str(rec), json.dumps(lengths)],
+                             capture_output=True, text=True, timeout=600)
+        if out.returncode != 0:
+            return {"note": f"cannot read the recording back (the viewer package, rerun-sdk): {out.stderr[-500:]}"}
+        steps_at = {int(k): set(v) for k, v in json.loads(out.stdout).items()}
+        first_len: dict[int, int] = {}
+        for length in lengths:
+            for s in steps_at.get(length, ()):
+                first_len.setdefault(s, length)
+        delays = []
+        with lock:
+            pub = {s: t for (j, s), t in published.items() if j == jid}
+        for m in marks:
+            for step, length in first_len.items():
+                if step not in pub:
+                    continue
+                t = next((t for t, b in m if b >= length), None)
+                if t is not None:
+                    delays.append(t - pub[step])
+        if not delays:
+            return {"note": "no frame was seen both published and followed"}
+        return {"delays": delays, "frames": len(first_len), "bytes": rec.stat().st_size, "cpu_base": cpu_base,
+                "cpu_n": cpu_n, "commit_s": 0.1, "poll_s": follow.POLL_S}
+    finally:
+        _stop_worker(w)
+        sub.undeclare()
+        z.close()
+        c.close()
