@@ -387,10 +387,6 @@ class JobRecording:
         return self._file.append(data) if data else 0
 
     @property
-    def committed_bytes(self) -> int:
-        return self._file.length if self._file is not None else 0
-
-    @property
     def segments(self) -> int:
         """Segments in the file (recorder sessions), this one included (1 for a new recording)."""
         return self._file.segments if self._file is not None else 0

@@ -39,7 +39,6 @@ from dataclasses import dataclass
 from typing import Optional
 
 RECORDING_NAME = "recording.rrd"
-INDEX_NAME = "recording.json"
 FORMAT = "frazil-recording-index"
 VERSION = 1
 
