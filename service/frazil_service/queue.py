@@ -77,7 +77,8 @@ def transition(job: Job, new: str, now: Optional[float] = None, **fields) -> Non
             job.progress = 1.0
     for k, v in fields.items():
         setattr(job, k, v)
-    record_event(job, now)
+    if new != old:      # a state change, once (running -> running changes no state)
+        record_event(job, now)
 
 
 def record_event(job: Job, now: float, s: Optional[Session] = None) -> None:

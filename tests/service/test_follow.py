@@ -199,8 +199,12 @@ def test_a_study_is_one_stream_of_its_members_recordings(lab, tmp_path):
     out = tmp_path / "study.rrd"
     out.write_bytes(data)
     verify(out)
+    import warnings
+
     from rerun.chunk import RrdReader
-    ids = {s.recording_id for s in RrdReader(str(out)).recordings()}
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="RRD file has no footer")   # footerless, as every live recording
+        ids = {s.recording_id for s in RrdReader(str(out)).recordings()}
     assert ids == {readback.load(lab.data / "jobs" / m / "recording.rrd").recording_id for m in members}
     assert len(ids) == 2
 
