@@ -334,7 +334,7 @@ def test_running_job_of_an_engine_that_never_returns_is_requeued(app_factory, tm
 
 def test_migrations_reach_head(app_client):
     from frazil_service.migrations import current
-    assert current(app_client.app.state.ctx.db.engine) == "0004"  # 0004: expected output bytes (issue 27)
+    assert current(app_client.app.state.ctx.db.engine) == "0005"  # 0005: the job_events table (issue 28)
 
 
 def test_series_and_plots_from_the_stream_record_never_the_checkpoint(app_client):

@@ -62,7 +62,7 @@ def test_postgres_queue_auth_and_restart(app_factory, pg_url, tmp_path):
 
     client, settings = app_factory(database_url=pg_url, data_dir=tmp_path / "pg1")
     ctx = client.app.state.ctx
-    assert current(ctx.db.engine) == "0004"  # 0004: expected output bytes (issue 27)
+    assert current(ctx.db.engine) == "0005"  # 0005: the job_events table (issue 28)
     H = {"Authorization": f"Bearer {add_user(ctx.db, 'pgalice')}"}
     ids = [client.post("/v1/jobs", json={"job": TINY_JOB}, headers=H).json()["id"] for _ in range(12)]
     study = client.post("/v1/studies", json={"preset": "paper", "size": "tiny"}, headers=H).json()
