@@ -1,7 +1,8 @@
 """The typed Python API of the Frazil service.
 
-The response models are the service's own (`frazil_service.schemas`): one definition,
-so the client cannot drift from what the service sends. Every error the service answers
+The response models are the REST contract's (`frazil_api`, which the service answers with):
+one definition, so the client cannot drift from what the service sends, and no import of the
+service (issue 30). Every error the service answers
 (RFC 9457 problem details) becomes a `FrazilError` that names the field at fault and says
 what to do.
 """
@@ -15,11 +16,11 @@ import time
 from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator, Mapping, Optional, Sequence, Union
 
 import httpx
-from frazil_proto import codec
-from frazil_service.schemas import (ImpactsOut, JobDetail, JobPage, Me, PackingOut, Preset, SeriesOut, StudyDetail,
-                                    StudyMember, StudyPage, StudySummary)
+from frazil_api import (STUDY_TERMINAL, TERMINAL, ImpactsOut, JobDetail, JobPage, Me, PackingOut, Preset, SeriesOut,
+                        StudyDetail, StudyMember, StudyPage, StudySummary)
 
 from .config import ConfigError, Settings, config_path, load_settings
+from .errors import FrazilError, StreamRefused
 from .live import LiveView, SSEDecoder, ViewerError, open_sink
 
 if TYPE_CHECKING:  # heavy imports only where used
@@ -30,30 +31,10 @@ if TYPE_CHECKING:  # heavy imports only where used
 __all__ = ["Client", "Job", "Study", "FrazilError", "JobFailed", "StreamRefused", "LiveView", "TERMINAL",
            "STUDY_TERMINAL", "branch_document"]
 
-# Job states are proto's (common.fbs JobState); a study also ends finished_partly or empty.
-TERMINAL = tuple(codec.JOB_STATE_NAMES[s] for s in (codec.JobState.Finished, codec.JobState.Failed,
-                                                    codec.JobState.Cancelled))
-STUDY_TERMINAL = (*TERMINAL, "finished_partly", "empty")
+# TERMINAL and STUDY_TERMINAL (frazil_api): job states are proto's (common.fbs JobState); a
+# study also ends finished_partly or empty.
 USER_AGENT = "frazil-client/0.1.0"
 JobInput = Union[Mapping[str, Any], str, os.PathLike]
-
-
-class FrazilError(Exception):
-    """An error from the service, or from reaching it. `status` is the HTTP status (0 when
-    the service could not be reached), `field` the offending field when there is one,
-    `hint` what to do."""
-
-    def __init__(self, message: str, status: int = 0, field: Optional[str] = None, hint: Optional[str] = None,
-                 problem: Optional[dict] = None):
-        self.message, self.status, self.field, self.hint = message, status, field, hint
-        self.problem = problem or {}
-        super().__init__(f"{message}\n  {hint}" if hint else message)
-
-
-class StreamRefused(FrazilError):
-    """The service does not offer this stream: an older service without the route (404, 405,
-    501), a proxy in between that refuses it, the cap on your open streams (429), or no
-    connection for it at all. `Job.wait()` and `frazil watch` poll instead (issue 28)."""
 
 
 # Answers that refuse an event stream, where polling still works (issue 28).

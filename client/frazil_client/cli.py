@@ -22,7 +22,7 @@ import subprocess
 import sys
 from typing import Any, Optional
 
-from frazil_proto import codec
+from frazil_api import JOB_STATES
 from rich.console import Console
 from rich.table import Table
 
@@ -373,7 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(fn=cmd_view)
 
     s = sub.add_parser("list", help="your jobs (newest first), or --studies")
-    s.add_argument("--state", action="append", choices=codec.JOB_STATES)
+    s.add_argument("--state", action="append", choices=JOB_STATES)
     s.add_argument("--study", help="only this study's members")
     s.add_argument("--studies", action="store_true", help="list studies instead of jobs")
     s.add_argument("--limit", type=int, default=50)

@@ -15,7 +15,9 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, ProgressColumn, TaskProgressColumn, TextColumn
 from rich.text import Text
 
-from .api import TERMINAL, StreamRefused
+from frazil_api import TERMINAL, StudyDetail
+
+from .errors import StreamRefused
 
 
 class EtaColumn(ProgressColumn):
@@ -82,7 +84,6 @@ def watch(items: Sequence, progress: bool = True, timeout: Optional[float] = Non
     """Follows each Job or Study until it has ended; draws bars if `progress`. One item is
     followed by its events (unless `events` is False); several, or one whose service
     refuses the stream, are read every `poll` seconds."""
-    from .api import Study
     end = None if timeout is None else time.monotonic() + timeout
     poll = max(poll, 0.05)
     bars = _new_progress(console) if progress else None
@@ -92,7 +93,7 @@ def watch(items: Sequence, progress: bool = True, timeout: Optional[float] = Non
     def draw(item) -> None:
         if bars is None:
             return
-        if isinstance(item, Study):
+        if isinstance(item.info, StudyDetail):  # a Study (api.py), known by its model: no import of api
             info = item.info
             key = item.id
             if key not in tasks:

@@ -63,39 +63,6 @@ def _validator(path: str) -> jsonschema.Draft7Validator:
     return jsonschema.Draft7Validator(schema)
 
 
-def openapi_schema(path: str) -> dict:
-    """The job schema rewritten for OpenAPI 3.1 (JSON Schema 2020-12): definitions inlined,
-    tuple `items` as `prefixItems`, no $schema/$id. Same documents accepted."""
-    schema = load_schema(path)
-    defs = schema.get("definitions", {})
-
-    def conv(node):
-        if isinstance(node, list):
-            return [conv(n) for n in node]
-        if not isinstance(node, dict):
-            return node
-        if "$ref" in node:
-            target = conv(defs[node["$ref"].rsplit("/", 1)[-1]])
-            rest = {k: conv(v) for k, v in node.items() if k != "$ref"}
-            if not rest:
-                return target
-            return {**rest, "allOf": [target]} if "allOf" not in rest else {**rest, "allOf": rest["allOf"] + [target]}
-        out = {}
-        for k, v in node.items():
-            if k in ("$schema", "$id", "definitions"):
-                continue
-            if k == "items" and isinstance(v, list):
-                out["prefixItems"] = conv(v)
-                continue
-            if k == "properties":
-                out[k] = {name: conv(sub) for name, sub in v.items()}
-                continue
-            out[k] = conv(v)
-        return out
-
-    return conv(schema)
-
-
 def _field(path) -> str:
     out = ""
     for p in path:

@@ -10,6 +10,7 @@ import os
 import pathlib
 from typing import Literal, Optional
 
+from frazil_api import job_schema_path
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 from typing_extensions import Annotated
@@ -102,7 +103,9 @@ class Settings(BaseSettings):
     worker_memory_bytes: int = Field(default_factory=_physical_memory_bytes,
                                      description="Memory of one worker machine: jobs needing more than 80% are rejected.")
 
-    job_schema: pathlib.Path = Field(default=REPO_ROOT / "proto" / "job.schema.json")
+    # The job schema as frazil_api ships it (package data: proto/job.schema.json itself in a
+    # checkout), so an installed service validates against the schema outside a checkout too.
+    job_schema: pathlib.Path = Field(default_factory=job_schema_path)
     engine_bin: Optional[pathlib.Path] = Field(default=None, description="frazil-engine, whose `validate` makes every "
                                                "check of a job beyond the schema; default: on PATH, else build/bin.")
 

@@ -8,7 +8,7 @@ import pytest
 
 from frazil_client import Client, FrazilError, Job, Study
 from frazil_client.api import JobFailed
-from frazil_service.schemas import ImpactsOut, JobDetail, StudyDetail
+from frazil_api import ImpactsOut, JobDetail, StudyDetail
 from svc_harness import TINY_JOB
 
 

@@ -27,6 +27,9 @@ def test_job_states_are_common_fbs_everywhere(shared_client):
     names = [n.lower() for n in fbs_enum(ROOT / "proto" / "v1" / "common.fbs", "JobState")]
     assert names == ["queued", "running", "finished", "failed", "cancelled"]
     assert list(codec.JOB_STATES) == names
+    # frazil_api (the client's distribution) reads the same generated enum, without frazil_proto (issue 30)
+    import frazil_api
+    assert list(frazil_api.JOB_STATES) == names
     assert list(queue.STATES) == [s.value for s in schemas.State] == names
     assert set(queue.TERMINAL) == set(TERMINAL) == {"finished", "failed", "cancelled"}
     assert set(STUDY_TERMINAL) > set(TERMINAL)

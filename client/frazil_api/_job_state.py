@@ -1,0 +1,1 @@
+../../proto/python/frazil_proto/v1/JobState.py
