@@ -10,11 +10,12 @@ COPY . .
 RUN bash scripts/setup-system.sh
 # Only the service's runtime packages (docker/requirements-service.txt), at
 # requirements.lock's versions; the project's packages editable, so that they find
-# proto/ beside them as in the checkout.
+# proto/ beside them as in the checkout. The client's distribution is there for frazil_api,
+# the REST models the service answers with (issue 30).
 RUN python3 -m venv /src/.venv \
  && /src/.venv/bin/pip install -q --no-deps -c requirements.lock pip setuptools \
  && /src/.venv/bin/pip install -q --no-deps -c requirements.lock -r docker/requirements-service.txt \
- && /src/.venv/bin/pip install -q --no-deps --no-build-isolation -e proto/python -e service \
+ && /src/.venv/bin/pip install -q --no-deps --no-build-isolation -e proto/python -e client -e service \
  && /src/.venv/bin/pip check
 # The engine's validator checks every job the service accepts (docs/service.md, "Job
 # documents"); the core alone, no Zenoh transport.
@@ -28,6 +29,7 @@ WORKDIR /src
 COPY --from=build /src/.venv /src/.venv
 COPY --from=build /build/bin/frazil-engine /usr/local/bin/frazil-engine
 COPY proto /src/proto
+COPY client /src/client
 COPY service /src/service
 ENV PATH=/src/.venv/bin:$PATH FRAZIL_DATA_DIR=/data FRAZIL_ENGINE_BIN=/usr/local/bin/frazil-engine
 VOLUME /data

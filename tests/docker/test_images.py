@@ -19,7 +19,8 @@ DOCKER = ROOT / "docker"
 
 # image -> (its runtime requirement list, the project's packages it installs)
 IMAGES = {
-    "service.Dockerfile": ("requirements-service.txt", ("proto/python", "service")),
+    # the client's distribution for frazil_api, the REST models (issue 30)
+    "service.Dockerfile": ("requirements-service.txt", ("proto/python", "client", "service")),
     "recorder.Dockerfile": ("requirements-recorder.txt", ("proto/python", "viewer")),
 }
 # Never in a runtime image: test, fuzzing and notebook tools, and what only they need.
