@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
 
 from ._job_state import JobState
 
-__all__ = ["JOB_STATES", "TERMINAL", "STUDY_TERMINAL", "MAX_PRIORITY", "JobState", "JobDocument", "State", "job_schema_path", "job_schema", "openapi_job_schema", "SeriesFormat", "JobCreate", "ContinueCreate", "Lineage", "JobPublic", "RecordingState", "JobDetail", "Page", "JobPage", "Axis", "StudyCreate", "NewStudyMember", "StudyMembersAdd", "StudyMember", "StudyPublic", "StudyDetail", "StudyPage", "Preset", "SummaryRow", "StudySummary", "SeriesOut", "ImpactKindCounts", "ImpactsOut", "PackingOut", "EngineOut", "Me", "Health"]
+__all__ = ["JOB_STATES", "TERMINAL", "STUDY_TERMINAL", "MAX_PRIORITY", "JobState", "JobDocument", "State", "job_schema_path", "job_schema", "openapi_job_schema", "SeriesFormat", "JobCreate", "ContinueCreate", "Lineage", "JobPublic", "RecordingState", "JobDetail", "Page", "JobPage", "Axis", "StudyCreate", "NewStudyMember", "StudyMembersAdd", "StudyMember", "StudyPublic", "StudyDetail", "StudyPage", "Preset", "SummaryRow", "StudySummary", "SeriesOut", "ImpactKindCounts", "ImpactsOut", "PackingOut", "EngineOut", "Me", "Health", "TAG_PATTERN", "MAX_TAGS", "Tag", "RecordPatch", "Sharing", "ProvenanceSegment", "Provenance"]
 
 # The job states are defined once, by the JobState enum of proto/v1/common.fbs; their JSON
 # names (job API, service database) are the enum names in lower case, in enum order, as
@@ -99,6 +99,59 @@ class SeriesFormat(str, enum.Enum):
     csv = "csv"
 
 
+# Tags of a job or a study (issue 29): at most MAX_TAGS, each 1-64 characters of this set.
+TAG_PATTERN = r"^[A-Za-z0-9_.:-]{1,64}$"
+MAX_TAGS = 32
+Tag = Annotated[str, Field(min_length=1, max_length=64, pattern=TAG_PATTERN)]
+
+
+class RecordPatch(BaseModel):
+    """PATCH /v1/jobs/{id} and /v1/studies/{id}: what is given replaces what was (owner only)."""
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"tags": ["fe-sweep", "paper:fig1"], "note": "the frictional half of the sweep"}]})
+    tags: Optional[list[Tag]] = Field(None, max_length=MAX_TAGS, description=f"At most {MAX_TAGS} tags, each 1-64 "
+                                      "characters of A-Z a-z 0-9 _ . : - (duplicates are dropped).")
+    note: Optional[Annotated[str, Field(max_length=10000)]] = Field(None, description="Free text, at most 10,000 "
+                                                                                         "characters.")
+
+
+class Sharing(BaseModel):
+    """Who may read a job or a study besides its owner (issue 29): named users, or everyone on
+    the server. Read-only: see, fetch, plot, follow, branch, rerun; never cancel, delete,
+    patch or re-share."""
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"users": ["bob"], "everyone": False}]})
+    users: list[Annotated[str, Field(min_length=1, max_length=64)]] = Field(default_factory=list, max_length=1000)
+    everyone: bool = False
+
+
+class ProvenanceSegment(BaseModel):
+    """One attempt of a run (a resumed job has one per worker that ran part of it)."""
+    model_config = ConfigDict(extra="allow")
+    kind: Optional[str] = Field(None, description="start or resume")
+    worker_id: Optional[str] = None
+    host: Optional[str] = None
+    simd: Optional[str] = Field(None, description="The instruction-set path of the force loop")
+    threads: Optional[int] = None
+    started: Optional[str] = None
+    first_step: Optional[int] = None
+    last_step: Optional[int] = None
+    wall_seconds: Optional[float] = None
+
+
+class Provenance(BaseModel):
+    """How a finished job ran, from its result.h5 (the engine writes it)."""
+    model_config = ConfigDict(extra="allow")
+    engine_version: Optional[str] = None
+    commit: Optional[str] = Field(None, description="The engine's git commit (from build_info)")
+    build_info: Optional[str] = None
+    wall_seconds: Optional[float] = None
+    simd_path: Optional[str] = Field(None, description="The instruction-set path of the last segment")
+    threads: Optional[int] = None
+    host: Optional[str] = None
+    worker_id: Optional[str] = None
+    segments: list[ProvenanceSegment] = Field(default_factory=list)
+
+
 class JobCreate(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra={
         "examples": [{"job": {"restitution": {"model": "higa", "e_max": 0.89, "v_c": 0.5},
@@ -107,6 +160,8 @@ class JobCreate(BaseModel):
     job: JobDocument = Field(description="The job document (proto/job.schema.json, docs/job-reference.md).")
     priority: int = Field(0, ge=-MAX_PRIORITY, le=MAX_PRIORITY,
                           description="Orders this user's own queued jobs (higher first); users share workers fairly.")
+    rerun: bool = Field(False, description="Run it even when a finished job you may see has the same content hash "
+                                           "(without: that job is answered, 200, and nothing runs).")
 
 
 class ContinueCreate(BaseModel):
@@ -153,6 +208,10 @@ class JobPublic(BaseModel):
     wall_seconds: Optional[float] = None
     lineage: Optional[Lineage] = Field(None, description="The parent this job starts from; null for a job that "
                                                          "starts from t = 0 of its own document.")
+    tags: list[str] = Field(default_factory=list)
+    note: str = ""
+    fields: Optional[dict[str, Any]] = Field(None, description="In a list with where= or field=: the value of "
+                                             "each such PATH in the job's filled document (null where it has none).")
     links: dict[str, str] = Field(default_factory=dict)
 
 
@@ -170,8 +229,16 @@ class RecordingState(BaseModel):
 
 
 class JobDetail(JobPublic):
-    job: dict[str, Any] = Field(description="The job document as stored and run: as submitted, or for a branch "
-                                            "(insertion.from_job) the patch merged on the parent's filled document.")
+    job: dict[str, Any] = Field(description="The filled document the engine validated and runs: every default, "
+                                            "the seed and schema_version (for a branch: the patch merged on the "
+                                            "parent's filled document, then filled).")
+    submitted: dict[str, Any] = Field(default_factory=dict, description="The document as submitted (for a branch: "
+                                      "the merged one, as stored before the engine filled it).")
+    content_hash: Optional[str] = Field(None, description="sha256 of the canonical filled document and the engine "
+                                        "commit (docs/service.md, \"Same job, same result\"); null for jobs older "
+                                        "than it.")
+    provenance: Optional[Provenance] = Field(None, description="How it ran, from result.h5; null until there is one.")
+    sharing: Optional[Sharing] = Field(None, description="Who else may read it: shown to its owner only.")
     recording: Optional[RecordingState] = Field(None, description="The Rerun recording, once there is one.")
 
 
@@ -226,6 +293,7 @@ class StudyMember(BaseModel):
     label: Optional[str]
     state: State
     progress: float
+    eta_s: Optional[float] = Field(None, description="Seconds left (engine estimate); null if unknown.")
     engine_id: Optional[str] = None
 
 
@@ -240,12 +308,15 @@ class StudyPublic(BaseModel):
     counts: dict[str, int]
     jobs: int
     created_at: dt.datetime
+    tags: list[str] = Field(default_factory=list)
+    note: str = ""
     links: dict[str, str] = Field(default_factory=dict)
 
 
 class StudyDetail(StudyPublic):
     spec: dict[str, Any]
     members: list[StudyMember]
+    sharing: Optional[Sharing] = Field(None, description="Who else may read it: shown to its owner only.")
 
 
 class StudyPage(Page):
@@ -261,6 +332,9 @@ class Preset(BaseModel):
 
 
 class SummaryRow(BaseModel):
+    # One more column per swept axis, named by its PATH (StudySummary.axes), numbers as
+    # numbers (issue 29): hence extra fields.
+    model_config = ConfigDict(extra="allow")
     job_id: str
     label: Optional[str]
     state: State
@@ -278,6 +352,9 @@ class SummaryRow(BaseModel):
 class StudySummary(BaseModel):
     study_id: str
     name: str
+    axes: list[str] = Field(default_factory=list, description="The columns of the swept axes, each a PATH of the "
+                            "filled document (an axis that sets a sub-document, such as restitution, gives one "
+                            "column per field its values set: restitution.model, restitution.e, ...).")
     rows: list[SummaryRow]
 
 
