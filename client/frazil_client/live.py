@@ -13,11 +13,12 @@ import os
 import re
 import shlex
 import shutil
-import struct
 import subprocess
 import sys
 import threading
 from typing import Any, Optional, Sequence, Union
+
+from frazil_api import rrd_stream
 
 __all__ = ["SSEDecoder", "LiveView", "ViewerError", "rerun_command", "viewer_argv", "in_notebook"]
 
@@ -160,11 +161,7 @@ class _ProcessSink:
 class _NotebookSink:
     """rerun's notebook widget (rerun-notebook). Its `send_rrd` takes whole Rerun streams, so
     the bytes are cut at message boundaries and each batch goes with the stream header
-    (rerun 0.46 framing: a 12-byte header "RRF2", then messages of a 16-byte header, kind and
-    length as u64 LE, and the payload; frazil_viewer/rrd_file.py describes it)."""
-
-    HEADER = 12
-    MESSAGE = struct.Struct("<QQ")
+    (the framing: frazil_api/rrd_stream.py)."""
 
     def __init__(self, width: Union[int, str, None] = None, height: Union[int, str, None] = None):
         from rerun.notebook import Viewer  # only here: the client installs without rerun
@@ -176,15 +173,11 @@ class _NotebookSink:
     def write(self, data: bytes) -> bool:
         self._buf += data
         if self._header is None:
-            if len(self._buf) < self.HEADER:
+            if len(self._buf) < rrd_stream.STREAM_HEADER_BYTES:
                 return True
-            self._header, self._buf = self._buf[:self.HEADER], self._buf[self.HEADER:]
-        end = 0
-        while len(self._buf) - end >= self.MESSAGE.size:
-            _, n = self.MESSAGE.unpack_from(self._buf, end)
-            if len(self._buf) - end - self.MESSAGE.size < n:
-                break
-            end += self.MESSAGE.size + n
+            self._header = self._buf[:rrd_stream.STREAM_HEADER_BYTES]
+            self._buf = self._buf[rrd_stream.STREAM_HEADER_BYTES:]
+        end, _ = rrd_stream.message_boundary(self._buf, start=0, strict=False)
         if end:
             self.viewer._flush_hook(self._header + self._buf[:end])
             self._buf = self._buf[end:]

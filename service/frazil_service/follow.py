@@ -11,12 +11,11 @@ recorder appends a segment, whose messages carry the same recording id), so its 
 simply reads on. The index is watched by `stat` every POLL_S; it is replaced by rename on
 each commit, so a change of inode or mtime says there is something to read.
 
-The study stream is one Rerun stream (the framing: viewer/frazil_viewer/rrd_file.py, which
-the service must not import): one stream header (12 bytes, the same in every member's
-file, written by the same rerun), then whole messages of each member. A member's
-committed bytes always end on a message boundary, so sending each member's new committed
-bytes as one block, member after member, interleaves the members at message boundaries
-without parsing them. Each member's messages carry their own recording id, so the viewer
+The study stream is one Rerun stream (the framing: frazil_proto/rrd_stream.py): one stream
+header (12 bytes, the same in every member's file, written by the same rerun), then whole
+messages of each member. A member's committed bytes always end on a message boundary, so
+sending each member's new committed bytes as one block, member after member, interleaves
+the members at message boundaries without parsing them. Each member's messages carry their own recording id, so the viewer
 shows one recording per member. A member file without an index (written whole by rerun's
 own file sink) ends with an End message and footers, which would end the stream for a
 reader: only its messages up to the End are sent (`whole_messages`, reading the 16-byte
@@ -32,13 +31,14 @@ from __future__ import annotations
 import logging
 import os
 import pathlib
-import struct
 import time
 from typing import AsyncIterator, Optional
 
 import anyio
 from sqlalchemy import select
 
+from frazil_proto import rrd_stream
+from frazil_proto.rrd_stream import STREAM_HEADER_BYTES
 from frazil_proto.recording_index import RECORDING_NAME, complete_length, index_path
 
 from . import queue as q
@@ -55,26 +55,14 @@ STATE_POLL_S = 1.0           # how often the job rows are read again (members, e
 # a job's file at its first message, long before its last status).
 NO_RECORDING_GRACE_S = 10.0
 
-STREAM_HEADER_BYTES = 12     # "RRF2", version, options (rerun 0.46; rrd_file.py)
-MESSAGE_HEADER_BYTES = 16    # kind u64 LE, length u64 LE
-KIND_END = 0
-MESSAGE_KINDS = (1, 2, 3)
-_MESSAGE_HEADER = struct.Struct("<QQ")
-
-
 def whole_messages(fd: int, size: int) -> int:
     """Bytes of an .rrd (size `size`) up to its last whole message before any End message:
     a footerless stream a reader can take whole. Reads only the message headers; 0 when the
-    file does not start with a stream header or holds a kind that is not rerun's."""
-    if size < STREAM_HEADER_BYTES or os.pread(fd, 4, 0) != b"RRF2":
+    file does not start with a stream header, and it stops at a kind that is not rerun's."""
+    try:
+        return rrd_stream.whole_length(lambda pos, n: os.pread(fd, n, pos), size, strict=False)
+    except rrd_stream.FramingError:
         return 0
-    pos = STREAM_HEADER_BYTES
-    while pos + MESSAGE_HEADER_BYTES <= size:
-        kind, length = _MESSAGE_HEADER.unpack(os.pread(fd, MESSAGE_HEADER_BYTES, pos))
-        if kind == KIND_END or kind not in MESSAGE_KINDS or pos + MESSAGE_HEADER_BYTES + length > size:
-            break
-        pos += MESSAGE_HEADER_BYTES + length
-    return pos
 
 
 class RecordingTail:

@@ -25,7 +25,7 @@ from frazil_proto.recording_index import read_index  # noqa: E402
 from frazil_viewer import readback  # noqa: E402
 
 RERUN = pathlib.Path(sys.executable).parent / "rerun"
-HEADER = 12            # a Rerun stream header (viewer/frazil_viewer/rrd_file.py)
+HEADER = 12            # a Rerun stream header (frazil_proto/rrd_stream.py)
 
 
 def cluster_with(tmp_path, **env) -> Cluster:

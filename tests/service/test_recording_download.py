@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT / "viewer"))
 from frazil_proto import codec, keys  # noqa: E402
 from frazil_proto.recording_index import read_index  # noqa: E402
 from frazil_viewer import readback  # noqa: E402
-from frazil_viewer.rrd_file import message_boundary  # noqa: E402
+from frazil_proto.rrd_stream import message_boundary  # noqa: E402
 
 RERUN = pathlib.Path(sys.executable).parent / "rerun"
 

@@ -6,17 +6,9 @@ being written can only guess. Here one sink of the job's recording stream is a b
 (`rr.BinaryStream`), and `append` writes what a read of it returns to the file and then
 moves the committed length in the index past it. Readers take only the committed prefix.
 
-The framing (rerun 0.46, crates/store/re_log_encoding/src/rrd/frames.rs and encoder.rs):
-
-    stream header   12 B   "RRF2", the writer's version (4 B), encoding options (4 B)
-    message         16 B   kind (u64 LE: 1 SetStoreInfo, 2 ArrowMsg, 3 BlueprintActivation), length (u64 LE)
-                     n B   payload
-    ...
-    End message     16 B   kind 0, length L of the RRD footer (the chunk manifest, protobuf)
-                     L B   RRD footer
-    stream footer   32 B   RRD footer offset (u64), L (u64), xxh32 (u32), "RRF2", "FOOT", entries (u32) = 1
-
-Every `BinaryStream.read` is a whole stream of its own like that. The footer's offsets count
+The framing is rerun's; frazil_proto/rrd_stream.py says what Frazil relies on of it.
+Every `BinaryStream.read` is a whole stream of its own: a stream header, messages, an End
+message with the RRD footer, and a stream footer. The footer's offsets count
 from the start of that read, so they would point at the wrong bytes in a file made of many
 reads; the footer is optional (rerun's `FileSink(write_footer=False)` writes none, and
 `rerun rrd optimize` adds one after the fact). So the file is one footerless stream: the
@@ -46,57 +38,23 @@ from typing import BinaryIO, Optional
 
 import rerun as rr
 
+from frazil_proto import rrd_stream
+from frazil_proto.rrd_stream import (FOOTER_ENTRY, FOOTER_ID, FOURCC, KIND_END, MESSAGE_HEADER,  # noqa: F401
+                                    MESSAGE_HEADER_BYTES, MESSAGE_KINDS, STREAM_FOOTER_BYTES,
+                                    STREAM_HEADER_BYTES, FramingError, check_header, message_boundary)
 from frazil_proto.recording_index import RecordingIndex, read_index, write_index
-
-FOURCC = b"RRF2"
-STREAM_HEADER_BYTES = 12
-MESSAGE_HEADER_BYTES = 16
-KIND_END = 0
-MESSAGE_KINDS = (1, 2, 3)          # SetStoreInfo, ArrowMsg, BlueprintActivationCommand
-STREAM_FOOTER_BYTES = 32           # one entry (offset, length, crc) + "RRF2" "FOOT" + entry count
-FOOTER_ID = b"FOOT"
-_MESSAGE_HEADER = struct.Struct("<QQ")
-_FOOTER_ENTRY = struct.Struct("<QQI")
-
-
-class FramingError(RuntimeError):
-    """Bytes that are not the Rerun stream framing this writer relies on."""
-
-
-def message_boundary(data, start: int = STREAM_HEADER_BYTES) -> tuple[int, bool]:
-    """Walks the messages of `data` from `start` (just past a stream header); returns
-    (offset just past the last whole message before any End, whether an End message
-    follows there). A message whose kind is not one of rerun's raises FramingError."""
-    pos, n = start, len(data)
-    while pos + MESSAGE_HEADER_BYTES <= n:
-        kind, length = _MESSAGE_HEADER.unpack_from(data, pos)
-        if kind == KIND_END:
-            return pos, True
-        if kind not in MESSAGE_KINDS:
-            raise FramingError(f"message kind {kind} at byte {pos} (rerun's are {MESSAGE_KINDS} and End 0)")
-        if pos + MESSAGE_HEADER_BYTES + length > n:
-            break
-        pos += MESSAGE_HEADER_BYTES + length
-    return pos, False
-
-
-def _check_header(data) -> bytes:
-    header = bytes(data[:STREAM_HEADER_BYTES])
-    if len(header) < STREAM_HEADER_BYTES or header[:4] != FOURCC:
-        raise FramingError(f"no {FOURCC!r} stream header: {header!r}")
-    return header
 
 
 def _check_end(data, end: int) -> int:
     """`data[end:]` must be exactly an End message with its RRD footer and a stream footer
     pointing at that footer; returns the footer's length."""
-    kind, length = _MESSAGE_HEADER.unpack_from(data, end)
+    kind, length = MESSAGE_HEADER.unpack_from(data, end)
     tail = data[end + MESSAGE_HEADER_BYTES + length:]
     if kind != KIND_END or len(tail) != STREAM_FOOTER_BYTES:
         raise FramingError(f"the End message at byte {end} is followed by {len(tail)} bytes, "
                            f"not a {STREAM_FOOTER_BYTES}-byte stream footer")
-    offset, footer_len, _crc = _FOOTER_ENTRY.unpack_from(tail, 0)
-    fixed = bytes(tail[_FOOTER_ENTRY.size:])
+    offset, footer_len, _crc = FOOTER_ENTRY.unpack_from(tail, 0)
+    fixed = bytes(tail[FOOTER_ENTRY.size:])
     if fixed != FOURCC + FOOTER_ID + struct.pack("<I", 1) or offset != end + MESSAGE_HEADER_BYTES \
             or footer_len != length:
         raise FramingError(f"stream footer {bytes(tail)!r} does not point at the End message at byte {end}")
@@ -106,7 +64,7 @@ def _check_end(data, end: int) -> int:
 def split_read(data: bytes) -> tuple[bytes, memoryview]:
     """One binary-stream read -> (its stream header, its whole messages without the End
     message and the stream footer)."""
-    header = _check_header(data)
+    header = check_header(data)
     end, has_end = message_boundary(data)
     if not has_end:
         raise FramingError(f"a binary-stream read of {len(data)} bytes has no End message after its "
@@ -119,20 +77,10 @@ def whole_length(f: BinaryIO, size: int) -> int:
     """The bytes of an .rrd file (size `size`) up to its last whole message or its first
     End message: what a reader can take as a complete, footerless stream. Reads only the
     message headers."""
-    f.seek(0)
-    _check_header(f.read(STREAM_HEADER_BYTES))
-    pos = STREAM_HEADER_BYTES
-    while pos + MESSAGE_HEADER_BYTES <= size:
+    def read_at(pos: int, n: int) -> bytes:
         f.seek(pos)
-        kind, length = _MESSAGE_HEADER.unpack(f.read(MESSAGE_HEADER_BYTES))
-        if kind == KIND_END:
-            return pos
-        if kind not in MESSAGE_KINDS:
-            raise FramingError(f"message kind {kind} at byte {pos}")
-        if pos + MESSAGE_HEADER_BYTES + length > size:
-            break
-        pos += MESSAGE_HEADER_BYTES + length
-    return pos
+        return f.read(n)
+    return rrd_stream.whole_length(read_at, size)
 
 
 @functools.lru_cache(maxsize=1)

@@ -1,0 +1,1 @@
+../../proto/python/frazil_proto/rrd_stream.py
