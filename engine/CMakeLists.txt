@@ -36,6 +36,16 @@ file(READ ${FRAZIL_SCHEMA_PATH} FRAZIL_JOB_SCHEMA_TEXT)
 configure_file(src/build_info.cpp.in ${CMAKE_BINARY_DIR}/generated/build_info.cpp @ONLY)
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${FRAZIL_SCHEMA_PATH})
 
+# The restitution models: one source each, found by the glob (adding a model is one file,
+# issue 30). They register themselves from static initialisers, which the linker would
+# drop from a static library that nothing references by name: so they are an object
+# library whose objects every program linking frazil_core links directly.
+file(GLOB FRAZIL_RESTITUTION_MODELS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/contact/restitution/*.cpp)
+add_library(frazil_restitution_models OBJECT ${FRAZIL_RESTITUTION_MODELS})
+target_include_directories(frazil_restitution_models PRIVATE include)
+target_link_libraries(frazil_restitution_models PRIVATE nlohmann_json::nlohmann_json)
+target_compile_options(frazil_restitution_models PRIVATE -Wall -Wextra)
+
 add_library(frazil_core STATIC
   ${CMAKE_BINARY_DIR}/generated/build_info.cpp
   src/contact/cor_table.cpp
@@ -70,6 +80,7 @@ target_link_libraries(frazil_core PUBLIC OpenMP::OpenMP_CXX nlohmann_json::nlohm
   ${HDF5_C_HL_LIBRARIES} ${HDF5_C_LIBRARIES})
 target_include_directories(frazil_core PUBLIC ${HDF5_C_INCLUDE_DIRS})
 target_compile_options(frazil_core PRIVATE -Wall -Wextra)
+target_sources(frazil_core INTERFACE $<TARGET_OBJECTS:frazil_restitution_models>)
 
 add_executable(frazil-engine apps/frazil_engine.cpp apps/bench_command.cpp)
 target_link_libraries(frazil-engine PRIVATE frazil_core)

@@ -83,8 +83,10 @@ int validate_batch(const std::string& path, double memory_bytes) {
       // A step's time follows the cell grid as well as the particles: the service
       // charges both (issue 27, finding 13).
       const double cells = cost.cells;
+      // The restitution profiles and labels: the service plots and labels these, never
+      // a copy of e(v0) of its own (issue 30).
       out.push_back({{"ok", true}, {"job", job.document}, {"particles", n}, {"steps", job.total_steps()},
-                     {"estimated_bytes", bytes}, {"cells", cells}});
+                     {"estimated_bytes", bytes}, {"cells", cells}, {"restitution", frazil::restitution_profiles(job)}});
     } catch (const frazil::JobError& e) {
       out.push_back({{"ok", false}, {"field", e.field()}, {"error", e.why()}});
     }
@@ -173,19 +175,28 @@ int main(int argc, char** argv) {
   validate->add_flag("--batch", batch,
                      "JOB holds a JSON array of {job, input}: a job and, for insertion.packing or .from_job, the "
                      "file it names; print one JSON array of verdicts, {ok, job, particles, steps, estimated_bytes, "
-                     "cells} or {ok: false, field, error} (the service's validator)");
+                     "cells, restitution} or {ok: false, field, error} (the service's validator)");
+
+  // restitution
+  auto* restitution = app.add_subcommand(
+      "restitution", "Print a job's restitution profiles and labels, as JSON {pair: {model, label, speeds, e}, wall: ...} "
+                     "(wall only where it differs): the restitution.json a run writes");
+  restitution->add_option("JOB", job_path, "Job file ('-': standard input)")->required();
 
   // impact
   auto* impact = app.add_subcommand("impact", "Simulate one normal (or oblique) collision and print one JSON object");
   double v = 1.0, e = 0.5, e_max = 0.89, v_c = 0.5, b = 0.25, vt = 0, radius = 0.015, steps_per_contact = 2000;
   double friction = 0.3;
-  std::string model = "constant", damping = "tsuji", rule = "cut", pair = "sphere-sphere";
+  std::string model = "constant", damping = "tsuji", rule = "cut", pair = "sphere-sphere", restitution_json;
   bool elastic = false;
   impact->add_option("--v", v, "Normal approach speed, m/s")->check(CLI::PositiveNumber);
   impact->add_option("--e", e, "Restitution (model constant)")->check(CLI::Range(1e-9, 1.0));
   impact->add_option("--model", model, "Restitution model")->check(CLI::IsMember({"constant", "higa"}));
   impact->add_option("--e-max", e_max, "Higa: quasi-elastic restitution")->check(CLI::Range(1e-9, 1.0));
   impact->add_option("--v-c", v_c, "Higa: critical speed, m/s")->check(CLI::PositiveNumber);
+  impact->add_option("--restitution", restitution_json,
+                     "Any restitution model, as the JSON object of a job's `restitution` (overrides --model, --e, "
+                     "--e-max, --v-c)");
   impact->add_option("--damping", damping, "tsuji | kuwabara_kono | dashpot | hunt_crossley | generalised");
   impact->add_option("--b", b, "Overlap exponent for --damping generalised")->check(CLI::Range(0.0, 2.0));
   impact->add_option("--rule", rule, "cut (never pull) | keep")->check(CLI::IsMember({"cut", "keep"}));
@@ -269,6 +280,12 @@ int main(int argc, char** argv) {
       std::cout << job.document.dump(2) << "\n";
       return 0;
     }
+    if (*restitution) {
+      const frazil::JobConfig job = job_path == "-" ? frazil::parse_job(read_json(std::cin, "JOB"))
+                                                    : frazil::parse_job_file(job_path);
+      std::cout << frazil::restitution_profiles(job).dump() << "\n";
+      return 0;
+    }
     if (*impact) {
       // Two bodies: threads would only add overhead.
       if (threads <= 0) omp_set_num_threads(1);
@@ -283,13 +300,16 @@ int main(int argc, char** argv) {
       spec.material.friction = friction;
       spec.wall_material = spec.material;
       spec.steps_per_contact = steps_per_contact;
-      if (model == "higa") {
-        spec.restitution.kind = frazil::RestitutionModel::Kind::higa;
-        spec.restitution.e_max = e_max;
-        spec.restitution.v_c = v_c;
-      } else {
-        spec.restitution.e = e;
+      nlohmann::json given = model == "higa" ? nlohmann::json{{"model", "higa"}, {"e_max", e_max}, {"v_c", v_c}}
+                                             : nlohmann::json{{"model", "constant"}, {"e", e}};
+      if (!restitution_json.empty()) {
+        try {
+          given = nlohmann::json::parse(restitution_json);
+        } catch (const nlohmann::json::parse_error& err) {
+          throw frazil::JobError("--restitution", std::string("not valid JSON: ") + err.what());
+        }
       }
+      spec.restitution = frazil::parse_restitution(given, "restitution");
       const frazil::ImpactResult r = frazil::run_impact(spec);
       nlohmann::json j = {{"e_target", r.e_target}, {"e_measured", r.e_measured}, {"contact_time", r.contact_time},
                           {"max_overlap", r.max_overlap}, {"peak_force", r.peak_force},
@@ -297,7 +317,7 @@ int main(int argc, char** argv) {
                           {"hertz_peak_force", r.hertz_peak_force}, {"energy_error", r.energy_error},
                           {"ledger_residual", r.ledger_residual},
                           {"dt", r.dt}, {"steps", r.steps}, {"v0", v}, {"pair", pair}, {"damping", damping},
-                          {"rule", rule}};
+                          {"rule", rule}, {"model", spec.restitution.model()}, {"label", spec.restitution.label()}};
       if (vt != 0) j["tangential_ratio"] = r.tangential_ratio;
       std::cout << j.dump() << "\n";
       return 0;

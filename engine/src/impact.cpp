@@ -27,8 +27,7 @@ ImpactResult run_impact(const ImpactSpec& spec) {
   c.wall_material = spec.wall_material;
   c.particle_restitution = spec.restitution;
   if (spec.elastic) {
-    c.particle_restitution = RestitutionModel{};
-    c.particle_restitution.e = 1.0;
+    c.particle_restitution = RestitutionModel::parse({{"model", "constant"}, {"e", 1.0}});
   }
   c.wall_restitution = c.particle_restitution;
   c.damping_b = spec.damping_b;
@@ -41,7 +40,6 @@ ImpactResult run_impact(const ImpactSpec& spec) {
   c.domain.sides = Sides::periodic;
   c.domain.ground = spec.wall;
   out.dt = c.dt;
-  c.particle_restitution.finalize();
   out.e_target = c.particle_restitution(v);
 
   ParticleInit init;

@@ -22,36 +22,6 @@ nlohmann::json material_json(const Material& m) {
           {"friction", m.friction}, {"rolling_friction", m.rolling_friction}};
 }
 
-RestitutionModel read_restitution(const nlohmann::json& j, const std::string& where) {
-  RestitutionModel r;
-  const std::string model = j["model"];
-  r.e_min = j.value("e_min", 0.01);
-  r.v_min = j.value("v_min", 1e-4);
-  if (model == "constant") {
-    r.kind = RestitutionModel::Kind::constant;
-    r.e = j["e"];
-    if (r.e < r.e_min) throw JobError(where + ".e", "e = " + std::to_string(r.e) + " is below the floor e_min = " + std::to_string(r.e_min) + "; lower e_min");
-  } else if (model == "higa") {
-    r.kind = RestitutionModel::Kind::higa;
-    r.e_max = j["e_max"];
-    r.v_c = j["v_c"];
-  } else {
-    r.kind = RestitutionModel::Kind::table;
-    const auto& pts = j["points"];
-    for (std::size_t k = 0; k < pts.size(); ++k) {
-      const double v = pts[k][0], e = pts[k][1];
-      if (k > 0 && !(v > r.table_v.back())) {
-        std::ostringstream why;
-        why << "speeds must increase strictly, but point " << k << " has v = " << v << " after v = " << r.table_v.back();
-        throw JobError(where + ".points[" + std::to_string(k) + "]", why.str());
-      }
-      r.table_v.push_back(v);
-      r.table_e.push_back(e);
-    }
-  }
-  return r;
-}
-
 std::string fmt(double v) {
   std::ostringstream s;
   s.precision(3);
@@ -72,6 +42,18 @@ std::int64_t JobConfig::total_steps() const {
   return static_cast<std::int64_t>(std::llround(duration / sim.dt));
 }
 
+RestitutionModel parse_restitution(const nlohmann::json& model, const std::string& where) {
+  // Checked as the `restitution` of a document with nothing else: the schema's block
+  // for it, then the model's own parser (which also refuses a foreign field by itself).
+  validate_restitution_against_schema(model, where);
+  return RestitutionModel::parse(with_schema_defaults({{"restitution", model}})["restitution"], where);
+}
+
+nlohmann::json restitution_profiles(const JobConfig& job) {
+  return frazil::restitution_profiles(job.sim.particle_restitution, job.sim.wall_restitution,
+                                      job.document["restitution"], job.document["wall"]["restitution"]);
+}
+
 JobConfig parse_job(const nlohmann::json& input) {
   if (!input.is_object()) throw JobError("(document)", "a job must be a JSON object");
   validate_against_schema(input);
@@ -81,11 +63,11 @@ JobConfig parse_job(const nlohmann::json& input) {
   SimConfig& sim = job.sim;
 
   sim.particle_material = read_material(doc["material"], Material{});
-  sim.particle_restitution = read_restitution(doc["restitution"], "restitution");
+  sim.particle_restitution = RestitutionModel::parse(doc["restitution"], "restitution");
   const nlohmann::json wall = input.value("wall", nlohmann::json::object());
   sim.wall_material = read_material(wall.value("material", nlohmann::json::object()), sim.particle_material);
   if (wall.contains("restitution")) {
-    sim.wall_restitution = read_restitution(with_schema_defaults({{"restitution", wall["restitution"]}})["restitution"], "wall.restitution");
+    sim.wall_restitution = RestitutionModel::parse(with_schema_defaults({{"restitution", wall["restitution"]}})["restitution"], "wall.restitution");
     doc["wall"]["restitution"] = with_schema_defaults({{"restitution", wall["restitution"]}})["restitution"];
   } else {
     sim.wall_restitution = sim.particle_restitution;

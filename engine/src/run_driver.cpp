@@ -133,13 +133,19 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
   return RunOutcome::finished;
 }
 
-// The filled document the run follows, beside its results.
-void write_job_json(const std::string& out_dir, const JobConfig& job) {
-  std::FILE* f = std::fopen((out_dir + "/job.json").c_str(), "w");
+void write_text(const std::string& path, const std::string& text) {
+  std::FILE* f = std::fopen(path.c_str(), "w");
   if (!f) return;
-  const std::string text = job.document.dump(2) + "\n";
   std::fwrite(text.data(), 1, text.size(), f);
   std::fclose(f);
+}
+
+// The filled document the run follows, beside its results, and its restitution profiles
+// and labels (restitution.json: what the viewer draws, from the one implementation of
+// e(v0); issue 30).
+void write_job_json(const std::string& out_dir, const JobConfig& job) {
+  write_text(out_dir + "/job.json", job.document.dump(2) + "\n");
+  write_text(out_dir + "/restitution.json", restitution_profiles(job).dump() + "\n");
 }
 
 // The document without what a continuation may change.

@@ -30,7 +30,6 @@ ContactParams make_params(const SimConfig& c, const Material& a, const Material&
   p.rule = c.rule;
   p.cor = &CorTable::get(c.damping_b, c.rule);
   p.restitution = restitution;
-  p.restitution.finalize();
   p.tangential = c.tangential;
   p.tangential_damping_ratio = c.tangential_damping_ratio;
   p.rolling = c.rolling;

@@ -31,8 +31,7 @@ ContactParams make(double b, ForceRule rule, const Material& a, const Material& 
   p.damping.b = b;
   p.rule = rule;
   p.cor = &CorTable::get(b, rule);
-  p.restitution.kind = RestitutionModel::Kind::higa;
-  p.restitution.finalize();
+  p.restitution = RestitutionModel::parse({{"model", "higa"}, {"e_max", 0.89}, {"v_c", 0.5}});
   p.tangential = TangentialModel::mindlin;
   p.tangential_damping_ratio = ratio_t;
   p.rolling = rolling ? RollingModel::constant_torque : RollingModel::none;

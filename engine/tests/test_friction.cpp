@@ -18,7 +18,7 @@ TEST(Friction, SlidingSphereStartsRollingAtFiveSevenths) {
   SimConfig c;
   c.particle_material.friction = mu;
   c.wall_material = c.particle_material;
-  c.particle_restitution.e = 0.3;
+  c.particle_restitution = RestitutionModel::parse({{"model", "constant"}, {"e", 0.3}});
   c.wall_restitution = c.particle_restitution;
   c.gravity = g;
   c.dt = 2e-6;
@@ -75,7 +75,7 @@ TEST(Friction, ObliqueImpactsFollowStickThenSlideBehaviour) {
       s.tangential_speed = tan_theta * vn;
       s.material.friction = mu;
       s.wall_material = s.material;
-      s.restitution.e = e;
+      s.restitution = RestitutionModel::parse({{"model", "constant"}, {"e", e}});
       const ImpactResult r = run_impact(s);
       if (wall || tan_theta <= 5.0) EXPECT_NEAR(r.e_measured, e, 2e-3) << (wall ? "wall" : "pair") << " tan " << tan_theta;
       const double sliding = 1 - 3.5 * mu * (1 + e) / tan_theta;

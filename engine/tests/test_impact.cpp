@@ -26,8 +26,7 @@ TEST_F(ImpactTest, RestitutionMatchesTargetAcrossSpeedsPairsAndRules) {
           s.speed = v;
           s.wall = wall;
           s.rule = rule;
-          s.restitution.e = e;
-          s.restitution.e_min = 0.001;
+          s.restitution = RestitutionModel::parse({{"model", "constant"}, {"e", e}, {"e_min", 0.001}});
           const ImpactResult r = run_impact(s);
           EXPECT_NEAR(r.e_measured, e, 1e-3) << "e " << e << " v " << v << (wall ? " wall" : " pair")
                                              << (rule == ForceRule::cut ? " cut" : " keep");
@@ -48,7 +47,7 @@ TEST_F(ImpactTest, EveryDampingExponentGivesVelocityIndependentRestitution) {
       ImpactSpec s;
       s.speed = v;
       s.damping_b = b;
-      s.restitution.e = 0.6;
+      s.restitution = RestitutionModel::parse({{"model", "constant"}, {"e", 0.6}});
       const ImpactResult r = run_impact(s);
       EXPECT_NEAR(r.e_measured, 0.6, 1e-3) << "b " << b << " v " << v;
     }
@@ -92,12 +91,12 @@ TEST_F(ImpactTest, HigaProfileIsFollowed) {
       ImpactSpec s;
       s.speed = v;
       s.wall = wall;
-      s.restitution.kind = RestitutionModel::Kind::higa;
-      s.restitution.e_max = 0.89;
-      s.restitution.v_c = v_c;
+      s.restitution = RestitutionModel::parse({{"model", "higa"}, {"e_max", 0.89}, {"v_c", v_c}});
       const ImpactResult r = run_impact(s);
-      EXPECT_NEAR(r.e_measured, higa_profile(v, 0.89, v_c), 1e-3) << "v " << v;
-      err.add(r.e_measured - higa_profile(v, 0.89, v_c));
+      // The profile written out independently of the model's source (Higa et al. 1998).
+      const double l = std::log10(v / v_c), higa = v <= v_c ? 0.89 : 0.89 * std::pow(v / v_c, -l);
+      EXPECT_NEAR(r.e_measured, higa, 1e-3) << "v " << v;
+      err.add(r.e_measured - higa);
     }
   }
 }

@@ -88,7 +88,6 @@ std::vector<Bounce> bounces_by_hand(const RestitutionModel& model, double g, dou
 // hand-computed impact, and no other count.
 void check_bounces(RestitutionModel model, int count, const std::string& what) {
   omp_set_num_threads(1);
-  model.finalize();
   const double r = 0.01, h = 0.04;
   const SimConfig c = drop_config(model);
   ParticleInit init;
@@ -177,25 +176,20 @@ TEST(ImpactHistogram, BinsAreThoseOfProtoImpactsJson) {
 // One sphere bouncing on the ground with e = 0.5: impact speeds 0.886, 0.443, 0.221,
 // 0.111 m/s, each in the middle of its bin; the e bin is [0.5, 0.55).
 TEST(ImpactHistogram, ABouncingSphereIsCountedByHandWithConstantRestitution) {
-  RestitutionModel m;
-  m.kind = RestitutionModel::Kind::constant;
-  m.e = 0.5;
+  const RestitutionModel m = RestitutionModel::parse({{"model", "constant"}, {"e", 0.5}});
   check_bounces(m, 4, "constant e = 0.5");
 }
 
 // The same with Higa's profile, e_max = 0.89, v_c = 0.6: impacts at 0.886, 0.738 and
 // 0.645 m/s (above v_c: e = 0.833, 0.874, 0.888), then 0.573 m/s (below: e = e_max).
 TEST(ImpactHistogram, ABouncingSphereIsCountedByHandWithHigaRestitution) {
-  RestitutionModel m;
-  m.kind = RestitutionModel::Kind::higa;
-  m.e_max = 0.89;
-  m.v_c = 0.6;
-  m.finalize();
+  const double e_max = 0.89, v_c = 0.6;
+  const RestitutionModel m = RestitutionModel::parse({{"model", "higa"}, {"e_max", e_max}, {"v_c", v_c}});
   const std::vector<Bounce> hand = bounces_by_hand(m, 9.81, 0.04, 4);
-  ASSERT_GT(hand[2].speed, m.v_c);
-  ASSERT_LT(hand[3].speed, m.v_c);
-  EXPECT_LT(hand[0].e, m.e_max);
-  EXPECT_EQ(hand[3].e, m.e_max);
+  ASSERT_GT(hand[2].speed, v_c);
+  ASSERT_LT(hand[3].speed, v_c);
+  EXPECT_LT(hand[0].e, e_max);
+  EXPECT_EQ(hand[3].e, e_max);
   EXPECT_EQ(impact_restitution_bin(hand[0].e), 16);  // [0.80, 0.85)
   EXPECT_EQ(impact_restitution_bin(hand[3].e), 17);  // [0.85, 0.90)
   check_bounces(m, 4, "higa e_max = 0.89, v_c = 0.6");
@@ -206,7 +200,7 @@ TEST(ImpactHistogram, ABouncingSphereIsCountedByHandWithHigaRestitution) {
 TEST(ImpactHistogram, AHeadOnPairIsOnePairImpact) {
   omp_set_num_threads(2);
   SimConfig c;
-  c.particle_restitution.e = 0.7;
+  c.particle_restitution = RestitutionModel::parse({{"model", "constant"}, {"e", 0.7}});
   c.tangential = TangentialModel::none;
   c.gravity = 0;
   c.domain.size_x = c.domain.size_y = 0.2;

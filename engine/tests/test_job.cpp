@@ -111,7 +111,8 @@ TEST(Job, EveryDefaultComesFromTheSchema) {
   // The seed's reduced case: 8,000 particles of ice at e = 0.5 with friction.
   const JobConfig job = parse_job(nlohmann::json::object());
   EXPECT_EQ(job.insertion.count, 8000);
-  EXPECT_EQ(job.sim.particle_restitution.e, 0.5);
+  EXPECT_EQ(job.sim.particle_restitution.model(), "constant");
+  EXPECT_EQ(job.sim.particle_restitution(1.0), 0.5);
   EXPECT_EQ(job.sim.particle_material.friction, 0.3);
   EXPECT_EQ(job.total_steps(), 100000);
 }

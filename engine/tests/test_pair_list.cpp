@@ -182,7 +182,7 @@ TEST(PairList, HistorySurvivesRebuildsInADenseFrictionalPacking) {
   SimConfig c;
   c.particle_material.youngs_modulus = 1e7;  // soft: many long-lived contacts, large dt
   c.wall_material = c.particle_material;
-  c.particle_restitution.e = 0.3;
+  c.particle_restitution = RestitutionModel::parse({{"model", "constant"}, {"e", 0.3}});
   c.wall_restitution = c.particle_restitution;
   c.dt = 2e-5;
   c.domain.size_x = c.domain.size_y = 0.12;

@@ -60,6 +60,22 @@ def rows(schema: dict, node: dict, prefix: str):
         shown = "" if default is None else f"`{json.dumps(default)}`"
         desc = sub.get("description", sub_r.get("description", ""))
         yield path, type_of(sub_r), limits(sub_r), shown, desc
+    # One block per model (restitution: if model is X, then X's own fields; issue 30).
+    for branch in node.get("allOf", []):
+        cond = branch.get("if", {}).get("properties", {})
+        then = branch.get("then", {})
+        if len(cond) != 1 or "properties" not in then:
+            continue
+        (key, match), = cond.items()
+        value = match.get("const")
+        own = {k: v for k, v in then["properties"].items() if v}
+        need = ", ".join(f"`{k}`" for k in then.get("required", []))
+        yield (f"{prefix}{key} = {value}", "", "", "",
+               then.get("description", "") + (f" Requires {need}." if need else "") + " Other fields are refused.")
+        for name, sub in own.items():
+            sub_r = resolve(schema, sub)
+            yield (f"{prefix}{name}", type_of(sub_r), limits(sub_r), "",
+                   sub.get("description", sub_r.get("description", "")) + f" (model `{value}`)")
 
 
 def render() -> str:

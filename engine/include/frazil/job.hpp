@@ -65,8 +65,18 @@ JobConfig parse_job_file(const std::string& path);
 
 // Validates a document against proto/job.schema.json only; throws JobError.
 void validate_against_schema(const nlohmann::json& document);
+// Validates one restitution object against the schema's restitution block; errors name
+// fields under `where`; throws JobError.
+void validate_restitution_against_schema(const nlohmann::json& model, const std::string& where);
 // Fills every "default" of the schema into the document (objects created as needed).
 nlohmann::json with_schema_defaults(const nlohmann::json& document);
+// One `restitution` object (as in a job, e.g. `impact --restitution`): checked against the
+// schema's restitution block, defaults filled in, parsed. Errors name fields under `where`.
+RestitutionModel parse_restitution(const nlohmann::json& model, const std::string& where = "restitution");
+
+// The job's restitution profiles and labels ({"pair": ..., "wall": ...}, restitution.hpp),
+// as the validator reports them and run writes them to restitution.json (issue 30).
+nlohmann::json restitution_profiles(const JobConfig& job);
 
 // The largest dt accepted: max_dt_fraction x min(Rayleigh time, Hertz contact time at
 // the fastest expected impact speed) (physics.md section 5). `why` describes the limit.

@@ -1,14 +1,91 @@
+// The registry of restitution models and what every model shares: the floors, the field
+// check, the sampled profile (restitution.hpp). The models are in restitution/*.cpp.
 #include "frazil/contact/restitution.hpp"
 
 #include <algorithm>
 #include <cmath>
+#include <map>
+
+#include "frazil/job.hpp"
 
 namespace frazil {
 
-double higa_profile(double v, double e_max, double v_c) {
-  if (v <= v_c) return e_max;
-  const double l = std::log10(v / v_c);
-  return e_max * std::pow(10.0, -l * l);  // (v/v_c)^(-log10(v/v_c)) = 10^(-log10^2(v/v_c))
+namespace {
+
+// Function-local, so a model's static registration never runs before the map exists.
+std::map<std::string, RestitutionKind>& kinds() {
+  static std::map<std::string, RestitutionKind> table;
+  return table;
+}
+
+std::string joined(const std::vector<std::string>& names) {
+  std::string out;
+  for (const auto& n : names) out += (out.empty() ? "" : ", ") + n;
+  return out;
+}
+
+}  // namespace
+
+bool register_restitution_kind(RestitutionKind kind) {
+  const std::string name = kind.name;
+  return kinds().emplace(name, std::move(kind)).second;
+}
+
+std::vector<std::string> restitution_model_names() {
+  std::vector<std::string> out;
+  for (const auto& [name, kind] : kinds()) out.push_back(name);
+  return out;
+}
+
+RestitutionModel::RestitutionModel() : RestitutionModel(parse({{"model", "constant"}, {"e", 0.5}})) {}
+
+RestitutionModel RestitutionModel::parse(const nlohmann::json& j, const std::string& where) {
+  if (!j.is_object()) throw JobError(where, "a restitution model must be a JSON object");
+  if (!j.contains("model") || !j["model"].is_string())
+    throw JobError(where + ".model", "required: one of " + joined(restitution_model_names()));
+  const std::string name = j["model"];
+  const auto it = kinds().find(name);
+  if (it == kinds().end())
+    throw JobError(where + ".model", "unknown model '" + name + "'; known models: " + joined(restitution_model_names()));
+  const RestitutionKind& kind = it->second;
+  // A field of another model is refused, never ignored (issue 30).
+  for (const auto& [key, value] : j.items()) {
+    if (key == "model" || key == "e_min" || key == "v_min") continue;
+    if (std::find(kind.fields.begin(), kind.fields.end(), key) == kind.fields.end())
+      throw JobError(where + "." + key, "not a field of model '" + name + "' (its fields: " +
+                                            joined(kind.fields) + ", e_min, v_min)");
+  }
+  RestitutionModel m{Empty{}};
+  m.model_ = name;
+  m.e_min = j.value("e_min", 0.01);
+  m.v_min = j.value("v_min", 1e-4);
+  m.law_ = kind.parse(j, where);
+  return m;
+}
+
+// The default constructor goes through parse(), which fills this empty one (never seen
+// outside parse()).
+RestitutionModel::RestitutionModel(Empty) {}
+
+nlohmann::json RestitutionModel::profile() const {
+  const auto [lo, hi] = law_->speed_span();
+  const int first = static_cast<int>(std::floor(std::log10(std::min(lo, 0.01)) + 1e-9));
+  const int last = static_cast<int>(std::ceil(std::log10(std::max(hi, 10.0)) - 1e-9));
+  constexpr int kPerDecade = 40;
+  nlohmann::json speeds = nlohmann::json::array(), e = nlohmann::json::array();
+  for (int k = 0; k <= (last - first) * kPerDecade; ++k) {
+    const double v = std::pow(10.0, first + static_cast<double>(k) / kPerDecade);
+    speeds.push_back(v);
+    e.push_back((*this)(v));
+  }
+  return {{"model", model_}, {"label", label()}, {"speeds", speeds}, {"e", e}};
+}
+
+nlohmann::json restitution_profiles(const RestitutionModel& pair, const RestitutionModel& wall,
+                                    const nlohmann::json& pair_json, const nlohmann::json& wall_json) {
+  nlohmann::json out = {{"pair", pair.profile()}};
+  if (wall_json != pair_json) out["wall"] = wall.profile();
+  return out;
 }
 
 std::vector<double> pchip_slopes(const std::vector<double>& x, const std::vector<double>& y) {
@@ -51,24 +128,6 @@ double pchip_eval(const std::vector<double>& x, const std::vector<double>& y,
   const double h00 = (1 + 2 * s) * (1 - s) * (1 - s), h10 = s * (1 - s) * (1 - s);
   const double h01 = s * s * (3 - 2 * s), h11 = s * s * (s - 1);
   return h00 * y[k] + h10 * h * m[k] + h01 * y[k + 1] + h11 * h * m[k + 1];
-}
-
-void RestitutionModel::finalize() {
-  if (kind != Kind::table) return;
-  log_v_.resize(table_v.size());
-  for (size_t k = 0; k < table_v.size(); ++k) log_v_[k] = std::log(table_v[k]);
-  slope_ = pchip_slopes(log_v_, table_e);
-}
-
-double RestitutionModel::operator()(double v0) const {
-  const double v = std::max(v0, v_min);
-  double value = e;
-  switch (kind) {
-    case Kind::constant: value = e; break;
-    case Kind::higa: value = higa_profile(v, e_max, v_c); break;
-    case Kind::table: value = pchip_eval(log_v_, table_e, slope_, std::log(v)); break;
-  }
-  return std::clamp(value, e_min, 1.0);
 }
 
 }  // namespace frazil
