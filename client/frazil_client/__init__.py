@@ -13,6 +13,9 @@
     branch = job.branch({"material": {"friction": 0.1}, "time": {"duration": 0.1}})  # from its bed
     branch.lineage                                 # parent, parent_time, patch
     c.upload_packing("bed.h5")                     # then {"insertion": {"kind": "hdf5", "packing": id}}
+    df = c.jobs(where=["material.friction==0.3"], fields=["time.duration"])  # DataFrame, a column per field
+    job.tag("fe-sweep"); job.note("the bed of the e sweep"); job.share("bob")  # read-only for bob
+    c.submit(doc)                                  # already ran? that job (job.reused), nothing runs
 """
 from .api import Client, FrazilError, Job, Study
 from .config import Settings, load_settings

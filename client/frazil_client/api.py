@@ -16,7 +16,7 @@ import time
 from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator, Mapping, Optional, Sequence, Union
 
 import httpx
-from frazil_api import (STUDY_TERMINAL, TERMINAL, ImpactsOut, JobDetail, JobPage, Me, PackingOut, Preset, SeriesOut,
+from frazil_api import (STUDY_TERMINAL, TERMINAL, ImpactsOut, JobDetail, JobPage, JobPublic, Me, PackingOut, Preset, SeriesOut,
                         StudyDetail, StudyMember, StudyPage, StudySummary)
 
 from .config import ConfigError, Settings, config_path, load_settings
@@ -36,6 +36,15 @@ __all__ = ["Client", "Job", "Study", "FrazilError", "JobFailed", "StreamRefused"
 USER_AGENT = "frazil-client/0.1.0"
 JobInput = Union[Mapping[str, Any], str, os.PathLike]
 
+
+# A `where` filter (issue 29): "PATH OP VALUE" strings, or a mapping {PATH: value} (a list
+# value means `in`).
+WhereInput = Union[str, Sequence[str], Mapping[str, Any], None]
+# The service's largest page (GET /v1/jobs?limit=).
+PAGE_MAX = 1000
+# The columns of `Client.jobs` before the queried fields, in this order.
+JOB_COLUMNS = ("name", "label", "owner", "state", "progress", "eta_s", "study_id", "tags", "created_at",
+               "finished_at", "wall_seconds", "steps", "particles")
 
 # Answers that refuse an event stream, where polling still works (issue 28).
 STREAM_REFUSED = (404, 405, 429, 501)
@@ -252,34 +261,107 @@ class Client:
         return LiveView(stream, sink, what)
 
     # ------------------------------------------------------------------ jobs
-    def submit(self, job: JobInput, priority: int = 0) -> "Job":
-        """Submits one job document (a dict, or the path of a JSON file); returns its Job."""
+    def submit(self, job: JobInput, priority: int = 0, rerun: bool = False) -> "Job":
+        """Submits one job document (a dict, or the path of a JSON file); returns its Job.
+
+        A document whose filled form and engine build equal a finished job's that you may see
+        (yours, or one shared with you) runs nothing: the service answers with that job
+        (200, `Content-Location`), and the Job returned has `reused` True (issue 29, dedup).
+        `rerun=True` runs it again all the same (a new job, same bits)."""
         doc = load_document(job)
-        r = self.request("POST", "/v1/jobs", json={"job": doc, "priority": priority}, expect=(201,))
-        return Job(self, JobDetail.model_validate_json(r.content), etag=r.headers.get("etag"))
+        body: dict[str, Any] = {"job": doc, "priority": priority}
+        if rerun:
+            body["rerun"] = True  # only when asked: an older service refuses an unknown key
+        r = self.request("POST", "/v1/jobs", json=body, expect=(200, 201))
+        j = Job(self, JobDetail.model_validate_json(r.content), etag=r.headers.get("etag"), raw=r.json())
+        j.reused = r.status_code == 200
+        return j
 
     def job(self, job_id: str) -> "Job":
         j = Job(self, None, job_id=job_id)
         j.refresh()
         return j
 
-    def jobs(self, state: Optional[Iterable[str]] = None, study: Optional[str] = None, limit: int = 50,
-             offset: int = 0) -> JobPage:
+    def job_page(self, state: Optional[Iterable[str]] = None, study: Optional[str] = None, limit: int = 50,
+                 offset: int = 0, *, where: WhereInput = None, tag: Union[str, Sequence[str], None] = None,
+                 fields: Optional[Sequence[str]] = None, shared: bool = False) -> JobPage:
+        """One page of the job list (newest first) as the service's JobPage: `.total`,
+        `.items` (JobPublic, each with its `fields`). The filters are those of `jobs`."""
+        return JobPage.model_validate(self._job_page_json(state, study, limit, offset, where, tag, fields, shared))
+
+    def _job_page_json(self, state, study, limit, offset, where, tag, fields, shared) -> dict:
         params: dict[str, Any] = {"limit": limit, "offset": offset}
         if state:
-            params["state"] = list(state)
+            params["state"] = [state] if isinstance(state, str) else list(state)
         if study:
             params["study"] = study
-        return JobPage.model_validate(self._json("GET", "/v1/jobs", params=params))
+        if where:
+            params["where"] = where_list(where)
+        if tag:
+            params["tag"] = [tag] if isinstance(tag, str) else list(tag)
+        if fields:
+            params["field"] = [fields] if isinstance(fields, str) else list(fields)
+        if shared:
+            params["shared"] = "true"
+        return self._json("GET", "/v1/jobs", params=params)
+
+    def iter_jobs(self, state: Optional[Iterable[str]] = None, study: Optional[str] = None, *,
+                  where: WhereInput = None, tag: Union[str, Sequence[str], None] = None,
+                  fields: Optional[Sequence[str]] = None, shared: bool = False,
+                  page_size: int = PAGE_MAX) -> Iterator["JobPublic"]:
+        """Every job the filters match (newest first), page after page, as JobPublic."""
+        offset = 0
+        while True:
+            page = self.job_page(state, study, page_size, offset, where=where, tag=tag, fields=fields, shared=shared)
+            yield from page.items
+            offset += len(page.items)
+            if not page.items or offset >= page.total:
+                return
+
+    def jobs(self, state: Optional[Iterable[str]] = None, study: Optional[str] = None,
+             limit: Optional[int] = None, offset: int = 0, *, where: WhereInput = None,
+             tag: Union[str, Sequence[str], None] = None, fields: Optional[Sequence[str]] = None,
+             shared: bool = False) -> "pandas.DataFrame":
+        """Your jobs as a DataFrame indexed by id (newest first): name, label, owner, state,
+        progress, eta_s, study_id, tags, created_at, finished_at, wall_seconds, steps,
+        particles, then one column per queried field, named by its path, numbers as numbers.
+
+        `where` filters on the filled document (every default counted), in the service's
+        database: "material.friction==0.3", "restitution.model in higa,constant",
+        "time.duration>=0.2"; a list of them (all must hold), or a mapping {path: value}
+        (a list value means `in`). `fields` adds columns without filtering, `tag` keeps the
+        jobs with all those tags, `shared` adds the jobs others shared with you. A path the
+        job schema does not know is the service's 422, naming it. `limit` None reads every
+        page; `df.attrs["total"]` is how many matched. `job_page` / `iter_jobs` give the
+        typed items instead."""
+        import pandas as pd
+        rows: list[dict] = []
+        total, off = 0, offset
+        while True:
+            size = PAGE_MAX if limit is None else min(PAGE_MAX, limit - len(rows))
+            page = self._job_page_json(state, study, size, off, where, tag, fields, shared)
+            rows += page["items"]
+            total, off = page["total"], off + len(page["items"])
+            if not page["items"] or off >= total or (limit is not None and len(rows) >= limit):
+                break
+        paths = list(dict.fromkeys([*(where_paths(where) if where else []),
+                                    *(([fields] if isinstance(fields, str) else list(fields)) if fields else [])]))
+        df = jobs_frame(rows, paths)
+        df.attrs.update(total=total, offset=offset, where=where_list(where) if where else [], fields=paths)
+        return df
 
     # ------------------------------------------------------------------ studies
     def study(self, preset: Optional[str] = None, size: Optional[str] = None, *,
               base: Optional[JobInput] = None, axes: Union[Mapping[str, Sequence], Sequence[Mapping], None] = None,
-              name: Optional[str] = None, priority: int = 0) -> "Study":
+              name: Optional[str] = None, priority: int = 0, rerun: bool = False) -> "Study":
         """Creates a study: a preset (`study("paper", "reduced")`), or a base job swept over
         axes (`study(base=doc, axes={"material.friction": [0, 0.1, 0.3]})`, first axis
-        outermost). Returns the Study with its members."""
+        outermost). Returns the Study with its members. A member whose filled document and
+        engine build equal a finished job's you may see takes that job's results and runs
+        nothing (issue 29), unless `rerun`."""
         body: dict[str, Any] = {"priority": priority}
+        if rerun:
+            body["rerun"] = True
         if name is not None:
             body["name"] = name
         if preset is not None:
@@ -294,13 +376,18 @@ class Client:
         if preset is None and size is not None:
             body["size"] = size  # the service says that size needs a preset
         r = self.request("POST", "/v1/studies", json=body, expect=(201,))
-        return Study(self, StudyDetail.model_validate_json(r.content))
+        return Study(self, StudyDetail.model_validate_json(r.content), raw=r.json())
 
     def get_study(self, study_id: str) -> "Study":
-        return Study(self, StudyDetail.model_validate(self._json("GET", f"/v1/studies/{study_id}")))
+        raw = self._json("GET", f"/v1/studies/{study_id}")
+        return Study(self, StudyDetail.model_validate(raw), raw=raw)
 
-    def studies(self, limit: int = 50, offset: int = 0) -> StudyPage:
-        return StudyPage.model_validate(self._json("GET", "/v1/studies", params={"limit": limit, "offset": offset}))
+    def studies(self, limit: int = 50, offset: int = 0, *, tag: Union[str, Sequence[str], None] = None) -> StudyPage:
+        """Your studies (newest first); `tag`: only those with all these tags."""
+        params: dict[str, Any] = {"limit": limit, "offset": offset}
+        if tag:
+            params["tag"] = [tag] if isinstance(tag, str) else list(tag)
+        return StudyPage.model_validate(self._json("GET", "/v1/studies", params=params))
 
     def presets(self) -> list[Preset]:
         return [Preset.model_validate(p) for p in self._json("GET", "/v1/studies/presets")]
@@ -406,6 +493,83 @@ def member_list(members: Any) -> list[dict]:
     return items
 
 
+def _where_value(v: Any) -> str:
+    return v if isinstance(v, str) and not _json_like(v) else json.dumps(v, separators=(",", ":"))
+
+
+def _json_like(text: str) -> bool:
+    """Whether a bare string would be read as JSON by the service (so it must be quoted to stay a
+    string: "true", "0.3", "null")."""
+    try:
+        json.loads(text)
+    except ValueError:
+        return False
+    return True
+
+
+def where_list(where: WhereInput) -> list[str]:
+    """The `where` expressions as the service takes them (GET /v1/jobs?where=): strings pass
+    as they are; a mapping {path: value} becomes `path==value`, and a list value `path in
+    v1,v2` (each JSON, strings bare where that is unambiguous)."""
+    if where is None:
+        return []
+    if isinstance(where, str):
+        return [where]
+    if isinstance(where, Mapping):
+        out = []
+        for path, v in where.items():
+            if isinstance(v, (list, tuple)):
+                if not v:
+                    raise FrazilError(f"where {path}: an empty list matches nothing", field=path,
+                                      hint="give at least one value, e.g. {\"material.friction\": [0, 0.3]}")
+                out.append(f"{path} in " + ",".join(_where_value(x) for x in v))
+            else:
+                out.append(f"{path}=={_where_value(v)}")
+        return out
+    return [str(w) for w in where]
+
+
+# `PATH OP VALUE` (ops longest first, so that <= is not read as <) or `PATH in V1,...`.
+_OPS = ("==", "!=", "<=", ">=", "<", ">")
+
+
+def where_paths(where: WhereInput) -> list[str]:
+    """The paths a `where` names, in order, for the columns of the answer (the service checks
+    the expressions themselves)."""
+    if isinstance(where, Mapping):
+        return [str(k) for k in where]
+    paths = []
+    for w in where_list(where):
+        head = w.split(" in ", 1)[0] if " in " in w else w
+        cut = min((i for i in (head.find(op) for op in _OPS) if i >= 0), default=len(head))
+        paths.append(head[:cut].strip())
+    return [p for p in paths if p]
+
+
+def jobs_frame(items: Sequence[Mapping[str, Any]], paths: Sequence[str]) -> "pandas.DataFrame":
+    """The job list as a DataFrame indexed by id: JOB_COLUMNS, then a column per path from each
+    item's `fields` (the service's values: numbers stay numbers, a missing value is NaN/None)."""
+    import pandas as pd
+    rows = []
+    for it in items:
+        row = {"id": it["id"], **{c: it.get(c) for c in JOB_COLUMNS}}
+        row["tags"] = list(it.get("tags") or [])
+        fields = it.get("fields") or {}
+        for p in paths:
+            row[p] = fields.get(p)
+        rows.append(row)
+    df = pd.DataFrame(rows, columns=["id", *JOB_COLUMNS, *[p for p in paths if p not in JOB_COLUMNS]])
+    for c in ("created_at", "finished_at"):
+        df[c] = pd.to_datetime(df[c], utc=True, format="ISO8601")
+    for p in (*paths, "progress", "eta_s", "wall_seconds", "steps", "particles"):
+        # a column of numbers (some missing) as numbers (floats where some are missing), not objects
+        col = df[p]
+        if col.dtype == object and len(col) and all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
+                                                    for v in col):
+            df[p] = pd.to_numeric(col)
+    return df.set_index("id")
+
+
 def sys_stdin_text() -> str:
     import sys
     return sys.stdin.read()
@@ -506,15 +670,118 @@ class Follow:
                 pass
 
 
-class Job:
-    """One job of the service. `info` is the service's JobDetail as last read."""
+class _Record:
+    """Tags, a note and sharing: what a job and a study have alike (issue 29). The owner
+    sets them; a job or study shared with you can be read, never changed (403)."""
+
+    client: Client
+    id: str
+    info: Any
+    _raw: Optional[dict]
+    _route = ""
+
+    def _field(self, name: str, default: Any = None) -> Any:
+        """A field of the detail as last read: the model's, else the answer's own JSON (so a
+        field the models do not carry yet is not lost)."""
+        if self.info is None:
+            self.refresh()
+        if name in type(self.info).model_fields:
+            v = getattr(self.info, name)
+            return v.model_dump(mode="json") if hasattr(v, "model_dump") else v
+        return (self._raw or {}).get(name, default)
+
+    def _set_detail(self, r: httpx.Response) -> None:
+        raise NotImplementedError
+
+    @property
+    def tags(self) -> list[str]:
+        return list(self._field("tags") or [])
+
+    def update(self, tags: Optional[Sequence[str]] = None, note: Optional[str] = None) -> Any:
+        """Sets the tags (replacing them) and/or the note; returns the detail, as read again.
+        Tags: at most 32, each 1-64 characters of letters, digits and _ . : -"""
+        body: dict[str, Any] = {}
+        if tags is not None:
+            body["tags"] = [tags] if isinstance(tags, str) else list(tags)
+        if note is not None:
+            body["note"] = note
+        if not body:
+            raise FrazilError("nothing to update", hint="give tags=[...] and/or note=\"...\"")
+        self._set_detail(self.client.request("PATCH", f"{self._route}/{self.id}", json=body))
+        return self.info
+
+    def tag(self, *add: str, remove: Sequence[str] = ()) -> list[str]:
+        """Adds tags and removes others; returns the tags now (as the service keeps them)."""
+        drop = {remove} if isinstance(remove, str) else set(remove)
+        self.refresh()
+        now = [t for t in dict.fromkeys([*self.tags, *add]) if t not in drop]
+        if set(now) != set(self.tags):
+            self.update(tags=now)
+        return self.tags
+
+    def note(self, text: Optional[str] = None) -> str:
+        """The note; with `text`, sets it first ("" clears it)."""
+        if text is not None:
+            self.update(note=text)
+        else:
+            self.refresh()
+        return str(self._field("note") or "")
+
+    def sharing(self) -> dict:
+        """Who may see this besides you: {"users": [names], "everyone": bool} (owner only)."""
+        return self.client._json("GET", f"{self._route}/{self.id}/sharing")
+
+    def share(self, *users: str, everyone: Optional[bool] = None, remove: Sequence[str] = (),
+              replace: bool = False) -> dict:
+        """Shares this, read-only, with named users (added to those who have it, unless
+        `replace`), or with everyone on the server (`everyone=True`; False takes that back);
+        `remove` unshares users. They can see, fetch, plot, branch and rerun it, never cancel,
+        delete, tag or share it. Takes effect at their next request. Returns the sharing now."""
+        drop = {remove} if isinstance(remove, str) else set(remove)
+        now = {"users": [], "everyone": False} if replace else self.sharing()
+        names = [u for u in dict.fromkeys([*now.get("users", []), *users]) if u not in drop]
+        body = {"users": names, "everyone": bool(now.get("everyone")) if everyone is None else bool(everyone)}
+        return self.client._json("PUT", f"{self._route}/{self.id}/sharing", json=body)
+
+
+class Job(_Record):
+    """One job of the service. `info` is the service's JobDetail as last read. `reused` is
+    True when `Client.submit` found this finished job under the same filled document and
+    engine build, and ran nothing."""
+
+    _route = "/v1/jobs"
 
     def __init__(self, client: Client, info: Optional[JobDetail], job_id: Optional[str] = None,
-                 etag: Optional[str] = None):
+                 etag: Optional[str] = None, raw: Optional[dict] = None):
         self.client = client
         self.info = info
         self.id = info.id if info is not None else job_id
         self._etag = etag
+        self._raw = raw
+        self.reused = False
+
+    def _set_detail(self, r: httpx.Response) -> None:
+        self.info = JobDetail.model_validate_json(r.content)
+        self._raw = r.json()
+        self._etag = None  # the PATCH answer has no ETag: the next read is a full one
+
+    @property
+    def document(self) -> dict:
+        """The job as the engine filled it and ran it (every default, the seed)."""
+        return dict(self._field("job") or {})
+
+    @property
+    def submitted(self) -> Optional[dict]:
+        """The job document as it was submitted."""
+        return self._field("submitted")
+
+    @property
+    def provenance(self) -> Optional[dict]:
+        """How it ran, once there is a result: {"engine_version", "commit", "build_info",
+        "wall_seconds", "segments": [{kind, worker_id, host, simd, threads, started,
+        first_step, last_step, wall_seconds}, ...]} (one segment per attempt or resume)."""
+        self.refresh()
+        return self._field("provenance")
 
     def __repr__(self) -> str:
         if self.info is None:
@@ -535,6 +802,7 @@ class Job:
         r = self.client.request("GET", f"/v1/jobs/{self.id}", headers=headers, expect=(200, 304))
         if r.status_code == 200:
             self.info = JobDetail.model_validate_json(r.content)
+            self._raw = r.json()
             self._etag = r.headers.get("etag")
         return self.info
 
@@ -579,8 +847,7 @@ class Job:
         return bool(rec is not None and rec.final) or (rec is None and info.state.value in TERMINAL)
 
     def cancel(self) -> JobDetail:
-        r = self.client.request("POST", f"/v1/jobs/{self.id}/cancel")
-        self.info = JobDetail.model_validate_json(r.content)
+        self._set_detail(self.client.request("POST", f"/v1/jobs/{self.id}/cancel"))
         return self.info
 
     def delete(self) -> None:
@@ -597,7 +864,7 @@ class Job:
         if name is not None:
             body["name"] = name
         r = self.client.request("POST", f"/v1/jobs/{self.id}/continue", json=body, expect=(201,))
-        return Job(self.client, JobDetail.model_validate_json(r.content), etag=r.headers.get("etag"))
+        return Job(self.client, JobDetail.model_validate_json(r.content), etag=r.headers.get("etag"), raw=r.json())
 
     def branch_document(self, patch: Optional[JobInput] = None, at: Optional[float] = None) -> dict:
         """The document of a branch of this job (`branch_document` in this module); also a
@@ -701,16 +968,24 @@ class Job:
         return self.client.download(f"/v1/jobs/{self.id}/recording.rrd", dest)
 
     def fetch(self, out: Union[str, os.PathLike]) -> list[pathlib.Path]:
-        """Everything the job has into folder `out`: job.json, series.csv, result.h5 and the
-        recording (each once it exists). Returns the files written."""
+        """Everything the job has into folder `out`, as `frazil-engine run` lays out its own:
+        job.json (the document the engine filled and ran, which `frazil submit` or
+        `frazil-engine run` take as it is), submitted.json (as submitted), record.json (the
+        service's record: state, provenance, tags, note, sharing, content hash), series.csv,
+        result.h5 with result.xdmf beside it (ParaView opens it there) and the recording
+        (each once it exists). Returns the files written."""
         out = pathlib.Path(out)
         out.mkdir(parents=True, exist_ok=True)
         info = self.refresh()
-        written = [out / "job.json"]
-        written[0].write_text(json.dumps(info.model_dump(mode="json"), indent=2) + "\n")
+        written = []
+        for name, doc in (("job.json", self.document), ("submitted.json", self.submitted),
+                          ("record.json", self._raw or info.model_dump(mode="json"))):
+            if doc is not None:
+                (out / name).write_text(json.dumps(doc, indent=2) + "\n")
+                written.append(out / name)
         parts = [("series.csv", f"/v1/jobs/{self.id}/series.csv")]
         if info.state.value == "finished":
-            parts.append(("result.h5", f"/v1/jobs/{self.id}/result.h5"))
+            parts += [("result.h5", f"/v1/jobs/{self.id}/result.h5"), ("result.xdmf", f"/v1/jobs/{self.id}/result.xdmf")]
         if info.recording is not None:
             parts.append(("recording.rrd", f"/v1/jobs/{self.id}/recording.rrd"))
         for name, route in parts:
@@ -722,13 +997,20 @@ class Job:
         return written
 
 
-class Study:
+class Study(_Record):
     """A parameter study. `info` is the service's StudyDetail as last read; `members` its jobs."""
 
-    def __init__(self, client: Client, info: StudyDetail):
+    _route = "/v1/studies"
+
+    def __init__(self, client: Client, info: StudyDetail, raw: Optional[dict] = None):
         self.client = client
         self.info = info
         self.id = info.id
+        self._raw = raw
+
+    def _set_detail(self, r: httpx.Response) -> None:
+        self.info = StudyDetail.model_validate_json(r.content)
+        self._raw = r.json()
 
     def __repr__(self) -> str:
         return f"Study({self.id!r}, state={self.info.state!r}, jobs={self.info.jobs}, progress={self.info.progress:.2f})"
@@ -750,7 +1032,8 @@ class Study:
         return [self.client.job(m.id) for m in self.info.members]
 
     def refresh(self) -> StudyDetail:
-        self.info = StudyDetail.model_validate(self.client._json("GET", f"/v1/studies/{self.id}"))
+        self._raw = self.client._json("GET", f"/v1/studies/{self.id}")
+        self.info = StudyDetail.model_validate(self._raw)
         return self.info
 
     def wait(self, progress: bool = False, timeout: Optional[float] = None, poll: float = 1.0) -> "Study":
@@ -776,28 +1059,40 @@ class Study:
         return live.wait() if wait else live
 
     def cancel(self) -> StudyDetail:
-        self.info = StudyDetail.model_validate(self.client._json("POST", f"/v1/studies/{self.id}/cancel"))
+        self._set_detail(self.client.request("POST", f"/v1/studies/{self.id}/cancel"))
         return self.info
 
-    def add_members(self, members: Any, priority: int = 0) -> list[StudyMember]:
+    def add_members(self, members: Any, priority: int = 0, rerun: bool = False) -> list[StudyMember]:
         """Adds jobs to this study: a mapping label -> job document (or JSON file), pairs
         (label, document), or dicts {"label", "job"}. A document may be a branch
-        (`job.branch_document(patch)`). Returns the new members; `info` is read again."""
+        (`job.branch_document(patch)`). Returns the new members; `info` is read again. As in
+        `Client.study`, a member that already ran takes that job's results unless `rerun`."""
         before = {m.id for m in self.info.members}
         body: dict[str, Any] = {"members": member_list(members)}
         if priority:
             body["priority"] = priority
+        if rerun:
+            body["rerun"] = True
         r = self.client.request("POST", f"/v1/studies/{self.id}/members", json=body, expect=(201,))
-        self.info = StudyDetail.model_validate_json(r.content)
+        self._set_detail(r)
         return [m for m in self.info.members if m.id not in before]
 
     def delete(self) -> None:
         self.client.request("DELETE", f"/v1/studies/{self.id}", expect=(204,))
 
     def summary(self) -> "pandas.DataFrame":
+        """A row per member, indexed by job_id: label, state, one column per swept axis (named
+        by its path, e.g. material.friction; numbers as numbers), then the final statistics
+        and wall time. `df.attrs["axes"]` lists the axis columns."""
         import pandas as pd
         s = StudySummary.model_validate(self.client._json("GET", f"/v1/studies/{self.id}/summary"))
-        return pd.DataFrame([r.model_dump(mode="json") for r in s.rows]).set_index("job_id")
+        # The axis columns are the rows' extra fields (SummaryRow allows them), named in s.axes.
+        df = pd.DataFrame([r.model_dump(mode="json") for r in s.rows])
+        axes = [a for a in s.axes if a in df.columns]
+        lead = [c for c in ("job_id", "label") if c in df.columns]
+        df = df[[*lead, *axes, *[c for c in df.columns if c not in (*lead, *axes)]]]
+        df.attrs["axes"] = axes
+        return df.set_index("job_id")
 
     def series(self, names: Optional[Sequence[str]] = None) -> dict[str, "pandas.DataFrame"]:
         """Each member's series, by label (its id where it has none); members without

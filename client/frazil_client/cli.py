@@ -8,6 +8,10 @@
     frazil watch ID --view
     frazil continue ID --until T [--watch]      frazil branch ID [PATCH.json] [--at T] [--watch]
     frazil packings upload FILE.h5 [--name N]   frazil packings list   frazil packings rm ID...
+    frazil list --where 'material.friction==0.3' [--where ...] [--field PATH] [--tag T] [--shared]
+    frazil tag ID --add T... [--remove T...]    frazil note ID TEXT
+    frazil share ID USER... [--everyone] [--remove USER] [--list]
+    frazil submit JOB.json --rerun              (run again what already finished with the same document)
 
 The service and the token come from --url/--token, FRAZIL_URL/FRAZIL_TOKEN or the config
 file (frazil_client/config.py). Exit status: 0 done, 1 a watched job or study did not
@@ -18,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import shutil
 import subprocess
 import sys
 from typing import Any, Optional
@@ -26,7 +31,7 @@ from frazil_api import JOB_STATES
 from rich.console import Console
 from rich.table import Table
 
-from .api import Client, FrazilError, Job, Study, is_study_id
+from .api import Client, FrazilError, Job, Study, is_study_id, where_paths
 from .live import LiveView, ViewerError
 from .live import rerun_command as _rerun_command
 
@@ -124,9 +129,24 @@ def watch_and_report(c: Client, item, poll: float, view: bool = False) -> int:
 
 
 def cmd_submit(c: Client, a) -> int:
-    j = c.submit(a.job, priority=a.priority)
+    j = c.submit(a.job, priority=a.priority, rerun=a.rerun)
     out.print(j.id)
+    if j.reused:
+        # Dedup (issue 29): the service ran nothing; say which job answers and how to run anyway.
+        i = j.info
+        whose = "" if i.owner == c_me_name(c) else f" (by {i.owner}, shared with you)"
+        ended = f" at {i.finished_at:%Y-%m-%d %H:%M}" if i.finished_at else ""
+        err.print(f"{j.id}{whose} already ran this job (the same filled document and engine build) and "
+                  f"finished{ended}: nothing ran now, its results are these. `frazil submit --rerun` runs it again.",
+                  markup=False)
     return watch_and_report(c, j, a.poll) if a.watch else 0
+
+
+def c_me_name(c: Client) -> str:
+    try:
+        return c.me().name
+    except FrazilError:
+        return ""
 
 
 def cmd_continue(c: Client, a) -> int:
@@ -181,11 +201,11 @@ def cmd_study(c: Client, a) -> int:
         if not a.axis:
             raise UsageError("frazil study sweep needs at least one --axis FIELD=V1,V2,...")
         s = c.study(base=a.base, axes=[parse_axis(x) for x in a.axis], name=a.name, priority=a.priority,
-                    size=a.size)
+                    size=a.size, rerun=a.rerun)
     else:
         if a.axis or a.base:
             raise UsageError(f"the preset study {a.kind!r} takes no base or --axis (use frazil study sweep)")
-        s = c.study(preset=a.kind, size=a.size, name=a.name, priority=a.priority)
+        s = c.study(preset=a.kind, size=a.size, name=a.name, priority=a.priority, rerun=a.rerun)
     out.print(s.id)
     if a.verbose:
         for m in s.members:
@@ -208,23 +228,157 @@ def cmd_view(c: Client, a) -> int:
         raise
 
 
+def terminal_width() -> int:
+    return max(20, shutil.get_terminal_size((80, 24)).columns)
+
+
+class Col:
+    """A column of `frazil list`: its cells, whether it may be shortened (to `least` characters,
+    with …) and its rank when the table is too wide (lower is dropped first; the id is never
+    shortened nor dropped, issue 29: a cut id cannot be copied)."""
+
+    def __init__(self, header: str, cells: list[str], rank: int, least: int = 6, keep: bool = False,
+                 right: bool = False, short: Optional[str] = None):
+        self.header, self.cells, self.rank, self.least, self.keep, self.right = header, cells, rank, least, keep, right
+        self.short = short or header  # the header where the column is narrower than it
+        self.width = max([len(header), *map(len, cells)])
+
+    def title(self) -> str:
+        return self.header if len(self.header) <= self.width else cut(self.short, self.width)
+
+
+def fit(cols: list[Col], width: int, gap: int = 2) -> list[Col]:
+    """The columns that fit in `width`, with their widths: shorten the widest shortenable
+    column a character at a time (each down to its least), then drop the lowest-ranked column
+    and start over, until the table fits or only the kept columns are left (which are then
+    printed whole however wide: an id is never cut)."""
+    cols = list(cols)
+
+    def total() -> int:
+        return sum(c.width for c in cols) + gap * (len(cols) - 1)
+
+    while total() > width:
+        shrink = [c for c in cols if not c.keep and c.width > max(c.least, 1)]
+        if shrink:
+            max(shrink, key=lambda c: (c.width, -c.rank)).width -= 1
+            continue
+        drop = [c for c in cols if not c.keep]
+        if not drop:
+            break
+        cols.remove(min(drop, key=lambda c: c.rank))
+        for c in cols:  # give the columns left their room back, then shorten again
+            c.width = max([len(c.header), *map(len, c.cells)])
+    return cols
+
+
+def cut(text: str, width: int) -> str:
+    return text if len(text) <= width else text[:max(0, width - 1)] + "…"
+
+
+def print_table(cols: list[Col], width: Optional[int] = None) -> None:
+    cols = fit(cols, width or terminal_width())
+    rows = len(cols[0].cells) if cols else 0
+
+    def line(cells: list[str]) -> str:
+        parts = []
+        for c, text in zip(cols, cells):
+            text = cut(text, c.width)
+            parts.append(text.rjust(c.width) if c.right else text.ljust(c.width))
+        return "  ".join(parts).rstrip()
+
+    out.print(line([c.title() for c in cols]), markup=False)
+    for n in range(rows):
+        out.print(line([c.cells[n] for c in cols]), markup=False)
+
+
+def cell(v: Any) -> str:
+    """A queried field's value as `frazil list` shows it: strings bare, numbers as %g where
+    that loses nothing, anything else as compact JSON."""
+    if v is None:
+        return ""
+    if isinstance(v, str):
+        return v
+    if isinstance(v, float) and float(f"{v:g}") == v:
+        return f"{v:g}"
+    return json.dumps(v, separators=(",", ":"))
+
+
 def cmd_list(c: Client, a) -> int:
     if a.studies:
-        page = c.studies(limit=a.limit)
-        t = Table("id", "name", "state", "jobs", "progress", "created", box=None)
-        for s in page.items:
-            t.add_row(s.id, s.name, s.state, str(s.jobs), f"{s.progress:.0%}", f"{s.created_at:%Y-%m-%d %H:%M}")
-        out.print(t)
+        if a.where or a.field or a.shared:
+            raise UsageError("--where, --field and --shared query jobs: leave out --studies (studies take --tag)")
+        page = c.studies(limit=a.limit, tag=a.tag)
+        items = page.items
+        raw_tags = [list(getattr(s, "tags", None) or []) for s in items]
+        print_table([
+            Col("id", [s.id for s in items], 100, keep=True),
+            Col("name", [s.name for s in items], 50, least=8),
+            Col("state", [s.state for s in items], 90, least=8),
+            Col("jobs", [str(s.jobs) for s in items], 70, right=True),
+            Col("progress", [f"{s.progress:.0%}" for s in items], 60, right=True),
+            Col("tags", [",".join(t) for t in raw_tags], 40, least=6),
+            Col("created", [f"{s.created_at:%Y-%m-%d %H:%M}" for s in items], 10)])
+        if page.total > len(items):
+            err.print(f"{len(items)} of {page.total} shown (--limit N for more)")
         return 0
-    page = c.jobs(state=a.state, study=a.study, limit=a.limit)
-    t = Table("id", "name", "state", "progress", "eta", "engine", "created", box=None)
-    for j in page.items:
-        eta = "" if j.eta_s is None or j.state.value != "running" else f"{j.eta_s:.0f} s"
-        t.add_row(j.id, j.label or j.name, j.state.value, f"{j.progress:.0%}", eta, j.engine_id or "",
-                  f"{j.created_at:%Y-%m-%d %H:%M}")
-    out.print(t)
-    if page.total > len(page.items):
-        err.print(f"{len(page.items)} of {page.total} shown (--limit N for more)")
+    fields = list(dict.fromkeys([*where_paths(a.where or []), *(a.field or [])]))
+    page = c._job_page_json(a.state, a.study, a.limit, 0, a.where, a.tag, fields or None, a.shared)
+    items = page["items"]
+    me = c_me_name(c) if a.shared else ""
+    cols = [Col("id", [j["id"] for j in items], 100, keep=True),
+            Col("name", [j.get("label") or j.get("name") or "" for j in items], 50, least=8),
+            Col("state", [j["state"] for j in items], 90, least=8)]
+    if a.shared:
+        cols.append(Col("owner", [("" if j["owner"] == me else j["owner"]) for j in items], 55, least=6))
+    # The queried fields rank next to the state: they are what was asked for.
+    for n, path in enumerate(fields):
+        # Narrowed, a field's column is headed by its last part (friction for material.friction)
+        # and keeps room for it, so that the values asked for stay readable.
+        last = path.rsplit(".", 1)[-1]
+        cells = [cell((j.get("fields") or {}).get(path)) for j in items]
+        cols.append(Col(path, cells, 85 - n, least=min(12, max(6, len(last))), short=last))
+    cols += [Col("progress", [f"{j['progress']:.0%}" for j in items], 45, least=4, right=True, short="done"),
+             Col("eta", [("" if j.get("eta_s") is None or j["state"] != "running" else f"{j['eta_s']:.0f} s")
+                         for j in items], 30, right=True),
+             Col("tags", [",".join(j.get("tags") or []) for j in items], 40, least=6),
+             Col("engine", [j.get("engine_id") or "" for j in items], 20, least=6),
+             Col("created", [j["created_at"][:16].replace("T", " ") for j in items], 10)]
+    print_table(cols)
+    if page["total"] > len(items):
+        err.print(f"{len(items)} of {page['total']} shown (--limit N for more)")
+    return 0
+
+
+def cmd_tag(c: Client, a) -> int:
+    item = c.get(a.id)
+    tags = item.tag(*(a.add or []), remove=a.remove or []) if (a.add or a.remove) else item.tags
+    out.print(f"{item.id} tags: {', '.join(tags) if tags else '(none)'}", markup=False)
+    return 0
+
+
+def cmd_note(c: Client, a) -> int:
+    item = c.get(a.id)
+    text = item.note(a.text)
+    out.print(f"{item.id} note: {text}" if text else f"{item.id} note: (none)", markup=False)
+    return 0
+
+
+def sharing_line(any_id: str, sh: dict) -> str:
+    who = list(sh.get("users") or [])
+    if sh.get("everyone"):
+        who = ["everyone on the server", *who]
+    return f"{any_id} shared with {', '.join(who)}" if who else f"{any_id} shared with no one"
+
+
+def cmd_share(c: Client, a) -> int:
+    item = c.get(a.id)
+    if a.list and (a.users or a.remove or a.everyone is not None):
+        raise UsageError("--list only shows the sharing: leave out the users, --everyone and --remove")
+    if a.list or not (a.users or a.remove or a.everyone is not None):
+        sh = item.sharing()
+    else:
+        sh = item.share(*a.users, everyone=a.everyone, remove=a.remove or [])
+    out.print(sharing_line(item.id, sh), markup=False)
     return 0
 
 
@@ -279,11 +433,55 @@ def cmd_open(c: Client, a) -> int:
         raise UsageError(f"cannot start the viewer {argv[0]}: {e.strerror}; set FRAZIL_RERUN") from None
 
 
+def provenance_lines(prov: Optional[dict]) -> list[str]:
+    """How a job ran (issue 29), one line for the build and one per segment (the first run,
+    then each resume or continuation): worker, host, instruction-set path, threads, steps
+    and wall time."""
+    if not prov:
+        return ["provenance: none yet (it comes with the result)"]
+    commit = prov.get("commit") or "?"
+    line = f"engine {prov.get('engine_version') or '?'}, commit {commit}"
+    if prov.get("build_info"):
+        line += f", build {prov['build_info']}"
+    if prov.get("wall_seconds") is not None:
+        line += f", wall {prov['wall_seconds']:.1f} s"
+    lines = [line]
+    for n, seg in enumerate(prov.get("segments") or [], 1):
+        steps = ""
+        if seg.get("first_step") is not None and seg.get("last_step") is not None:
+            steps = f", steps {seg['first_step']}-{seg['last_step']}"
+        wall = "" if seg.get("wall_seconds") is None else f", {seg['wall_seconds']:.1f} s"
+        lines.append(f"  segment {n} ({seg.get('kind') or 'run'}): worker {seg.get('worker_id') or '?'} on "
+                     f"{seg.get('host') or '?'}, simd {seg.get('simd') or '?'}, {seg.get('threads') or '?'} "
+                     f"threads{steps}{wall}")
+    return lines
+
+
+def record_lines(item) -> list[str]:
+    """Tags, note and (for the owner) sharing of a job or a study."""
+    tags = item.tags
+    lines = [f"tags: {', '.join(tags) if tags else '(none)'}"]
+    note = item._field("note")
+    if note:
+        lines.append(f"note: {note}")
+    sh = item._field("sharing")
+    if isinstance(sh, dict):
+        lines.append(sharing_line(item.id, sh))
+    return lines
+
+
 def cmd_show(c: Client, a) -> int:
-    """The state as JSON on stdout (its `lineage` field included); for a job made from
-    another one, its lineage back to a fresh job on stderr, one line a generation."""
+    """The state as JSON on stdout (the service's whole record: the filled document, the
+    submitted one, provenance, tags, note, sharing, lineage); on stderr, for people: how it
+    ran, its tags, note and sharing, and for a job made from another one its lineage back to a
+    fresh job, one line a generation."""
     item = c.get(a.id)
-    out.print_json(json.dumps(item.info.model_dump(mode="json")))
+    out.print_json(json.dumps(item._raw or item.info.model_dump(mode="json")))
+    if isinstance(item, Job):
+        for line in provenance_lines(item._field("provenance")):
+            err.print(line, markup=False)
+    for line in record_lines(item):
+        err.print(line, markup=False)
     if isinstance(item, Job):
         for step in item.ancestry():
             err.print(lineage_line(step), markup=False)
@@ -306,6 +504,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("job", metavar="JOB.json")
     s.add_argument("--priority", type=int, default=0, help="-10..10, orders your own jobs")
     s.add_argument("--watch", action="store_true", help="follow it to the end with a progress bar")
+    s.add_argument("--rerun", action="store_true",
+                   help="run it even if a finished job (yours or shared with you) has the same filled document and "
+                        "engine build; without it that job answers and nothing runs")
     watched(s)
     s.set_defaults(fn=cmd_submit)
 
@@ -357,6 +558,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--priority", type=int, default=0)
     s.add_argument("--watch", action="store_true")
     s.add_argument("-v", "--verbose", action="store_true", help="list the member jobs")
+    s.add_argument("--rerun", action="store_true", help="run every member, even one that already ran (same filled "
+                                                        "document and engine build); without it such a member "
+                                                        "takes that job's results")
     watched(s)
     s.set_defaults(fn=cmd_study)
 
@@ -372,19 +576,50 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("id")
     s.set_defaults(fn=cmd_view)
 
-    s = sub.add_parser("list", help="your jobs (newest first), or --studies")
+    s = sub.add_parser("list", help="your jobs (newest first), or --studies; --where queries any field of the "
+                                    "filled document (defaults counted)")
     s.add_argument("--state", action="append", choices=JOB_STATES)
     s.add_argument("--study", help="only this study's members")
     s.add_argument("--studies", action="store_true", help="list studies instead of jobs")
+    s.add_argument("--where", action="append", metavar="EXPR",
+                   help="PATH OP VALUE with OP one of == != < <= > >=, or 'PATH in V1,V2' (e.g. "
+                        "'material.friction==0.3', 'restitution.model in higa,constant'); repeat: all must hold; "
+                        "each PATH becomes a column")
+    s.add_argument("--field", action="append", metavar="PATH", help="a column for this field (e.g. time.duration)")
+    s.add_argument("--tag", action="append", metavar="T", help="only those with this tag (repeat: all of them)")
+    s.add_argument("--shared", action="store_true", help="also the jobs others shared with you")
     s.add_argument("--limit", type=int, default=50)
     s.set_defaults(fn=cmd_list)
+
+    s = sub.add_parser("tag", help="a job's or study's tags: --add T..., --remove T... (none: show them)")
+    s.add_argument("id")
+    s.add_argument("--add", nargs="+", action="extend", metavar="T",
+                   help="tags to add: 1-64 characters of letters, digits and _ . : - (at most 32)")
+    s.add_argument("--remove", nargs="+", action="extend", metavar="T", help="tags to remove")
+    s.set_defaults(fn=cmd_tag)
+
+    s = sub.add_parser("note", help="set a job's or study's note ('' clears it)")
+    s.add_argument("id")
+    s.add_argument("text", metavar="TEXT")
+    s.set_defaults(fn=cmd_note)
+
+    s = sub.add_parser("share", help="share a job or study read-only with users (they can see, fetch, plot, branch "
+                                     "and rerun it, never cancel or delete it); none given: show the sharing")
+    s.add_argument("id")
+    s.add_argument("users", nargs="*", metavar="USER", help="user names to add")
+    s.add_argument("--everyone", action=argparse.BooleanOptionalAction, default=None,
+                   help="with everyone on the server (--no-everyone takes that back)")
+    s.add_argument("--remove", action="append", metavar="USER", help="unshare with this user (repeat)")
+    s.add_argument("--list", action="store_true", help="only show who has it")
+    s.set_defaults(fn=cmd_share)
 
     s = sub.add_parser("cancel", help="cancel jobs or studies")
     s.add_argument("ids", nargs="+", metavar="ID")
     s.set_defaults(fn=cmd_cancel)
 
-    s = sub.add_parser("fetch", help="download a job's files (job.json, series.csv, result.h5, recording.rrd), "
-                                     "or a study's with each member's")
+    s = sub.add_parser("fetch", help="download a job's files (job.json: the filled document it ran, "
+                                     "submitted.json, record.json, series.csv, result.h5, result.xdmf, "
+                                     "recording.rrd), or a study's with each member's")
     s.add_argument("id")
     s.add_argument("--out", metavar="DIR", help="default: ./ID")
     s.set_defaults(fn=cmd_fetch)
@@ -401,8 +636,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-viewer", action="store_true", help="only download it")
     s.set_defaults(fn=cmd_open)
 
-    s = sub.add_parser("show", help="a job's or study's full state as JSON; for a continued or branched "
-                                    "job, its lineage (parent, parent's time, patch) on stderr")
+    s = sub.add_parser("show", help="a job's or study's full record as JSON; on stderr its provenance (engine "
+                                    "commit, each segment's worker, host, SIMD path, threads, wall time), tags, "
+                                    "note, sharing and lineage")
     s.add_argument("id")
     s.set_defaults(fn=cmd_show)
     return p

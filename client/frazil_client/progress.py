@@ -4,7 +4,9 @@ The bars follow the item's events (Server-Sent Events, issue 28): each state cha
 progress as it happens, with no request per update; only where the service refuses the
 stream (an older service, a proxy, the cap on streams) do they read the item every `poll`
 seconds. A job's ETA is the engine's own estimate (`eta_s`); a study's is the service's
-(`eta_s` of its `study` events), else rich's estimate from how fast its progress moves."""
+(`eta_s` of its `study` events), else rich's estimate from how fast its progress moves; each
+member bar shows the member's own `eta_s`, read from the study detail when the study's
+progress moves (its stream carries no member progress)."""
 from __future__ import annotations
 
 import time
@@ -30,6 +32,18 @@ class EtaColumn(ProgressColumn):
         if eta is None:
             return Text(f"{task.fields.get('state', '')} eta -:--:--", style="progress.remaining")
         return Text(f"{task.fields.get('state', '')} eta {timedelta(seconds=int(eta))}", style="progress.remaining")
+
+
+def member_eta(study, member) -> Optional[float]:
+    """A study member's seconds left: its `eta_s` (the model's field, else the study detail's
+    JSON where the model has none), for a running member only."""
+    if member.state.value != "running":
+        return None
+    eta = getattr(member, "eta_s", None)
+    if eta is None and "eta_s" not in type(member).model_fields:
+        raw = getattr(study, "_raw", None) or {}
+        eta = next((m.get("eta_s") for m in raw.get("members", []) if m.get("id") == member.id), None)
+    return eta
 
 
 def _new_progress(console: Optional[Console]) -> Progress:
@@ -65,11 +79,25 @@ def _apply(item, ev: dict, etas: dict) -> None:
     item.info = info.model_copy(update={"members": rows}) if members is not None else rows[0]
 
 
-def _follow_events(item, draw, etas: dict, end: Optional[float], timeout: Optional[float]) -> None:
+# A study's stream says when its progress moved (`study` events) but carries no member's
+# progress or ETA: on such an event the bars read the study again, at most this often (s).
+MEMBER_READ_S = 1.0
+
+
+def _follow_events(item, draw, etas: dict, end: Optional[float], timeout: Optional[float],
+                   member_bars: bool = False) -> None:
     rest = None if end is None else max(0.0, end - time.monotonic())
+    study = member_bars and isinstance(item.info, StudyDetail)
+    read_at = time.monotonic()
     try:
         for ev in item.events(timeout=rest):
             _apply(item, ev, etas)
+            if (study and ev["event"] == "study" and time.monotonic() - read_at >= MEMBER_READ_S
+                    and any(m.state.value == "running" for m in item.info.members)):
+                # Each member's progress and eta_s (and the study's state), from the study
+                # detail (issue 29: member bars showed no ETA).
+                read_at = time.monotonic()
+                item.refresh()
             draw(item)
             if ev["event"] == "end":
                 break
@@ -104,7 +132,10 @@ def watch(items: Sequence, progress: bool = True, timeout: Optional[float] = Non
                 if k not in tasks:
                     tasks[k] = bars.add_task(f"  {m.label or m.id}", total=1.0)
                 done = m.state.value == "finished"
-                bars.update(tasks[k], completed=1.0 if done else m.progress, state=m.state.value)
+                # Each member's own ETA (its eta_s in the study detail and its progress events,
+                # issue 29): a bar without one said nothing of how long that case has left.
+                bars.update(tasks[k], completed=1.0 if done else m.progress, state=m.state.value,
+                            eta=member_eta(item, m))
         else:
             info = item.info
             if item.id not in tasks:
@@ -117,12 +148,14 @@ def watch(items: Sequence, progress: bool = True, timeout: Optional[float] = Non
         bars.start()
     try:
         for item in items:
-            if item.info is None:
+            # Read once where the item looks ended: what was last read may be stale (a study
+            # that a continuation or a new member joined since).
+            if item.info is None or item.done:
                 item.refresh()
         if events and len(items) == 1 and not items[0].done:
             draw(items[0])
             try:
-                _follow_events(items[0], draw, etas, end, timeout)
+                _follow_events(items[0], draw, etas, end, timeout, member_bars=bars is not None)
                 return
             except StreamRefused:
                 pass  # an older service, or a proxy that refuses the stream: poll

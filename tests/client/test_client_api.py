@@ -42,12 +42,16 @@ def test_submit_wait_series_result(lab, tmp_path):
         only = job.series(["kinetic_energy"])
         assert list(only.columns) == ["step", "kinetic_energy"]
         assert job.plot("mean_speed").startswith(b"\x89PNG")
-        assert c.jobs(state=["finished"]).total >= 1
+        done = c.jobs(state=["finished"])  # a DataFrame by id (issue 29); job_page() the typed page
+        assert job.id in done.index and (done["state"] == "finished").all()
+        assert c.job_page(state=["finished"]).total == len(done)
 
 
 def test_polling_an_unchanged_job_is_a_304(lab):
     with lab.client() as c:
-        job = c.submit(TINY_JOB).wait(poll=0.2)
+        # rerun: a job that runs and is read to its end (the same tiny job finished above, and
+        # would be answered as it is, issue 29)
+        job = c.submit(TINY_JOB, rerun=True).wait(poll=0.2)
         r1 = c.request("GET", f"/v1/jobs/{job.id}")
         etag = r1.headers["etag"]
         r2 = c.request("GET", f"/v1/jobs/{job.id}", headers={"If-None-Match": etag}, expect=(304,))

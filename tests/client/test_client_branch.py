@@ -155,10 +155,13 @@ def test_branch_inherits_the_document_and_starts_from_the_bed(lab, bed, bed_resu
         child = c.job(child_id)
         assert child.lineage == {"kind": "branch", "parent": bed.id, "parent_time": pytest.approx(0.2),
                                  "patch": patch}, child.lineage
-        doc = child.info.job
-        assert doc["insertion"] == {"kind": "hdf5", "from_job": bed.id}, doc["insertion"]
+        doc = child.info.job  # the filled document (issue 29); as stored before filling: submitted
+        assert child.submitted["insertion"] == {"kind": "hdf5", "from_job": bed.id}, child.submitted
+        assert doc["insertion"]["kind"] == "hdf5" and doc["insertion"]["from_job"] == bed.id, doc["insertion"]
         assert doc["material"]["friction"] == 0.1 and doc["time"]["duration"] == 0.02
-        want = {k: v for k, v in leaves(bed.info.job).items()
+        # what the bed set itself (its submitted document; the filled one also spells out the
+        # wall's defaults, which follow the particles' material: branch.branch_base)
+        want = {k: v for k, v in leaves(bed.submitted).items()
                 if not k.startswith("insertion.") and k not in ("material.friction", "time.duration")}
         got = leaves(doc)
         assert {k: got.get(k) for k in want} == want  # restitution, domain, output: the bed's

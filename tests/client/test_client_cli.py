@@ -41,9 +41,11 @@ def test_submit_watch_list_fetch_plot(lab, job_file, tmp_path):
     out = tmp_path / "got"
     r = lab.frazil("fetch", job_id, "--out", out)
     assert r.returncode == 0, r.stderr
-    assert {p.name for p in out.iterdir()} == {"job.json", "series.csv", "result.h5"}
-    info = json.loads((out / "job.json").read_text())
+    assert {p.name for p in out.iterdir()} == {"job.json", "submitted.json", "record.json", "series.csv", "result.h5",
+                                               "result.xdmf"}
+    info = json.loads((out / "record.json").read_text())
     assert info["id"] == job_id and info["state"] == "finished" and info["job"]["insertion"]["grid"] == [4, 4, 3]
+    assert json.loads((out / "job.json").read_text()) == info["job"]  # the filled document, as frazil-engine run writes it
     with h5py.File(out / "result.h5", "r") as f:
         ke = f["series/kinetic_energy"][:]
         t = f["series/time"][:]
@@ -180,7 +182,9 @@ def test_open_hands_the_recording_to_rerun(lab, job_file, tmp_path):
     fails on anything but a valid recording."""
     assert RERUN.is_file(), f"{RERUN}: the viewer package (rerun-sdk) is needed"
     lab.cluster.add_recorder()
-    job_id = first_line(lab.frazil("submit", job_file, "--watch", "--poll", "0.2").stdout)
+    # --rerun: the same tiny job finished earlier in this module, before there was a recorder
+    # (without it the service would answer with that job, issue 29, and record nothing)
+    job_id = first_line(lab.frazil("submit", job_file, "--rerun", "--watch", "--poll", "0.2").stdout)
     with lab.client() as c:
         assert wait_for(lambda: (c.job(job_id).info.recording or False) and c.job(job_id).info.recording.final, 60)
     dest = tmp_path / "x.rrd"

@@ -10,15 +10,19 @@ import pathlib
 import shlex
 import subprocess
 import sys
+import time
 
 import pytest
 
 from client_relay import Relay
+from frazil_client.progress import MEMBER_READ_S
 from svc_harness import TINY_JOB, wait_for
 
 RERUN = pathlib.Path(sys.executable).parent / "rerun"
 # Long enough to be running while a view joins and while a poller would read it many times.
 SHORT_JOB = {**TINY_JOB, "name": "short", "time": {"duration": 0.1}}
+# Each test here watches a run as it happens: they submit with rerun, so that the service does
+# not answer with the same job finished earlier in this module (issue 29, dedup).
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +51,7 @@ def verify(path: pathlib.Path) -> None:
 
 def submit(lab, doc: dict) -> str:
     with lab.client() as c:
-        return c.submit(doc).id
+        return c.submit(doc, rerun=True).id
 
 
 def test_view_pipes_the_live_recording_into_the_viewer(recorded, tmp_path):
@@ -102,7 +106,7 @@ def test_view_of_a_study_is_every_member_in_one_stream(recorded, tmp_path):
 def test_events_each_state_once_and_progress_to_one(recorded):
     lab = recorded
     with lab.client() as c:
-        job = c.submit(SHORT_JOB)
+        job = c.submit(SHORT_JOB, rerun=True)
         evs = list(job.events(timeout=300))
     kinds = [e["event"] for e in evs]
     assert kinds[-1] == "end" and kinds.count("end") == 1, kinds
@@ -125,7 +129,7 @@ def test_a_cut_connection_resumes_with_last_event_id(recorded):
     relay = Relay(lab.url, cut_events_after=3)
     try:
         with lab.client() as c:
-            job_id = c.submit(SHORT_JOB).id
+            job_id = c.submit(SHORT_JOB, rerun=True).id
         from frazil_client import Client
         with Client(relay.url, lab.token) as c:
             evs = list(c.job(job_id).events(timeout=300))
@@ -155,27 +159,27 @@ def test_wait_and_watch_follow_events_and_poll_only_where_refused(recorded, tmp_
     try:
         from frazil_client import Client
         with Client(relay.url, lab.token) as c:
-            job = c.submit(SHORT_JOB)
+            job = c.submit(SHORT_JOB, rerun=True)
             assert job.wait(poll=0.05, timeout=300) is job and job.state == "finished"
         path = f"/v1/jobs/{job.id}"
         assert relay.count("GET", path + "/events") == 1 and relay.count("GET", path) == 1, relay.paths()
 
-        r = lab.frazil("submit", short, "--watch", "--poll", "0.05", env=lab.env(FRAZIL_URL=relay.url))
+        r = lab.frazil("submit", short, "--rerun", "--watch", "--poll", "0.05", env=lab.env(FRAZIL_URL=relay.url))
         job_id = r.stdout.split()[0]
         assert r.returncode == 0 and f"{job_id} finished" in r.stdout and "100%" in r.stderr, r.stdout + r.stderr
         path = f"/v1/jobs/{job_id}"
         assert relay.count("GET", path + "/events") == 1 and relay.count("GET", path) == 1, relay.paths()
 
-        r = lab.frazil("submit", short, "--watch", "--poll", "0.05", env=lab.env(FRAZIL_URL=refusing.url))
+        r = lab.frazil("submit", short, "--rerun", "--watch", "--poll", "0.05", env=lab.env(FRAZIL_URL=refusing.url))
         job_id = r.stdout.split()[0]
         assert r.returncode == 0 and f"{job_id} finished" in r.stdout and "100%" in r.stderr, r.stdout + r.stderr
         path = f"/v1/jobs/{job_id}"
         assert refusing.count("GET", path + "/events") == 1 and refusing.count("GET", path) > 3, refusing.paths()
 
         with Client(refusing.url, lab.token) as c:
-            job = c.submit(SHORT_JOB)
+            job = c.submit(SHORT_JOB, rerun=True)
             assert job.wait(poll=0.05, timeout=300).state == "finished"
-            study = c.study(base=TINY_JOB, axes={"material.friction": [0.0, 0.3]})
+            study = c.study(base=TINY_JOB, axes={"material.friction": [0.0, 0.3]}, rerun=True)
             assert study.wait(poll=0.05, timeout=300).state == "finished"
         assert refusing.count("GET", f"/v1/studies/{study.id}/events") == 1
         assert refusing.count("GET", f"/v1/studies/{study.id}") > 1
@@ -190,10 +194,15 @@ def test_study_wait_follows_the_study_events(recorded):
     try:
         from frazil_client import Client
         with Client(relay.url, lab.token) as c:
-            study = c.study(base=TINY_JOB, axes={"material.friction": [0.0, 0.3]})
+            study = c.study(base=TINY_JOB, axes={"material.friction": [0.0, 0.3]}, rerun=True)
+            t0 = time.monotonic()
             assert study.wait(progress=True, poll=0.05, timeout=300) is study
+            took = time.monotonic() - t0
             assert study.state == "finished" and {m.state.value for m in study.members} == {"finished"}
         assert relay.count("GET", f"/v1/studies/{study.id}/events") == 1
-        assert relay.count("GET", f"/v1/studies/{study.id}") == 1, relay.paths()
+        # The end's one read, and the member bars' (their progress and ETA, issue 29) at most
+        # once a second while a member runs: never a poll every 0.05 s.
+        reads = relay.count("GET", f"/v1/studies/{study.id}")
+        assert 1 <= reads <= 2 + took / MEMBER_READ_S, (reads, took, relay.paths())
     finally:
         relay.close()

@@ -46,7 +46,7 @@ def test_paper_study_notebook_runs_end_to_end(lab, tmp_path, monkeypatch):
         (study,) = [s for s in c.studies().items if s.preset == "paper"]
         assert study.state == "finished" and study.size == "tiny"
         # the branch: a job of its own, from the slice's bed, with the patch on record
-        (branch,) = [j for j in c.jobs().items if j.lineage is not None]
+        (branch,) = [j for j in c.iter_jobs() if j.lineage is not None]
         assert branch.state.value == "finished" and branch.study_id is None
         assert branch.lineage.parent == c.get_study(study.id).members[1].id
         assert branch.lineage.kind == "branch" and branch.lineage.patch["material"] == {"friction": 0.0}
