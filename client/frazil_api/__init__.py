@@ -271,6 +271,9 @@ class StudyCreate(BaseModel):
     base: Optional[JobDocument] = Field(None, description="The job every member starts from (default {}).")
     axes: list[Axis] = Field(default_factory=list, max_length=8)
     priority: int = Field(0, ge=-MAX_PRIORITY, le=MAX_PRIORITY)
+    rerun: bool = Field(False, description="Run every member, even one whose content hash equals a finished job's "
+                                           "you may read (without: that member is made finished at once from "
+                                           "that job's files, and does not run).")
 
 
 class NewStudyMember(BaseModel):
@@ -286,6 +289,7 @@ class StudyMembersAdd(BaseModel):
                               "material": {"friction": 0.1}, "time": {"duration": 0.2}}}]}]})
     members: list[NewStudyMember] = Field(min_length=1, max_length=1000)
     priority: int = Field(0, ge=-MAX_PRIORITY, le=MAX_PRIORITY)
+    rerun: bool = Field(False, description="As StudyCreate.rerun.")
 
 
 class StudyMember(BaseModel):

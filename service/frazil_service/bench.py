@@ -17,6 +17,9 @@
    by reading prefixes of the final recording back with rerun's chunk API, in a
    subprocess: the service does not depend on rerun); and the service's CPU per follower
    (utime + stime of its process over a job with N followers, less the same job without).
+6. where (`--only where`; issue 29): GET /v1/jobs?where=... over 10,000 synthetic job rows of
+   one user (SQLite, the app in-process): ms per query, the count and the first page, for
+   numeric, text, array-element, `in` and tag filters (`--where-rows` to change the count).
 
 Each part starts its own service (subprocess, fresh data dir, free ports). Prints figures;
 asserts nothing. The load generator runs on the same machine and shares its cores.
@@ -48,7 +51,7 @@ def add_arguments(p) -> None:
     p.add_argument("--poll-seconds", type=float, default=10.0, help="duration of each polling step")
     p.add_argument("--engine", default=None, help="frazil-engine binary (default build/bin/frazil-engine)")
     p.add_argument("--worker-poll-interval", type=float, default=1.0, help="the worker's --poll-interval")
-    p.add_argument("--skip", default="continue,follow",
+    p.add_argument("--skip", default="continue,follow,where",
                    help="comma list of parts to skip: accept,latency,polling,continue,follow")
     p.add_argument("--only", default="", help="comma list of the only parts to run (overrides --skip)")
     p.add_argument("--continue-grid", default="75,75,24", help="the continued parent's insertion grid (paper: 75,75,24)")
@@ -56,6 +59,7 @@ def add_arguments(p) -> None:
     p.add_argument("--continue-threads", type=int, default=0, help="the worker's threads (0: every core)")
     p.add_argument("--followers", type=int, default=20, help="followers of one job (`--only follow`)")
     p.add_argument("--follow-duration", type=float, default=2.0, help="the followed job's simulated time, s")
+    p.add_argument("--where-rows", type=int, default=10000, help="synthetic job rows for `--only where`")
 
 
 def _free_port() -> int:
@@ -377,7 +381,7 @@ def main(args) -> int:
     root = pathlib.Path(tempfile.mkdtemp(prefix="frazil-bench-"))
     skip = set(filter(None, args.skip.split(",")))
     if args.only:
-        skip = {"accept", "latency", "polling", "continue", "follow"} - set(filter(None, args.only.split(",")))
+        skip = {"accept", "latency", "polling", "continue", "follow", "where"} - set(filter(None, args.only.split(",")))
     engine = args.engine or str(pathlib.Path(__file__).resolve().parents[2] / "build" / "bin" / "frazil-engine")
     print(f"frazil-service bench on {os.cpu_count()} cores ({root})")
     try:
@@ -458,9 +462,102 @@ def main(args) -> int:
                           f"{(res['cpu_n'] - res['cpu_base']) / args.followers * 100:.2f}% per follower")
             finally:
                 svc.stop()
+        if "where" not in skip:
+            _print_cpu()
+            _where(root / "where", args.where_rows)
     finally:
         shutil.rmtree(root, ignore_errors=True)
     return 0
+
+
+# ----------------------------------------------------------------------------- 6. where (issue 29)
+
+WHERE_QUERIES = [
+    {"where": ["material.friction==0.3"]},
+    {"where": ["restitution.model==higa", "material.friction<0.1"]},
+    {"where": ["insertion.grid.0>=18"]},
+    {"where": ["restitution.e in 0.5,0.7"], "field": ["time.duration"]},
+    {"where": ["name==bench-7"]},
+    {"tag": ["rare"]},
+]
+
+
+def _where(root: pathlib.Path, rows: int, repeats: int = 20) -> None:
+    """GET /v1/jobs?where=... over `rows` synthetic jobs of one user: ms per request (the
+    count and the first page of 50), median of `repeats`, through the app in-process."""
+    import random
+
+    from fastapi.testclient import TestClient
+    from sqlalchemy import insert
+
+    from .app import create_app
+    from .auth import add_user
+    from .jobdoc import with_defaults
+    from .models import Job, JobTag, User
+    from .settings import Settings
+
+    settings = Settings(data_dir=root, zenoh=False, record=False)
+    rnd = random.Random(29)
+    with TestClient(create_app(settings)) as client:
+        db = client.app.state.ctx.db
+        headers = {"Authorization": f"Bearer {add_user(db, 'bench')}"}
+        with db.read() as s:
+            from sqlalchemy import select
+            uid = s.execute(select(User.id).where(User.name == "bench")).scalar_one()
+        schema = str(settings.job_schema)
+        frictions, models = [0.0, 0.1, 0.3, 0.5], [{"model": "constant", "e": 0.5}, {"model": "constant", "e": 0.7},
+                                                   {"model": "constant", "e": 0.9},
+                                                   {"model": "higa", "e_max": 0.89, "v_c": 0.5}]
+        now = time.time()
+        batch, tags = [], []
+        for k in range(rows):
+            n = rnd.choice([4, 8, 12, 16, 20])
+            doc = {"name": f"bench-{k % 100}", "material": {"friction": rnd.choice(frictions)},
+                   "restitution": rnd.choice(models), "insertion": {"grid": [n, n, rnd.choice([4, 8, 12])]},
+                   "time": {"duration": rnd.choice([0.1, 0.25, 0.5])}}
+            jid = f"job-{k:012x}"
+            batch.append(dict(id=jid, owner_id=uid, name=doc["name"], state=rnd.choice(["finished", "failed"]),
+                              priority=0, document=doc, filled_document=with_defaults(doc, schema), particles=n * n * 8,
+                              steps=100000, cost=1.0, created_at=now - k, updated_at=now, attempt=1, lost=0,
+                              requeues=0, progress=1.0, eta_s=0.0, message="", summary_step=-1, note="",
+                              shared_everyone=False))
+            if k % 100 == 0:
+                tags.append({"job_id": jid, "tag": "rare"})
+        with db.write() as s:
+            for i in range(0, len(batch), 1000):
+                s.execute(insert(Job), batch[i:i + 1000])
+            s.execute(insert(JobTag), tags)
+        with db.engine.connect() as conn:  # as a server that ran a while: the WAL checkpointed
+            conn.exec_driver_sql("PRAGMA wal_checkpoint(TRUNCATE)")
+            conn.exec_driver_sql("ANALYZE")
+        print(f"where: {rows} synthetic job rows of one user (SQLite WAL); "
+              f"GET /v1/jobs, in-process, the count and a page of 50, median of {repeats}:")
+        from . import crud, record_query
+        from .auth import Principal
+        from .jobdoc import load_schema
+        user = Principal(uid, "bench", False)
+        for params in WHERE_QUERIES:
+            times, total = [], 0
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                r = client.get("/v1/jobs", params=params, headers=headers)
+                times.append(time.perf_counter() - t0)
+                if r.status_code != 200:
+                    print(f"  {params}: {r.status_code} {r.text[:200]}")
+                    break
+                total = r.json()["total"]
+            # The database's part alone: the same count and page through crud.list_jobs.
+            conds = record_query.conditions(params.get("where", []), load_schema(schema))
+            db_times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                with db.read() as s:
+                    crud.list_jobs(s, user, None, None, None, 50, 0, where=record_query.where_clause(conds),
+                                   tags=params.get("tag"))
+                db_times.append(time.perf_counter() - t0)
+            q = "&".join(f"{k}={v}" for k, vs in params.items() for v in vs)
+            print(f"  {q:60s} {statistics.median(times) * 1e3:6.1f} ms (database {statistics.median(db_times) * 1e3:5.1f} ms)"
+                  f"  {total} match")
 
 
 # ----------------------------------------------------------------------------- 5. follow

@@ -147,12 +147,14 @@ def _nearest(times: list[float], at: float, k: int = 3) -> str:
 
 
 def finished_parent(session, user, job_id: Any, field: str):
-    """The finished job `job_id` of this user (any job for an admin), or JobDocumentError
-    naming `field`: another user's job is one this user does not have."""
+    """The finished job `job_id` that this user may read (their own, one shared with them:
+    issue 29, a share may be branched; any job for an admin), or JobDocumentError naming
+    `field`: any other job is one this user does not have."""
     from . import queue as q
+    from . import sharing
     from .models import Job
     job = session.get(Job, job_id) if isinstance(job_id, str) else None
-    if job is None or (not user.is_admin and job.owner_id != user.id):
+    if sharing.job_access(session, job, user) == sharing.Access.NONE:
         raise JobDocumentError(field, f"you have no job '{job_id}'")
     if job.state != q.FINISHED:
         raise JobDocumentError(field, f"job '{job_id}' has not finished (state {job.state}); "

@@ -6,29 +6,28 @@ from __future__ import annotations
 
 from typing import Iterable, Optional
 
-from sqlalchemy import bindparam, func, select
+from sqlalchemy import bindparam, delete, func, or_, select
 from sqlalchemy.engine import Connection, Row
 from sqlalchemy.orm import Session
 
 from . import queue as q
+from . import sharing
 from .auth import Principal
 from .jobdoc import JobFacts
-from .models import Job, Study, User
+from .models import Job, JobTag, Study, StudyTag, User
+from .sharing import Access
 
 
-def visible_job(s: Session, job_id: str, user: Principal) -> Optional[Job]:
-    """The job if this user may see it: their own, or any for an admin."""
+def visible_job(s: Session, job_id: str, user: Principal, need: Access = Access.READ) -> Optional[Job]:
+    """The job if this user may see it (sharing.job_access: their own, one shared with them,
+    any for an admin) with at least `need`; None otherwise."""
     job = s.get(Job, job_id)
-    if job is None or (not user.is_admin and job.owner_id != user.id):
-        return None
-    return job
+    return job if sharing.job_access(s, job, user) >= need else None
 
 
-def visible_study(s: Session, study_id: str, user: Principal) -> Optional[Study]:
+def visible_study(s: Session, study_id: str, user: Principal, need: Access = Access.READ) -> Optional[Study]:
     st = s.get(Study, study_id)
-    if st is None or (not user.is_admin and st.owner_id != user.id):
-        return None
-    return st
+    return st if sharing.study_access(s, st, user) >= need else None
 
 
 def owner_names(s: Session, ids: Iterable[int]) -> dict[int, str]:
@@ -60,15 +59,21 @@ def new_job(user: Principal, facts: JobFacts, priority: int, now: float, job_id:
                cost=facts.particle_steps if facts.charged_cost is None else facts.charged_cost,
                output_bytes=facts.output_bytes, created_at=now,
                updated_at=now, attempt=0, lost=0, requeues=0, progress=0.0, eta_s=-1.0, message="",
-               summary=None, summary_step=-1, lineage=facts.lineage, filled_document=facts.full)
+               summary=None, summary_step=-1, lineage=facts.lineage, filled_document=facts.full,
+               content_hash=facts.content_hash, note="", shared_everyone=False)
 
 
 def list_jobs(s: Session, user: Principal, states: Optional[list[str]], owner: Optional[str],
-              study: Optional[str], limit: int, offset: int) -> tuple[int, list[Job]]:
-    """(how many match, one page of them, newest first): this user's, or anyone's for an admin."""
-    cond = []
-    if not user.is_admin:
-        cond.append(Job.owner_id == user.id)
+              study: Optional[str], limit: int, offset: int, where=None, tags: Optional[list[str]] = None,
+              shared: bool = False) -> tuple[int, list[Job]]:
+    """(how many match, one page of them, newest first): this user's (with `shared`, also the
+    ones shared with them), or anyone's for an admin; `where`: an SQL condition on the
+    filled document (record_query.where_clause); `tags`: jobs with every one of them."""
+    cond = [sharing.visible_jobs(user, shared)]
+    if where is not None:
+        cond.append(where)
+    for tag in tags or ():
+        cond.append(Job.id.in_(select(JobTag.job_id).where(JobTag.tag == tag)))
     if owner is not None:
         uid = s.execute(select(User.id).where(User.name == owner)).scalar_one_or_none()
         cond.append(Job.owner_id == (uid if uid is not None else -1))
@@ -76,10 +81,13 @@ def list_jobs(s: Session, user: Principal, states: Optional[list[str]], owner: O
         cond.append(Job.state.in_(states))
     if study is not None:
         cond.append(Job.study_id == study)
-    total = s.execute(select(func.count()).select_from(Job).where(*cond)).scalar_one()
-    rows = s.execute(select(Job).where(*cond).order_by(Job.created_at.desc(), Job.id)
-                     .limit(limit).offset(offset)).scalars().all()
-    return total, list(rows)
+    # One pass for the page and the count (a window count: a `where` on the filled document
+    # then evaluates its JSON paths once per row, not twice); a page past the end counts apart.
+    got = s.execute(select(Job, func.count().over().label("total")).where(*cond)
+                    .order_by(Job.created_at.desc(), Job.id).limit(limit).offset(offset)).all()
+    if got:
+        return int(got[0].total), [row[0] for row in got]
+    return s.execute(select(func.count()).select_from(Job).where(*cond)).scalar_one(), []
 
 
 # Core (not ORM) select of one job with its owner's name: a third of the ORM's cost.
@@ -108,8 +116,11 @@ def next_member_index(s: Session, study_id: str) -> int:
     return 0 if top is None else int(top) + 1
 
 
-def list_studies(s: Session, user: Principal, limit: int, offset: int) -> tuple[int, list[Study]]:
-    cond = [] if user.is_admin else [Study.owner_id == user.id]
+def list_studies(s: Session, user: Principal, limit: int, offset: int, tags: Optional[list[str]] = None,
+                 shared: bool = False) -> tuple[int, list[Study]]:
+    cond = [sharing.visible_studies(user, shared)]
+    for tag in tags or ():
+        cond.append(Study.id.in_(select(StudyTag.study_id).where(StudyTag.tag == tag)))
     total = s.execute(select(func.count()).select_from(Study).where(*cond)).scalar_one()
     rows = s.execute(select(Study).where(*cond).order_by(Study.created_at.desc(), Study.id)
                      .limit(limit).offset(offset)).scalars().all()
@@ -122,3 +133,51 @@ def delete_study(s: Session, study: Study, members: list[Job]) -> None:
         s.delete(j)
     s.flush()
     s.delete(study)
+
+
+# ----------------------------------------------------------------------------- tags (issue 29)
+
+def job_tags(s, ids: Iterable[str]) -> dict[str, list[str]]:
+    """job id -> its tags (sorted), for a page of jobs in one query."""
+    ids = list(set(ids))
+    out: dict[str, list[str]] = {i: [] for i in ids}
+    if ids:
+        for jid, tag in s.execute(select(JobTag.job_id, JobTag.tag).where(JobTag.job_id.in_(ids)).order_by(JobTag.tag)):
+            out[jid].append(tag)
+    return out
+
+
+def study_tags(s, ids: Iterable[str]) -> dict[str, list[str]]:
+    ids = list(set(ids))
+    out: dict[str, list[str]] = {i: [] for i in ids}
+    if ids:
+        for sid, tag in s.execute(select(StudyTag.study_id, StudyTag.tag).where(StudyTag.study_id.in_(ids))
+                                  .order_by(StudyTag.tag)):
+            out[sid].append(tag)
+    return out
+
+
+def set_job_tags(s: Session, job_id: str, tags: list[str]) -> None:
+    s.execute(delete(JobTag).where(JobTag.job_id == job_id))
+    s.add_all([JobTag(job_id=job_id, tag=t) for t in dict.fromkeys(tags)])
+
+
+def set_study_tags(s: Session, study_id: str, tags: list[str]) -> None:
+    s.execute(delete(StudyTag).where(StudyTag.study_id == study_id))
+    s.add_all([StudyTag(study_id=study_id, tag=t) for t in dict.fromkeys(tags)])
+
+
+# ----------------------------------------------------------------------------- dedup (issue 29)
+
+def finished_twin(s: Session, user: Principal, content_hash: Optional[str]) -> Optional[Job]:
+    """The newest finished job with this content hash that the user may read (their own, or
+    one shared with them; an admin's own first), or None: another user's unshared job never
+    matches."""
+    if not content_hash:
+        return None
+    own_first = (Job.owner_id == user.id).desc()
+    # An admin too: their own or shared with them, not everyone's (they may see them all,
+    # but nobody chose to make their run the answer to an admin's submission).
+    return s.execute(select(Job).where(Job.content_hash == content_hash, Job.state == q.FINISHED,
+                                       or_(Job.owner_id == user.id, sharing.readable_jobs(user)))
+                     .order_by(own_first, Job.finished_at.desc(), Job.id).limit(1)).scalar_one_or_none()

@@ -190,6 +190,9 @@ class JobFacts:
     # The neighbour-search grid's cells, as the engine's cost estimate counts them: a
     # step's time follows them too (issue 27, finding 13).
     cells: float = 0.0
+    # sha256 of the canonical filled document and the engine commit (content_hash.py; set
+    # by the admission): the dedup key of issue 29.
+    content_hash: Optional[str] = None
     # Set by the admission (api/admission.py, charge): what the quotas count of this job.
     charged_cost: Optional[float] = None   # particle-steps, the cell grid's included
     output_bytes: float = 0.0              # the files it is expected to leave in DATA

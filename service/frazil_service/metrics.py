@@ -56,6 +56,9 @@ class Metrics:
                                  buckets=(0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5),
                                  registry=r)
         self.jobs_submitted = Counter("frazil_jobs_submitted", "Jobs accepted", registry=r)
+        # Submissions answered with a finished job of the same content hash (issue 29).
+        self.jobs_deduplicated = Counter("frazil_jobs_deduplicated", "Submissions answered with the same finished "
+                                         "job (content hash): nothing ran", registry=r)
         self.dispatch_events = Counter("frazil_dispatch_events", "Dispatcher events", ["event"], registry=r)
         self.engines_alive = Gauge("frazil_engines_alive", "Engine workers with a liveliness token", registry=r)
         r.register(_JobStates(db))

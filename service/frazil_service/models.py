@@ -38,6 +38,9 @@ class Study(Base):
     size: Mapped[Optional[str]] = mapped_column(String(32), nullable=True)
     spec: Mapped[dict] = mapped_column(JSON)          # base + axes as submitted (or the preset's)
     created_at: Mapped[float] = mapped_column(Float, default=time.time)
+    # The owner's note, and whether every user may read it (migration 0006, issue 29).
+    note: Mapped[str] = mapped_column(Text, default="")
+    shared_everyone: Mapped[bool] = mapped_column(Boolean, default=False)
 
 
 class Job(Base):
@@ -81,11 +84,44 @@ class Job(Base):
     # The document with every default filled in, as the engine's validator returned it at
     # submission: what a branch from this job patches (null for jobs older than 0003).
     filled_document: Mapped[Optional[dict]] = mapped_column(JSON, nullable=True)
-    # The engine's restitution profiles and labels at admission (migration 0007, issue 30;
-    # jobdoc.py, "restitution profile"); null for older jobs.
-    restitution: Mapped[Optional[dict]] = mapped_column(JSON, nullable=True)
+
+    # The owner's note; sha256 of the canonical filled document and the engine commit (the
+    # dedup key, content_hash.py); whether every user may read it (migration 0006, issue 29).
+    note: Mapped[str] = mapped_column(Text, default="")
+    content_hash: Mapped[Optional[str]] = mapped_column(String(64), nullable=True, index=True)
+    shared_everyone: Mapped[bool] = mapped_column(Boolean, default=False)
 
     __table_args__ = (Index("ix_jobs_state_owner", "state", "owner_id"),)
+
+
+# Tags and read-only shares of jobs and studies (migration 0006, issue 29): rows, so that
+# `?tag=` and the visibility of shared jobs are indexed lookups on SQLite and PostgreSQL.
+class JobTag(Base):
+    __tablename__ = "job_tags"
+    job_id: Mapped[str] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True)
+    tag: Mapped[str] = mapped_column(String(64), primary_key=True)
+    __table_args__ = (Index("ix_job_tags_tag", "tag", "job_id"),)
+
+
+class StudyTag(Base):
+    __tablename__ = "study_tags"
+    study_id: Mapped[str] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), primary_key=True)
+    tag: Mapped[str] = mapped_column(String(64), primary_key=True)
+    __table_args__ = (Index("ix_study_tags_tag", "tag", "study_id"),)
+
+
+class JobShare(Base):
+    __tablename__ = "job_shares"
+    job_id: Mapped[str] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"), primary_key=True)
+    __table_args__ = (Index("ix_job_shares_user", "user_id", "job_id"),)
+
+
+class StudyShare(Base):
+    __tablename__ = "study_shares"
+    study_id: Mapped[str] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), primary_key=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"), primary_key=True)
+    __table_args__ = (Index("ix_study_shares_user", "user_id", "study_id"),)
 
 
 class JobEvent(Base):

@@ -7,10 +7,14 @@ a reader sees a complete file or none.
 """
 from __future__ import annotations
 
+import collections
 import csv
 import io
+import json
 import math
 import pathlib
+import re
+import threading
 from dataclasses import dataclass
 from typing import Optional
 
@@ -123,3 +127,98 @@ def series_csv(series: dict[str, np.ndarray]) -> str:
     for i in range(n):
         w.writerow([repr(float(series[k][i])) if i < len(series[k]) else "" for k in names])
     return buf.getvalue()
+
+
+# ----------------------------------------------------------------------------- provenance (issue 29)
+
+_PROVENANCE_TEXT_BYTES = 1 << 20  # a worker's text attribute: the engine's are a few kB
+_provenance_lock = threading.Lock()
+_provenance_cache: "collections.OrderedDict[tuple, Optional[dict]]" = collections.OrderedDict()
+
+
+def _text_attr(f, name: str) -> Optional[str]:
+    """A string attribute of a worker's file, or None (missing, not text, or too long)."""
+    try:
+        if name not in f.attrs:
+            return None
+        aid = f.attrs.get_id(name)
+        if aid.shape not in ((), None) or aid.dtype.kind not in ("S", "O", "U"):
+            return None
+        if aid.get_storage_size() > _PROVENANCE_TEXT_BYTES:
+            return None
+        raw = f.attrs[name]
+    except (OSError, KeyError, TypeError, ValueError):
+        return None
+    if isinstance(raw, bytes):
+        raw = raw.decode("utf-8", "replace")
+    return raw if isinstance(raw, str) and len(raw) <= _PROVENANCE_TEXT_BYTES else None
+
+
+def read_provenance(path: pathlib.Path) -> Optional[dict]:
+    """How the run of this result.h5 went (the engine's attributes: engine_version,
+    build_info and its commit, wall_seconds, and the segments, one per attempt: worker,
+    host, instruction-set path, threads, steps), or None without a readable result. The
+    file is a worker's: opened as untrusted, text attributes bounded, the segments checked
+    to be JSON objects."""
+    from .content_hash import commit_of
+    try:
+        with untrusted_files.open_file(path) as f:
+            version, build = _text_attr(f, "engine_version"), _text_attr(f, "build_info")
+            out: dict = {"engine_version": version, "commit": commit_of(build or "") or None, "build_info": build,
+                         "wall_seconds": untrusted_files.read_scalar_attr(f, "wall_seconds"),
+                         "simd_path": _text_attr(f, "simd_path"), "host": _text_attr(f, "host"),
+                         "worker_id": _text_attr(f, "worker_id"), "segments": []}
+            threads = untrusted_files.read_scalar_attr(f, "threads")
+            out["threads"] = int(threads) if threads is not None and math.isfinite(threads) else None
+            raw = _text_attr(f, "provenance")
+    except untrusted_files.UntrustedFileError:
+        return None
+    if raw:
+        try:
+            segs = json.loads(raw).get("segments", [])
+        except (ValueError, AttributeError):
+            segs = []
+        out["segments"] = [s for s in segs if isinstance(s, dict)][:10000] if isinstance(segs, list) else []
+    return out
+
+
+def provenance(job_dir: pathlib.Path) -> Optional[dict]:
+    """read_provenance of the job's result.h5, cached per job by the file's identity (a
+    status poll costs one stat)."""
+    path = job_dir / "result.h5"
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    key = (str(path), st.st_ino, st.st_size, st.st_mtime_ns)
+    with _provenance_lock:
+        if key in _provenance_cache:
+            _provenance_cache.move_to_end(key)
+            return _provenance_cache[key]
+    value = read_provenance(path)
+    with _provenance_lock:
+        _provenance_cache[key] = value
+        while len(_provenance_cache) > 4096:
+            _provenance_cache.popitem(last=False)
+    return value
+
+
+# ----------------------------------------------------------------------------- result.xdmf (issue 29)
+
+_XDMF_H5 = re.compile(rb"(<DataItem\b[^>]*>)\s*([^<:]*):(/snapshots/[0-9]+/[A-Za-z_]+)\s*(</DataItem>)")
+XDMF_MAX_BYTES = 256 << 20
+
+
+def xdmf_for_download(path: pathlib.Path, h5_name: str = "result.h5") -> bytes:
+    """The engine's result.xdmf with each HDF5 reference rewritten to `h5_name:/snapshots/...`,
+    so that it opens next to a fetched result.h5 (ParaView, meshio, h5py). NoResult if it
+    is missing or is not the engine's (a worker's file: untrusted_files checked it on arrival)."""
+    try:
+        with open(path, "rb") as fh:
+            text = fh.read(XDMF_MAX_BYTES + 1)
+    except OSError as e:
+        raise NoResult(f"no result.xdmf: {e.strerror}") from None
+    if len(text) > XDMF_MAX_BYTES or not text.startswith(b"<?xml"):
+        raise NoResult("result.xdmf is not the engine's")
+    name = h5_name.encode()
+    return _XDMF_H5.sub(lambda m: m.group(1) + name + b":" + m.group(3) + m.group(4), text)

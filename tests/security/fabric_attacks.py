@@ -14,7 +14,9 @@ DROP_REASONS = ("bad_key", "undecodable", "wrong_engine", "bad_token", "not_runn
 
 
 def submit(c, job) -> str:
-    r = c.post("/v1/jobs", json={"job": job})
+    # rerun: these tests resubmit a job that has finished and need it to run again (issue 29:
+    # without it the finished one would be the answer, and nothing would reach a worker).
+    r = c.post("/v1/jobs", json={"job": job, "rerun": True})
     assert r.status_code == 201, r.text
     return r.json()["id"]
 

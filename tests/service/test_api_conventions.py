@@ -74,10 +74,15 @@ def test_created_answers_carry_location(app_client, tmp_path):
 def test_operation_ids_are_explicit_and_unique(app_client):
     spec = app_client.get("/openapi.json").json()
     ids = [op["operationId"] for ops in spec["paths"].values() for op in ops.values()]
-    assert len(ids) == len(set(ids)) == 33
+    # 33, and issue 29's seven: patch_job, get/put_job_sharing, get_job_result_xdmf, patch_study,
+    # get/put_study_sharing.
+    assert len(ids) == len(set(ids)) == 40
     for i in ids:  # FastAPI's generated ids look like create_job_v1_jobs_post
-        assert re.fullmatch(r"(get|list|create|cancel|delete|upload|continue|add)_[a-z_]+", i) and "_v1_" not in i, i
-    assert {"create_job", "get_job", "list_jobs", "get_job_plot", "create_study", "get_study_plot"} <= set(ids)
+        assert re.fullmatch(r"(get|list|create|cancel|delete|upload|continue|add|patch|put)_[a-z_]+", i) \
+            and "_v1_" not in i, i
+    assert {"create_job", "get_job", "list_jobs", "get_job_plot", "create_study", "get_study_plot", "patch_job",
+            "put_job_sharing", "get_job_sharing", "get_job_result_xdmf", "patch_study", "put_study_sharing",
+            "get_study_sharing"} <= set(ids)
 
 
 def test_every_operation_documents_problem_details(app_client):

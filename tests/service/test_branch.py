@@ -362,7 +362,10 @@ def test_a_branch_from_a_snapshot_time_runs(lab, beds):
     r = a.post("/v1/jobs", json={"job": branch_doc(br["id"], time={"duration": 0.01})})
     assert r.status_code == 201, r.text
     grand = r.json()
-    assert grand["lineage"]["parent"] == br["id"] and grand["job"]["insertion"] == {"kind": "hdf5", "from_job": br["id"]}
+    # `submitted`: the merged document as stored; `job` is it filled by the engine (issue 29).
+    assert grand["lineage"]["parent"] == br["id"] and grand["submitted"]["insertion"] == {"kind": "hdf5",
+                                                                                          "from_job": br["id"]}
+    assert grand["job"]["insertion"]["from_job"] == br["id"]
     assert grand["job"]["material"] == br["job"]["material"] and grand["job"]["time"]["duration"] == 0.01
     lab.wait_state(a, end)
     lab.wait_state(a, grand["id"])

@@ -24,7 +24,8 @@ def test_job_life_cycle_over_rest(app_client):
     assert j["id"].startswith("job-") and j["state"] == "queued" and j["owner"] == "local"
     assert j["particles"] == 48 and j["steps"] == 6000
     got = app_client.get(f"/v1/jobs/{j['id']}").json()
-    assert got["job"] == TINY_JOB and got["links"]["result"].endswith("/result.h5")
+    assert got["submitted"] == TINY_JOB and got["links"]["result"].endswith("/result.h5")
+    assert got["job"]["material"]["friction"] == 0.3  # the filled document (issue 29)
     for what in ("result.h5", "series", "series.csv", "plots/kinetic_energy.png", "recording.rrd"):
         assert app_client.get(f"/v1/jobs/{j['id']}/{what}").status_code == 404, what
     # the COR profile needs only the document
@@ -334,7 +335,7 @@ def test_running_job_of_an_engine_that_never_returns_is_requeued(app_factory, tm
 
 def test_migrations_reach_head(app_client):
     from frazil_service.migrations import current
-    assert current(app_client.app.state.ctx.db.engine) == "0005"  # 0005: the job_events table (issue 28)
+    assert current(app_client.app.state.ctx.db.engine) == "0006"  # issue 29 (tags, shares, hash), after 0007
 
 
 def test_series_and_plots_from_the_stream_record_never_the_checkpoint(app_client):

@@ -172,7 +172,7 @@ def test_worker_sigkill_resumes_on_another_worker(cluster):
     reference = submit(c, MID_JOB)
     cluster.wait_state(c, reference, timeout=120)
 
-    job_id = submit(c, MID_JOB)
+    job_id = submit(c, MID_JOB, rerun=True)  # the same job again (issue 29: else the reference answers)
     ck = cluster.data / "jobs" / job_id / "checkpoint.h5"
     assert wait_for(lambda: c.get(f"/v1/jobs/{job_id}").json()["state"] == "running" and ck.is_file(), 60)
     time.sleep(0.5)
@@ -200,7 +200,7 @@ def test_worker_sigkill_resumes_on_another_worker(cluster):
 def test_worker_sigterm_requeues_without_counting(cluster):
     c = cluster.client()
     cluster.add_worker("w1")
-    job_id = submit(c, MID_JOB)
+    job_id = submit(c, MID_JOB, rerun=True)  # the same job again (issue 29: else the reference answers)
     ck = cluster.data / "jobs" / job_id / "checkpoint.h5"
     assert wait_for(lambda: ck.is_file(), 60)
     cluster.workers["w1"].kill(signal.SIGTERM)

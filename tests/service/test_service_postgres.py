@@ -62,7 +62,7 @@ def test_postgres_queue_auth_and_restart(app_factory, pg_url, tmp_path):
 
     client, settings = app_factory(database_url=pg_url, data_dir=tmp_path / "pg1")
     ctx = client.app.state.ctx
-    assert current(ctx.db.engine) == "0005"  # 0005: the job_events table (issue 28)
+    assert current(ctx.db.engine) == "0006"  # issue 29 (tags, shares, hash), after 0007
     H = {"Authorization": f"Bearer {add_user(ctx.db, 'pgalice')}"}
     ids = [client.post("/v1/jobs", json={"job": TINY_JOB}, headers=H).json()["id"] for _ in range(12)]
     study = client.post("/v1/studies", json={"preset": "paper", "size": "tiny"}, headers=H).json()
@@ -93,3 +93,38 @@ def test_postgres_queue_auth_and_restart(app_factory, pg_url, tmp_path):
     c2, _ = app_factory(database_url=pg_url, data_dir=tmp_path / "pg2")
     assert c2.get(f"/v1/studies/{study['id']}", headers=H).json()["state"] == "finished"
     assert c2.get("/v1/jobs").status_code == 401
+
+
+def test_postgres_where_tags_and_shares_in_the_database(app_factory, pg_url, tmp_path):
+    """Issue 29 on PostgreSQL: `where` on the filled document finds a default that was never
+    submitted (friction 0.3), compares numbers as numbers and array elements; tags and
+    shares are the same SQL as on SQLite (sharing.py, record_query.py)."""
+    from frazil_service.auth import add_user
+
+    client, _ = app_factory(database_url=pg_url, data_dir=tmp_path / "pgw")
+    ctx = client.app.state.ctx
+    A = {"Authorization": f"Bearer {add_user(ctx.db, 'pgwalice')}"}
+    B = {"Authorization": f"Bearer {add_user(ctx.db, 'pgwbob')}"}
+    default = client.post("/v1/jobs", json={"job": TINY_JOB}, headers=A).json()["id"]
+    explicit = client.post("/v1/jobs", json={"job": {**TINY_JOB, "material": {"friction": 0.0}}}, headers=A).json()["id"]
+    wide = client.post("/v1/jobs", json={"job": {**TINY_JOB, "insertion": {"grid": [5, 4, 3], "base_height": 0.03}}},
+                       headers=A).json()["id"]
+
+    def ids(*where, headers=A, **params):
+        r = client.get("/v1/jobs", params={"where": list(where), **params}, headers=headers)
+        assert r.status_code == 200, r.text
+        return sorted(j["id"] for j in r.json()["items"])
+
+    assert ids("material.friction==0.3") == sorted([default, wide])       # never submitted: the default
+    assert ids("material.friction == 3e-1") == sorted([default, wide])
+    assert ids("material.friction<0.1") == [explicit]
+    assert ids("insertion.grid.0>=5") == [wide]
+    assert ids("restitution.model in constant,higa", "material.friction!=0") == sorted([default, wide])
+    r = client.get("/v1/jobs", params={"where": "material.colour==1"}, headers=A)
+    assert r.status_code == 422 and r.json()["field"] == "material.colour"
+    assert client.patch(f"/v1/jobs/{wide}", json={"tags": ["wide", "pg"]}, headers=A).status_code == 200
+    assert [j["id"] for j in client.get("/v1/jobs", params={"tag": ["pg", "wide"]}, headers=A).json()["items"]] == [wide]
+    assert ids("material.friction==0.3", headers=B, shared="true") == []
+    assert client.put(f"/v1/jobs/{wide}/sharing", json={"users": ["pgwbob"]}, headers=A).status_code == 200
+    assert ids("material.friction==0.3", headers=B, shared="true") == [wide]
+    assert ids("material.friction==0.3", headers=B) == []                  # without shared=true: bob's own only

@@ -24,7 +24,8 @@ def test_valid_examples_are_accepted(shared_client, path):
     r = shared_client.post("/v1/jobs", json={"job": doc})
     assert r.status_code == 201, r.text
     body = r.json()
-    assert body["state"] == "queued" and body["job"] == doc
+    # issue 29: `submitted` is the document as it came, `job` the engine's filled one
+    assert body["state"] == "queued" and body["submitted"] == doc and body["job"]["schema_version"] == 1
     assert body["particles"] > 0 and body["steps"] > 0
 
 

@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 
 from .. import crud, untrusted_files
 from ..auth import Principal
+from ..content_hash import content_hash, engine_commit
 from ..context import Context
 from ..errors import FieldError
 from ..models import Job
@@ -51,7 +52,15 @@ def analyse_all_or_422(ctx: Context, user: Principal, docs: list, loc_prefixes: 
         raise HTTPException(503, f"cannot check jobs now: {e}") from None
     for f, st in zip(facts, staged):
         f.lineage = st.lineage
+    hash_all(ctx, facts)
     return facts
+
+
+def hash_all(ctx: Context, facts: list[JobFacts]) -> None:
+    """Each job's content hash (issue 29): its filled document and the validator's commit."""
+    commit = engine_commit(ctx.settings.engine_command())
+    for f in facts:
+        f.content_hash = content_hash(f.full, commit)
 
 
 def analyse_or_422(ctx: Context, user: Principal, doc, loc_prefix: tuple) -> JobFacts:
@@ -64,10 +73,12 @@ def analyse_as_is(ctx: Context, doc, input_file=None) -> JobFacts:
     insertion; nothing is staged or merged again. JobDocumentError, or a 503."""
     settings = ctx.settings
     try:
-        return analyse_many([(doc, input_file)], str(settings.job_schema), settings.engine_command(),
-                            settings.worker_memory_bytes)[0]
+        facts = analyse_many([(doc, input_file)], str(settings.job_schema), settings.engine_command(),
+                             settings.worker_memory_bytes)
     except ValidatorUnavailable as e:
         raise HTTPException(503, f"cannot check jobs now: {e}") from None
+    hash_all(ctx, facts)
+    return facts[0]
 
 
 # ----------------------------------------------------------------------------- what a job costs

@@ -1,6 +1,7 @@
 """The API's typed dependencies (as the FastAPI full-stack template's app/api/deps.py):
 the service context and its parts, a database session, the current user; and the
-ownership checks every route of a job or study makes (another user's is a 404)."""
+access checks every route of a job or study makes (sharing.py decides: one the user may not
+read is a 404; a change to one only shared with them, a 403)."""
 from __future__ import annotations
 
 from typing import Iterator, Optional
@@ -10,12 +11,13 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 from typing_extensions import Annotated
 
-from .. import crud
+from .. import crud, sharing
 from ..auth import Principal
 from ..context import Context
 from ..db import Database
 from ..models import Job, Study
 from ..settings import Settings
+from ..sharing import Access
 
 bearer = HTTPBearer(auto_error=False, description="API token from `frazil-service users add NAME`.")
 
@@ -75,9 +77,24 @@ CurrentUser = Annotated[Principal, Depends(current_user)]
 
 
 def visible_job(s: Session, job_id: str, user: Principal) -> Job:
+    """A job this user may read (sharing.job_access): their own, one shared with them, any
+    for an admin; else 404, not 403: ids do not leak."""
     job = crud.visible_job(s, job_id, user)
     if job is None:
-        raise HTTPException(404, f"no job '{job_id}'")  # 404, not 403: ids do not leak
+        raise HTTPException(404, f"no job '{job_id}'")
+    return job
+
+
+def owned_job(s: Session, job_id: str, user: Principal, doing: str = "change it") -> Job:
+    """A job this user may change (cancel, delete, patch, share, continue into its study):
+    their own, or any for an admin. A job only shared with them is a 403 (they know it
+    exists), any other a 404."""
+    job = s.get(Job, job_id)
+    access = sharing.job_access(s, job, user)
+    if access == Access.NONE:
+        raise HTTPException(404, f"no job '{job_id}'")
+    if access < Access.OWNER:
+        raise HTTPException(403, f"job '{job_id}' is shared with you read-only: only its owner may {doing}")
     return job
 
 
@@ -85,4 +102,14 @@ def visible_study(s: Session, study_id: str, user: Principal) -> Study:
     st = crud.visible_study(s, study_id, user)
     if st is None:
         raise HTTPException(404, f"no study '{study_id}'")
+    return st
+
+
+def owned_study(s: Session, study_id: str, user: Principal, doing: str = "change it") -> Study:
+    st = s.get(Study, study_id)
+    access = sharing.study_access(s, st, user)
+    if access == Access.NONE:
+        raise HTTPException(404, f"no study '{study_id}'")
+    if access < Access.OWNER:
+        raise HTTPException(403, f"study '{study_id}' is shared with you read-only: only its owner may {doing}")
     return st

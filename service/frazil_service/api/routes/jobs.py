@@ -1,5 +1,6 @@
-"""/v1/jobs: submit, list, get, cancel, delete (the job itself); then its files: result,
-series, plots, recording. Queries are crud.py's, admission checks api/admission.py's."""
+"""/v1/jobs: submit, list, get, cancel, delete, tag and share (the job itself); then its
+files: result, series, plots, recording. Queries are crud.py's, admission checks
+api/admission.py's, who may do what sharing.py's (through deps.visible_job, owned_job)."""
 from __future__ import annotations
 
 import hashlib
@@ -13,7 +14,7 @@ from typing_extensions import Annotated
 from frazil_proto import diagnostics
 from frazil_proto.recording_index import RECORDING_NAME, complete_length, read_index
 
-from ... import crud, plots
+from ... import crud, plots, record_query, sharing
 from ... import queue as q
 from ...branch import ContinuationError, plan_continuation
 from ...crud import next_member_index
@@ -22,17 +23,19 @@ from ...events import BadEventId, JobCursor, JobEvents
 from ...file_snapshot import FileSnapshot
 from ...follow import JobFollow
 from ...job_files import STOP_WAIT_S, delete_job_files, placed_inputs
-from ...jobdoc import JobDocumentError, restitution_with_defaults
+from ...jobdoc import JobDocumentError, load_schema, restitution_with_defaults
 from ...models import Job, Study
 from ...plot_cache import cached_png
-from ...results import RESULT, NoResult, SeriesSource, series_csv, series_json, series_source
+from ...results import (RESULT, NoResult, SeriesSource, provenance, series_csv, series_json, series_source,
+                        xdmf_for_download)
 from ...schemas import (CLASSIC_PLOTS, ContinueCreate, JobCreate, JobDetail, JobPage, JobPublic, PlotName,
-                        RecordingState, SeriesFormat, SeriesOut, State, ts)
+                        RecordingState, RecordPatch, SeriesFormat, SeriesOut, Sharing, State, ts)
+from ...sharing import Access
 from ...settings import Settings
 from ...streams import slots_of
 from ...studies import job_name, member_id
 from ..admission import analyse_as_is, analyse_or_422, check_quota
-from ..deps import CtxDep, CurrentUser, DatabaseDep, SessionDep, SettingsDep, visible_job
+from ..deps import CtxDep, CurrentUser, DatabaseDep, SessionDep, SettingsDep, owned_job, visible_job
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -41,7 +44,7 @@ PNG = {"content": {"image/png": {}}, "description": "PNG image"}
 
 def job_links(job_id: str) -> dict[str, str]:
     base = f"/v1/jobs/{job_id}"
-    return {"self": base, "result": f"{base}/result.h5", "series": f"{base}/series",
+    return {"self": base, "result": f"{base}/result.h5", "xdmf": f"{base}/result.xdmf", "series": f"{base}/series",
             "series_csv": f"{base}/series.csv", "recording": f"{base}/recording.rrd", "impacts": f"{base}/impacts",
             "plots": f"{base}/plots/{{name}}.png",
             **{f"plot_{p}": f"{base}/plots/{p}.png" for p in (*CLASSIC_PLOTS, "impacts")}}
@@ -60,24 +63,56 @@ def recording_state(job_id: str, job_dir: pathlib.Path) -> Optional[RecordingSta
     return RecordingState(href=job_links(job_id)["recording"], final=final, bytes=length, **counts)
 
 
-def job_out(job: Job, owner: str, detail: bool = False, job_dir: Optional[pathlib.Path] = None):
+def job_out(job: Job, owner: str, detail: bool = False, job_dir: Optional[pathlib.Path] = None,
+            tags: Optional[list[str]] = None, share: Optional[dict] = None, fields: Optional[dict] = None):
+    """A job's answer. `tags`: its tags; `share`: who it is shared with (given to its owner
+    only); `fields`: the values a list's where= and field= asked for."""
     data = dict(
         id=job.id, name=job.name, owner=owner, study_id=job.study_id, label=job.label, state=job.state,
         priority=job.priority, progress=job.progress, eta_s=job.eta_s if job.eta_s is not None and job.eta_s >= 0 else None,
         engine_id=job.engine_id, attempt=job.attempt, lost=job.lost, message=job.message or "",
         particles=job.particles, steps=job.steps, created_at=ts(job.created_at), started_at=ts(job.started_at),
         finished_at=ts(job.finished_at), summary=job.summary, wall_seconds=job.wall_seconds,
-        lineage=job.lineage, links=job_links(job.id))
+        lineage=job.lineage, tags=tags or [], note=job.note or "", fields=fields, links=job_links(job.id))
     if detail:
-        return JobDetail(job=job.document, recording=recording_state(job.id, job_dir) if job_dir else None, **data)
+        # Issue 29: `job` is the filled document the engine validated (every default, the
+        # seed, schema_version), `submitted` the document as it came; rows older than
+        # migration 0003 got their filled document from the schema's defaults in 0006.
+        filled = job.filled_document if isinstance(job.filled_document, dict) else job.document
+        prov = provenance(job_dir) if job_dir is not None and job.state == q.FINISHED else None
+        return JobDetail(job=filled, submitted=job.document, content_hash=job.content_hash, provenance=prov,
+                         sharing=share, recording=recording_state(job.id, job_dir) if job_dir else None, **data)
     return JobPublic(**data)
 
 
+def detail_of(s, job: Job, user, settings: Settings) -> JobDetail:
+    """A job's detail as this user sees it (the sharing for its owner only)."""
+    owner = crud.owner_name(s, job.owner_id)
+    share = sharing.job_sharing(s, job) if sharing.job_access(s, job, user) == Access.OWNER else None
+    return job_out(job, owner, detail=True, job_dir=settings.job_dir(job.id), tags=crud.job_tags(s, [job.id])[job.id],
+                   share=share)
+
+
 @router.post("", operation_id="create_job", status_code=201, response_model=JobDetail, summary="Submit a job",
-             responses={422: {"description": "Invalid job document: detail[0].field names the field"},
+             description="201 with the new job; or 200 with a finished job you may read whose content hash "
+                         "(filled document and engine commit) equals this one's, and `Content-Location` naming "
+                         "it: nothing runs (`rerun: true` runs it anyway).",
+             responses={200: {"description": "The same job has already run: that job (Content-Location)"},
+                        422: {"description": "Invalid job document: detail[0].field names the field"},
                         429: {"description": "Quota exceeded"}, 413: {"description": "Request too large"}})
 def create_job(body: JobCreate, user: CurrentUser, response: Response, ctx: CtxDep):
     facts = analyse_or_422(ctx, user, body.job, ("body", "job"))
+    if not body.rerun:
+        # Issue 29: the same filled document on the same engine build gives the same bits
+        # (docs/engine.md), so a finished twin the user may read is the answer: nothing runs.
+        with ctx.db.read() as s:
+            twin = crud.finished_twin(s, user, facts.content_hash)
+            if twin is not None:
+                out = detail_of(s, twin, user, ctx.settings)
+                ctx.metrics.jobs_deduplicated.inc()
+                response.status_code = 200
+                response.headers["Content-Location"] = job_links(twin.id)["self"]
+                return out
     now = time.time()
     job_id = q.new_job_id()
     with ctx.db.write() as s:
@@ -108,7 +143,11 @@ def continue_job(job_id: str, body: ContinueCreate, user: CurrentUser, response:
         except ContinuationError as e:
             loc = ["path", "job_id"] if e.field == "job" else ["body", e.field]
             raise FieldError(422, f"{e.field}: {e.msg}", field=e.field, loc=loc, kind="continuation") from None
-        study_id, parent_label, parent_name = parent.study_id, parent.label, parent.name
+        # A job shared with this user continues into a job of their own, never into the
+        # owner's study (issue 29: a share is read-only).
+        owner = sharing.job_access(s, parent, user) == Access.OWNER
+        study_id = parent.study_id if owner else None
+        parent_label, parent_name = parent.label, parent.name
     try:
         facts = analyse_as_is(ctx, plan.document, plan.validation_input)
     except JobDocumentError as e:
@@ -140,16 +179,46 @@ def continue_job(job_id: str, body: ContinueCreate, user: CurrentUser, response:
     return job_out(job, user.name, detail=True)
 
 
-@router.get("", operation_id="list_jobs", response_model=JobPage, summary="List jobs (yours; an admin sees all)")
-def list_jobs(user: CurrentUser, s: SessionDep,
+@router.get("", operation_id="list_jobs", response_model=JobPage, summary="List jobs (yours; an admin sees all)",
+            description="`where=PATH OP VALUE` (OP: == != < <= > >=) or `where=PATH in V1,V2` on the filled "
+                        "document, repeatable (all must hold); `field=PATH` adds that value to each job's "
+                        "`fields`; `tag=T`: jobs with every such tag; `shared=true`: also the jobs shared with "
+                        "you. docs/service.md, \"Query the record\".",
+            responses={422: {"description": "A where= or field= naming no field of the job schema, or not an "
+                                            "expression: `field` names it"}})
+def list_jobs(user: CurrentUser, s: SessionDep, settings: SettingsDep,
               state: Annotated[Optional[list[State]], Query(description="Filter; repeat for several")] = None,
               owner: Annotated[Optional[str], Query(max_length=64)] = None,
               study: Annotated[Optional[str], Query(max_length=140)] = None,
+              where: Annotated[Optional[list[Annotated[str, Query(max_length=2000)]]],
+                               Query(max_length=32, description="PATH OP VALUE; repeat for several")] = None,
+              field: Annotated[Optional[list[Annotated[str, Query(max_length=200)]]],
+                               Query(max_length=64, description="PATH: its value in each job's fields")] = None,
+              tag: Annotated[Optional[list[Annotated[str, Query(max_length=64)]]],
+                             Query(max_length=32, description="Jobs with every one of these tags")] = None,
+              shared: Annotated[bool, Query(description="Also the jobs shared with you")] = False,
               limit: Annotated[int, Query(ge=1, le=1000)] = 50,
               offset: Annotated[int, Query(ge=0, le=10 ** 9)] = 0):
-    total, rows = crud.list_jobs(s, user, [st.value for st in state] if state else None, owner, study, limit, offset)
+    schema = load_schema(str(settings.job_schema))
+    try:
+        conds = record_query.conditions(where or [], schema)
+        columns = [record_query.check_path(schema, f)[0] for f in field or []]
+    except record_query.QueryError as e:
+        which = "where" if any(e.field in w for w in where or []) else "field"
+        raise FieldError(422, f"{which}: {e.msg}", field=e.field, loc=["query", which], kind="query") from None
+    total, rows = crud.list_jobs(s, user, [st.value for st in state] if state else None, owner, study, limit, offset,
+                                 where=record_query.where_clause(conds), tags=tag, shared=shared)
     names = crud.owner_names(s, [j.owner_id for j in rows])
-    items = [job_out(j, names.get(j.owner_id, "?")) for j in rows]
+    tags = crud.job_tags(s, [j.id for j in rows])
+    asked = [(c.path, c.parts) for c in conds] + [(f, p) for f, p in zip(field or [], columns)]
+
+    def fields_of(j: Job) -> Optional[dict]:
+        if not asked:
+            return None
+        doc = j.filled_document if isinstance(j.filled_document, dict) else j.document
+        return {path: record_query.value_at(doc, parts) for path, parts in asked}
+
+    items = [job_out(j, names.get(j.owner_id, "?"), tags=tags[j.id], fields=fields_of(j)) for j in rows]
     return JobPage(total=total, limit=limit, offset=offset, items=items)
 
 
@@ -165,9 +234,12 @@ async def get_job(job_id: str, user: CurrentUser, db: DatabaseDep, settings: Set
     # FastAPI's re-validation).
     with db.engine.connect() as conn:
         row = crud.job_row_with_owner(conn, job_id)
-    if row is None or (not user.is_admin and row.owner_id != user.id):
-        raise HTTPException(404, f"no job '{job_id}'")
-    out = job_out(row, row.owner_name, detail=True, job_dir=settings.job_dir(row.id))
+        access = sharing.job_access(conn, row, user)  # the owner's case costs no query
+        if access == Access.NONE:
+            raise HTTPException(404, f"no job '{job_id}'")
+        tags = crud.job_tags(conn, [job_id])[job_id]
+        share = sharing.job_sharing(conn, row) if access == Access.OWNER else None
+    out = job_out(row, row.owner_name, detail=True, job_dir=settings.job_dir(row.id), tags=tags, share=share)
     body = out.model_dump_json().encode()
     etag = '"' + hashlib.blake2b(body, digest_size=12).hexdigest() + '"'
     headers = {"ETag": etag, "Cache-Control": "no-cache"}
@@ -186,13 +258,12 @@ def etag_matches(if_none_match: str, etag: str) -> bool:
              responses={409: {"description": "The job has already ended"}})
 def cancel_job(job_id: str, user: CurrentUser, ctx: CtxDep):
     with ctx.db.write() as s:
-        job = visible_job(s, job_id, user)
+        job = owned_job(s, job_id, user, "cancel it")
         if job.state in q.TERMINAL:
             raise HTTPException(409, f"job {job_id} is already {job.state}")
         tell = job.state == q.RUNNING  # a running job's engine must be told
         q.transition(job, q.CANCELLED, message=f"cancelled by {user.name}")
-        owner = crud.owner_name(s, job.owner_id)
-        out = job_out(job, owner, detail=True, job_dir=ctx.settings.job_dir(job.id))
+        out = detail_of(s, job, user, ctx.settings)
     if tell and ctx.dispatcher is not None:
         ctx.dispatcher.cancel(job_id, f"cancelled by {user.name}")
     return out
@@ -209,7 +280,7 @@ def delete_job(job_id: str, user: CurrentUser, ctx: CtxDep):
     # engine's last status (job_files.EngineStops), at most STOP_WAIT_S.
     holder = None
     with ctx.db.write() as s:
-        job = visible_job(s, job_id, user)
+        job = owned_job(s, job_id, user, "delete it")
         running = job.state == q.RUNNING
         stopping = (job.state == q.CANCELLED and job.engine_id and job.assignment_token
                     and time.time() - (job.updated_at or 0) < STOP_WAIT_S)
@@ -237,6 +308,45 @@ def delete_job(job_id: str, user: CurrentUser, ctx: CtxDep):
     return Response(status_code=204)
 
 
+@router.patch("/{job_id}", operation_id="patch_job", response_model=JobDetail,
+              summary="Set a job's tags and note (owner only; what is given replaces what was)",
+              responses={403: {"description": "The job is only shared with you"}, 404: {"description": "No such job"}})
+def patch_job(job_id: str, body: RecordPatch, user: CurrentUser, ctx: CtxDep):
+    with ctx.db.write() as s:
+        job = owned_job(s, job_id, user, "tag it or change its note")
+        if body.tags is not None:
+            crud.set_job_tags(s, job_id, body.tags)
+        if body.note is not None:
+            job.note = body.note
+        s.flush()
+        return detail_of(s, job, user, ctx.settings)
+
+
+@router.get("/{job_id}/sharing", operation_id="get_job_sharing", response_model=Sharing,
+            summary="Who the job is shared with, read-only (owner only)",
+            responses={403: {"description": "The job is only shared with you"}})
+def get_job_sharing(job_id: str, user: CurrentUser, s: SessionDep):
+    return Sharing(**sharing.job_sharing(s, owned_job(s, job_id, user, "see who it is shared with")))
+
+
+@router.put("/{job_id}/sharing", operation_id="put_job_sharing", response_model=Sharing,
+            summary="Share the job read-only with named users or everyone (replaces; owner only)",
+            description="Those it is shared with may see, fetch, plot, follow, branch and rerun it; never "
+                        "cancel, delete, patch or re-share it. Takes effect at the next request.",
+            responses={403: {"description": "The job is only shared with you"},
+                       422: {"description": "A user name that is not a user of this server (field names it)"}})
+def put_job_sharing(job_id: str, body: Sharing, user: CurrentUser, ctx: CtxDep):
+    with ctx.db.write() as s:
+        job = owned_job(s, job_id, user, "share it")
+        try:
+            sharing.set_job_sharing(s, job, body.users, body.everyone)
+        except sharing.UnknownUser as e:
+            raise FieldError(422, f"users[{e.index}]: no user {e.name!r} on this server", field=f"users[{e.index}]",
+                             loc=["body", "users", e.index], kind="unknown_user") from None
+        s.flush()
+        return Sharing(**sharing.job_sharing(s, job))
+
+
 # ----------------------------------------------------------------------------- results
 
 # Each route of a job's files reads its row once (SessionDep, closed before the answer is
@@ -254,6 +364,22 @@ def download_result(job_id: str, user: CurrentUser, s: SessionDep, settings: Set
         return FileSnapshot(path, media_type="application/x-hdf5", filename=f"{job_id}.h5")
     except (FileNotFoundError, IsADirectoryError):
         raise HTTPException(404, f"no result for job {job_id} (state {job.state})") from None
+
+
+@router.get("/{job_id}/result.xdmf", operation_id="get_job_result_xdmf",
+            summary="The XDMF index of result.h5's snapshots, its paths naming result.h5 (ParaView: open it next "
+                    "to the fetched result.h5)",
+            response_class=Response, responses={200: {"content": {"application/xml": {}}}})
+def download_xdmf(job_id: str, user: CurrentUser, s: SessionDep, settings: SettingsDep):
+    job = visible_job(s, job_id, user)
+    if job.state != q.FINISHED:
+        raise HTTPException(404, f"no result for job {job_id} (state {job.state})")
+    try:
+        body = xdmf_for_download(settings.job_dir(job_id) / "result.xdmf", "result.h5")
+    except NoResult as e:
+        raise HTTPException(404, f"job {job_id}: {e}") from None
+    return Response(body, media_type="application/xml",
+                    headers={"Content-Disposition": f'attachment; filename="{job_id}.xdmf"'})
 
 
 def _series_source(job: Job, settings: Settings) -> SeriesSource:

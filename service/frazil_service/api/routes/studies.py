@@ -1,5 +1,6 @@
 """/v1/studies: parameter studies (base job x sweep axes), presets, status, comparison
-plots and the summary table."""
+plots and the summary table; tags, notes and sharing (who may do what: sharing.py, through
+deps.visible_study and owned_study)."""
 from __future__ import annotations
 
 import csv
@@ -16,7 +17,7 @@ from typing_extensions import Annotated
 
 from frazil_proto.recording_index import RECORDING_NAME
 
-from ... import crud, plots
+from ... import crud, plots, sharing, twins
 from ... import queue as q
 from ... import studies as st
 from ...errors import FieldError
@@ -27,11 +28,13 @@ from ...jobdoc import restitution_with_defaults
 from ...models import Job, Study
 from ...plot_cache import cached_png
 from ...results import NoResult, series_source
-from ...schemas import (CLASSIC_PLOTS, PlotName, Preset, SeriesFormat, StudyCreate, StudyDetail, StudyMember,
-                        StudyMembersAdd, StudyPage, StudyPublic, StudySummary, SummaryRow, ts)
+from ...schemas import (CLASSIC_PLOTS, PlotName, Preset, RecordPatch, SeriesFormat, Sharing, StudyCreate,
+                        StudyDetail, StudyMember, StudyMembersAdd, StudyPage, StudyPublic, StudySummary, SummaryRow,
+                        ts)
+from ...sharing import Access
 from ...streams import slots_of
 from ..admission import analyse_all_or_422, check_quota
-from ..deps import CtxDep, CurrentUser, SessionDep, SettingsDep, visible_study
+from ..deps import CtxDep, CurrentUser, SessionDep, SettingsDep, owned_study, visible_study
 
 router = APIRouter(prefix="/v1/studies", tags=["studies"])
 PNG = {"content": {"image/png": {}}, "description": "PNG image"}
@@ -45,17 +48,43 @@ def study_links(study_id: str) -> dict[str, str]:
             **{f"plot_{p}": f"{base}/plots/{p}.png" for p in CLASSIC_PLOTS}}
 
 
-def _study_out(study: Study, owner: str, members: list[Job], detail: bool = False):
+def _study_out(study: Study, owner: str, members: list[Job], detail: bool = False,
+               tags: Optional[list[str]] = None, share: Optional[dict] = None):
     counts = Counter(j.state for j in members)
     progress = sum(1.0 if j.state == q.FINISHED else (j.progress or 0.0) for j in members) / max(len(members), 1)
     data = dict(id=study.id, name=study.name, owner=owner, preset=study.preset, size=study.size,
                 state=st.study_state(dict(counts)), progress=progress, counts={k: counts.get(k, 0) for k in q.STATES},
-                jobs=len(members), created_at=ts(study.created_at), links=study_links(study.id))
+                jobs=len(members), created_at=ts(study.created_at), tags=tags or [], note=study.note or "",
+                links=study_links(study.id))
     if detail:
-        return StudyDetail(spec=study.spec, members=[StudyMember(id=j.id, label=j.label, state=j.state,
-                                                                 progress=j.progress, engine_id=j.engine_id)
-                                                     for j in members], **data)
+        return StudyDetail(spec=study.spec, sharing=share,
+                           members=[StudyMember(id=j.id, label=j.label, state=j.state, progress=j.progress,
+                                                eta_s=j.eta_s if j.eta_s is not None and j.eta_s >= 0 else None,
+                                                engine_id=j.engine_id)
+                                    for j in members], **data)
     return StudyPublic(**data)
+
+
+def study_detail(s, study: Study, user, members: Optional[list[Job]] = None) -> StudyDetail:
+    """A study's detail as this user sees it (the sharing for its owner only)."""
+    share = sharing.study_sharing(s, study) if sharing.study_access(s, study, user) == Access.OWNER else None
+    return _study_out(study, crud.owner_name(s, study.owner_id),
+                      crud.study_members(s, study.id) if members is None else members, detail=True,
+                      tags=crud.study_tags(s, [study.id])[study.id], share=share)
+
+
+def _twins(ctx, user, facts, rerun: bool) -> dict[int, Job]:
+    """Member index -> the finished job of the same content hash the user may read, for
+    the members that need not run (issue 29; none with rerun)."""
+    if rerun:
+        return {}
+    out = {}
+    with ctx.db.read() as s:
+        for k, f in enumerate(facts):
+            twin = crud.finished_twin(s, user, f.content_hash)
+            if twin is not None:
+                out[k] = twin
+    return out
 
 
 def member_styles(spec: dict, members: list[Job]) -> dict[str, dict]:
@@ -109,27 +138,33 @@ def create_study(body: StudyCreate, user: CurrentUser, response: Response, ctx: 
         raise RequestValidationError([{"type": "study", "loc": tuple(e.loc), "msg": e.msg, "input": None}]) from None
     facts = analyse_all_or_422(ctx, user, [m.document for m in members],
                                [("body", "members", m.index) for m in members])
+    same = _twins(ctx, user, facts, body.rerun)
     now = time.time()
     study_id = q.new_study_id()
     with ctx.db.write() as s:
-        check_quota(s, user, ctx.settings, facts)
+        check_quota(s, user, ctx.settings, [f for k, f in enumerate(facts) if k not in same])
         study = Study(id=study_id, owner_id=user.id, name=name[:200], preset=body.preset, size=size, spec=spec,
-                      created_at=now)
+                      created_at=now, note="", shared_everyone=False)
         s.add(study)
         s.flush()
-        jobs = []
-        for m, f in zip(members, facts):
+        jobs, adopted = [], []
+        for k, (m, f) in enumerate(zip(members, facts)):
             # Tiny creation-time offsets keep the members in index order in the FIFO.
             job = crud.new_job(user, f, body.priority, now + m.index * 1e-6,
                           job_id=st.member_id(study_id, m.index, len(members)), study_id=study_id, index=m.index,
                           label=m.label, name=st.job_name(name, m.label))
+            if k in same:
+                twins.adopt(job, same[k], now)
+                adopted.append((job, same[k]))
             jobs.append(job)
-        with placed_inputs(ctx.settings, [(j.id, f) for j, f in zip(jobs, facts)]):
+        with placed_inputs(ctx.settings, [(j.id, f) for k, (j, f) in enumerate(zip(jobs, facts)) if k not in same]):
             s.add_all(jobs)
             s.flush()
-    ctx.metrics.jobs_submitted.inc(len(jobs))
+        twins.finish_adopted(s, adopted, ctx.settings)
+        ctx.metrics.jobs_deduplicated.inc(len(adopted))
+    ctx.metrics.jobs_submitted.inc(len(jobs) - len(adopted))
     response.headers["Location"] = study_links(study_id)["self"]
-    return _study_out(study, user.name, jobs, detail=True)
+    return _study_out(study, user.name, jobs, detail=True, share={"users": [], "everyone": False})
 
 
 @router.post("/{study_id}/members", operation_id="add_study_members", status_code=201, response_model=StudyDetail,
@@ -139,7 +174,7 @@ def create_study(body: StudyCreate, user: CurrentUser, response: Response, ctx: 
                         429: {"description": "Quota exceeded"}})
 def add_study_members(study_id: str, body: StudyMembersAdd, user: CurrentUser, response: Response, ctx: CtxDep):
     with ctx.db.read() as s:
-        study = visible_study(s, study_id, user)
+        study = owned_study(s, study_id, user, "add members to it")
         have = len(crud.study_members(s, study_id))
     if have + len(body.members) > ctx.settings.max_study_jobs:
         raise RequestValidationError([{"type": "study", "loc": ("body", "members"), "input": None,
@@ -147,55 +182,104 @@ def add_study_members(study_id: str, body: StudyMembersAdd, user: CurrentUser, r
                                               f"{ctx.settings.max_study_jobs}"}])
     facts = analyse_all_or_422(ctx, user, [m.job for m in body.members],
                                [("body", "members", k, "job") for k in range(len(body.members))])
+    same = _twins(ctx, user, facts, body.rerun)
     now = time.time()
     with ctx.db.write() as s:
-        study = visible_study(s, study_id, user)  # again: it may have gone meanwhile
-        check_quota(s, user, ctx.settings, facts)
+        study = owned_study(s, study_id, user, "add members to it")  # again: it may have gone meanwhile
+        check_quota(s, user, ctx.settings, [f for k, f in enumerate(facts) if k not in same])
         first = crud.next_member_index(s, study_id)
-        jobs = []
+        jobs, adopted = [], []
         for k, (m, f) in enumerate(zip(body.members, facts)):
             index = first + k
             # After every member there already: the FIFO keeps them in index order too.
-            jobs.append(crud.new_job(user, f, body.priority, now + k * 1e-6,
-                                     job_id=st.member_id(study_id, index, index + 1), study_id=study_id,
-                                     index=index, label=m.label, name=st.job_name(study.name, m.label)))
-        with placed_inputs(ctx.settings, [(j.id, f) for j, f in zip(jobs, facts)]):
+            job = crud.new_job(user, f, body.priority, now + k * 1e-6,
+                               job_id=st.member_id(study_id, index, index + 1), study_id=study_id,
+                               index=index, label=m.label, name=st.job_name(study.name, m.label))
+            if k in same:
+                twins.adopt(job, same[k], now)
+                adopted.append((job, same[k]))
+            jobs.append(job)
+        with placed_inputs(ctx.settings, [(j.id, f) for k, (j, f) in enumerate(zip(jobs, facts)) if k not in same]):
             s.add_all(jobs)
             s.flush()
-        out = _study_out(study, crud.owner_name(s, study.owner_id), crud.study_members(s, study_id), detail=True)
-    ctx.metrics.jobs_submitted.inc(len(jobs))
+        twins.finish_adopted(s, adopted, ctx.settings)
+        ctx.metrics.jobs_deduplicated.inc(len(adopted))
+        out = study_detail(s, study, user)
+    ctx.metrics.jobs_submitted.inc(len(jobs) - len(adopted))
     response.headers["Location"] = study_links(study_id)["self"]
     return out
 
 
 @router.get("", operation_id="list_studies", response_model=StudyPage, summary="List studies (yours; an admin sees all)")
 def list_studies(user: CurrentUser, s: SessionDep,
+                 tag: Annotated[Optional[list[Annotated[str, Query(max_length=64)]]],
+                                Query(max_length=32, description="Studies with every one of these tags")] = None,
+                 shared: Annotated[bool, Query(description="Also the studies shared with you")] = False,
                  limit: Annotated[int, Query(ge=1, le=500)] = 50,
                  offset: Annotated[int, Query(ge=0, le=10 ** 9)] = 0):
-    total, rows = crud.list_studies(s, user, limit, offset)
+    total, rows = crud.list_studies(s, user, limit, offset, tags=tag, shared=shared)
     names = crud.owner_names(s, [r.owner_id for r in rows])
-    items = [_study_out(r, names.get(r.owner_id, "?"), crud.study_members(s, r.id)) for r in rows]
+    tags = crud.study_tags(s, [r.id for r in rows])
+    items = [_study_out(r, names.get(r.owner_id, "?"), crud.study_members(s, r.id), tags=tags[r.id]) for r in rows]
     return StudyPage(total=total, limit=limit, offset=offset, items=items)
 
 
 @router.get("/{study_id}", operation_id="get_study", response_model=StudyDetail, summary="Study status and its member jobs")
 def get_study(study_id: str, user: CurrentUser, s: SessionDep):
-    study = visible_study(s, study_id, user)
-    return _study_out(study, crud.owner_name(s, study.owner_id), crud.study_members(s, study_id), detail=True)
+    return study_detail(s, visible_study(s, study_id, user), user)
+
+
+@router.patch("/{study_id}", operation_id="patch_study", response_model=StudyDetail,
+              summary="Set a study's tags and note (owner only; what is given replaces what was)",
+              responses={403: {"description": "The study is only shared with you"}})
+def patch_study(study_id: str, body: RecordPatch, user: CurrentUser, ctx: CtxDep):
+    with ctx.db.write() as s:
+        study = owned_study(s, study_id, user, "tag it or change its note")
+        if body.tags is not None:
+            crud.set_study_tags(s, study_id, body.tags)
+        if body.note is not None:
+            study.note = body.note
+        s.flush()
+        return study_detail(s, study, user)
+
+
+@router.get("/{study_id}/sharing", operation_id="get_study_sharing", response_model=Sharing,
+            summary="Who the study is shared with, read-only (owner only)",
+            responses={403: {"description": "The study is only shared with you"}})
+def get_study_sharing(study_id: str, user: CurrentUser, s: SessionDep):
+    return Sharing(**sharing.study_sharing(s, owned_study(s, study_id, user, "see who it is shared with")))
+
+
+@router.put("/{study_id}/sharing", operation_id="put_study_sharing", response_model=Sharing,
+            summary="Share the study and its members read-only with named users or everyone (replaces; owner only)",
+            description="Those it is shared with may read the study and its members (as a shared job), never "
+                        "anything else of the owner's; never cancel, delete, patch, re-share or add members.",
+            responses={403: {"description": "The study is only shared with you"},
+                       422: {"description": "A user name that is not a user of this server (field names it)"}})
+def put_study_sharing(study_id: str, body: Sharing, user: CurrentUser, ctx: CtxDep):
+    with ctx.db.write() as s:
+        study = owned_study(s, study_id, user, "share it")
+        try:
+            sharing.set_study_sharing(s, study, body.users, body.everyone)
+        except sharing.UnknownUser as e:
+            raise FieldError(422, f"users[{e.index}]: no user {e.name!r} on this server", field=f"users[{e.index}]",
+                             loc=["body", "users", e.index], kind="unknown_user") from None
+        s.flush()
+        return Sharing(**sharing.study_sharing(s, study))
 
 
 @router.post("/{study_id}/cancel", operation_id="cancel_study", response_model=StudyDetail, summary="Cancel every queued or running member")
 def cancel_study(study_id: str, user: CurrentUser, ctx: CtxDep):
     tell = []
     with ctx.db.write() as s:
-        study = visible_study(s, study_id, user)
+        study = owned_study(s, study_id, user, "cancel it")
         members = crud.study_members(s, study_id)
         for job in members:
             if job.state in q.ACTIVE:
                 if job.state == q.RUNNING:
                     tell.append(job.id)
                 q.transition(job, q.CANCELLED, message=f"study cancelled by {user.name}")
-        out = _study_out(study, crud.owner_name(s, study.owner_id), members, detail=True)
+        out = study_detail(s, study, user, members)
     if ctx.dispatcher is not None:
         for job_id in tell:
             ctx.dispatcher.cancel(job_id, f"study cancelled by {user.name}")
@@ -205,7 +289,7 @@ def cancel_study(study_id: str, user: CurrentUser, ctx: CtxDep):
 @router.delete("/{study_id}", operation_id="delete_study", status_code=204, summary="Delete a study, its jobs and their files")
 def delete_study(study_id: str, user: CurrentUser, ctx: CtxDep):
     with ctx.db.write() as s:
-        study = visible_study(s, study_id, user)
+        study = owned_study(s, study_id, user, "delete it")
         members = crud.study_members(s, study_id)
         tell = [(j.id, j.engine_id or "", j.assignment_token or "", j.control_token or "")
                 for j in members if j.state == q.RUNNING]
@@ -233,18 +317,20 @@ def delete_study(study_id: str, user: CurrentUser, ctx: CtxDep):
             responses={200: {"content": {"text/csv": {}}}})
 def study_summary(study_id: str, user: CurrentUser, s: SessionDep, format: SeriesFormat = SeriesFormat.json):
     study = visible_study(s, study_id, user)
-    rows = [st.summary_row(j) for j in crud.study_members(s, study_id)]
+    members = crud.study_members(s, study_id)
+    axes = st.axis_columns(study.spec)
+    rows = [{**st.summary_row(j), **st.axis_values(j, axes)} for j in members]
     name = study.name
     if format == SeriesFormat.csv:
         buf = io.StringIO()
-        cols = list(SummaryRow.model_fields)
+        cols = [*SummaryRow.model_fields, *axes]
         w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
         w.writeheader()
         for r in rows:
             w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in cols})
         return Response(buf.getvalue(), media_type="text/csv",
                         headers={"Content-Disposition": f'attachment; filename="{study_id}-summary.csv"'})
-    return StudySummary(study_id=study_id, name=name, rows=[SummaryRow(**r) for r in rows])
+    return StudySummary(study_id=study_id, name=name, axes=axes, rows=[SummaryRow(**r) for r in rows])
 
 
 @router.get("/{study_id}/plots/{name}.png", operation_id="get_study_plot", response_class=Response, responses={200: PNG},
