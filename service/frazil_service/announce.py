@@ -12,8 +12,9 @@ recorder's list of the jobs it may record. Runs on a Zenoh thread: one indexed r
 Two more queryables below it carry what a recorder off the server needs (issue 28), so
 that a recorder reads nothing of the server's DATA:
 
-- `frazil/v1/announce/jobs/{id}/document`: `{"job_id", "document"}`, the job's filled
-  document (every default in: the cameras, the COR profile and the domain need them).
+- `frazil/v1/announce/jobs/{id}/document`: `{"job_id", "document", "restitution"}`, the
+  job's filled document (every default in: the cameras and the domain need them) and the
+  engine's restitution profiles and labels (restitution.py), which the COR profile draws.
 - `frazil/v1/announce/jobs/{id}/snapshots`: `{"job_id", "state", "ready", "steps",
   "times"}`, the snapshots of the job's result.h5 (ready: the job is finished and its
   result is here; a worker's files may still be in transfer after its Finished status);
@@ -39,7 +40,7 @@ from sqlalchemy import select
 from frazil_proto import announce, codec, keys
 
 from . import queue as q
-from . import untrusted_files
+from . import restitution, untrusted_files
 from .branch import filled_document, snapshot_times
 from .packings import snapshot_state
 from .db import Database
@@ -141,7 +142,10 @@ def _declare_job_files(session, db: Database, settings) -> list:
             if job is None:
                 query.reply_err(f"no job {job_id}".encode())
                 return
-            payload = json.dumps({"job_id": job_id, "document": filled_document(settings, job)}).encode()
+            # The engine's restitution profiles and labels ride along: the recorder has no
+            # engine, and draws e(v0) as the engine sampled it (issue 30).
+            payload = json.dumps({"job_id": job_id, "document": filled_document(settings, job),
+                                  "restitution": restitution.of_job(settings, job)}).encode()
         except Exception:  # noqa: BLE001  (never let it reach Zenoh's thread)
             log.exception("document query for %s", job_id)
             query.reply_err(b"service error")

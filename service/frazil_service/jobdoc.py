@@ -1,5 +1,5 @@
 """The job document: validation against proto/job.schema.json, the engine's checks,
-defaults, cost (particles x steps) and the restitution profile e(v0).
+defaults, cost (particles x steps); the restitution profile e(v0) is the engine's.
 
 Validation is the schema itself (jsonschema, draft 7), so the service accepts exactly the
 documents the schema accepts, followed by the checks the engine makes before it runs,
@@ -20,8 +20,6 @@ from dataclasses import dataclass
 from typing import Any, Optional
 
 import jsonschema
-import numpy as np
-from frazil_proto import restitution
 
 
 class JobDocumentError(ValueError):
@@ -169,10 +167,6 @@ def with_defaults(doc: dict, schema_path: str) -> dict:
     return out
 
 
-def restitution_with_defaults(model: dict, schema_path: str) -> dict:
-    return with_defaults({"restitution": model}, schema_path)["restitution"]
-
-
 # ----------------------------------------------------------------------------- the engine's checks
 
 @dataclass
@@ -190,6 +184,8 @@ class JobFacts:
     # The neighbour-search grid's cells, as the engine's cost estimate counts them: a
     # step's time follows them too (issue 27, finding 13).
     cells: float = 0.0
+    # The engine's restitution profiles and labels (engine_restitution has the format).
+    restitution: Optional[dict] = None
     # sha256 of the canonical filled document and the engine commit (content_hash.py; set
     # by the admission): the dedup key of issue 29.
     content_hash: Optional[str] = None
@@ -271,7 +267,7 @@ def analyse_many(items: list[tuple[dict, Optional[pathlib.Path]]], schema_path: 
             e.index = k
             raise e
         facts.append(JobFacts(document=doc, full=v["job"], particles=int(v["particles"]), steps=int(v["steps"]),
-                              input_file=path, cells=verdict_cells(v)))
+                              input_file=path, cells=verdict_cells(v), restitution=v.get("restitution")))
     return facts
 
 
@@ -282,16 +278,24 @@ def analyse(doc: Any, schema_path: str, engine_bin: str, worker_memory_bytes: in
 
 
 # ----------------------------------------------------------------------------- restitution profile
+# The engine is the only implementation of e(v0) (issue 30): its validator reports each
+# job's profiles and labels ({"pair": {model, label, speeds, e}, "wall": ... where the walls'
+# model differs}), stored with the job at admission (Job.restitution, migration 0007) and
+# drawn and quoted from there, never recomputed here.
 
-def cor_profile(model: dict, v0) -> np.ndarray:
-    """e(v0) of a restitution model, floors included (frazil_proto.restitution, shared with the viewer)."""
-    return restitution.restitution(model, v0)
+def engine_restitution(doc: dict, engine_bin: str, timeout_s: float = 60.0) -> dict:
+    """The restitution profiles of a filled job document, from `frazil-engine restitution`
+    (for jobs admitted before migration 0007, which stored none)."""
+    try:
+        r = subprocess.run([engine_bin, "restitution", "-"], input=json.dumps(doc), capture_output=True, text=True,
+                           timeout=timeout_s)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        raise ValidatorUnavailable(f"cannot run the engine {engine_bin}: {e}") from None
+    if r.returncode != 0:
+        raise ValidatorUnavailable(f"the engine gave no restitution profile (rc {r.returncode}): {r.stderr.strip()[-500:]}")
+    return json.loads(r.stdout)
 
 
-def restitution_label(model: dict) -> str:
-    kind = model["model"]
-    if kind == "constant":
-        return f"e = {model['e']:g}"
-    if kind == "higa":
-        return f"Higa e_max {model['e_max']:g}, v_c {model['v_c']:g} m/s"
-    return f"table ({len(model['points'])} points)"
+def wall_profile(profiles: dict) -> dict:
+    """The walls' profile: the pairs' where the walls take the particles' model."""
+    return profiles.get("wall") or profiles["pair"]

@@ -22,7 +22,6 @@ from frazil_proto import diagnostics  # noqa: E402
 from frazil_proto import impacts as impact_bins  # noqa: E402
 
 from .impacts import phases  # noqa: E402
-from .jobdoc import cor_profile, restitution_label  # noqa: E402
 
 TITLES = {
     "kinetic_energy": ("kinetic energy", "J"),
@@ -101,20 +100,21 @@ def series_plot(name: str, members: Iterable[tuple[str, dict]], title: Optional[
 
 
 def cor_plot(members: Iterable[tuple[str, dict, Optional[dict]]], title: Optional[str] = None) -> bytes:
-    """members: (label, particle restitution model, wall model or None if the same)."""
-    v = np.logspace(-2, 1, 400)
+    """members: (label, the pairs' profile, the walls' or None if the same); a profile is the
+    engine's {"model", "label", "speeds", "e"} (jobdoc.py, "restitution profile"): e(v0) is
+    drawn as the engine sampled it, never recomputed here (issue 30)."""
     with _lock:
         fig, ax = _new(title or TITLES["cor_profile"][0])
         seen = set()
-        for label, model, wall in members:
-            key = repr(model)
+        for label, pair, wall in members:
+            key = (pair["label"], tuple(pair["e"]))
             if key in seen and wall is None:
                 continue  # study members differing only in friction share one profile
             seen.add(key)
-            line, = ax.plot(v, cor_profile(model, v), label=f"{label}" if label else restitution_label(model))
-            if wall is not None and wall != model:
-                ax.plot(v, cor_profile(wall, v), linestyle="--", color=line.get_color(),
-                        label=f"{label} (wall)" if label else "wall")
+            line, = ax.plot(pair["speeds"], pair["e"], label=label or pair["label"])
+            if wall is not None and wall != pair:
+                ax.plot(wall["speeds"], wall["e"], linestyle="--", color=line.get_color(),
+                        label=f"{label} (wall)" if label else f"wall: {wall['label']}")
         ax.set_xscale("log")
         ax.set_ylim(0, 1.02)
         ax.set_xlabel("normal impact speed v0 (m/s)")

@@ -9,9 +9,8 @@ from __future__ import annotations
 import copy
 import itertools
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
-from .jobdoc import restitution_label
 
 PAPER_RESTITUTION = [
     {"model": "constant", "e": 0.9},
@@ -79,16 +78,20 @@ def deep_merge(base: dict, over: dict) -> dict:
     return out
 
 
-def value_label(field: str, value: Any) -> str:
+def value_label(field: str, value: Any, model_label: Optional[str] = None) -> str:
     if isinstance(value, dict) and "model" in value and field.endswith("restitution"):
-        return restitution_label(value)
+        # The engine's label of the model (issue 30: it describes itself); its name until
+        # the engine has seen it.
+        return model_label or str(value["model"])
     if isinstance(value, float):
         return f"{value:g}"
     return str(value) if not isinstance(value, (dict, list)) else str(value)[:60]
 
 
-def expand(base: dict, axes: list[dict]) -> list[Member]:
-    """axes: [{"field": str, "values": [...], "labels": optional [...]}]."""
+def expand(base: dict, axes: list[dict],
+           model_label: Optional[Callable[[int, str], Optional[str]]] = None) -> list[Member]:
+    """axes: [{"field": str, "values": [...], "labels": optional [...]}]. model_label(member
+    index, field): the engine's label of the restitution model that member's axis sets."""
     if not axes:
         return [Member(0, "base", copy.deepcopy(base))]
     for i, ax in enumerate(axes):
@@ -104,7 +107,8 @@ def expand(base: dict, axes: list[dict]) -> list[Member]:
             set_field(doc, ax["field"], value)
             labels = ax.get("labels")
             short = ax["field"].rsplit(".", 1)[-1]
-            lab = labels[k] if labels else value_label(ax["field"], value)
+            lab = labels[k] if labels else value_label(ax["field"], value,
+                                                       model_label(idx, ax["field"]) if model_label else None)
             parts.append(lab if short == "restitution" and not labels else f"{short} {lab}")
         members.append(Member(idx, ", ".join(parts), doc))
     return members

@@ -79,9 +79,10 @@ class Result:
 
 class StandInService:
     """The service's announce queryables for one job: `announce/jobs/{id}` (that assignment),
-    `.../document` (document: a dict, or a callable giving one or None) and `.../snapshots`
-    (from the result.h5 at `result` once `ready()`), answered as service/frazil_service/
-    announce.py does."""
+    `.../document` (document: a dict, or a callable giving one or None; with the engine's
+    restitution profiles: the restitution.json the engine wrote beside `result`, as the
+    service stores them at admission) and `.../snapshots` (from the result.h5 at `result`
+    once `ready()`), answered as service/frazil_service/announce.py does."""
 
     def __init__(self, session: zenoh.Session, job_id: str, particles: int, token: str, engine_id: str = "replay",
                  result: Optional[pathlib.Path] = None, document=None, ready=None):
@@ -104,7 +105,10 @@ class StandInService:
         if doc is None:
             query.reply_err(b"no document")
             return
-        query.reply(keys.announce_document(self.job_id), json.dumps({"job_id": self.job_id, "document": doc}))
+        profiles = self.result.parent / "restitution.json" if self.result is not None else None
+        restitution = json.loads(profiles.read_text()) if profiles is not None and profiles.is_file() else None
+        query.reply(keys.announce_document(self.job_id), json.dumps({"job_id": self.job_id, "document": doc,
+                                                                     "restitution": restitution}))
 
     def _on_snapshots(self, query):
         step = query.parameters.get("step")

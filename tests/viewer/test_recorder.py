@@ -41,11 +41,13 @@ class Fake(LiveRecorder):
         self.known = known
         self.asked = []
         self.documents = {} if documents is None else documents
+        self.profiles: dict = {}   # job id -> the engine's restitution profiles (the document reply's)
         self.results = results
         self.snapshot_asked = []
 
     def query_document(self, job_id):
-        return self.documents.get(job_id)
+        doc = self.documents.get(job_id)
+        return None if doc is None else (doc, self.profiles.get(job_id))
 
     def can_fill(self, job_id):
         return self.results is not None
@@ -296,6 +298,9 @@ def test_job_document_comes_from_the_service_when_it_has_it(tmp_path):
            "restitution": {"model": "higa", "e_max": 0.89, "v_c": 0.5},
            "insertion": {"grid": [2, 2, 2], "radius": 0.015, "base_height": 0.14, "spacing": 0.036}}
     r.documents["j6"] = job
+    # With the engine's restitution profiles, as the service's document reply has them.
+    r.profiles["j6"] = {"pair": {"model": "higa", "label": "Higa e_max 0.89, v_c 0.5 m/s",
+                                 "speeds": [0.1, 0.5, 1.0], "e": [0.89, 0.89, 0.8]}}
     r.housekeeping(now=1.2)
     assert not r.jobs["j6"].doc_loaded          # asked every 0.5 s
     r.housekeeping(now=1.6)

@@ -157,6 +157,10 @@ def test_the_document_and_snapshot_queryables_answer_one_job_and_one_snapshot_pe
         doc = json.loads(ok[0])
         assert doc["job_id"] == job_id and doc["document"]["name"] == TINY_JOB["name"]
         assert "size_x" in doc["document"]["domain"] and "restitution" in doc["document"]
+        # The engine's restitution profiles, as stored at admission, and the very ones the
+        # worker's engine wrote beside the result (issue 30: one implementation of e(v0)).
+        on_disk = json.loads((cluster.data / "jobs" / job_id / "restitution.json").read_text())
+        assert doc["restitution"] == on_disk and doc["restitution"]["pair"]["label"] == "e = 0.5"
         ok, _ = ask(keys.announce_snapshots(job_id))
         listing = json.loads(ok[0])
         result = cluster.data / "jobs" / job_id / "result.h5"

@@ -56,7 +56,9 @@ def convert(result: pathlib.Path, out: pathlib.Path, *, recording_id: Optional[s
         out = pathlib.Path(out)
         partial = out.with_name(f".{out.name}.partial")
         rec = JobRecording(rid, partial, connect=connect, speed_max=speed_max, append=False)
-        rec.log_job(job)
+        # The engine's restitution profiles, written beside result.h5 by the run (issue 30).
+        profiles_file = result.parent / "restitution.json"
+        rec.log_job(job, json.loads(profiles_file.read_text()) if profiles_file.is_file() else None)
         rec.note(f"converted from {result.name} (engine {_text(f.attrs.get('engine_version', '?'))}, "
                  f"{int(f.attrs.get('particles', 0))} particles, {int(f.attrs.get('steps', 0))} steps)")
 

@@ -436,11 +436,15 @@ class LiveRecorder:
             log.debug("%s: %s", selector, "; ".join(errors))
         return None
 
-    def query_document(self, job_id: str) -> Optional[dict]:
-        """The job's filled document, from the service (None: not now)."""
+    def query_document(self, job_id: str) -> Optional[tuple[dict, Optional[dict]]]:
+        """The job's filled document and the engine's restitution profiles (issue 30), from
+        the service (None: not now)."""
         doc = self._json_reply(keys.announce_document(job_id), job_id, MAX_DOC_BYTES)
         document = doc.get("document") if doc is not None else None
-        return document if isinstance(document, dict) else None
+        if not isinstance(document, dict):
+            return None
+        profiles = doc.get("restitution")
+        return document, profiles if isinstance(profiles, dict) else None
 
     def query_snapshots(self, job_id: str) -> Optional[dict]:
         """The service's listing of the job's result snapshots: {"state", "ready", "steps",
@@ -745,14 +749,14 @@ class LiveRecorder:
     def _load_job_doc(self, job_id: str, job: _Job, now: float) -> None:
         """The job document from the service (issue 28: never from the server's disk)."""
         job.doc_next_check = now + self.doc_poll_s
-        doc = self.query_document(job_id)
-        if doc is None:
+        reply = self.query_document(job_id)
+        if reply is None:
             job.doc_failures += 1
             if job.doc_failures == 20:
                 log.warning("job %s: the service gives no job document yet (asked %d times); asking on",
                             job_id, job.doc_failures)
             return
-        job.rec.log_job(doc)
+        job.rec.log_job(*reply)
         job.doc_loaded = True
 
     def _move_drops(self, job_id: str, job: _Job) -> None:

@@ -22,7 +22,6 @@ import rerun as rr
 
 from frazil_proto import codec
 
-from frazil_proto import restitution as cor
 
 from . import colormap, impact_plots, layout
 from .rrd_file import AppendOnlyRrd
@@ -93,6 +92,7 @@ class JobRecording:
         self.state: Optional[int] = None
         self.status_text: Optional[str] = None
         self.job: Optional[dict] = None
+        self.restitution: Optional[dict] = None   # the engine's COR profiles (log_job)
         self.y_mid: Optional[float] = None
         self._radius_by_id = np.zeros(0, np.float32)
         self._radius_known = np.zeros(0, bool)
@@ -118,9 +118,13 @@ class JobRecording:
         self.out.log(f"{layout.COLORBAR}/ticks", rr.Points2D(ticks, labels=labels, radii=-1.0,
                                                               colors=[200, 200, 200]), static=True)
 
-    def log_job(self, job: Mapping) -> None:
-        """The job document (all defaults filled in): text, COR profile, domain, slice plane."""
+    def log_job(self, job: Mapping, restitution: Optional[Mapping] = None) -> None:
+        """The job document (all defaults filled in): text, COR profile, domain, slice plane.
+        restitution: the engine's profiles and labels ({"pair": {"label", "speeds", "e"},
+        "wall": ...}, the wall only where it differs: the service's document reply, or the
+        run's restitution.json); e(v0) is drawn as the engine sampled it (issue 30)."""
         self.job = dict(job)
+        self.restitution = dict(restitution) if isinstance(restitution, Mapping) else None
         domain = self.job.get("domain", {})
         if "size_y" in domain:
             self.y_mid = 0.5 * float(domain["size_y"])
@@ -156,43 +160,43 @@ class JobRecording:
             return None
         return layout.Scene(sx, sy, top, self.y_mid)
 
-    def _restitution(self, which: str) -> Optional[Mapping]:
-        if which == "restitution":
-            return self.job.get("restitution")
-        wall = self.job.get("wall", {})
-        return wall.get("restitution", self.job.get("restitution"))
+    def _profile(self, which: str) -> Optional[Mapping]:
+        """The engine's profile of the pairs ("restitution") or of the walls ("wall")."""
+        prof = self.restitution or {}
+        pair = prof.get("pair")
+        return pair if which == "restitution" else prof.get("wall", pair)
 
     def _describe_cor(self, which: str) -> str:
-        model = self._restitution(which)
-        try:
-            return cor.describe(model) if model else "not given"
-        except (KeyError, TypeError):
-            return "malformed"
+        p = self._profile(which)
+        return str(p.get("label", "malformed")) if isinstance(p, Mapping) else "not given"
 
     def _log_cor(self) -> None:
         # Drawn in a 2D view, whose y axis points down: the transform flips it so that e
         # reads upwards, while the logged points stay the true (v0 [m/s], e) pairs.
-        pair, wall = self._restitution("restitution"), self._restitution("wall")
-        curves = [(layout.COR_PROFILE, pair, "particle-particle" if wall != pair else
+        vmax = 3.0
+        pair, wall = self._profile("restitution"), self._profile("wall")
+        curves = [(layout.COR_PROFILE, pair, "particle-particle" if wall is not pair else
                    "particles and walls", [235, 235, 235])]
-        if wall and wall != pair:
+        if wall is not None and wall is not pair:
             curves.append((f"{layout.COR_PROFILE}/wall", wall, "particle-wall", [240, 140, 60]))
         strips = []
-        for path, model, name, color in curves:
-            if not model:
+        for path, prof, name, color in curves:
+            if not prof:
                 continue
             try:
-                v = cor.speed_grid(model)
-                e = cor.restitution(model, v)
+                v = np.asarray(prof["speeds"], dtype=float)
+                e = np.asarray(prof["e"], dtype=float)
+                if v.shape != e.shape or v.ndim != 1:
+                    raise ValueError(f"{v.shape[0]} speeds for {e.shape[0]} values of e")
             except (KeyError, TypeError, ValueError) as exc:
                 log.warning("job %s: cannot draw the %s COR profile: %s", self.job_id, name, exc)
                 continue
-            self.out.log(path, rr.LineStrips2D([np.c_[v, e]], colors=[color], radii=-1.5), static=True)
-            strips.append((path, f"{name}: {cor.describe(model)}", color))
+            keep = v <= vmax  # the axis is linear, 0 to vmax m/s
+            self.out.log(path, rr.LineStrips2D([np.c_[v[keep], e[keep]]], colors=[color], radii=-1.5), static=True)
+            strips.append((path, f"{name}: {prof.get('label', '?')}", color))
         if not strips:
             return
         self.out.log(layout.COR_PROFILE, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
-        vmax = 3.0
         self.out.log(f"{layout.COR_PROFILE}/axes", rr.LineStrips2D(
             [[[0, 0], [vmax, 0]], [[0, 0], [0, 1.0]]], colors=[[170, 170, 170]], radii=-0.75), static=True)
         ticks = [[float(v), -0.06] for v in range(int(vmax) + 1)] + [[-0.2, 0.5], [-0.2, 1.0]]
