@@ -59,6 +59,21 @@ TEST(Restitution, TableIsMonotoneAndInterpolates) {
   EXPECT_EQ(m.label(), "table (4 points)");
 }
 
+// Bridges, Hatzes & Lin (1984): elastic up to v_c, then e = (v0/v_c)^(-p); with their
+// v_c = 7.7e-5 m/s and p = 0.234, e = 0.10900 at 1 m/s (12987^-0.234, by hand).
+TEST(Restitution, PowerLawOfBridgesEtAl) {
+  const json bridges = {{"model", "power_law"}, {"v_c", 7.7e-5}, {"p", 0.234}, {"v_min", 1e-6}};
+  const RestitutionModel m = RestitutionModel::parse(bridges);
+  EXPECT_EQ(m(7e-5), 1.0);
+  EXPECT_NEAR(m(1.0), 0.1090031, 1e-7);
+  EXPECT_NEAR(m(10 * 7.7e-5), std::pow(10.0, -0.234), 1e-12);
+  EXPECT_NEAR(m(1e6), 0.01, 1e-15);  // (1.3e10)^-0.234 = 0.0043: the floor e_min
+  EXPECT_EQ(m.label(), "power law (v0/v_c)^-0.234, v_c 7.7e-05 m/s");
+  // With the default v_min = 1e-4 m/s above v_c, a contact starting at rest takes e(v_min).
+  EXPECT_NEAR(RestitutionModel::parse({{"model", "power_law"}, {"v_c", 7.7e-5}, {"p", 0.234}})(0.0),
+              std::pow(1e-4 / 7.7e-5, -0.234), 1e-15);
+}
+
 TEST(Restitution, ConstantAndItsLabel) {
   const RestitutionModel m = RestitutionModel::parse({{"model", "constant"}, {"e", 0.5}});
   EXPECT_EQ(m(0.0), 0.5);
@@ -102,6 +117,7 @@ TEST(Restitution, AForeignFieldIsRefusedForEveryModel) {
       {{{"model", "constant"}, {"e", 0.5}, {"v_c", 0.5}}, "v_c"},
       {{{"model", "higa"}, {"e_max", 0.89}, {"v_c", 0.5}, {"e", 0.5}}, "e"},
       {{{"model", "table"}, {"points", {{0.1, 0.9}, {1.0, 0.5}}}, {"e_max", 0.9}}, "e_max"},
+      {{{"model", "power_law"}, {"v_c", 0.01}, {"p", 0.2}, {"e", 0.5}}, "e"},
   };
   std::vector<std::string> covered;
   for (const auto& [doc, foreign] : cases) {

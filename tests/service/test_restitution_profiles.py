@@ -27,6 +27,8 @@ MODELS = {
     "constant": ({"model": "constant", "e": 0.7}, "v_c"),
     "higa": ({"model": "higa", "e_max": 0.89, "v_c": 0.5}, "e"),
     "table": ({"model": "table", "points": [[0.05, 0.95], [0.3, 0.8], [1.0, 0.5], [4.0, 0.25]]}, "e_max"),
+    # Bridges, Hatzes & Lin (1984): frost-covered ice at 120-210 K.
+    "power_law": ({"model": "power_law", "v_c": 7.7e-5, "p": 0.234}, "e_max"),
 }
 TINY = {"insertion": {"grid": [2, 2, 2]}, "time": {"duration": 0.001}}
 SPEEDS = 20
