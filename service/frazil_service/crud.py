@@ -60,7 +60,7 @@ def new_job(user: Principal, facts: JobFacts, priority: int, now: float, job_id:
                output_bytes=facts.output_bytes, created_at=now,
                updated_at=now, attempt=0, lost=0, requeues=0, progress=0.0, eta_s=-1.0, message="",
                summary=None, summary_step=-1, lineage=facts.lineage, filled_document=facts.full,
-               restitution=facts.restitution, content_hash=facts.content_hash, note="", shared_everyone=False)
+               content_hash=facts.content_hash, note="", shared_everyone=False)
 
 
 def list_jobs(s: Session, user: Principal, states: Optional[list[str]], owner: Optional[str],
@@ -81,13 +81,17 @@ def list_jobs(s: Session, user: Principal, states: Optional[list[str]], owner: O
         cond.append(Job.state.in_(states))
     if study is not None:
         cond.append(Job.study_id == study)
-    # One pass for the page and the count (a window count: a `where` on the filled document
-    # then evaluates its JSON paths once per row, not twice); a page past the end counts apart.
-    got = s.execute(select(Job, func.count().over().label("total")).where(*cond)
+    # One pass for the page's ids and the count (a window count: a `where` on the filled
+    # document then evaluates its JSON paths once per row, not twice), carrying ids only
+    # through the sort (whole rows made it twice as slow on 10,000 jobs: bench --only
+    # where); then the page's rows by id. A page past the end counts apart.
+    got = s.execute(select(Job.id, func.count().over().label("total")).where(*cond)
                     .order_by(Job.created_at.desc(), Job.id).limit(limit).offset(offset)).all()
-    if got:
-        return int(got[0].total), [row[0] for row in got]
-    return s.execute(select(func.count()).select_from(Job).where(*cond)).scalar_one(), []
+    if not got:
+        return s.execute(select(func.count()).select_from(Job).where(*cond)).scalar_one(), []
+    ids = [row.id for row in got]
+    by_id = {j.id: j for j in s.execute(select(Job).where(Job.id.in_(ids))).scalars()}
+    return int(got[0].total), [by_id[i] for i in ids if i in by_id]
 
 
 # Core (not ORM) select of one job with its owner's name: a third of the ORM's cost.

@@ -214,3 +214,45 @@ def axis_values(job, columns: list[str]) -> dict[str, Any]:
                 break
         out[col] = node if not isinstance(node, (dict, list)) else None
     return out
+
+
+# ----------------------------------------------------------------------------- the summary's axes (issue 29)
+
+def _leaves(prefix: str, value: Any, out: list[str]) -> None:
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _leaves(f"{prefix}.{k}", v, out)
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _leaves(f"{prefix}.{i}", v, out)
+    elif prefix not in out:
+        out.append(prefix)
+
+
+def axis_columns(spec: dict) -> list[str]:
+    """The summary's columns of the swept axes: each axis' PATH, or for an axis whose values
+    are sub-documents (restitution) or arrays (insertion.grid) each leaf any value sets
+    (restitution.model, restitution.e, ...), so that every cell is a number or a string."""
+    out: list[str] = []
+    for ax in (spec or {}).get("axes") or []:
+        for v in ax.get("values", []):
+            _leaves(ax["field"], v, out)
+    return out
+
+
+def axis_values(job, columns: list[str]) -> dict[str, Any]:
+    """A member's value in each axis column, from its filled document (what it ran)."""
+    doc = job.filled_document if isinstance(job.filled_document, dict) else job.document
+    out = {}
+    for col in columns:
+        node = doc
+        for p in col.split("."):
+            if isinstance(node, list) and p.isdigit() and int(p) < len(node):
+                node = node[int(p)]
+            elif isinstance(node, dict) and p in node:
+                node = node[p]
+            else:
+                node = None
+                break
+        out[col] = node if not isinstance(node, (dict, list)) else None
+    return out

@@ -104,6 +104,10 @@ def test_a_share_is_read_only_and_an_unshare_takes_effect_at_once(cluster):
     assert branch.status_code == 201, branch.text
     assert branch.json()["owner"] == "bob" and branch.json()["lineage"]["parent"] == jid
     bob.post(f"/v1/jobs/{branch.json()['id']}/cancel")
+    cont = bob.post(f"/v1/jobs/{jid}/continue", json={"until": 0.04})             # a job of his own
+    assert cont.status_code == 201, cont.text
+    assert cont.json()["owner"] == "bob" and cont.json()["lineage"]["parent"] == jid
+    bob.post(f"/v1/jobs/{cont.json()['id']}/cancel")
 
     # ... but a share never lets him change it: cancel, delete, patch, re-share (403: he
     # knows it exists), nor read whom it is shared with.
