@@ -60,7 +60,7 @@ def new_job(user: Principal, facts: JobFacts, priority: int, now: float, job_id:
                output_bytes=facts.output_bytes, created_at=now,
                updated_at=now, attempt=0, lost=0, requeues=0, progress=0.0, eta_s=-1.0, message="",
                summary=None, summary_step=-1, lineage=facts.lineage, filled_document=facts.full,
-               content_hash=facts.content_hash, note="", shared_everyone=False)
+               restitution=facts.restitution, content_hash=facts.content_hash, note="", shared_everyone=False)
 
 
 def list_jobs(s: Session, user: Principal, states: Optional[list[str]], owner: Optional[str],

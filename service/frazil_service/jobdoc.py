@@ -189,9 +189,6 @@ class JobFacts:
     # sha256 of the canonical filled document and the engine commit (content_hash.py; set
     # by the admission): the dedup key of issue 29.
     content_hash: Optional[str] = None
-    # sha256 of the canonical filled document and the engine commit (content_hash.py; set
-    # by the admission): the dedup key of issue 29.
-    content_hash: Optional[str] = None
     # Set by the admission (api/admission.py, charge): what the quotas count of this job.
     charged_cost: Optional[float] = None   # particle-steps, the cell grid's included
     output_bytes: float = 0.0              # the files it is expected to leave in DATA

@@ -84,6 +84,9 @@ class Job(Base):
     # The document with every default filled in, as the engine's validator returned it at
     # submission: what a branch from this job patches (null for jobs older than 0003).
     filled_document: Mapped[Optional[dict]] = mapped_column(JSON, nullable=True)
+    # The engine's restitution profiles and labels at admission (migration 0007, issue 30;
+    # jobdoc.py, "restitution profile"); null for older jobs.
+    restitution: Mapped[Optional[dict]] = mapped_column(JSON, nullable=True)
 
     # The owner's note; sha256 of the canonical filled document and the engine commit (the
     # dedup key, content_hash.py); whether every user may read it (migration 0006, issue 29).

@@ -14,7 +14,7 @@ from typing_extensions import Annotated
 from frazil_proto import diagnostics
 from frazil_proto.recording_index import RECORDING_NAME, complete_length, read_index
 
-from ... import crud, plots, record_query, sharing
+from ... import crud, plots, record_query, restitution, sharing
 from ... import queue as q
 from ...branch import ContinuationError, plan_continuation
 from ...crud import next_member_index
@@ -23,7 +23,7 @@ from ...events import BadEventId, JobCursor, JobEvents
 from ...file_snapshot import FileSnapshot
 from ...follow import JobFollow
 from ...job_files import STOP_WAIT_S, delete_job_files, placed_inputs
-from ...jobdoc import JobDocumentError, load_schema, restitution_with_defaults
+from ...jobdoc import JobDocumentError, load_schema
 from ...models import Job, Study
 from ...plot_cache import cached_png
 from ...results import (RESULT, NoResult, SeriesSource, provenance, series_csv, series_json, series_source,
@@ -435,12 +435,8 @@ def job_plot(job_id: str, name: PlotName, user: CurrentUser, s: SessionDep, sett
     d = settings.job_dir(job_id)
     label = job.label or job.name
     if name == PlotName.cor_profile:
-        schema = str(settings.job_schema)
-        doc = job.document
-        model = restitution_with_defaults(doc.get("restitution", {"model": "constant", "e": 0.5}), schema)
-        wall = doc.get("wall", {}).get("restitution")
-        wall_model = restitution_with_defaults(wall, schema) if wall else None
-        png = plots.cor_plot([(label, model, wall_model)], title=f"{job_id}: restitution e(v0)")
+        profiles = restitution.of_job(settings, job)  # the engine's (issue 30)
+        png = plots.cor_plot([(label, profiles["pair"], profiles.get("wall"))], title=f"{job_id}: restitution e(v0)")
         return Response(png, media_type="image/png")
     src = _series_source(job, settings)
     cache = d / "plots" / f"{name.value}.png" if src.kind == RESULT else None  # the stream's still grows

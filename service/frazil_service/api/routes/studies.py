@@ -17,14 +17,13 @@ from typing_extensions import Annotated
 
 from frazil_proto.recording_index import RECORDING_NAME
 
-from ... import crud, plots, sharing, twins
+from ... import crud, plots, restitution, sharing, twins
 from ... import queue as q
 from ... import studies as st
 from ...errors import FieldError
 from ...events import BadEventId, StudyCursor, StudyEvents
 from ...follow import StudyRecording
 from ...job_files import STOP_WAIT_S, delete_job_files, placed_inputs
-from ...jobdoc import restitution_with_defaults
 from ...models import Job, Study
 from ...plot_cache import cached_png
 from ...results import NoResult, series_source
@@ -138,6 +137,12 @@ def create_study(body: StudyCreate, user: CurrentUser, response: Response, ctx: 
         raise RequestValidationError([{"type": "study", "loc": tuple(e.loc), "msg": e.msg, "input": None}]) from None
     facts = analyse_all_or_422(ctx, user, [m.document for m in members],
                                [("body", "members", m.index) for m in members])
+
+    def model_label(index: int, field: str) -> Optional[str]:
+        profiles = facts[index].restitution  # the engine's label of the member's model (issue 30)
+        return restitution.label_of(profiles, field) if profiles else None
+
+    members = st.expand(spec["base"], spec["axes"], model_label)
     same = _twins(ctx, user, facts, body.rerun)
     now = time.time()
     study_id = q.new_study_id()
@@ -339,14 +344,11 @@ def study_plot(study_id: str, name: PlotName, user: CurrentUser, s: SessionDep, 
     study = visible_study(s, study_id, user)
     members = crud.study_members(s, study_id)
     title = f"{study.name}: {plots.series_title(name.value)[0]}"
-    schema = str(settings.job_schema)
     if name == PlotName.cor_profile:
         entries = []
         for j in members:
-            model = restitution_with_defaults(j.document.get("restitution", {"model": "constant", "e": 0.5}), schema)
-            wall = j.document.get("wall", {}).get("restitution")
-            label = st.value_label("restitution", model)
-            entries.append((label, model, restitution_with_defaults(wall, schema) if wall else None))
+            profiles = restitution.of_job(settings, j)  # the engine's (issue 30)
+            entries.append((profiles["pair"]["label"], profiles["pair"], profiles.get("wall")))
         return Response(plots.cor_plot(entries, title=title), media_type="image/png")
     sources = []
     for j in members:
