@@ -233,32 +233,37 @@ def terminal_width() -> int:
 
 
 class Col:
-    """A column of `frazil list`: its cells, whether it may be shortened (to `least` characters,
-    with …) and its rank when the table is too wide (lower is dropped first; the id is never
-    shortened nor dropped, issue 29: a cut id cannot be copied)."""
+    """A column of `frazil list`: its cells, how far it may be shortened (to `least`
+    characters, with …; None: not at all, such a column is dropped instead) and its rank when
+    the table is too wide (lower is dropped first). The id is kept whole and never dropped
+    (issue 29: a cut id cannot be copied)."""
 
-    def __init__(self, header: str, cells: list[str], rank: int, least: int = 6, keep: bool = False,
+    def __init__(self, header: str, cells: list[str], rank: int, least: Optional[int] = None, keep: bool = False,
                  right: bool = False, short: Optional[str] = None):
-        self.header, self.cells, self.rank, self.least, self.keep, self.right = header, cells, rank, least, keep, right
+        self.header, self.cells, self.rank, self.keep, self.right = header, cells, rank, keep, right
         self.short = short or header  # the header where the column is narrower than it
         self.width = max([len(header), *map(len, cells)])
+        self.least = self.width if least is None or keep else min(least, self.width)
 
     def title(self) -> str:
         return self.header if len(self.header) <= self.width else cut(self.short, self.width)
 
 
 def fit(cols: list[Col], width: int, gap: int = 2) -> list[Col]:
-    """The columns that fit in `width`, with their widths: shorten the widest shortenable
-    column a character at a time (each down to its least), then drop the lowest-ranked column
-    and start over, until the table fits or only the kept columns are left (which are then
-    printed whole however wide: an id is never cut)."""
+    """The columns that fit in `width`, with their widths: shorten a column a character at a
+    time (each down to its least; a field's column to its short header first, then the
+    widest), then drop the lowest-ranked column and start over, until the table fits or only
+    the kept columns are left (which are then printed whole however wide: an id is never cut)."""
     cols = list(cols)
 
     def total() -> int:
         return sum(c.width for c in cols) + gap * (len(cols) - 1)
 
     while total() > width:
-        shrink = [c for c in cols if not c.keep and c.width > max(c.least, 1)]
+        shrink = [c for c in cols if c.width > c.least]
+        # First the columns that lose nothing but a header's prefix (material.friction ->
+        # friction), then the widest.
+        shrink = [c for c in shrink if c.short != c.header] or shrink
         if shrink:
             max(shrink, key=lambda c: (c.width, -c.rank)).width -= 1
             continue
@@ -313,7 +318,7 @@ def cmd_list(c: Client, a) -> int:
         print_table([
             Col("id", [s.id for s in items], 100, keep=True),
             Col("name", [s.name for s in items], 50, least=8),
-            Col("state", [s.state for s in items], 90, least=8),
+            Col("state", [s.state for s in items], 90),
             Col("jobs", [str(s.jobs) for s in items], 70, right=True),
             Col("progress", [f"{s.progress:.0%}" for s in items], 60, right=True),
             Col("tags", [",".join(t) for t in raw_tags], 40, least=6),
@@ -327,7 +332,7 @@ def cmd_list(c: Client, a) -> int:
     me = c_me_name(c) if a.shared else ""
     cols = [Col("id", [j["id"] for j in items], 100, keep=True),
             Col("name", [j.get("label") or j.get("name") or "" for j in items], 50, least=8),
-            Col("state", [j["state"] for j in items], 90, least=8)]
+            Col("state", [j["state"] for j in items], 90)]
     if a.shared:
         cols.append(Col("owner", [("" if j["owner"] == me else j["owner"]) for j in items], 55, least=6))
     # The queried fields rank next to the state: they are what was asked for.
@@ -336,7 +341,7 @@ def cmd_list(c: Client, a) -> int:
         # and keeps room for it, so that the values asked for stay readable.
         last = path.rsplit(".", 1)[-1]
         cells = [cell((j.get("fields") or {}).get(path)) for j in items]
-        cols.append(Col(path, cells, 85 - n, least=min(12, max(6, len(last))), short=last))
+        cols.append(Col(path, cells, 85 - n, least=min(12, max([len(last), *map(len, cells)])), short=last))
     cols += [Col("progress", [f"{j['progress']:.0%}" for j in items], 45, least=4, right=True, short="done"),
              Col("eta", [("" if j.get("eta_s") is None or j["state"] != "running" else f"{j['eta_s']:.0f} s")
                          for j in items], 30, right=True),
