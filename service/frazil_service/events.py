@@ -168,7 +168,7 @@ class JobEvents(_Events):
         self.job_id, self.record = job_id, stream_series.record_path(job_dir)
         self.cursor = cursor
         # The dispatcher's flush may take a job's last rows just before the job ends and
-        # append them just after (dispatch.py `_flush`, a transaction behind the finish):
+        # append them just after (progress_buffer.py `flush`, a transaction behind the finish):
         # the end waits that long past finished_at, reading rows meanwhile.
         self.end_linger_s = 2 * stats_flush_s + 0.5
 

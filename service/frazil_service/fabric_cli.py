@@ -23,9 +23,10 @@ def _creds(settings):
 
 
 def _configs(settings) -> list[pathlib.Path]:
-    from .dispatch import Dispatcher
-    d = Dispatcher(settings, db=None)
-    return [d.client_config_path("engine"), d.client_config_path("recorder")]
+    from .fabric_config import role_config_path
+    from .fabric_credentials import FabricCredentials
+    creds = FabricCredentials(settings.fabric_dir)
+    return [role_config_path(settings, creds, "engine"), role_config_path(settings, creds, "recorder")]
 
 
 def cmd_configs(args, settings_of) -> int:

@@ -10,7 +10,7 @@ the other way. Anything not in the table is denied (`default_permission: deny`),
 peer whose certificate names no role (or that has no certificate) cannot connect at all.
 
 The ACL cannot know which job an engine holds (job ids are made at run time): binding a
-status to its assignment is the service's check (dispatch.py, per-assignment token).
+status to its assignment is the service's check (assignments.py, per-assignment token).
 """
 from __future__ import annotations
 
@@ -187,3 +187,21 @@ def tls_endpoints(endpoints: list[str], what: str) -> list[str]:
 def default_connect(listen: list[str]) -> list[str]:
     return [e.replace("0.0.0.0", "127.0.0.1").replace("[::]", "127.0.0.1") for e in listen]
 
+
+
+# ------------------------------------------------------------------ the service's own configs
+
+def service_session(settings, creds: FabricCredentials) -> dict:
+    """The service's own session: the listening peer with the ACL, or (FRAZIL_ZENOH_CONNECT)
+    a client of a zenohd router that enforces the same rules."""
+    if settings.zenoh_connect:
+        return client(creds.role("service"), tls_endpoints(settings.zenoh_connect, "FRAZIL_ZENOH_CONNECT"))
+    return listening_peer(creds, tls_endpoints(settings.zenoh_listen, "FRAZIL_ZENOH_LISTEN"))
+
+
+def role_config_path(settings, creds: FabricCredentials, role: str = "recorder") -> pathlib.Path:
+    """DATA/zenoh-ROLE.json5: the Zenoh config of a worker (role engine) or of the recorder
+    or a viewer (role recorder), with that role's certificate (0600, like DATA itself)."""
+    creds.ensure(settings.fabric_hosts or None)
+    connect = list(settings.zenoh_connect) or default_connect(settings.zenoh_listen)
+    return write_config(settings.data_dir / f"zenoh-{role}.json5", client(creds.role(role), connect))

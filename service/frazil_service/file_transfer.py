@@ -48,6 +48,7 @@ from typing import Optional
 from frazil_proto import file_transfer as ft
 
 from . import untrusted_files
+from .assignments import LATE
 
 log = logging.getLogger("frazil.transfer")
 
@@ -85,9 +86,13 @@ def _flat(name: str) -> str:
 
 
 class FileTransfers:
-    def __init__(self, dispatcher):
-        self.d = dispatcher
-        self.settings = dispatcher.settings
+    """Binds every offer and input fetch to its assignment through `assignments`
+    (assignments.py); `finished(job_id, engine_id, token, message)` finishes a job whose
+    result is here (StatusUpdates.finish_transferred), True if that assignment still held it."""
+
+    def __init__(self, settings, db, assignments, metrics=None, finished=None):
+        self.settings, self.db, self.assignments, self._finished = settings, db, assignments, finished
+        self.session = None  # the session of the declarations (the service's, dispatch.py)
         self._cv = threading.Condition()
         self._queue: deque[ft.Offer] = deque()
         self._newest: dict[tuple[str, str], int] = {}      # (job, name) -> newest offer's seq
@@ -106,12 +111,12 @@ class FileTransfers:
         self._bounds: dict[str, untrusted_files.OutputBounds] = {}
         self._give_up_s = give_up_s()
         self.refused = None
-        if getattr(dispatcher, "metrics", None) is not None:
+        if metrics is not None:
             from prometheus_client import Counter
             self.refused = Counter("frazil_fabric_refused_files",
                                    "Files from workers refused: a name no worker writes, larger than the job can "
                                    "produce, not the engine's output, or not fetchable from the worker",
-                                   ["reason"], registry=dispatcher.metrics.registry)
+                                   ["reason"], registry=metrics.registry)
             for reason in REFUSE_REASONS:
                 self.refused.labels(reason)
 
@@ -119,6 +124,7 @@ class FileTransfers:
 
     def declarations(self, session) -> list:
         from frazil_proto import keys
+        self.session = session
         return [session.declare_subscriber(keys.job_wildcard("files"), self._on_offer),
                 session.declare_queryable(keys.job_wildcard("inputs"), self._on_input_query)]
 
@@ -147,7 +153,7 @@ class FileTransfers:
         from sqlalchemy import select
         from . import queue as q
         from .models import Job
-        with self.d.db.read() as s:
+        with self.db.read() as s:
             running = s.execute(select(Job.id).where(Job.state == q.RUNNING)).scalars().all()
         for job_id in running:
             tdir = self._transfer_dir(job_id)
@@ -192,16 +198,16 @@ class FileTransfers:
             o = ft.decode_offer(sample.payload.to_bytes())
         except ValueError as e:
             log.warning("dropped a file offer on %s: %s", key, e)
-            self.d._drop("undecodable")
+            self.assignments.drop("undecodable")
             return
         if o.job_id != key_job or topic != "files":
-            self.d._drop("bad_key")
+            self.assignments.drop("bad_key")
             return
         why = self._why_not(o)
         if why is not None:
-            if why != "late":
-                self.d._drop(why)
-                self.d.revoke_if_stale(o.job_id, o.token)
+            if why != LATE:
+                self.assignments.drop(why)
+                self.assignments.revoke_if_stale(o.job_id, o.token)
                 log.warning("dropped the offer of %s of job %s from engine %r: %s", o.name, o.job_id, o.engine_id, why)
             return
         refusal = self._refusal(o)
@@ -222,7 +228,7 @@ class FileTransfers:
         if b is None:
             from sqlalchemy import select
             from .models import Job
-            with self.d.db.read() as s:
+            with self.db.read() as s:
                 row = s.execute(select(Job.particles, Job.steps, Job.filled_document, Job.document)
                                 .where(Job.id == job_id)).first()
             if row is None:
@@ -258,16 +264,17 @@ class FileTransfers:
         from . import queue as q
         from .models import Job
         control = None
-        with self.d.db.write() as s:
+        with self.db.write() as s:
             job = s.get(Job, o.job_id)
-            if self.d._mismatch(job, o.engine_id, o.token) is not None:
+            if self.assignments.mismatch(job, o.engine_id, o.token) is not None:
                 return
             q.transition(job, q.FAILED, message=f"refused a file from the worker: {message}")
             control = job.control_token
-        self.d._verified.pop(o.job_id, None)
+        self.assignments.ended(o.job_id)
         self.forget(o.job_id)
         try:
-            self.d.cancel(o.job_id, reason="a file of this run was refused by the service", control_token=control)
+            self.assignments.cancel(o.job_id, reason="a file of this run was refused by the service",
+                                    control_token=control)
         except Exception as e:  # noqa: BLE001 - the session may be closing
             log.debug("cancel of %s: %s", o.job_id, e)
 
@@ -333,14 +340,14 @@ class FileTransfers:
         if pending is None:
             return
         engine_id, token, _ = pending
-        with self.d.db.write() as s:
+        with self.db.write() as s:
             job = s.get(Job, job_id)
-            if self.d._mismatch(job, engine_id, token) is None:
-                self.d._revoke(job)
+            if self.assignments.mismatch(job, engine_id, token) is None:
+                self.assignments.revoke(job)
                 new = q.requeue(job, counted=True, reason=f"its result could not be fetched from engine {engine_id}: "
                                 f"{why}", max_attempts=self.settings.max_attempts)
                 log.warning("job %s: result of engine %s not fetched (%s) -> %s", job_id, engine_id, why, new)
-        self.d._verified.pop(job_id, None)
+        self.assignments.ended(job_id)
         self.forget(job_id)
 
     def _enqueue(self, o: ft.Offer) -> None:
@@ -420,7 +427,7 @@ class FileTransfers:
     def _why_not(self, o: ft.Offer) -> Optional[str]:
         """None when the offer may be fetched and stored: it is the job's current assignment's,
         or that of the interruption that just gave the job back (nothing handed out since)."""
-        why = self.d._holds(o.job_id, o.engine_id, o.token)
+        why = self.assignments.holds(o.job_id, o.engine_id, o.token)
         if why == "not_running":
             with self._cv:
                 if self._ended.get(o.job_id) == o.token:
@@ -517,7 +524,7 @@ class FileTransfers:
             return
         # The check and the rename under the hand-out lock: a job handed out meanwhile lists
         # its inputs either before this file arrived or after, never half-way.
-        with self.d._work_lock:
+        with self.assignments.hand_out_lock:
             if not self._current(o):
                 return
             target = self.settings.job_dir(o.job_id) / o.name
@@ -552,7 +559,7 @@ class FileTransfers:
             errors: dict[str, str] = {}
             try:
                 # Every replier's answer (no consolidation, which would keep one of them).
-                for reply in self.d.session.get(selector, timeout=10.0, priority=zenoh.Priority.BACKGROUND,
+                for reply in self.session.get(selector, timeout=10.0, priority=zenoh.Priority.BACKGROUND,
                                                 target=zenoh.QueryTarget.ALL,
                                                 consolidation=zenoh.ConsolidationMode.NONE):
                     rid = str(reply.replier_id) if reply.replier_id is not None else ""
@@ -620,7 +627,7 @@ class FileTransfers:
                 # and a finished job's checkpoint is what a continuation starts from.
                 return
         engine_id, token, message = pending
-        if self.d.finish_transferred(job_id, engine_id, token, message):
+        if self._finished(job_id, engine_id, token, message):
             # As on a shared DATA: the snapshots live in result.h5 now.
             shutil.rmtree(jdir / "snapshots", ignore_errors=True)
         self.forget(job_id)
@@ -685,9 +692,9 @@ class FileTransfers:
         except ValueError as e:
             query.reply_err(f"bad input request: {e}".encode())
             return
-        why = self.d._holds(job_id, engine_id, token)
+        why = self.assignments.holds(job_id, engine_id, token)
         if why is not None:
-            self.d._drop(why if why != "late" else "not_running")
+            self.assignments.drop(why if why != LATE else "not_running")
             query.reply_err(b"not this engine's job")
             return
         path = self.settings.job_dir(job_id) / name

@@ -13,7 +13,7 @@ off from the fabric: those are missing here, and only result.h5 has them.
 Layout: DATA/jobs/{id}/series-stream.jsonl, the service's alone (the engine neither
 writes nor reads it; it is never offered to a worker). Append-only, one JSON object per
 row, {name: value} with `time` and `step` among them, appended by the dispatcher's flush
-(dispatch.py) in the order the rows arrived. A reader takes the complete lines; the last
+(progress_buffer.py) in the order the rows arrived. A reader takes the complete lines; the last
 line may be a partial append and is then skipped. A row whose message carried impact
 statistics (Statistics.impacts, proto/impacts.json) also has the key `impacts`:
 {"pair_speed": [52 integers], "pair_restitution": [20], "wall_speed", "wall_restitution"},

@@ -268,9 +268,9 @@ def test_status_updates_and_engine_loss(app_factory):
     got = client.get(f"/v1/jobs/{j}").json()
     assert got["state"] == "running" and got["engine_id"] == "w1" and got["attempt"] == 1
     d.apply_status(j, "running", 0.4, 12.0, "")
-    d._pending[j].stats = {"kinetic_energy": 1.5, "time": 0.01}
-    d._pending[j].step = 2000
-    d._flush()
+    d.progress._pending[j].stats = {"kinetic_energy": 1.5, "time": 0.01}
+    d.progress._pending[j].step = 2000
+    d.progress.flush()
     got = client.get(f"/v1/jobs/{j}").json()
     assert got["progress"] == pytest.approx(0.4) and got["eta_s"] == 12.0
     assert got["summary"]["kinetic_energy"] == 1.5
@@ -281,12 +281,12 @@ def test_status_updates_and_engine_loss(app_factory):
     assert _json.loads(d.hand_out("w2"))["job_id"] == j
     assert client.get(f"/v1/jobs/{j}").json()["attempt"] == 1
     # the engine vanishes: counted; a second loss exhausts max_attempts = 2
-    d._engine_lost("w2", "engine w2 vanished")
+    d.maintenance.engine_lost("w2", "engine w2 vanished")
     got = client.get(f"/v1/jobs/{j}").json()
     assert got["state"] == "queued" and got["lost"] == 1
     d.hand_out("w3")
     assert client.get(f"/v1/jobs/{j}").json()["attempt"] == 2
-    d._engine_lost("w3", "engine w3 vanished")
+    d.maintenance.engine_lost("w3", "engine w3 vanished")
     got = client.get(f"/v1/jobs/{j}").json()
     assert got["state"] == "failed" and "w3 vanished" in got["message"] and "2 attempts" in got["message"]
     # statuses for ended or unknown jobs change nothing
