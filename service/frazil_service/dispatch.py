@@ -36,7 +36,7 @@ from sqlalchemy import select
 
 from . import fabric_config
 from .announce import declare_announcer
-from .assignments import DROP_REASONS, LATE, Assignments  # noqa: F401 - DROP_REASONS: metrics.py
+from .assignments import DROP_REASONS, Assignments  # noqa: F401 - DROP_REASONS: metrics.py imports it here
 from .db import Database
 from .engine_registry import EngineInfo, EngineRegistry, WorkRefused  # noqa: F401 - re-exported
 from .fabric_credentials import FabricCredentials
