@@ -54,18 +54,24 @@ class ProblemResponse(JSONResponse):
     media_type = PROBLEM_JSON
 
 
-def field_name(loc: Sequence[Any]) -> Optional[str]:
-    """("body", "job", "insertion", "grid", 1) -> "job.insertion.grid[1]"; the place goes."""
-    parts = list(loc)
-    if parts and parts[0] in _PLACES:
-        parts = parts[1:]
+def dotted_path(parts: Sequence[Any]) -> str:
+    """("insertion", "grid", 1) -> "insertion.grid[1]": how every error names a field
+    (pydantic's locations here, jsonschema's paths in jobdoc.py); "" for no parts."""
     out = ""
     for p in parts:
         if isinstance(p, int):
             out += f"[{p}]"
         else:
             out += ("." if out else "") + str(p)
-    return out or None
+    return out
+
+
+def field_name(loc: Sequence[Any]) -> Optional[str]:
+    """("body", "job", "insertion", "grid", 1) -> "job.insertion.grid[1]"; the place goes."""
+    parts = list(loc)
+    if parts and parts[0] in _PLACES:
+        parts = parts[1:]
+    return dotted_path(parts) or None
 
 
 def problem(status: int, detail: str, *, request: Optional[Request] = None, field: Optional[str] = None,

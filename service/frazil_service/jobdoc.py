@@ -21,6 +21,8 @@ from typing import Any, Optional
 
 import jsonschema
 
+from .errors import dotted_path
+
 
 class JobDocumentError(ValueError):
     def __init__(self, field: str, why: str):
@@ -62,13 +64,7 @@ def _validator(path: str) -> jsonschema.Draft7Validator:
 
 
 def _field(path) -> str:
-    out = ""
-    for p in path:
-        if isinstance(p, int):
-            out += f"[{p}]"
-        else:
-            out += ("." if out else "") + str(p)
-    return out or "(document)"
+    return dotted_path(path) or "(document)"
 
 
 def _num(v) -> str:

@@ -73,12 +73,15 @@ def test_each_users_output_is_bounded_and_counted_from_what_jobs_write(cluster):
     real = bytes_under(cluster.data / "jobs" / first)
     estimate = expected_bytes(SNAPPY)
     assert real <= estimate <= 10 * real, (real, estimate)
-    assert alice.post("/v1/jobs", json={"job": SNAPPY}).status_code == 201
+    # The same document again is answered by the finished job (issue 29, dedup) unless
+    # "rerun" asks for a new run: here each run counts against alice's output.
+    assert alice.post("/v1/jobs", json={"job": SNAPPY}).status_code == 200
+    assert alice.post("/v1/jobs", json={"job": SNAPPY, "rerun": True}).status_code == 201
     # Attack: a third, past 2.5 jobs' worth of alice's output.
-    r = alice.post("/v1/jobs", json={"job": SNAPPY})
+    r = alice.post("/v1/jobs", json={"job": SNAPPY, "rerun": True})
     assert r.status_code == 429, r.text
     assert "max_output_bytes" in r.json()["detail"] and r.json()["field"] == "output.snapshot_interval", r.text
     # Another user's quota is their own; deleting a job frees its share.
     assert bob.post("/v1/jobs", json={"job": SNAPPY}).status_code == 201
     assert alice.delete(f"/v1/jobs/{first}").status_code == 204
-    assert alice.post("/v1/jobs", json={"job": SNAPPY}).status_code == 201
+    assert alice.post("/v1/jobs", json={"job": SNAPPY, "rerun": True}).status_code == 201
