@@ -135,7 +135,7 @@ def test_sigterm_checkpoints_and_another_worker_resumes_bitwise(hub, workers, tm
 def test_malformed_input_fails_with_a_message_and_the_worker_serves_on(hub, workers):
     w = workers("w-bad")
     hub.push(w.engine_id, b"{not json")  # no id to answer on: logged, nothing else
-    hub.push(w.engine_id, {"schema_version": 1, "job_id": "job-badfield", "job": {"restitution": {"e": 1.5}}})
+    hub.push(w.engine_id, {"schema_version": 1, "job_id": "job-badfield", "job": {"restitution": {"model": "constant", "e": 1.5}}})
     status = hub.wait_state("job-badfield", "failed", timeout=30)
     assert "restitution.e" in status.message
     hub.push(w.engine_id, {"schema_version": 2, "job_id": "job-badversion", "job": {}})

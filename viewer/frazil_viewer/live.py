@@ -89,7 +89,10 @@ REFUSED_RETRY_S = 1.0                      # ask the service again about an id i
 MAX_REFUSED_IDS = 4096                     # the refused ids remembered (a flood of made-up ids)
 # Issue 27, finding 8: the queue's bounds across jobs (a per-key bound let made-up ids
 # queue everything sent: 400-620 MB per 0.5 GB).
-MAX_UNVOUCHED_PENDING = 64                 # queued messages of ids the recorder does not know yet
+# Issue 28: a recorder that is behind holds a new job's first messages here until it has
+# vouched for the id; at 64 a short job's every message (its Finished status included)
+# could be dropped and the job never recorded. The bytes bound below is what bounds memory.
+MAX_UNVOUCHED_PENDING = 512                # queued messages of ids the recorder does not know yet
 MAX_UNVOUCHED_BYTES = 16 << 20
 MAX_QUEUED_FRAME_BYTES = 256 << 20         # every job's queued frames together
 MAX_QUEUED_BYTES = 512 << 20               # everything queued (statistics and status included)
