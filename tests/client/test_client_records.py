@@ -358,12 +358,13 @@ def test_study_summary_has_a_numeric_column_per_axis(lab, sweep, tmp_path):
 def test_study_watch_shows_each_member_eta(lab):
     """The member bars of a study watch carry their own ETA (the member eta_s of the study
     detail): recorded on a terminal console, a running member's line shows `running eta
-    H:MM:SS`, which it never did. Each member runs for seconds on an idle machine (0.4 s of
+    H:MM:SS`, which it never did. Each member runs for seconds on an idle machine: 0.4 s of
     simulated time ran in about a second, and a fresh CI machine finished it before the watch,
-    which reads member ETAs once a second, saw one): the engine's first ETA comes after half
-    a second of measuring, and the service takes it in with its next flush."""
+    which reads member ETAs once a second, saw one (3 s runs for several seconds there); the
+    engine's first ETA comes after half a second of measuring, its status once a second, and
+    the service takes it in with its next flush."""
     slow = {**TINY_JOB, "name": "eta", "insertion": {"grid": [8, 8, 6], "base_height": 0.03},
-            "time": {"duration": 2.0}, "output": {"diagnostics_every": 200, "snapshot_interval": 0.5,
+            "time": {"duration": 3.0}, "output": {"diagnostics_every": 200, "snapshot_interval": 0.5,
                                                   "checkpoint_interval": 0.5}}
     buf = io.StringIO()
     with lab.client() as c:
