@@ -159,12 +159,16 @@ def test_a_worker_reads_no_file_outside_its_data_dir(hub, workers, tmp_path):
     (data / "link.h5").symlink_to(outside)
     fifo = data / "fifo"
     os.mkfifo(fifo)
-    workers("w-paths", data)
+    w = workers("w-paths", data)
     for k, p in enumerate(["/etc/passwd", str(outside), str(data / "link.h5"), str(fifo),
                            str(data / ".." / "outside.h5")]):
         job = {"insertion": {"kind": "hdf5", "path": p}, "domain": {"size_x": 0.2, "size_y": 0.2}}
         hub.work.append(json.dumps(worker_hub.envelope(f"job-p{k}", job)).encode())
-        msg = hub.wait_state(f"job-p{k}", "failed").message
+        # The worker's log says why, should a state never come (seen once under load).
+        w.wait(lambda: hub.last_status(f"job-p{k}") is not None
+                     and hub.states(f"job-p{k}")[-1] == "failed", 90, f"job-p{k} to fail",
+                     context=lambda: f"(states {hub.states(f'job-p{k}')}, work requests {len(hub.work_requests)})")
+        msg = hub.last_status(f"job-p{k}").message
         assert "only inside its data dir" in msg, (p, msg)
     # Legitimate: the service's layout, DATA/jobs/{id}/input.h5 for a packing.
     (data / "jobs" / "job-ok").mkdir(parents=True)

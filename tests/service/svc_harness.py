@@ -117,6 +117,14 @@ class ServiceProc:
 
         assert wait_for(up, timeout), f"service did not come up:\n{self.log.read_text()[-3000:]}"
 
+    def wait_recorder(self, timeout: float = 60.0) -> None:
+        """Waits until the recorder this service runs (record=True) has subscribed: a job
+        started before that loses its first messages live (they are in no recorder's queue),
+        which a test that counts what was recorded live must not mistake for a drop."""
+        assert self.record, "the service runs no recorder (ServiceProc.record is False)"
+        seen = lambda: "subscribed to" in self.log.read_text(errors="replace")  # noqa: E731
+        assert wait_for(seen, timeout, 0.1), f"the service's recorder did not subscribe:\n{self.log.read_text()[-3000:]}"
+
     def kill(self, sig=signal.SIGKILL):
         if self.proc and self.proc.poll() is None:
             self.proc.send_signal(sig)
@@ -159,6 +167,34 @@ class WorkerProc:
 
     def kill(self, sig=signal.SIGKILL):
         stop_process(self.proc, sig)
+
+
+class FrameCounter:
+    """Every job's published frame steps, as any viewer subscribed to them sees them (a
+    Zenoh session of its own with the given role's config)."""
+
+    def __init__(self, config: pathlib.Path):
+        import threading
+        import zenoh
+        from frazil_proto import keys
+        self.session = zenoh.open(zenoh.Config.from_file(str(config)))
+        self.steps: dict[str, set] = {}
+        self._lock = threading.Lock()
+        self._sub = self.session.declare_subscriber(keys.job_wildcard("frames"), self._on)
+
+    def _on(self, sample):
+        from frazil_proto import codec
+        f = codec.decode_frame(sample.payload.to_bytes())
+        with self._lock:
+            self.steps.setdefault(f.job_id, set()).add(int(f.step))
+
+    def of(self, job_id: str) -> set:
+        with self._lock:
+            return set(self.steps.get(job_id, ()))
+
+    def close(self):
+        self._sub.undeclare()
+        self.session.close()
 
 
 class RecorderProc:
@@ -243,6 +279,11 @@ class Cluster:
         for r in self.recorders:
             out.append(f"--- {r.log.name}\n{r.log.read_text()[-2000:] if r.log.exists() else ''}")
         return "\n".join(out)
+
+    def lines_of(self, job_id: str, last: int = 40) -> list:
+        """The service's (and its recorder's) log lines that name job_id, the last few."""
+        text = self.service.log.read_text(errors="replace") if self.service.log.exists() else ""
+        return [line for line in text.splitlines() if job_id in line][-last:]
 
     def close(self):
         for c in self._clients:

@@ -8,44 +8,18 @@ from __future__ import annotations
 import pathlib
 import subprocess
 import sys
-import threading
 
 import pytest
-import zenoh
 
-from svc_harness import ROOT, wait_for
+from svc_harness import ROOT, FrameCounter, wait_for
 from test_service_e2e import MID_JOB, submit
 
 sys.path.insert(0, str(ROOT / "viewer"))
-from frazil_proto import codec, keys  # noqa: E402
 from frazil_proto.recording_index import read_index  # noqa: E402
 from frazil_viewer import readback  # noqa: E402
 from frazil_proto.rrd_stream import message_boundary  # noqa: E402
 
 RERUN = pathlib.Path(sys.executable).parent / "rerun"
-
-
-class FrameCounter:
-    """Subscribes to every job's frames, as any viewer would, and keeps each job's steps."""
-
-    def __init__(self, config: pathlib.Path):
-        self.session = zenoh.open(zenoh.Config.from_file(str(config)))
-        self.steps: dict[str, set] = {}
-        self._lock = threading.Lock()
-        self._sub = self.session.declare_subscriber(keys.job_wildcard("frames"), self._on)
-
-    def _on(self, sample):
-        f = codec.decode_frame(sample.payload.to_bytes())
-        with self._lock:
-            self.steps.setdefault(f.job_id, set()).add(int(f.step))
-
-    def of(self, job_id: str) -> set:
-        with self._lock:
-            return set(self.steps.get(job_id, ()))
-
-    def close(self):
-        self._sub.undeclare()
-        self.session.close()
 
 
 @pytest.fixture

@@ -280,7 +280,7 @@ def test_recording_is_served(tmp_path, real_worker):
         cl.start()
         cl.add_worker("w1")
         c = cl.client()
-        time.sleep(2.0)  # the recorder subscribes before the job starts
+        cl.service.wait_recorder()  # the recorder subscribes before the job starts
         job_id = submit(c, TINY_JOB)
         cl.wait_state(c, job_id)
         rrd = cl.data / "jobs" / job_id / "recording.rrd"

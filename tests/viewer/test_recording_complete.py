@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import pathlib
 import sys
-import threading
 
 import h5py
 import pytest
@@ -20,7 +19,7 @@ import zenoh
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests" / "service"))
-from svc_harness import Cluster, engine_has_serve, wait_for  # noqa: E402
+from svc_harness import Cluster, FrameCounter, engine_has_serve, wait_for  # noqa: E402
 
 from frazil_proto import codec, keys  # noqa: E402
 from frazil_proto.recording_index import read_index  # noqa: E402
@@ -32,36 +31,15 @@ from frazil_viewer import layout, readback  # noqa: E402
 DELAY_S = 0.01
 
 
-class FrameCounter:
-    """Every job's published frame steps, as any viewer subscribed to them sees them."""
-
-    def __init__(self, config: pathlib.Path):
-        self.session = zenoh.open(zenoh.Config.from_file(str(config)))
-        self.steps: dict[str, set] = {}
-        self._lock = threading.Lock()
-        self._sub = self.session.declare_subscriber(keys.job_wildcard("frames"), self._on)
-
-    def _on(self, sample):
-        f = codec.decode_frame(sample.payload.to_bytes())
-        with self._lock:
-            self.steps.setdefault(f.job_id, set()).add(int(f.step))
-
-    def of(self, job_id: str) -> set:
-        with self._lock:
-            return set(self.steps.get(job_id, ()))
-
-    def close(self):
-        self._sub.undeclare()
-        self.session.close()
-
-
 @pytest.fixture
 def slowed_cluster(tmp_path):
     assert engine_has_serve(), "frazil-engine with a 'serve' command is needed: run `make build`"
     c = Cluster(tmp_path, True, env={"FRAZIL_RECORD": "true", "FRAZIL_RECORD_DELAY_S": str(DELAY_S)})
     c.service.record = True
     try:
-        yield c.start()
+        c.start()
+        c.service.wait_recorder()
+        yield c
     finally:
         c.close()
 
@@ -116,7 +94,8 @@ def test_the_paper_studys_recordings_hold_every_snapshot_with_the_recorder_slowe
             # dropped; the rest of the recording's frames were filled in from the result.
             published = counter.of(job_id)
             live = len(published) - idx.dropped
-            assert idx.filled == len(frames) - live, (job_id, idx, sorted(published), sorted(frames))
+            assert idx.filled == len(frames) - live, (job_id, idx, sorted(published), sorted(frames),
+                                                      cluster.lines_of(job_id))
             # The document came over the fabric: the job text, the COR profile, the domain.
             assert {layout.JOB, layout.COR_PROFILE, layout.DOMAIN} <= s.static_entities, (job_id, s.static_entities)
             dropped += idx.dropped

@@ -726,6 +726,13 @@ class LiveRecorder:
             self._forged(job_id, msg, "not the token of the job's current assignment; no recording opened")
             return None
         jdir = self.data_dir / "jobs" / job_id
+        if job_id not in self._trusted and not jdir.is_dir() and self._announcement(job_id, now, fresh=True) is None:
+            # A recorder that is behind may take a job's first message off its queue after
+            # the job was deleted (its folder removed): the remembered word is stale, and
+            # opening a recording would make the folder again (issue 27, finding 14). A
+            # recorder on another host has no folder yet for any job: one query each.
+            self.counters.unannounced += 1
+            return None
         path = jdir / RECORDING_NAME
         terminal = is_status and msg.state in (codec.JobState.Finished, codec.JobState.Failed,
                                                codec.JobState.Cancelled)
