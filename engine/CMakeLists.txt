@@ -57,6 +57,7 @@ add_library(frazil_core STATIC
   src/insertion.cpp
   src/contact_carry.cpp
   src/neighbor/pair_list.cpp
+  src/neighbor/contact_list.cpp
   src/state.cpp
   src/simulation.cpp
   src/slab_sweep.cpp
