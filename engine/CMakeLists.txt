@@ -68,6 +68,7 @@ add_library(frazil_core STATIC
   src/pair_lanes.cpp
   src/integration.cpp
   src/impact.cpp
+  src/impact_tally.cpp
   src/io/h5_file.cpp
   src/io/result_writer.cpp
   src/io/checkpoint.cpp

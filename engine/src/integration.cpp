@@ -4,6 +4,8 @@
 // quarter of the dilute cloud's time); no contraction, so the same bits.
 #include "integration.hpp"
 
+#include <cmath>
+
 #include "frazil/simulation.hpp"
 
 namespace frazil::verlet {
@@ -85,8 +87,8 @@ template void open_range<false>(SimdPath, const VerletArrays&, std::uint32_t, st
 
 namespace frazil {
 
-// Simulation's side: the arrays the loops run on, and the per-slab opening kick and drift
-// the force sweep calls.
+// Simulation's side: the arrays the loops run on, the per-slab opening kick and drift and
+// closing kick the force sweep calls, and the moves the skin monitor is given.
 
 void Simulation::init_forces(int slab) {
   ParticleState& s = state_;
@@ -115,6 +117,28 @@ void Simulation::init_forces(int slab) {
 void Simulation::open_slab(int slab) {
   const double dt = config_.dt, h = 0.5 * dt;
   open_range<true>(list_.slabs.start[slab], list_.slabs.start[slab + 1], dt, h);
+}
+
+// Closing half kick of one slab, once its forces are complete. The kick also gives the
+// largest speed of the slab's next drift and its largest acceleration, from which the
+// skin monitor knows before the next step starts whether the lists still hold (so that
+// the drift can run inside the force pass), and, near half the skin, the exact moves.
+void Simulation::kick_slab(int slab, bool steps_behind) {
+  const double dt = config_.dt, h = 0.5 * dt;
+  const std::uint32_t a = list_.slabs.start[slab], b = list_.slabs.start[slab + 1];
+  const verlet::VerletArrays p = verlet_arrays();
+  double a2 = 0;
+  const double speed = std::sqrt(verlet::kick_range(simd_, p, a, b, h, a2));
+  skin_.kicked(slab, speed, std::sqrt(a2), steps_behind,
+               [&] { return verlet::next_moves_range(simd_, p, a, b, dt, h); });
+}
+
+void Simulation::predict_rebuild() {
+  const double dt = config_.dt, h = 0.5 * dt;
+  const verlet::VerletArrays p = verlet_arrays();
+  skin_.predict([&](int k) {
+    return verlet::next_moves_range(simd_, p, list_.slabs.start[k], list_.slabs.start[k + 1], dt, h);
+  });
 }
 
 template <bool kClear>

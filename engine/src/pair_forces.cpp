@@ -190,7 +190,7 @@ void Simulation::slab_forces_lanes(int slab) {
   in.params = &pp;
   const int thread = omp_get_thread_num();
   lanes::LaneOut& b = *static_cast<lanes::LaneOut*>(lane_scratch_[thread].get());
-  ImpactCounts* impacts = &impact_tally_[thread];
+  ImpactCounts* impacts = impact_tally_.of_thread(thread);
   in.impacts = impacts;
   const LawParams P = law_params(pp, dt);
   const bool roll = P.rolling;

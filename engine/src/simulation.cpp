@@ -9,7 +9,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
-#include <limits>
 #include <memory>
 #include <stdexcept>
 #include <thread>
@@ -38,7 +37,7 @@ ContactParams make_params(const SimConfig& c, const Material& a, const Material&
 
 }  // namespace
 
-Simulation::Simulation(const SimConfig& config) : config_(config) {
+Simulation::Simulation(const SimConfig& config) : config_(config), skin_(config.dt) {
   pair_params_ = make_params(config_, config_.particle_material, config_.particle_material,
                              config_.particle_restitution);
   wall_params_ = make_params(config_, config_.particle_material, config_.wall_material,
@@ -93,9 +92,9 @@ Simulation::Simulation(const SimConfig& config, const ParticleInit& init) : Simu
 
 void Simulation::build_lists(bool from_reference) {
   ParticleState& s = state_;
-  r_max_ = s.size() ? *std::max_element(s.radius.begin(), s.radius.end()) : 0.0;
-  skin_abs_ = config_.skin * r_max_;
-  const double cutoff = 2 * r_max_ + skin_abs_;
+  const double r_max = s.size() ? *std::max_element(s.radius.begin(), s.radius.end()) : 0.0;
+  const double skin = config_.skin * r_max;
+  const double cutoff = 2 * r_max + skin;
   const std::size_t n = s.size();
   const Domain& dom = config_.domain;
   old_to_new_.resize(n);
@@ -127,7 +126,7 @@ void Simulation::build_lists(bool from_reference) {
     slab_sort_order(grid, layout, s.x_ref, s.y_ref, s.z_ref, order_, keys_);  // only the slab bounds are used
     for (std::size_t k = 0; k < n; ++k) old_to_new_[k] = static_cast<std::uint32_t>(k);
   }
-  build_contact_list(grid, layout, dom, skin_abs_, s.x_ref, s.y_ref, s.z_ref, s.radius,
+  build_contact_list(grid, layout, dom, skin, s.x_ref, s.y_ref, s.z_ref, s.radius,
                      tangential_pairs_ || tangential_walls_, spare_, &list_scratch_);
   transfer_history(list_, old_to_new_, spare_);
   std::swap(list_, spare_);
@@ -138,12 +137,7 @@ void Simulation::build_lists(bool from_reference) {
   if (held > list_bytes_seen_) malloc_trim(0);
   list_bytes_seen_ = std::max(list_bytes_seen_, held);
 #endif
-  slab_disp2_.assign(static_cast<std::size_t>(list_.slabs.count), 0.0);
-  slab_reach_.assign(static_cast<std::size_t>(list_.slabs.count), 0.0);  // x = x_ref, or predict_rebuild sets it
-  // Unknown until the first closing kicks on these lists: no step pairs before them.
-  slab_speed_.assign(static_cast<std::size_t>(list_.slabs.count), std::numeric_limits<double>::infinity());
-  slab_accel_.assign(static_cast<std::size_t>(list_.slabs.count), std::numeric_limits<double>::infinity());
-  late_list_.assign(static_cast<std::size_t>(list_.slabs.count), 0);
+  skin_.reset(list_.slabs.count, skin);
 }
 
 void Simulation::rebuild() {
@@ -155,18 +149,7 @@ void Simulation::rebuild() {
 void Simulation::ensure_scratch() {
   const std::size_t threads = static_cast<std::size_t>(omp_get_max_threads());
   while (lane_scratch_.size() < threads) lane_scratch_.push_back(std::make_shared<lanes::LaneOut>());
-  if (impact_tally_.size() < threads) impact_tally_.resize(threads);  // keeps the counts so far
-}
-
-ImpactCounts Simulation::impacts() const {
-  ImpactCounts sum = impact_carry_;
-  for (const ImpactCounts& t : impact_tally_) sum += t;
-  return sum;
-}
-
-void Simulation::close_impact_window() {
-  impact_carry_ = ImpactCounts{};
-  for (ImpactCounts& t : impact_tally_) t = ImpactCounts{};
+  impact_tally_.ensure_threads(threads);
 }
 
 void Simulation::set_steps_per_sweep(int steps) {
@@ -204,7 +187,7 @@ void Simulation::run(std::int64_t steps) {
 // re-sorted and re-listed, then the force pass runs.
 void Simulation::step() {
   const double dt = config_.dt, h = 0.5 * dt;
-  if (rebuild_due_) {
+  if (skin_.rebuild_due()) {
     const std::size_t n = state_.size();
     const std::size_t chunk = 4096;
 #pragma omp parallel for schedule(static)
@@ -216,7 +199,7 @@ void Simulation::step() {
   } else {
     compute_forces(true, true);
   }
-  decide_rebuild();
+  skin_.decide();
   ++step_;
 }
 
@@ -247,7 +230,7 @@ Simulation Simulation::restore(const SimConfig& config, Snapshot snap) {
   sim.rebuilds_ = snap.rebuilds;
   sim.initial_energy_ = snap.initial_energy;
   sim.initial_potential_ = snap.initial_potential;
-  sim.impact_carry_ = snap.impacts;
+  sim.impact_tally_.resume_window(snap.impacts);
   sim.state_ = std::move(snap.state);
   // Same lists as when the checkpoint was taken: built from the reference positions,
   // in the stored order, with the stored history carried over.

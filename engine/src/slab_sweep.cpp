@@ -167,16 +167,17 @@ void Simulation::sweep(int levels, bool open, bool kick) {
   }
 }
 
+// Whether the next `levels` steps may share one sweep: the skin monitor finds the lists
+// sure to hold for all of them.
+bool Simulation::group_fits(int levels) const {
+  return levels >= 2 && list_.slabs.count >= 4 && skin_.holds_for(levels);
+}
+
 void Simulation::step_group(int levels) {
   sweep(levels, true, true);
-  bool late = false;
-  for (char& f : late_list_) {
-    late = late || f;
-    f = 0;
-  }
-  late_lists_ += late;
+  late_lists_ += skin_.take_late();
   grouped_steps_ += levels;
-  decide_rebuild();
+  skin_.decide();
   step_ += levels;
 }
 

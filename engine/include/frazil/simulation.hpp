@@ -10,9 +10,11 @@
 #include <utility>
 #include <vector>
 
+#include "frazil/impact_tally.hpp"
 #include "frazil/neighbor/contact_list.hpp"
 #include "frazil/neighbor/pair_list.hpp"
 #include "frazil/sim_config.hpp"
+#include "frazil/skin_monitor.hpp"
 #include "frazil/state.hpp"
 
 namespace frazil {
@@ -54,8 +56,8 @@ class Simulation {
   // was last closed (or since the start, the initial force pass included), summed over
   // the threads' tallies (integers: the same for any thread count). The run driver closes
   // a window at every diagnostics row.
-  ImpactCounts impacts() const;
-  void close_impact_window();
+  ImpactCounts impacts() const { return impact_tally_.counts(); }
+  void close_impact_window() { impact_tally_.close_window(); }
 
   const SimConfig& config() const { return config_; }
   const ParticleState& state() const { return state_; }
@@ -142,8 +144,8 @@ class Simulation {
   template <bool kClear>
   void open_range(std::uint32_t first, std::uint32_t last, double dt, double half_dt);
   verlet::VerletArrays verlet_arrays();
+  // Every slab's exact next move into the skin monitor (SkinMonitor::predict).
   void predict_rebuild();
-  void decide_rebuild();  // from slab_disp2_
 
   SimConfig config_;
   ContactParams pair_params_, wall_params_;
@@ -158,22 +160,8 @@ class Simulation {
   std::size_t list_bytes_seen_ = 0;  // the lists' largest capacity so far
   SimdPath simd_ = SimdPath::scalar;
   std::vector<std::shared_ptr<void>> lane_scratch_;  // one lane buffer per thread
-  // Impact statistics: one tally per thread (each its own cache lines), and what a
-  // restored checkpoint's open window had counted before.
-  std::vector<ImpactCounts> impact_tally_;
-  ImpactCounts impact_carry_;
-  double skin_abs_ = 0, r_max_ = 0;
-  // Per slab, the largest squared move from the list positions that the next drift will
-  // give (from the closing kicks); rebuild_due_ when one passes half the skin.
-  std::vector<double> slab_disp2_;
-  // Per slab, a bound on how far its particles are from their list positions after the
-  // next drift (kick_slab).
-  std::vector<double> slab_reach_;
-  // Per slab, from its last closing kick: the largest speed of its next drift and the
-  // largest acceleration (infinite until the first kick on the current lists).
-  std::vector<double> slab_speed_, slab_accel_;
-  std::vector<char> late_list_;  // per slab: a step with later ones behind it found it past half the skin
-  bool rebuild_due_ = false;
+  ImpactTally impact_tally_;
+  SkinMonitor skin_;  // whether the lists hold
   std::int64_t late_lists_ = 0, grouped_steps_ = 0;
   // step_group's flags: per slab the last level kicked, per chunk the last head done.
   std::unique_ptr<std::atomic<std::int64_t>[]> group_flags_;
