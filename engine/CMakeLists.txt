@@ -61,6 +61,7 @@ add_library(frazil_core STATIC
   src/state.cpp
   src/simulation.cpp
   src/slab_sweep.cpp
+  src/sweep_schedule.cpp
   src/pair_forces.cpp
   src/skin_monitor.cpp
   src/diagnostics.cpp

@@ -156,23 +156,13 @@ void Simulation::set_steps_per_sweep(int steps) {
   config_.steps_per_sweep = std::clamp(steps, 0, kMaxStepsPerSweep);
 }
 
-// Automatic: groups of 3 where the bed streams from memory every step (its particles and
-// lists well over an L3; why 3, docs/performance.md, "Measurements behind the code"). A
-// bed that stays in cache gains nothing from them and would pay the threads' waits where
-// a group ends (a thread's first chunk has its later steps last).
-constexpr std::size_t kGroupFromBytes = std::size_t{48} << 20;
-constexpr int kAutoStepsPerSweep = 3;
-
 void Simulation::run(std::int64_t steps) {
-  int most = std::clamp(config_.steps_per_sweep, 0, kMaxStepsPerSweep);
-  if (most == 0) {
-    const std::size_t streamed =
-        list_.bytes() + state_.size() * sizeof(double) * ParticleState::double_array_names().size();
-    most = streamed > kGroupFromBytes ? kAutoStepsPerSweep : 1;
-  }
+  const std::size_t streamed =
+      list_.bytes() + state_.size() * sizeof(double) * ParticleState::double_array_names().size();
+  const int most = SweepSchedule::most_levels(config_.steps_per_sweep, streamed);
   for (std::int64_t k = 0; k < steps;) {
     int levels = static_cast<int>(std::min<std::int64_t>(steps - k, most));
-    while (levels >= 2 && !group_fits(levels)) --levels;
+    while (levels >= 2 && !SweepSchedule::group_fits(levels, list_.slabs.count, skin_)) --levels;
     if (levels >= 2) step_group(levels);
     else step();
     k += std::max(levels, 1);

@@ -1,9 +1,10 @@
 #pragma once
 // One DEM simulation: particle state, pair and wall lists, the contact law, and a
 // velocity-Verlet integrator. Transport-free: writers (HDF5, checkpoints, publishers)
-// observe it from outside on their own triggers.
+// observe it from outside on their own triggers. Its bookkeeping is in member objects of
+// its own: whether the lists hold (SkinMonitor), the impact statistics (ImpactTally) and
+// the order of the force pass's operations (SweepSchedule).
 #include <array>
-#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <string>
@@ -16,6 +17,7 @@
 #include "frazil/sim_config.hpp"
 #include "frazil/skin_monitor.hpp"
 #include "frazil/state.hpp"
+#include "frazil/sweep_schedule.hpp"
 
 namespace frazil {
 
@@ -72,8 +74,8 @@ class Simulation {
   // half the skin (the later steps' lists were then short of a touching pair at worst;
   // group_fits's margin makes this a tenfold jump of the largest acceleration within a
   // step or two). Zero in every run so far.
-  std::int64_t late_lists() const { return late_lists_; }
-  std::int64_t grouped_steps() const { return grouped_steps_; }  // steps run in groups
+  std::int64_t late_lists() const { return schedule_.late_lists(); }
+  std::int64_t grouped_steps() const { return schedule_.grouped_steps(); }  // steps run in groups
   double initial_energy() const { return initial_energy_; }
   double initial_potential() const { return initial_potential_; }
 
@@ -83,14 +85,14 @@ class Simulation {
   // How many steps run() may sweep at once (SimConfig::steps_per_sweep, this simulation's
   // own): 0 lets it choose (3 on beds larger than the cache, else 1); 1 makes every step
   // its own sweep (the same bits).
-  static constexpr int kMaxStepsPerSweep = 4;
+  static constexpr int kMaxStepsPerSweep = SweepSchedule::kMaxStepsPerSweep;
   int steps_per_sweep() const { return config_.steps_per_sweep; }
   void set_steps_per_sweep(int steps);
 
   // The chunks the force sweep cuts `slabs` slabs into (threads take runs of chunks): a
   // function of the slab count only, so that the results do not depend on the threads.
-  static constexpr int kMaxChunks = 16;
-  static int chunk_count(int slabs);
+  static constexpr int kMaxChunks = SweepSchedule::kMaxChunks;
+  static int chunk_count(int slabs) { return SweepSchedule::chunk_count(slabs); }
 
   // Forces a list rebuild (sort, wrap, new lists, history transfer) now.
   void rebuild();
@@ -125,7 +127,6 @@ class Simulation {
   template <bool kTangential>
   void force_sweep_group(int levels, bool open, bool kick);
   void sweep(int levels, bool open, bool kick);
-  bool group_fits(int levels) const;
   void step_group(int levels);
   void ensure_scratch();
   template <bool kTangential>
@@ -162,11 +163,7 @@ class Simulation {
   std::vector<std::shared_ptr<void>> lane_scratch_;  // one lane buffer per thread
   ImpactTally impact_tally_;
   SkinMonitor skin_;  // whether the lists hold
-  std::int64_t late_lists_ = 0, grouped_steps_ = 0;
-  // step_group's flags: per slab the last level kicked, per chunk the last head done.
-  std::unique_ptr<std::atomic<std::int64_t>[]> group_flags_;
-  std::size_t group_flags_capacity_ = 0;
-  std::int64_t pass_ = 0;
+  SweepSchedule schedule_;  // the order of the force pass's operations
   std::int64_t step_ = 0, rebuilds_ = 0;
   double initial_energy_ = 0, initial_potential_ = 0;
 };
