@@ -126,7 +126,8 @@ class RecordingTail:
             self.fd = -1
 
 
-def _ended_long_ago(state: Optional[str], finished_at: Optional[float], now: float) -> bool:
+def ended_long_ago(state: Optional[str], finished_at: Optional[float], now: float) -> bool:
+    """Whether a job without a recording will not get one: gone, or ended NO_RECORDING_GRACE_S ago."""
     return state is None or (state in q.TERMINAL and now - (finished_at or 0.0) >= NO_RECORDING_GRACE_S)
 
 
@@ -163,7 +164,7 @@ class JobFollow(LiveStream):
             if not tail.exists and now >= next_state:
                 next_state = now + STATE_POLL_S
                 row = self._job_row()
-                if _ended_long_ago(row and row[0], row and row[1], time.time()):
+                if ended_long_ago(row and row[0], row and row[1], time.time()):
                     return            # deleted, or ended without a recording
             if now - last_new >= self.idle_s:
                 log.info("job %s: nothing new in its recording for stream_idle_s = %g s: follow ends",
@@ -218,7 +219,7 @@ class StudyRecording(LiveStream):
     def _member_done(self, m: _Member, now: float) -> bool:
         if m.left_out or m.tail.done:
             return True
-        return not m.tail.exists and _ended_long_ago(m.state, m.finished_at, now)
+        return not m.tail.exists and ended_long_ago(m.state, m.finished_at, now)
 
     async def source(self) -> AsyncIterator[bytes]:
         last_new = time.monotonic()

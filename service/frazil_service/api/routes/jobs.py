@@ -8,6 +8,7 @@ import pathlib
 import time
 from typing import Optional
 
+import anyio
 from fastapi import APIRouter, Header, HTTPException, Query, Response
 from typing_extensions import Annotated
 
@@ -21,7 +22,7 @@ from ...crud import next_member_index
 from ...errors import FieldError
 from ...events import BadEventId, JobCursor, JobEvents
 from ...file_snapshot import FileSnapshot
-from ...follow import JobFollow
+from ...follow import JobFollow, ended_long_ago
 from ...job_files import STOP_WAIT_S, delete_job_files, placed_inputs
 from ...jobdoc import JobDocumentError, load_schema
 from ...models import Job, Study
@@ -467,12 +468,18 @@ async def recording(job_id: str, user: CurrentUser, ctx: CtxDep,
     # Async with short inline reads (as get_job): a follow holds no thread (streams.py).
     settings = ctx.settings
     with ctx.db.read() as s:
-        state = visible_job(s, job_id, user).state
+        job = visible_job(s, job_id, user)
+        state, finished_at = job.state, job.finished_at
     path = settings.job_dir(job_id) / RECORDING_NAME
     if follow:
         if range_header is not None:
             raise HTTPException(400, "Range cannot be combined with follow=true: a followed recording is sent "
                                      "whole, from its first byte to its final one (for a part, ask without follow)")
+        # A job of a second or two can end before a recorder that is behind has opened its
+        # file: within the grace the recording may still come, so wait for it here (no thread
+        # is held) rather than tell a viewer started at submission that there is none.
+        while state in q.TERMINAL and not path.is_file() and not ended_long_ago(state, finished_at, time.time()):
+            await anyio.sleep(0.1)
         if state in q.TERMINAL and not path.is_file():
             raise HTTPException(404, f"no recording for job {job_id} (state {state})")
         return JobFollow(slots_of(ctx), user.id, settings.stream_send_timeout_s, settings.stream_idle_s, ctx.db,
