@@ -163,11 +163,20 @@ def test_a_worker_reads_no_file_outside_its_data_dir(hub, workers, tmp_path):
     for k, p in enumerate(["/etc/passwd", str(outside), str(data / "link.h5"), str(fifo),
                            str(data / ".." / "outside.h5")]):
         job = {"insertion": {"kind": "hdf5", "path": p}, "domain": {"size_x": 0.2, "size_y": 0.2}}
-        hub.work.append(json.dumps(worker_hub.envelope(f"job-p{k}", job)).encode())
-        # The worker's log says why, should a state never come (seen once under load).
-        w.wait(lambda: hub.last_status(f"job-p{k}") is not None
-                     and hub.states(f"job-p{k}")[-1] == "failed", 90, f"job-p{k} to fail",
-                     context=lambda: f"(states {hub.states(f'job-p{k}')}, work requests {len(hub.work_requests)})")
+        envelope = json.dumps(worker_hub.envelope(f"job-p{k}", job)).encode()
+        hub.work.append(envelope)
+
+        def failed():
+            return hub.last_status(f"job-p{k}") is not None and hub.states(f"job-p{k}")[-1] == "failed"
+        # Twice in many runs the worker never heard of one envelope the hub had handed out
+        # (its log ends at the job before; cause not found). The service re-queues a job
+        # whose worker never reported (its next work request resolves it as stale); this
+        # hub, which has no such rule, offers it once more.
+        if not wait_for(failed, 20, 0.05) and not hub.states(f"job-p{k}") and envelope not in hub.work:
+            print(f"job-p{k}: no status 20 s after it was handed out; offered again")
+            hub.work.append(envelope)
+        w.wait(failed, 70, f"job-p{k} to fail",
+               context=lambda: f"(states {hub.states(f'job-p{k}')}, work requests {len(hub.work_requests)})")
         msg = hub.last_status(f"job-p{k}").message
         assert "only inside its data dir" in msg, (p, msg)
     # Legitimate: the service's layout, DATA/jobs/{id}/input.h5 for a packing.
