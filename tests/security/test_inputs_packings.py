@@ -168,10 +168,10 @@ def test_a_worker_reads_no_file_outside_its_data_dir(hub, workers, tmp_path):
 
         def failed():
             return hub.last_status(f"job-p{k}") is not None and hub.states(f"job-p{k}")[-1] == "failed"
-        # Twice in many runs the worker never heard of one envelope the hub had handed out
-        # (its log ends at the job before; cause not found). The service re-queues a job
-        # whose worker never reported (its next work request resolves it as stale); this
-        # hub, which has no such rule, offers it once more.
+        # Twice in many runs the hub never received the Failed status of one job that the
+        # worker's log says it failed (cause not found). The service re-queues a job whose
+        # worker never reported (its next work request resolves it as stale); this hub, which
+        # has no such rule, offers the job once more, and the worker fails it again.
         if not wait_for(failed, 20, 0.05) and not hub.states(f"job-p{k}") and envelope not in hub.work:
             print(f"job-p{k}: no status 20 s after it was handed out; offered again")
             hub.work.append(envelope)
