@@ -43,7 +43,7 @@ test-python: build venv zenohd
 	FRAZIL_ENGINE_BIN=$(abspath $(BUILD_DIR))/bin/frazil-engine \
 	FRAZIL_ZENOHD_BIN=$(abspath $(ZENOHD)) \
 	FRAZIL_LOOPBACK_BIN=$(abspath $(BUILD_DIR))/bin/frazil-zenoh-loopback \
-	$(PY) -m pytest -q --durations=30 tests
+	$(PY) -m pytest -q --durations=30 --timeout=300 tests
 
 test: test-engine test-python
 

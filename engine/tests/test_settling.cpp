@@ -171,7 +171,9 @@ TEST(Settling, StepGroupsGiveTheBitsOfSingleSteps) {
     EXPECT_EQ(single.grouped_steps(), 0) << c.name;
     EXPECT_GE(single.rebuilds(), 3) << c.name;  // groups between rebuilds, single steps near them
     for (const int group : {2, 3, 4})
-    for (const int threads : {1, 2, 3}) {
+    // One thread and an uneven split over three (more threads than these cores); two
+    // threads are Settling.OneAndTwoThreadsAreBitwiseEqual's.
+    for (const int threads : {1, 3}) {
       job.sim.steps_per_sweep = group;
       const Simulation paired = run_on(job, init, threads, c.steps);
       const std::string what = c.name + ", " + std::to_string(group) + " steps per sweep, " + std::to_string(threads) + " threads";

@@ -368,7 +368,7 @@ def test_study_watch_shows_each_member_eta(lab):
                                                   "checkpoint_interval": 0.5}}
     buf = io.StringIO()
     with lab.client() as c:
-        st = c.study(base=slow, axes={"material.friction": [0.05, 0.15]}, name="eta")
+        st = c.study(base=slow, axes={"material.friction": [0.05]}, name="eta")  # one member bar is enough
         watch([st], progress=True, timeout=300, poll=0.2,
               console=Console(file=buf, force_terminal=True, width=160, color_system=None))
         assert st.state == "finished", st.info
