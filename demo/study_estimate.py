@@ -13,7 +13,9 @@ the workers longest first, as the queue hands them out.
 """
 from __future__ import annotations
 
+import json
 import math
+import pathlib
 import subprocess
 from dataclasses import dataclass
 
@@ -72,15 +74,13 @@ def estimate(cases: list[tuple[int, int, bool]], size: str, workers: int, ns: fl
 
 # Share of a case's wall time spent by the time it has done a fraction p of its steps, at
 # p = 0, 0.1, ..., 1: the free fall costs little, the forming bed most (half the steps
-# take a fifth of the time). Measured on the full study of 2026-12-17 (the mean of the
-# frictional and of the frictionless cases through the stack, which differ by 0.02 at
-# most; docs/paper-study.md, "How long it takes"); the bed forms at the same time in
-# every size, so the profile serves them all. A step-count ETA read 16 min where 93 were
-# still to come.
-COST_PROFILE = {
-    True: [0.0, 0.019, 0.045, 0.079, 0.127, 0.217, 0.349, 0.515, 0.677, 0.834, 1.0],
-    False: [0.0, 0.021, 0.048, 0.084, 0.137, 0.235, 0.370, 0.541, 0.690, 0.847, 1.0],
-}
+# take a fifth of the time). One source with the engine's job ETA:
+# proto/settle_cost_profile.json (measured on the full study of 2026-12-17; the bed forms
+# at the same time in every size, so the profile serves them all). A step-count ETA read
+# 16 min where 93 were still to come.
+_PROFILE = json.loads((pathlib.Path(__file__).resolve().parents[1] / "proto" / "settle_cost_profile.json").read_text())
+COST_PROFILE = {True: _PROFILE["cost_done"]["frictional"], False: _PROFILE["cost_done"]["frictionless"]}
+assert _PROFILE["steps_done"] == [k / 10 for k in range(11)], "cost_done below reads the profile at tenths of the steps"
 
 
 def cost_done(progress: float, frictional: bool) -> float:

@@ -33,8 +33,10 @@ if(NOT FRAZIL_GIT_SHA)
 endif()
 set(FRAZIL_SCHEMA_PATH ${CMAKE_SOURCE_DIR}/../proto/job.schema.json)
 file(READ ${FRAZIL_SCHEMA_PATH} FRAZIL_JOB_SCHEMA_TEXT)
+set(FRAZIL_COST_PROFILE_PATH ${CMAKE_SOURCE_DIR}/../proto/settle_cost_profile.json)
+file(READ ${FRAZIL_COST_PROFILE_PATH} FRAZIL_COST_PROFILE_TEXT)
 configure_file(src/build_info.cpp.in ${CMAKE_BINARY_DIR}/generated/build_info.cpp @ONLY)
-set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${FRAZIL_SCHEMA_PATH})
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${FRAZIL_SCHEMA_PATH} ${FRAZIL_COST_PROFILE_PATH})
 
 # The restitution models: one source each, found by the glob (adding a model is one file,
 # issue 30). They register themselves from static initialisers, which the linker would
@@ -75,6 +77,8 @@ add_library(frazil_core STATIC
   src/io/checkpoint.cpp
   src/io/provenance.cpp
   src/landing_forecast.cpp
+  src/progress_trace.cpp
+  src/settle_cost_profile.cpp
   src/run_driver.cpp
   src/bench/cases.cpp
 )
@@ -130,6 +134,7 @@ add_executable(frazil_tests
 target_link_libraries(frazil_tests PRIVATE frazil_core GTest::gtest_main)
 target_compile_definitions(frazil_tests PRIVATE
   FRAZIL_PROTO_DIR="${CMAKE_SOURCE_DIR}/../proto"
+  FRAZIL_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/data"
   FRAZIL_ENGINE_BIN="${CMAKE_BINARY_DIR}/bin/frazil-engine")
 include(GoogleTest)
 gtest_discover_tests(frazil_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)

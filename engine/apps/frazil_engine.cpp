@@ -141,6 +141,7 @@ int main(int argc, char** argv) {
   std::string job_path, out_dir;
   std::int64_t stop_at = -1, crash_at = -1;
   bool quiet = false;
+  std::string progress_trace;
   run->add_option("JOB", job_path, "Job file (JSON, proto/job.schema.json)")->required();
   run->add_option("--out", out_dir, "Output directory (must not hold a run yet)")->required();
   run->add_option("--threads", threads, "OpenMP threads (default: all cores); results are bitwise the same for any count");
@@ -148,6 +149,9 @@ int main(int argc, char** argv) {
   run->add_option("--crash-at-step", crash_at, "Die abruptly at this step, without a checkpoint (for testing crash safety)");
   run->add_option("--steps-per-sweep", steps_per_sweep, sweep_help)->check(CLI::Range(1, frazil::Simulation::kMaxStepsPerSweep));
   run->add_flag("--quiet", quiet, "No progress lines on stderr");
+  run->add_option("--progress-trace", progress_trace,
+                  "Write what the progress meter was told (each update's step and time, each landing forecast) to this "
+                  "file when the run ends: the record the ETA tests replay (docs/engine.md, \"Progress and ETA\")");
   run->add_option("--simd", simd, simd_help)->check(CLI::IsMember({"automatic", "scalar", "avx2", "avx512"}));
 
   // resume
@@ -259,6 +263,7 @@ int main(int argc, char** argv) {
       opt.crash_at_step = crash_at;
       opt.steps_per_sweep = steps_per_sweep;
       opt.simd = simd_path;
+      opt.progress_trace = progress_trace;
       if (*cont) return continue_run(parent_dir, until, opt);
       const frazil::RunOutcome outcome =
           *run ? frazil::run_job(frazil::parse_job_file(job_path), opt) : frazil::resume_job(opt);

@@ -13,6 +13,9 @@
 #include "frazil/io/checkpoint.hpp"
 #include "frazil/io/provenance.hpp"
 #include "frazil/io/result_writer.hpp"
+#include "frazil/landing_forecast.hpp"
+#include "frazil/progress_trace.hpp"
+#include "frazil/settle_cost_profile.hpp"
 #include "frazil/simd.hpp"
 
 namespace fs = std::filesystem;
@@ -59,8 +62,16 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
   auto last_print = t0;
   const std::int64_t first_step = sim.step_index();
   const double n = static_cast<double>(sim.state().size());
-  ProgressMeter meter(first_step, total, job.sim.dt);
-  meter.set_landing(first_step, forecast_landing(sim.state(), sim.config()));
+  ProgressMeter meter(first_step, total, job.sim.dt, t0);
+  if (auto profile = SettleCostProfile::for_job(job)) meter.set_cost_profile(std::move(*profile));
+  ProgressTrace trace{first_step, total, job.sim.dt, {}};
+  const bool tracing = !opt.progress_trace.empty();
+  auto since_start = [&](Clock::time_point t) { return std::chrono::duration<double>(t - t0).count(); };
+  {
+    const LandingForecast f = forecast_landing(sim.state(), sim.config());
+    if (tracing) trace.landing(first_step, 0.0, f);
+    meter.set_landing(first_step, f, t0);
+  }
   auto elapsed = [&] { return std::chrono::duration<double>(Clock::now() - t0).count(); };
   provenance.segments.push_back(begin_segment(kind, sim, opt));
   auto record = [&]() -> const Provenance& {
@@ -85,8 +96,14 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
     while (advance < kMostSteps && !observed(sim.step_index() + advance)) ++advance;
     sim.run(advance);
     const std::int64_t k = sim.step_index();
-    meter.update(k);
-    if (meter.wants_landing()) meter.set_landing(k, forecast_landing(sim.state(), sim.config()));
+    const auto now = Clock::now();
+    meter.update(k, now);
+    if (tracing) trace.update(k, since_start(now));
+    if (meter.wants_landing(now)) {
+      const LandingForecast f = forecast_landing(sim.state(), sim.config());
+      if (tracing) trace.landing(k, since_start(now), f);
+      meter.set_landing(k, f, now);
+    }
     if (opt.on_step) opt.on_step(sim, meter);
     if (k % diag_every == 0 || k == total) {
       const Diagnostics d = sim.diagnostics();
@@ -119,6 +136,7 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
     }
   }
   const double wall = elapsed();
+  if (tracing) trace.save(opt.progress_trace);
   writer.finish(series, sim, wall, record());
   write_checkpoint(ckpt, job, sim, series, true, provenance);
   if (opt.on_file) {

@@ -5,10 +5,17 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <numbers>
+#include <optional>
+#include <sstream>
+#include <string>
 
 #include "frazil/landing_forecast.hpp"
 #include "frazil/progress_meter.hpp"
+#include "frazil/job.hpp"
+#include "frazil/progress_trace.hpp"
+#include "frazil/settle_cost_profile.hpp"
 
 namespace {
 
@@ -16,6 +23,8 @@ using frazil::forecast_landing;
 using frazil::LandingForecast;
 using frazil::ParticleState;
 using frazil::ProgressMeter;
+using frazil::ProgressTrace;
+using frazil::SettleCostProfile;
 using frazil::SimConfig;
 
 constexpr double kG = 9.81;
@@ -163,6 +172,117 @@ TEST(ProgressMeter, WithEverythingInTheBedTheRateDecides) {
   const double truth = run.remaining(50000);
   EXPECT_NEAR(run.eta(0.5, true), truth, 0.02 * truth);
   EXPECT_NEAR(run.eta(0.5, false), truth, 0.02 * truth);
+}
+
+// ---------------------------------------------------------------------------------------
+// Recorded runs (`frazil-engine run --progress-trace`, engine/tests/data/progress/README.md):
+// the meter told what it was told live, on the recorded clock, so its ETA is checked
+// against the time each run really had left, the same on every machine.
+
+struct EtaCheck {
+  double worst = 0;        // largest |ETA / time left - 1| over the checked updates
+  double worst_at = 0;     // the fraction of the run where it was
+  double worst_ratio = 1;  // ETA / time left there
+  int checked = 0;
+};
+
+// Every update from `from` (a fraction of the run) on, while at least `min_left_s` is left:
+// the last seconds are a ratio of small numbers, where the bar's own figure says more.
+EtaCheck replay(const ProgressTrace& tr, const std::optional<SettleCostProfile>& profile, double from,
+                const char* name = nullptr, double min_left_s = 2.0) {
+  using namespace std::chrono;
+  const auto t0 = ProgressMeter::Clock::time_point{};
+  const auto at = [&](double t) { return t0 + duration_cast<ProgressMeter::Clock::duration>(duration<double>(t)); };
+  ProgressMeter meter(tr.first_step, tr.total_steps, tr.dt, t0);
+  if (profile) meter.set_cost_profile(*profile);
+  const double end = tr.events.back().t;
+  EtaCheck c;
+  double next_line = from;
+  for (const ProgressTrace::Event& e : tr.events) {
+    if (e.landing) {
+      meter.set_landing(e.step, e.forecast, at(e.t));
+      continue;
+    }
+    meter.update(e.step, at(e.t));
+    const double left = end - e.t;
+    if (meter.fraction(e.step) < from || left < min_left_s) continue;
+    const double ratio = meter.eta_s(e.step) / left;
+    if (name && meter.fraction(e.step) >= next_line) {  // the predicted and the actual time left, every 5 %
+      std::printf("%s at %4.1f %%: ETA %6.2f s, %6.2f s actually left (%.2f)\n", name, 100 * meter.fraction(e.step),
+                  meter.eta_s(e.step), left, ratio);
+      next_line += 0.05;
+    }
+    ++c.checked;
+    if (std::abs(ratio - 1) > c.worst) c.worst = std::abs(ratio - 1), c.worst_at = meter.fraction(e.step), c.worst_ratio = ratio;
+  }
+  return c;
+}
+
+std::string trace_path(const std::string& name) { return std::string(FRAZIL_TEST_DATA_DIR) + "/progress/" + name; }
+
+TEST(ProgressTrace, WritesAndReadsBackWhatTheMeterWasTold) {
+  ProgressTrace tr{0, 1000, 5e-6, {}};
+  LandingForecast f;
+  f.in_bed_share = 0.25, f.particles = 4000;
+  for (int i = 0; i < 3000; ++i) f.landing_in.push_back(1e-4 * i);
+  tr.landing(0, 0.0, f);
+  tr.update(64, 0.51);
+  std::stringstream io;
+  tr.write(io);
+  const ProgressTrace back = ProgressTrace::read(io);
+  ASSERT_EQ(back.events.size(), 2u);
+  EXPECT_EQ(back.total_steps, 1000);
+  EXPECT_DOUBLE_EQ(back.dt, 5e-6);
+  // Thinned to every 12th landing, each standing for 12 particles: the shares stay.
+  const LandingForecast& g = back.events[0].forecast;
+  EXPECT_LE(g.landing_in.size(), ProgressTrace::kMostLandings);
+  for (double since : {0.0, 0.05, 0.1, 0.2, 0.4})
+    EXPECT_NEAR(g.in_bed_share_after(since), f.in_bed_share_after(since), 1.0 / ProgressTrace::kMostLandings) << since;
+  EXPECT_FALSE(back.events[1].landing);
+  EXPECT_EQ(back.events[1].step, 64);
+  EXPECT_NEAR(back.events[1].t, 0.51, 1e-9);
+  std::stringstream bad("frazil-progress-trace 1 0 10 1e-5\nu 1\n");
+  EXPECT_THROW(ProgressTrace::read(bad), std::runtime_error);
+}
+
+// Issue 29: over the second half of the seed's reduced case (8,000 spheres settling for
+// 0.5 s, e = 0.5, friction 0.3, two threads) the ETA is within 15 % of the time left.
+TEST(ProgressMeter, RecordedReducedSettleSecondHalfWithin15Percent) {
+  struct Case {
+    std::string name;
+    double bound;  // of |ETA / time left - 1| over the second half
+  };
+  // The frictionless e = 0.9 bed bounces longest: its ETA is 1.19 x the time left at 50 %,
+  // within 15 % from 52 % on.
+  for (const Case& k : {Case{"reduced_e05_mu03", 0.15}, Case{"reduced_e09_mu0", 0.20}}) {
+    const auto profile = SettleCostProfile::for_job(frazil::parse_job_file(trace_path(k.name + ".json")));
+    ASSERT_TRUE(profile.has_value()) << k.name;
+    const ProgressTrace tr = ProgressTrace::load(trace_path(k.name + ".trace"));
+    const EtaCheck c = replay(tr, profile, 0.5, k.name.c_str());
+    EXPECT_GT(c.checked, 100) << k.name;
+    EXPECT_LE(c.worst, k.bound) << k.name << ": ETA " << c.worst_ratio << " x the time left at " << 100 * c.worst_at
+                                << " % of the run";
+    // Without the profile (the landing forecast and the recent rate alone) it ran short.
+    const EtaCheck without = replay(tr, std::nullopt, 0.5);
+    EXPECT_GT(without.worst, 0.25) << k.name;
+    EXPECT_LT(without.worst_ratio, 1.0) << k.name;
+  }
+}
+
+TEST(SettleCostProfile, IsTheSeedsSettleOnly) {
+  const frazil::JobConfig seed = frazil::parse_job(nlohmann::json::object());  // the reduced case, mu = 0.3
+  const auto p = SettleCostProfile::for_job(seed);
+  ASSERT_TRUE(p.has_value());
+  EXPECT_DOUBLE_EQ(p->at(0.0), 0.0);
+  EXPECT_DOUBLE_EQ(p->at(1.0), 1.0);
+  EXPECT_NEAR(p->at(0.5), 0.217, 1e-12);               // proto/settle_cost_profile.json, frictional
+  EXPECT_NEAR(p->at(0.55), 0.5 * (0.217 + 0.349), 1e-12);  // linear between its points
+  const auto frictionless = SettleCostProfile::for_job(frazil::parse_job({{"material", {{"friction", 0.0}}}}));
+  ASSERT_TRUE(frictionless.has_value());
+  EXPECT_NEAR(frictionless->at(0.5), 0.235, 1e-12);
+  // A longer run, or one without gravity, is not the settle the profile was measured on.
+  EXPECT_FALSE(SettleCostProfile::for_job(frazil::parse_job({{"time", {{"duration", 1.0}}}})).has_value());
+  EXPECT_FALSE(SettleCostProfile::for_job(frazil::parse_job({{"gravity", 0.0}})).has_value());
 }
 
 }  // namespace

@@ -7,12 +7,18 @@
 // in flight, in proportion between. The slope comes from the run itself once
 // the share in the bed has varied enough to fit it, before that from a prior: a step with
 // the whole cloud in the bed costs about kBedCostRatio times one with it all in flight.
+// A settle of the seed's kind has a measured cost profile (settle_cost_profile.hpp): once a
+// fifth of its cost is behind it, its ETA is the time spent scaled by the profile's cost to
+// come over its cost done since the start, which holds within 15 % over the second half of
+// the recorded reduced settles where the forecast ran 25-40 % short.
 #include <algorithm>
 #include <chrono>
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include "frazil/landing_forecast.hpp"
+#include "frazil/settle_cost_profile.hpp"
 
 namespace frazil {
 
@@ -26,14 +32,20 @@ class ProgressMeter {
   static constexpr double kBedCostRatio = 8.0;
   // The least spread of the in-bed share over the windows measured that fits the slope.
   static constexpr double kFitSpread = 0.3;
+  // The share of the profile's cost behind the run from which the profile decides the ETA
+  // (as the demo's study estimate does): before it, the time spent is mostly free fall,
+  // a small base to scale from.
+  static constexpr double kProfileFrom = 0.2;
 
   // dt: the time step (s), which turns landing times into steps; 0: no landing forecast.
   ProgressMeter(std::int64_t first_step, std::int64_t total_steps, double dt = 0, Clock::time_point start = Clock::now())
-      : first_(first_step), total_(total_steps), last_step_(first_step), dt_(dt), start_(start), last_(start) {}
+      : first_(first_step), total_(total_steps), last_step_(first_step), latest_step_(first_step), dt_(dt),
+        start_(start), last_(start), latest_(start) {}
 
   // Record that `step` has been reached; cheap enough to call every step.
   void update(std::int64_t step) { update(step, Clock::now()); }
   void update(std::int64_t step, Clock::time_point now) {
+    if (step > latest_step_) latest_step_ = step, latest_ = now;
     const double dt = std::chrono::duration<double>(now - last_).count();
     if (dt < 0.5 || step <= last_step_) return;
     const double cost = dt / static_cast<double>(step - last_step_);  // s per step, this window
@@ -57,6 +69,9 @@ class ProgressMeter {
     have_landing_ = dt_ > 0;
     last_landing_ = now;
   }
+  // The run is a settle of the profile's kind (SettleCostProfile::for_job).
+  void set_cost_profile(SettleCostProfile p) { profile_ = std::move(p); }
+
   bool wants_landing(Clock::time_point now = Clock::now()) const {
     return dt_ > 0 && (!have_landing_ || std::chrono::duration<double>(now - last_landing_).count() >= 5.0);
   }
@@ -74,6 +89,13 @@ class ProgressMeter {
     const double r = steps_per_s(step);
     if (r <= 0) return -1.0;
     const double left = static_cast<double>(total_ - step);
+    if (profile_ && left > 0) {
+      // From the latest update: the time spent to it and its share of the profile's cost.
+      const double reached = profile_->at(fraction(latest_step_));
+      const double done = reached - profile_->at(fraction(first_));
+      const double spent = std::chrono::duration<double>(latest_ - start_).count();
+      if (done >= kProfileFrom && spent > 0) return spent * (1 - reached) / done;
+    }
     const double now_cost = 1.0 / r;
     if (!have_landing_ || left <= 0) return left * now_cost;
     const double x = in_bed_share(step);
@@ -112,14 +134,15 @@ class ProgressMeter {
     }
   };
 
-  std::int64_t first_, total_, last_step_;
+  std::int64_t first_, total_, last_step_, latest_step_;
   double dt_;
-  Clock::time_point start_, last_, last_landing_{};
+  Clock::time_point start_, last_, latest_, last_landing_{};
   double cost_ = 0;  // s per step, recent
   LandingForecast landing_;
   std::int64_t landing_step_ = 0;
   bool have_landing_ = false;
   LineFit fit_;
+  std::optional<SettleCostProfile> profile_;
 };
 
 }  // namespace frazil

@@ -37,6 +37,9 @@ struct RunOptions {
   // Who runs it, for the result's provenance (io/provenance.hpp): the worker's engine id;
   // empty on the command line.
   std::string worker_id;
+  // Where to write what the progress meter was told (progress_trace.hpp) when the run
+  // ends; empty: nowhere.
+  std::string progress_trace;
 };
 
 // Fresh run into out_dir (which must not hold a run yet). Throws JobError on bad input.
