@@ -6,13 +6,14 @@ run say what failed, however it ends:
 
 - each failure is printed the moment it happens (the test, the phase, the end of its
   report), not only in the summary at the end;
-- past `FRAZIL_TEST_BUDGET_S` seconds of the session (default 3000) no further test
-  starts: the run stops as failed, with its summary and its slowest tests, well before an
-  outside limit would kill it silently. A test that hangs is ended by pytest-timeout
-  (`--timeout` in the Makefile), which prints every thread's stack and goes on with the next
-  test; one stuck where no signal reaches Python (a native call that never returns) is
-  ended `HARD_STOP_AFTER_S` later by faulthandler, which prints every thread's stack and
-  stops the run.
+- past `FRAZIL_TEST_BUDGET_S` seconds of the session (default 3300) no further test
+  starts: the run stops as failed, with its summary and its slowest tests, before an
+  outside limit would kill it silently (CI allows 5400 s in all; the builds before pytest
+  took 9 min here and may take three times that on a slower machine). A test that hangs
+  is ended by pytest-timeout (`--timeout` in the Makefile), which prints every thread's
+  stack and goes on with the next test; one stuck where no signal reaches Python (a native
+  call that never returns) is ended `HARD_STOP_AFTER_S` later by faulthandler, which
+  prints every thread's stack and stops the run.
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ import time
 import pytest
 
 _START = time.monotonic()
-_BUDGET_S = float(os.environ.get("FRAZIL_TEST_BUDGET_S", "3000"))
+_BUDGET_S = float(os.environ.get("FRAZIL_TEST_BUDGET_S", "3300"))
 _REPORT_LINES = 40
 HARD_STOP_AFTER_S = 120.0
 
