@@ -72,7 +72,7 @@ RunOutcome drive(const JobConfig& job, Simulation& sim, Series& series, ResultWr
     if (tracing) trace.landing(first_step, 0.0, f);
     meter.set_landing(first_step, f, t0);
   }
-  auto elapsed = [&] { return std::chrono::duration<double>(Clock::now() - t0).count(); };
+  auto elapsed = [&] { return since_start(Clock::now()); };
   provenance.segments.push_back(begin_segment(kind, sim, opt));
   auto record = [&]() -> const Provenance& {
     provenance.segments.back().last_step = sim.step_index();

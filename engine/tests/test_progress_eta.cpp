@@ -29,6 +29,12 @@ using frazil::SimConfig;
 
 constexpr double kG = 9.81;
 
+// The meter's clock `seconds` after `t0`: the synthetic and the recorded runs' own time.
+ProgressMeter::Clock::time_point clock_at(ProgressMeter::Clock::time_point t0, double seconds) {
+  using namespace std::chrono;
+  return t0 + duration_cast<ProgressMeter::Clock::duration>(duration<double>(seconds));
+}
+
 ParticleState particles(const std::vector<double>& z, const std::vector<double>& vz, double r) {
   ParticleState s;
   s.resize(z.size());
@@ -134,11 +140,10 @@ struct SyntheticSettle {
   }
   // The meter's ETA at step `at * steps`.
   double eta(double at, bool forecast) const {
-    using namespace std::chrono;
     const auto t0 = ProgressMeter::Clock::time_point{};
     ProgressMeter m(0, steps, forecast ? dt : 0, t0);
     double wall = 0;
-    const auto now = [&] { return t0 + duration_cast<ProgressMeter::Clock::duration>(duration<double>(wall)); };
+    const auto now = [&] { return clock_at(t0, wall); };
     if (forecast) m.set_landing(0, this->forecast(0), now());
     const std::int64_t end = std::llround(at * steps);
     for (std::int64_t k = 0; k < end;) {
@@ -190,9 +195,8 @@ struct EtaCheck {
 // the last seconds are a ratio of small numbers, where the bar's own figure says more.
 EtaCheck replay(const ProgressTrace& tr, const std::optional<SettleCostProfile>& profile, double from,
                 const char* name = nullptr, double min_left_s = 2.0) {
-  using namespace std::chrono;
   const auto t0 = ProgressMeter::Clock::time_point{};
-  const auto at = [&](double t) { return t0 + duration_cast<ProgressMeter::Clock::duration>(duration<double>(t)); };
+  const auto at = [&](double t) { return clock_at(t0, t); };
   ProgressMeter meter(tr.first_step, tr.total_steps, tr.dt, t0);
   if (profile) meter.set_cost_profile(*profile);
   const double end = tr.events.back().t;
