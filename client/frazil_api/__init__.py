@@ -22,8 +22,10 @@ from typing import Annotated, Any, Optional
 from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
 
 from ._job_state import JobState
+from .calibration import (CalibrationCurve, CalibrationOut, CalibrationParameter, CalibrationSpec,  # noqa: F401
+                          CalibrationTarget, CalibrationTargetValue, CalibrationTrial, SensitivityRow)
 
-__all__ = ["JOB_STATES", "TERMINAL", "STUDY_TERMINAL", "MAX_PRIORITY", "JobState", "JobDocument", "State", "job_schema_path", "job_schema", "openapi_job_schema", "SeriesFormat", "JobCreate", "ContinueCreate", "Lineage", "JobPublic", "RecordingState", "JobDetail", "Page", "JobPage", "Axis", "StudyCreate", "NewStudyMember", "StudyMembersAdd", "StudyMember", "StudyPublic", "StudyDetail", "StudyPage", "Preset", "SummaryRow", "StudySummary", "SeriesOut", "ImpactKindCounts", "ImpactsOut", "PackingOut", "EngineOut", "Me", "Health", "TAG_PATTERN", "MAX_TAGS", "Tag", "RecordPatch", "Sharing", "ProvenanceSegment", "Provenance"]
+__all__ = ["JOB_STATES", "TERMINAL", "STUDY_TERMINAL", "MAX_PRIORITY", "JobState", "JobDocument", "State", "job_schema_path", "job_schema", "openapi_job_schema", "SeriesFormat", "JobCreate", "ContinueCreate", "Lineage", "JobPublic", "RecordingState", "JobDetail", "Page", "JobPage", "Axis", "StudyCreate", "NewStudyMember", "StudyMembersAdd", "StudyMember", "StudyPublic", "StudyDetail", "StudyPage", "Preset", "SummaryRow", "StudySummary", "SeriesOut", "ImpactKindCounts", "ImpactsOut", "PackingOut", "EngineOut", "Me", "Health", "TAG_PATTERN", "MAX_TAGS", "Tag", "RecordPatch", "Sharing", "ProvenanceSegment", "Provenance", "CalibrationCurve", "CalibrationOut", "CalibrationParameter", "CalibrationSpec", "CalibrationTarget", "CalibrationTargetValue", "CalibrationTrial", "SensitivityRow"]
 
 # The job states are defined once, by the JobState enum of proto/v1/common.fbs; their JSON
 # names (job API, service database) are the enum names in lower case, in enum order, as
@@ -239,6 +241,8 @@ class JobDetail(JobPublic):
                                         "than it.")
     provenance: Optional[Provenance] = Field(None, description="How it ran, from result.h5; null until there is one.")
     sharing: Optional[Sharing] = Field(None, description="Who else may read it: shown to its owner only.")
+    calibration: Optional[CalibrationOut] = Field(None, description="A calibration study's trials, best "
+                                                  "parameters and calibrated run; null for other studies.")
     recording: Optional[RecordingState] = Field(None, description="The Rerun recording, once there is one.")
 
 
@@ -267,6 +271,9 @@ class StudyCreate(BaseModel):
                       "axes": [{"field": "material.friction", "values": [0, 0.1, 0.3]}]}]})
     name: Optional[Annotated[str, Field(max_length=200)]] = None
     preset: Optional[str] = Field(None, description="A named study (GET /v1/studies/presets); excludes base and axes.")
+    calibrate: Optional[CalibrationSpec] = Field(None, description="A calibration study (docs/calibration.md): "
+                                                 "trials of the base job with these parameters, chosen by an "
+                                                 "optimiser to match these targets; excludes preset and axes.")
     size: Optional[str] = Field(None, description="Preset size: paper, reduced or tiny.")
     base: Optional[JobDocument] = Field(None, description="The job every member starts from (default {}).")
     axes: list[Axis] = Field(default_factory=list, max_length=8)
@@ -321,6 +328,8 @@ class StudyDetail(StudyPublic):
     spec: dict[str, Any]
     members: list[StudyMember]
     sharing: Optional[Sharing] = Field(None, description="Who else may read it: shown to its owner only.")
+    calibration: Optional[CalibrationOut] = Field(None, description="A calibration study's trials, best "
+                                                  "parameters and calibrated run; null for other studies.")
 
 
 class StudyPage(Page):

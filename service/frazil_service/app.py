@@ -19,6 +19,7 @@ from fastapi.openapi.utils import get_openapi
 
 from . import __version__, errors, private_data_dir
 from .auth import Authenticator
+from .calibration_driver import CalibrationDriver
 from .context import Context
 from .db import Database
 from .dispatch import Dispatcher
@@ -229,9 +230,12 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
             ctx.engine_stops = EngineStops(ctx.dispatcher.session)
             if settings.record:
                 ctx.recorder = start_recorder(settings, ctx.dispatcher)
+        # After the dispatcher: a pruned trial's cancel goes out through it.
+        ctx.calibrations = CalibrationDriver(ctx).start()
         try:
             yield
         finally:
+            ctx.calibrations.stop()
             if ctx.recorder is not None:
                 ctx.recorder.stop()
             if ctx.engine_stops is not None:

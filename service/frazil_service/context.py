@@ -24,4 +24,5 @@ class Context:
     dispatcher: Optional[Dispatcher] = None
     recorder: Optional[Any] = None           # app.RecorderSupervisor (the recorder, restarted when it exits)
     engine_stops: Optional[Any] = None       # job_files.EngineStops (what DELETE waits for)
+    calibrations: Optional[Any] = None       # calibration_driver.CalibrationDriver (asks, tells, prunes)
     started: float = field(default_factory=time.time)

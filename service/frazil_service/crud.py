@@ -14,7 +14,7 @@ from . import queue as q
 from . import sharing
 from .auth import Principal
 from .jobdoc import JobFacts
-from .models import Job, JobTag, Study, StudyTag, User
+from .models import Calibration, CalibrationLog, Job, JobTag, Study, StudyTag, User
 from .sharing import Access
 
 
@@ -135,6 +135,9 @@ def delete_study(s: Session, study: Study, members: list[Job]) -> None:
     """The study's row and its members' (members first: they reference it)."""
     for j in members:
         s.delete(j)
+    # A calibration's state and optimiser journal (issue 31) go with it.
+    s.execute(delete(CalibrationLog).where(CalibrationLog.study_id == study.id))
+    s.execute(delete(Calibration).where(Calibration.study_id == study.id))
     s.flush()
     s.delete(study)
 

@@ -11,7 +11,9 @@ A job's stream:
     event: end       {"job_id", "state"}  once the job ended; then the stream closes
 A study's stream: `state` of every member, `summary` of each member when it finishes (its
 final summary), `study` {"study_id", "counts", "progress", "eta_s"} when it changed, and
-`end` {"study_id", "state"} once every member ended.
+`end` {"study_id", "state"} once every member ended. A calibration study's `study` also has
+`calibration` {"state", "trials", "trials_ended"}, its progress is trials ended over the
+budget, and its `end` comes when the calibration ends (finished, failed or cancelled).
 
 Sources, read every POLL_S on the event loop (short indexed reads, as GET /v1/jobs/{id}):
 the job row (state, progress, ETA; the dispatcher writes progress every stats_flush_s), the
@@ -50,9 +52,11 @@ from sqlalchemy import select
 from . import queue as q
 from . import stream_series
 from .db import Database
-from .models import Job, JobEvent
+from .models import Calibration, Job, JobEvent
 from .streams import LiveStream, StreamSlots
 from .studies import study_state
+
+CALIBRATION_ENDED = ("finished", "failed", "cancelled")
 
 POLL_S = 0.25
 PING_S = 15.0                 # a heartbeat comment after this long without an event
@@ -264,8 +268,13 @@ class StudyEvents(_Events):
             last = None
             with self.db.engine.connect() as conn:
                 # Only the study owner's jobs: nothing of another user's reaches this stream.
-                members = conn.execute(select(Job.id, Job.state, Job.progress, Job.eta_s, Job.updated_at, Job.summary)
+                members = conn.execute(select(Job.id, Job.state, Job.progress, Job.eta_s, Job.updated_at, Job.summary,
+                                              Job.study_index)
                                        .where(Job.study_id == sid, Job.owner_id == self.owner_id)).all()
+                # A calibration (issue 31) ends when its driver says so, not when its members
+                # so far have: between trials they all may have ended.
+                cal = conn.execute(select(Calibration.state, Calibration.spec)
+                                   .where(Calibration.study_id == sid)).first()
                 stamp = sorted((m.id, m.updated_at) for m in members)
                 events = []
                 if stamp != updated:
@@ -299,12 +308,23 @@ class StudyEvents(_Events):
             etas = [m.eta_s for m in members if m.state == q.RUNNING and m.eta_s is not None and m.eta_s >= 0]
             eta = None if counts[q.QUEUED] or not etas else round(max(etas), 1)
             data = {"study_id": sid, "counts": counts, "progress": round(progress, 4), "eta_s": eta}
-            key = _key([counts, data["progress"], eta])
+            ended = bool(members) and all(m.state in q.TERMINAL for m in members)
+            state = study_state(counts)
+            if cal is not None:
+                planned = int(cal.spec["trials"])
+                done = sum(1 for m in members if m.study_index is not None and m.study_index < planned
+                           and m.state in q.TERMINAL)
+                ended = cal.state in CALIBRATION_ENDED
+                state = cal.state
+                data["progress"] = 1.0 if ended else round(min(0.9 * done / max(planned, 1), 0.99), 4)
+                data["eta_s"] = None
+                data["calibration"] = {"state": cal.state, "trials": planned, "trials_ended": done}
+            key = _key([counts, data["progress"], eta, data.get("calibration")])
             if key != c.study:
                 c.study = key
                 out.append(_event("study", data, c))
-            if members and all(m.state in q.TERMINAL for m in members):
-                out.append(_event("end", {"study_id": sid, "state": study_state(counts)}, c))
+            if ended:
+                out.append(_event("end", {"study_id": sid, "state": state}, c))
                 yield out
                 yield None
                 return

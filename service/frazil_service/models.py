@@ -141,3 +141,31 @@ class JobEvent(Base):
     at: Mapped[float] = mapped_column(Float)
 
     __table_args__ = (Index("ix_job_events_job_id", "job_id", "id"), Index("ix_job_events_study_id", "study_id", "id"))
+
+
+class Calibration(Base):
+    """A calibration study's own state (migration 0008, issue 31; calibration_driver.py): one
+    row per calibrate study. The optimiser's state is Optuna's journal, in CalibrationLog."""
+    __tablename__ = "calibrations"
+    study_id: Mapped[str] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), primary_key=True)
+    # running (trials), finishing (the calibrated run and sensitivities), finished, failed,
+    # cancelled: proto/calibration.json "states".
+    state: Mapped[str] = mapped_column(String(16), index=True)
+    spec: Mapped[dict] = mapped_column(JSON)     # the CalibrationSpec, curves parsed
+    base_full: Mapped[dict] = mapped_column(JSON)  # the base job with every default filled in
+    members: Mapped[int] = mapped_column(Integer)  # member indexes planned: trials, calibrated run, sensitivities
+    calibrated_job_id: Mapped[Optional[str]] = mapped_column(String(140), nullable=True)
+    # [{"job_id", "field", "value", "side"}]: the one-at-a-time runs around the best point.
+    sensitivity_jobs: Mapped[Optional[list]] = mapped_column(JSON, nullable=True)
+    message: Mapped[str] = mapped_column(Text, default="")
+    updated_at: Mapped[float] = mapped_column(Float, default=time.time)
+
+
+class CalibrationLog(Base):
+    """Optuna's journal of one calibration (calibration_journal.py): its logs in order, so
+    that the optimiser's state (trials, parameters, intermediate values, the sampler's own
+    attributes) lives in this database, on SQLite and PostgreSQL alike, and survives a restart."""
+    __tablename__ = "calibration_logs"
+    study_id: Mapped[str] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), primary_key=True)
+    number: Mapped[int] = mapped_column(Integer, primary_key=True)
+    log: Mapped[dict] = mapped_column(JSON)

@@ -14,7 +14,7 @@ from frazil_api import (  # noqa: F401 - re-exported for the routes
     JobPublic, RecordingState, JobDetail, Page, JobPage, Axis, StudyCreate, NewStudyMember, StudyMembersAdd,
     StudyMember, StudyPublic, StudyDetail, StudyPage, Preset, SummaryRow, StudySummary, SeriesOut,
     RecordPatch, Sharing, Provenance, ProvenanceSegment, MAX_TAGS, TAG_PATTERN,
-    ImpactKindCounts, ImpactsOut, PackingOut, EngineOut, Me, Health,
+    ImpactKindCounts, ImpactsOut, PackingOut, EngineOut, Me, Health, CalibrationOut,
 )
 from frazil_proto import diagnostics
 

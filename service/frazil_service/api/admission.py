@@ -4,6 +4,8 @@ validator cannot run), and the user's quotas (429): jobs, charged particle-steps
 cell grid's share, expected output bytes (issue 27, findings 12 and 13)."""
 from __future__ import annotations
 
+from typing import Optional
+
 from fastapi import HTTPException
 from fastapi.exceptions import RequestValidationError
 from sqlalchemy import func, select
@@ -138,12 +140,14 @@ def _over_quota(status: int, field: str, detail: str) -> FieldError:
     return FieldError(status, f"{field}: {detail}", field=field, loc=["body", *field.split(".")], kind="quota")
 
 
-def check_quota(s: Session, user: Principal, settings: Settings, facts: list[JobFacts]) -> None:
+def check_quota(s: Session, user: Principal, settings: Settings, facts: list[JobFacts],
+                jobs: Optional[int] = None) -> None:
     """Charges the new jobs (charge), then, unless the user is an admin: 429 if they would
     take the user past max_queued_jobs, max_particle_steps (the charged cost of queued and
     running jobs) or max_output_bytes (the expected bytes of every job of theirs that still
     has files). Each names the field that makes the job dear and the figures (a job that
-    alone exceeds a quota says so). Inside the write transaction that adds the jobs."""
+    alone exceeds a quota says so). Inside the write transaction that adds the jobs. `jobs`:
+    how many of them count as queued at once (default all; a calibration's `parallel`)."""
     charge(facts, settings)
     if user.is_admin:
         return
@@ -163,8 +167,9 @@ def check_quota(s: Session, user: Principal, settings: Settings, facts: list[Job
                               f"{_gb(settings.max_output_bytes)}; write snapshots or diagnostics less often")
     n, cost = crud.active_load(s, user.id)
     add = sum(f.charged_cost for f in facts)
-    if n + len(facts) > settings.max_queued_jobs:
-        raise HTTPException(429, f"quota: {n} queued or running jobs + {len(facts)} new exceed "
+    new_jobs = len(facts) if jobs is None else jobs
+    if n + new_jobs > settings.max_queued_jobs:
+        raise HTTPException(429, f"quota: {n} queued or running jobs + {new_jobs} new exceed "
                             f"max_queued_jobs = {settings.max_queued_jobs}")
     if cost + add > settings.max_particle_steps:
         raise _over_quota(429, "insertion", f"quota: the charged particle-steps of your queued and running jobs "

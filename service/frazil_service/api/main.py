@@ -6,11 +6,12 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from .routes import impacts, jobs, misc, packings, studies
+from .routes import calibrations, impacts, jobs, misc, packings, studies
 
 api_router = APIRouter()
 api_router.include_router(impacts.router)
 api_router.include_router(jobs.router)
 api_router.include_router(studies.router)
+api_router.include_router(calibrations.router)
 api_router.include_router(misc.router)
 api_router.include_router(packings.router)

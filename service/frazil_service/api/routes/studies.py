@@ -17,14 +17,14 @@ from typing_extensions import Annotated
 
 from frazil_proto.recording_index import RECORDING_NAME
 
-from ... import crud, plots, restitution, sharing, twins
+from ... import calibration_report, crud, plots, restitution, sharing, study_members
 from ... import queue as q
 from ... import studies as st
 from ...errors import FieldError
 from ...events import BadEventId, StudyCursor, StudyEvents
 from ...follow import StudyRecording
-from ...job_files import STOP_WAIT_S, delete_job_files, placed_inputs
-from ...models import Job, Study
+from ...job_files import STOP_WAIT_S, delete_job_files
+from ...models import Calibration, Job, Study
 from ...plot_cache import cached_png
 from ...results import NoResult, series_source
 from ...schemas import (CLASSIC_PLOTS, PlotName, Preset, RecordPatch, SeriesFormat, Sharing, StudyCreate,
@@ -33,6 +33,7 @@ from ...schemas import (CLASSIC_PLOTS, PlotName, Preset, RecordPatch, SeriesForm
 from ...sharing import Access
 from ...streams import slots_of
 from ..admission import analyse_all_or_422, check_quota
+from . import calibrations
 from ..deps import CtxDep, CurrentUser, SessionDep, SettingsDep, owned_study, visible_study
 
 router = APIRouter(prefix="/v1/studies", tags=["studies"])
@@ -47,16 +48,27 @@ def study_links(study_id: str) -> dict[str, str]:
             **{f"plot_{p}": f"{base}/plots/{p}.png" for p in CLASSIC_PLOTS}}
 
 
+# A calibration's state as a study's (the members alone may all have ended between trials).
+CALIBRATION_STUDY_STATE = {"running": "running", "finishing": "running", "finished": "finished",
+                           "failed": "failed", "cancelled": "cancelled"}
+
+
 def _study_out(study: Study, owner: str, members: list[Job], detail: bool = False,
-               tags: Optional[list[str]] = None, share: Optional[dict] = None):
+               tags: Optional[list[str]] = None, share: Optional[dict] = None,
+               cal: Optional[Calibration] = None, cal_out=None):
     counts = Counter(j.state for j in members)
     progress = sum(1.0 if j.state == q.FINISHED else (j.progress or 0.0) for j in members) / max(len(members), 1)
+    state = st.study_state(dict(counts))
+    if cal is not None:
+        state = CALIBRATION_STUDY_STATE.get(cal.state, state)
+        progress = (calibration_report.progress(cal, cal_out) if cal_out is not None
+                    else (1.0 if state != "running" else min(progress, 0.99)))
     data = dict(id=study.id, name=study.name, owner=owner, preset=study.preset, size=study.size,
-                state=st.study_state(dict(counts)), progress=progress, counts={k: counts.get(k, 0) for k in q.STATES},
+                state=state, progress=progress, counts={k: counts.get(k, 0) for k in q.STATES},
                 jobs=len(members), created_at=ts(study.created_at), tags=tags or [], note=study.note or "",
                 links=study_links(study.id))
     if detail:
-        return StudyDetail(spec=study.spec, sharing=share,
+        return StudyDetail(spec=study.spec, sharing=share, calibration=cal_out,
                            members=[StudyMember(id=j.id, label=j.label, state=j.state, progress=j.progress,
                                                 eta_s=j.eta_s if j.eta_s is not None and j.eta_s >= 0 else None,
                                                 engine_id=j.engine_id)
@@ -64,12 +76,15 @@ def _study_out(study: Study, owner: str, members: list[Job], detail: bool = Fals
     return StudyPublic(**data)
 
 
-def study_detail(s, study: Study, user, members: Optional[list[Job]] = None) -> StudyDetail:
-    """A study's detail as this user sees it (the sharing for its owner only)."""
+def study_detail(s, study: Study, user, members: Optional[list[Job]] = None, ctx=None) -> StudyDetail:
+    """A study's detail as this user sees it (the sharing for its owner only); a calibration
+    study's trials and best parameters with ctx (calibration_report.py)."""
     share = sharing.study_sharing(s, study) if sharing.study_access(s, study, user) == Access.OWNER else None
-    return _study_out(study, crud.owner_name(s, study.owner_id),
-                      crud.study_members(s, study.id) if members is None else members, detail=True,
-                      tags=crud.study_tags(s, [study.id])[study.id], share=share)
+    members = crud.study_members(s, study.id) if members is None else members
+    cal = s.get(Calibration, study.id)
+    cal_out = calibration_report.report(ctx, cal, members) if cal is not None and ctx is not None else None
+    return _study_out(study, crud.owner_name(s, study.owner_id), members, detail=True,
+                      tags=crud.study_tags(s, [study.id])[study.id], share=share, cal=cal, cal_out=cal_out)
 
 
 def _twins(ctx, user, facts, rerun: bool) -> dict[int, Job]:
@@ -114,6 +129,11 @@ def presets(user: CurrentUser):
              responses={422: {"description": "Invalid spec or member document (detail names member and field)"},
                         429: {"description": "Quota exceeded"}})
 def create_study(body: StudyCreate, user: CurrentUser, response: Response, ctx: CtxDep):
+    if body.calibrate is not None:
+        study, _ = calibrations.create_calibration(body, user, ctx)
+        response.headers["Location"] = study_links(study.id)["self"]
+        with ctx.db.read() as s:
+            return study_detail(s, study, user, [], ctx)
     try:
         if body.preset is not None:
             if body.base is not None or body.axes:
@@ -152,22 +172,10 @@ def create_study(body: StudyCreate, user: CurrentUser, response: Response, ctx: 
                       created_at=now, note="", shared_everyone=False)
         s.add(study)
         s.flush()
-        jobs, adopted = [], []
-        for k, (m, f) in enumerate(zip(members, facts)):
-            # Tiny creation-time offsets keep the members in index order in the FIFO.
-            job = crud.new_job(user, f, body.priority, now + m.index * 1e-6,
-                          job_id=st.member_id(study_id, m.index, len(members)), study_id=study_id, index=m.index,
-                          label=m.label, name=st.job_name(name, m.label))
-            if k in same:
-                twins.adopt(job, same[k], now)
-                adopted.append((job, same[k]))
-            jobs.append(job)
-        with placed_inputs(ctx.settings, [(j.id, f) for k, (j, f) in enumerate(zip(jobs, facts)) if k not in same]):
-            s.add_all(jobs)
-            s.flush()
-        twins.finish_adopted(s, adopted, ctx.settings)
-        ctx.metrics.jobs_deduplicated.inc(len(adopted))
-    ctx.metrics.jobs_submitted.inc(len(jobs) - len(adopted))
+        jobs = study_members.insert(ctx, s, user, study_id, name, [
+            study_members.NewMember(m.index, st.member_id(study_id, m.index, len(members)), m.label, f)
+            for m, f in zip(members, facts)], body.priority, same, now)
+    ctx.metrics.jobs_submitted.inc(len(jobs) - len(same))
     response.headers["Location"] = study_links(study_id)["self"]
     return _study_out(study, user.name, jobs, detail=True, share={"users": [], "everyone": False})
 
@@ -181,6 +189,10 @@ def add_study_members(study_id: str, body: StudyMembersAdd, user: CurrentUser, r
     with ctx.db.read() as s:
         study = owned_study(s, study_id, user, "add members to it")
         have = len(crud.study_members(s, study_id))
+        if s.get(Calibration, study_id) is not None:
+            raise RequestValidationError([{"type": "study", "loc": ("body", "members"), "input": None,
+                                           "msg": "a calibration study's members are its trials: start a new "
+                                                  "study (or branch a trial's job) instead"}])
     if have + len(body.members) > ctx.settings.max_study_jobs:
         raise RequestValidationError([{"type": "study", "loc": ("body", "members"), "input": None,
                                        "msg": f"{have} members + {len(body.members)} new exceed max_study_jobs = "
@@ -193,24 +205,12 @@ def add_study_members(study_id: str, body: StudyMembersAdd, user: CurrentUser, r
         study = owned_study(s, study_id, user, "add members to it")  # again: it may have gone meanwhile
         check_quota(s, user, ctx.settings, [f for k, f in enumerate(facts) if k not in same])
         first = crud.next_member_index(s, study_id)
-        jobs, adopted = [], []
-        for k, (m, f) in enumerate(zip(body.members, facts)):
-            index = first + k
-            # After every member there already: the FIFO keeps them in index order too.
-            job = crud.new_job(user, f, body.priority, now + k * 1e-6,
-                               job_id=st.member_id(study_id, index, index + 1), study_id=study_id,
-                               index=index, label=m.label, name=st.job_name(study.name, m.label))
-            if k in same:
-                twins.adopt(job, same[k], now)
-                adopted.append((job, same[k]))
-            jobs.append(job)
-        with placed_inputs(ctx.settings, [(j.id, f) for k, (j, f) in enumerate(zip(jobs, facts)) if k not in same]):
-            s.add_all(jobs)
-            s.flush()
-        twins.finish_adopted(s, adopted, ctx.settings)
-        ctx.metrics.jobs_deduplicated.inc(len(adopted))
-        out = study_detail(s, study, user)
-    ctx.metrics.jobs_submitted.inc(len(jobs) - len(adopted))
+        # After every member there already: the FIFO keeps them in index order too.
+        jobs = study_members.insert(ctx, s, user, study_id, study.name, [
+            study_members.NewMember(first + k, st.member_id(study_id, first + k, first + k + 1), m.label, f)
+            for k, (m, f) in enumerate(zip(body.members, facts))], body.priority, same, now)
+        out = study_detail(s, study, user, ctx=ctx)
+    ctx.metrics.jobs_submitted.inc(len(jobs) - len(same))
     response.headers["Location"] = study_links(study_id)["self"]
     return out
 
@@ -225,13 +225,16 @@ def list_studies(user: CurrentUser, s: SessionDep,
     total, rows = crud.list_studies(s, user, limit, offset, tags=tag, shared=shared)
     names = crud.owner_names(s, [r.owner_id for r in rows])
     tags = crud.study_tags(s, [r.id for r in rows])
-    items = [_study_out(r, names.get(r.owner_id, "?"), crud.study_members(s, r.id), tags=tags[r.id]) for r in rows]
+    items = [_study_out(r, names.get(r.owner_id, "?"), crud.study_members(s, r.id), tags=tags[r.id],
+                        cal=s.get(Calibration, r.id)) for r in rows]
     return StudyPage(total=total, limit=limit, offset=offset, items=items)
 
 
-@router.get("/{study_id}", operation_id="get_study", response_model=StudyDetail, summary="Study status and its member jobs")
-def get_study(study_id: str, user: CurrentUser, s: SessionDep):
-    return study_detail(s, visible_study(s, study_id, user), user)
+@router.get("/{study_id}", operation_id="get_study", response_model=StudyDetail,
+            summary="Study status and its member jobs (a calibration's: its trials and best parameters too)")
+def get_study(study_id: str, user: CurrentUser, ctx: CtxDep):
+    with ctx.db.read() as s:
+        return study_detail(s, visible_study(s, study_id, user), user, ctx=ctx)
 
 
 @router.patch("/{study_id}", operation_id="patch_study", response_model=StudyDetail,
@@ -245,7 +248,7 @@ def patch_study(study_id: str, body: RecordPatch, user: CurrentUser, ctx: CtxDep
         if body.note is not None:
             study.note = body.note
         s.flush()
-        return study_detail(s, study, user)
+        return study_detail(s, study, user, ctx=ctx)
 
 
 @router.get("/{study_id}/sharing", operation_id="get_study_sharing", response_model=Sharing,
@@ -284,11 +287,15 @@ def cancel_study(study_id: str, user: CurrentUser, ctx: CtxDep):
                 if job.state == q.RUNNING:
                     tell.append(job.id)
                 q.transition(job, q.CANCELLED, message=f"study cancelled by {user.name}")
-        out = study_detail(s, study, user, members)
+        cal = s.get(Calibration, study_id)
+        if cal is not None and cal.state in ("running", "finishing"):
+            # No trial is asked for after this; the table so far stays (calibration_driver.py).
+            cal.state, cal.message, cal.updated_at = "cancelled", f"cancelled by {user.name}", time.time()
     if ctx.dispatcher is not None:
         for job_id in tell:
             ctx.dispatcher.cancel(job_id, f"study cancelled by {user.name}")
-    return out
+    with ctx.db.read() as s:
+        return study_detail(s, s.get(Study, study_id), user, ctx=ctx)
 
 
 @router.delete("/{study_id}", operation_id="delete_study", status_code=204, summary="Delete a study, its jobs and their files")
