@@ -54,7 +54,27 @@ PRUNED_MESSAGE = "pruned by the calibration"
 
 
 def startup_trials(spec: dict) -> int:
-    return int(spec.get("startup_trials") or min(10, max(3, int(spec["trials"]) // 4)))
+    """The trials before the sampler models the loss: a third of the budget, 4 to 10."""
+    return min(int(spec.get("startup_trials") or min(10, max(4, int(spec["trials"]) // 3))), int(spec["trials"]))
+
+
+def startup_point(spec: dict, k: int) -> dict[str, float]:
+    """Startup trial k of a Latin hypercube over the box (log scales in log space), from the
+    seed: each parameter's range cut into n0 strata, one point in each. Spread evenly, it
+    finds a narrow minimum more often than n0 independent draws (docs/calibration.md,
+    "Samplers", has the measurement)."""
+    import numpy as np
+    n0 = startup_trials(spec)
+    rng = np.random.default_rng(int(spec.get("seed", 0)))
+    out = {}
+    for p in spec["parameters"]:
+        u = (rng.permutation(n0) + rng.random(n0)) / n0
+        lo, hi = float(p["low"]), float(p["high"])
+        if p.get("scale") == "log":
+            out[p["field"]] = float(math.exp(math.log(lo) + u[k] * (math.log(hi) - math.log(lo))))
+        else:
+            out[p["field"]] = float(lo + u[k] * (hi - lo))
+    return out
 
 
 def make_sampler(spec: dict, drawn: int) -> optuna.samplers.BaseSampler:
@@ -93,10 +113,9 @@ def run_seconds(job: Job) -> float:
     return 0.0
 
 
-def job_loss(settings, spec: dict, base_full: dict, job: Job,
-             upto: Optional[float] = None) -> tuple[float, list[dict], int]:
-    """(loss, target values, the latest step) of a member's run so far (upto: its latest
-    row, the intermediate loss) or whole (upto None). LossError / NoResult where it has none."""
+def run_data(settings, job: Job):
+    """(series, impact statistics or None) of a member's run: result.h5 once it finished, the
+    statistics stream's record while it runs. NoResult where there are none yet."""
     src = series_source(settings.job_dir(job.id))
     if src is None:
         raise NoResult("no series yet")
@@ -106,13 +125,55 @@ def job_loss(settings, spec: dict, base_full: dict, job: Job,
         impacts = isrc.read() if isrc is not None else None
     except NoResult:
         impacts = None
+    return series, impacts
+
+
+def job_loss(settings, spec: dict, base_full: dict, job: Job) -> tuple[float, list[dict]]:
+    """(loss, target values) of a member's whole run; LossError / NoResult where it has none."""
+    series, impacts = run_data(settings, job)
     duration = calibration_spec.duration_of(job.filled_document or base_full)
-    time_ = series.get("time")
-    if upto is not None and time_ is not None and time_.size:
-        upto = float(time_[-1])
-    loss, values = calibration_loss.evaluate(spec["targets"], series, impacts, duration, upto)
-    steps = series.get("step")
-    return loss, values, int(steps[-1]) if steps is not None and steps.size else -1
+    return calibration_loss.evaluate(spec["targets"], series, impacts, duration)
+
+
+def target_window(spec: dict, duration: float) -> tuple[float, float]:
+    """The first and last time any target looks at: before it every intermediate loss is 0,
+    after it the intermediate loss is the final one."""
+    first, last = math.inf, 0.0
+    for t in spec["targets"]:
+        if "curve" in t:
+            times = [t["curve"]["time"][0], t["curve"]["time"][-1]]
+        else:
+            times = [float(t.get("time", duration))]
+        first, last = min(first, *times), max(last, *times)
+    return first, last
+
+
+def report_rows(settings, spec: dict, base_full: dict, ost, tr, job: Job) -> Optional[float]:
+    """Reports the trial's intermediate loss at each diagnostics row (its engine step) inside
+    the targets' window that it has not reported yet, through the first row past the window;
+    returns the latest one (None if nothing new). Every trial, pruned or finished, then has
+    values at the same steps, which is what the median pruner compares."""
+    try:
+        series, impacts = run_data(settings, job)
+    except NoResult:
+        return None
+    duration = calibration_spec.duration_of(job.filled_document or base_full)
+    first, last = target_window(spec, duration)
+    time_, steps = series.get("time"), series.get("step")
+    if time_ is None or steps is None or not time_.size:
+        return None
+    done = max(tr.intermediate_values) if tr.intermediate_values else -1
+    trial = Trial(ost, tr._trial_id)
+    latest = None
+    for k in range(time_.size):
+        t, step = float(time_[k]), int(steps[k])
+        if step <= done or t < first - 1e-12:
+            continue
+        latest = calibration_loss.evaluate(spec["targets"], series, impacts, duration, upto=t)[0]
+        trial.report(latest, step)
+        if t > last + 1e-12:
+            break
+    return latest
 
 
 class CalibrationDriver:
@@ -122,7 +183,6 @@ class CalibrationDriver:
         self._wake = threading.Event()
         self._thread: Optional[threading.Thread] = None
         self._studies: dict[str, optuna.Study] = {}
-        self._reported: dict[tuple[str, int], int] = {}
         self._closed: set[str] = set()
 
     # ------------------------------------------------------------------ lifecycle
@@ -197,8 +257,11 @@ class CalibrationDriver:
             trials = ost.get_trials(deepcopy=False)
             running = sum(1 for t in trials if t.state == TrialState.RUNNING)
             while running < int(spec["parallel"]) and len(trials) < int(spec["trials"]):
+                if len(trials) < startup_trials(spec):
+                    ost.enqueue_trial(startup_point(spec, len(trials)))
                 trial = ost.ask(distributions(spec))
-                self._submit(ost, cal, study, user, trial.number, trial.params)
+                if not self._submit(ost, cal, study, user, trial.number, trial.params) and self._ended(cal.study_id):
+                    return  # cancelled (or deleted) meanwhile: ask for nothing more
                 trials = ost.get_trials(deepcopy=False)
                 running = sum(1 for t in trials if t.state == TrialState.RUNNING)
             if running == 0 and len(trials) >= int(spec["trials"]):
@@ -215,7 +278,8 @@ class CalibrationDriver:
             return
         if job.state == q.FINISHED:
             try:
-                loss, values, _ = job_loss(settings, cal.spec, cal.base_full, job)
+                report_rows(settings, cal.spec, cal.base_full, ost, tr, job)
+                loss, values = job_loss(settings, cal.spec, cal.base_full, job)
             except (calibration_loss.LossError, NoResult) as e:
                 self._tell_failed(ost, tr.number, f"no loss: {e}")
                 return
@@ -234,18 +298,15 @@ class CalibrationDriver:
 
     def _maybe_prune(self, ost, cal, tr, job: Job) -> None:
         try:
-            partial, _, step = job_loss(self.ctx.settings, cal.spec, cal.base_full, job, upto=math.inf)
-        except (calibration_loss.LossError, NoResult):
+            partial = report_rows(self.ctx.settings, cal.spec, cal.base_full, ost, tr, job)
+        except calibration_loss.LossError:
             return
-        key = (cal.study_id, tr.number)
-        if step <= self._reported.get(key, -1) or step < 0:
+        if partial is None:
             return
-        self._reported[key] = step
         trial = Trial(ost, tr._trial_id)
-        if step not in tr.intermediate_values:
-            trial.report(partial, step)
         if not trial.should_prune():
             return
+        step = max(ost.get_trials(deepcopy=False)[tr.number].intermediate_values)
         reason = (f"{PRUNED_MESSAGE} {cal.study_id} at step {step}: its loss so far, {partial:.4g}, is worse than "
                   "the median of the finished trials' at that step")
         tell = False
@@ -265,7 +326,7 @@ class CalibrationDriver:
         Trial(ost, tr._trial_id).set_user_attr("message", message[:500])
         ost.tell(number, state=TrialState.FAIL)
 
-    def _submit(self, ost, cal, study, user, number: int, params: dict) -> None:
+    def _submit(self, ost, cal, study, user, number: int, params: dict) -> bool:
         """Queues trial `number`'s member job; a trial whose document the engine refuses
         (or whose calibration ended meanwhile) is told failed."""
         spec = cal.spec
@@ -273,6 +334,13 @@ class CalibrationDriver:
         label = f"trial {number}: {params_label(params)}"
         if self._add_member(cal, study, user, number, label, doc, want=RUNNING) is None:
             self._tell_failed(ost, number, self._last_error or "the calibration ended before it was queued")
+            return False
+        return True
+
+    def _ended(self, sid: str) -> bool:
+        with self.ctx.db.read() as s:
+            row = s.get(Calibration, sid)
+            return row is None or row.state != RUNNING
 
     _last_error: Optional[str] = None
 

@@ -8,10 +8,13 @@ runs: results.series_source) and its impact statistics (impacts.py).
     impacts  r = (q(t) - m) / sigma             q over the windows ending at or before t
     log space: ln s and ln m in place of s and m (sigma then relative).
 
-The intermediate loss of a running trial (`upto` = its latest row's time) counts only what
-has happened by then: point and impact targets whose time has passed, the curve points at or
-before it (each curve still divided by its whole N). It is a lower bound of the final loss,
-and it is what a pruner compares across trials at one engine step.
+The intermediate loss of a running trial (`upto` = its latest row's time) is the loss
+foreseen from what has happened by then: the point and impact targets whose time has passed,
+and each curve's mean r^2 over its points at or before `upto`. It reaches the final loss once
+the last target time has passed. It estimates the final loss rather than bounding it, as
+Optuna's median pruner needs: that pruner stops a trial whose best intermediate value so far
+is worse than the finished trials' median at the same engine step, so a value that only grows
+(a partial sum) would never be pruned.
 """
 from __future__ import annotations
 
@@ -116,7 +119,8 @@ def evaluate(targets: list[dict], series: dict[str, np.ndarray], impacts: Option
             sim = np.interp(ct[seen], time, values)
             row.update(kind="curve", measured=cv.tolist(), time=ct.tolist(),
                        simulated=[float(x) for x in sim] + [None] * int((~seen).sum()))
-            r2 = (sum(_r(float(s), float(m), sigma, log) ** 2 for s, m in zip(sim, cv[seen])) / len(ct)
+            # Intermediate: the mean over the points seen so far (module docstring).
+            r2 = (sum(_r(float(s), float(m), sigma, log) ** 2 for s, m in zip(sim, cv[seen])) / int(seen.sum())
                   if seen.any() else None)
         else:
             when = float(t["time"])

@@ -335,7 +335,7 @@ def test_running_job_of_an_engine_that_never_returns_is_requeued(app_factory, tm
 
 def test_migrations_reach_head(app_client):
     from frazil_service.migrations import current
-    assert current(app_client.app.state.ctx.db.engine) == "0006"  # issue 29 (tags, shares, hash), after 0007
+    assert current(app_client.app.state.ctx.db.engine) == "0008"  # issue 31 (calibrations), after 0006
 
 
 def test_series_and_plots_from_the_stream_record_never_the_checkpoint(app_client):

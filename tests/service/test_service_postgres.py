@@ -62,7 +62,7 @@ def test_postgres_queue_auth_and_restart(app_factory, pg_url, tmp_path):
 
     client, settings = app_factory(database_url=pg_url, data_dir=tmp_path / "pg1")
     ctx = client.app.state.ctx
-    assert current(ctx.db.engine) == "0006"  # issue 29 (tags, shares, hash), after 0007
+    assert current(ctx.db.engine) == "0008"  # issue 31 (calibrations), after 0006
     H = {"Authorization": f"Bearer {add_user(ctx.db, 'pgalice')}"}
     ids = [client.post("/v1/jobs", json={"job": TINY_JOB}, headers=H).json()["id"] for _ in range(12)]
     study = client.post("/v1/studies", json={"preset": "paper", "size": "tiny"}, headers=H).json()
