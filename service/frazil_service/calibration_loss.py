@@ -94,7 +94,8 @@ def evaluate(targets: list[dict], series: dict[str, np.ndarray], impacts: Option
         log = t.get("space") == "log"
         sigma, weight = float(t["sigma"]), float(t.get("weight", 1.0))
         name = t["name"]  # calibration_spec.check names every target
-        row = {"name": name, "sigma": sigma, "weight": weight, "residual_squared": None, "within_sigma": None}
+        row = {"name": name, "sigma": sigma, "weight": weight, "simulated": None, "residual_squared": None,
+               "within_sigma": None}
         if "impacts" in t:
             when = float(t.get("time", duration))
             row.update(kind="impacts", measured=float(t["value"]), time=when)

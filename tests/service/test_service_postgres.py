@@ -128,3 +128,66 @@ def test_postgres_where_tags_and_shares_in_the_database(app_factory, pg_url, tmp
     assert client.put(f"/v1/jobs/{wide}/sharing", json={"users": ["pgwbob"]}, headers=A).status_code == 200
     assert ids("material.friction==0.3", headers=B, shared="true") == [wide]
     assert ids("material.friction==0.3", headers=B) == []                  # without shared=true: bob's own only
+
+
+def test_postgres_calibration_keeps_optunas_journal_in_the_database(app_factory, pg_url, tmp_path):
+    """Issue 31 on PostgreSQL: the calibration driver asks, Optuna's journal lands in the
+    service's own tables, the trials run (the real engine, on the service's DATA as a worker
+    there writes them) and are told their loss; a second service on the same database shows
+    the same trial table."""
+    import subprocess
+    import time
+
+    from frazil_service.auth import add_user
+    from frazil_service.dispatch import Dispatcher
+    from frazil_service.models import CalibrationLog, Job
+    from sqlalchemy import func, select
+    from svc_harness import ENGINE, wait_for
+
+    client, settings = app_factory(database_url=pg_url, data_dir=tmp_path / "pgc")
+    ctx = client.app.state.ctx
+    H = {"Authorization": f"Bearer {add_user(ctx.db, 'pgcal')}"}
+    spec = {"parameters": [{"field": "material.friction", "low": 0.0, "high": 0.6}],
+            "targets": [{"series": "kinetic_energy", "time": 0.02, "value": 1e-4, "sigma": 1e-4, "space": "log"}],
+            "trials": 3, "parallel": 1, "pruner": "none"}
+    r = client.post("/v1/studies", json={"base": TINY_JOB, "calibrate": spec}, headers=H)
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    d = Dispatcher(ctx.settings, ctx.db)
+
+    def run_one() -> bool:
+        env = d.hand_out("pg-cal")
+        if not env:
+            return False
+        job_id = json.loads(env)["job_id"]
+        with ctx.db.read() as s:
+            doc = s.get(Job, job_id).document
+        work = tmp_path / f"run-{job_id}"
+        work.mkdir()
+        (work / "job.json").write_text(json.dumps(doc))
+        subprocess.run([str(ENGINE), "run", str(work / "job.json"), "--out", str(work / "out")], check=True,
+                       capture_output=True)
+        dest = settings.job_dir(job_id)
+        dest.mkdir(parents=True, exist_ok=True)
+        for f in (work / "out").iterdir():
+            f.replace(dest / f.name)
+        d.apply_status(job_id, "finished", 1.0, 0.0, "")
+        return True
+
+    end = time.monotonic() + 120
+    while client.get(f"/v1/studies/{sid}", headers=H).json()["state"] == "running" and time.monotonic() < end:
+        if not run_one():
+            time.sleep(0.1)
+    out = client.get(f"/v1/studies/{sid}", headers=H).json()
+    cal = out["calibration"]
+    assert out["state"] == "finished", cal
+    assert [t["state"] for t in cal["trials"]] == ["complete"] * 3 and cal["best_loss"] is not None
+    assert cal["calibrated_job_id"] and cal["calibrated"]
+    with ctx.db.read() as s:
+        logs = s.execute(select(func.count()).select_from(CalibrationLog).where(CalibrationLog.study_id == sid)).scalar_one()
+    assert logs > 3
+    client.__exit__(None, None, None)
+    c2, _ = app_factory(database_url=pg_url, data_dir=tmp_path / "pgc")
+    again = c2.get(f"/v1/studies/{sid}/trials", headers=H).json()
+    assert again["trials"] == cal["trials"] and again["best_params"] == cal["best_params"]
+    assert wait_for(lambda: c2.get(f"/v1/studies/{sid}", headers=H).json()["state"] == "finished", 5)
