@@ -16,7 +16,7 @@ import time
 from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator, Mapping, Optional, Sequence, Union
 
 import httpx
-from frazil_api import (STUDY_TERMINAL, TERMINAL, ImpactsOut, JobDetail, JobPage, JobPublic, Me, PackingOut, Preset, SeriesOut,
+from frazil_api import (STUDY_TERMINAL, TERMINAL, CalibrationOut, ImpactsOut, JobDetail, JobPage, JobPublic, Me, PackingOut, Preset, SeriesOut,
                         StudyDetail, StudyMember, StudyPage, StudySummary)
 
 from .config import ConfigError, Settings, config_path, load_settings
@@ -375,6 +375,44 @@ class Client:
                             else [dict(a) for a in axes])
         if preset is None and size is not None:
             body["size"] = size  # the service says that size needs a preset
+        r = self.request("POST", "/v1/studies", json=body, expect=(201,))
+        return Study(self, StudyDetail.model_validate_json(r.content), raw=r.json())
+
+    def calibrate(self, base: JobInput, params: Union[Mapping[str, Sequence], Sequence[Union[str, Mapping]]],
+                  targets: Sequence[Union[str, Mapping]], trials: int, parallel: int = 1, *, sampler: str = "tpe",
+                  pruner: str = "median", seed: int = 0, sensitivity: Optional[float] = None,
+                  trial_patch: Optional[Mapping] = None, startup_trials: Optional[int] = None,
+                  name: Optional[str] = None, priority: int = 0, rerun: bool = False) -> "Study":
+        """Creates a calibration study (docs/calibration.md): trials of `base` with `params`
+        chosen by Optuna to match `targets`, `parallel` at a time, then the calibrated run.
+
+        params: {"restitution.e": (0.3, 0.95), "restitution.v_c": (0.05, 2, "log")}, or the
+        command line's strings ("restitution.e=0.3:0.95"), or dicts {"field", "low", "high",
+        "scale"}. targets: dicts as the API takes them ({"series": "packing_fraction",
+        "time": 0.5, "value": 0.585, "sigma": 0.005}; a curve as {"series", "curve": {"time",
+        "value"} or {"csv": text}, "sigma", "space": "log"}; {"impacts": "pair_speed_mean",
+        "value", "sigma"}), or strings ("packing_fraction@0.5=0.585+-0.005",
+        "kinetic_energy=ke.csv+-0.05:log"). `Study.trials()` gives the table so far."""
+        from .calibration_args import parse_param, parse_target
+        if isinstance(params, Mapping):
+            plist = []
+            for field, b in params.items():
+                b = list(b)
+                plist.append({"field": field, "low": float(b[0]), "high": float(b[1]),
+                              **({"scale": str(b[2])} if len(b) > 2 else {})})
+        else:
+            plist = [parse_param(p) if isinstance(p, str) else dict(p) for p in params]
+        tlist = [parse_target(x) if isinstance(x, str) else dict(x) for x in targets]
+        spec: dict[str, Any] = {"parameters": plist, "targets": tlist, "trials": trials, "parallel": parallel,
+                                "sampler": sampler, "pruner": pruner, "seed": seed}
+        for k, v in (("sensitivity", sensitivity), ("trial_patch", trial_patch), ("startup_trials", startup_trials)):
+            if v is not None:
+                spec[k] = dict(v) if isinstance(v, Mapping) else v
+        body: dict[str, Any] = {"base": load_document(base), "calibrate": spec, "priority": priority}
+        if name is not None:
+            body["name"] = name
+        if rerun:
+            body["rerun"] = True
         r = self.request("POST", "/v1/studies", json=body, expect=(201,))
         return Study(self, StudyDetail.model_validate_json(r.content), raw=r.json())
 
@@ -1107,7 +1145,28 @@ class Study(_Record):
         return out
 
     def plot(self, name: str) -> bytes:
+        """A comparison plot (kinetic_energy, ...); a calibration's: calibration/convergence,
+        calibration/targets."""
         return self.client.request("GET", f"/v1/studies/{self.id}/plots/{name}.png").content
+
+    @property
+    def calibration(self) -> Optional[CalibrationOut]:
+        """A calibration study's state as last read (refresh() reads it again); None otherwise."""
+        return self.info.calibration
+
+    def trials(self) -> "pandas.DataFrame":
+        """A calibration's trial table, indexed by trial number: state, one column per
+        parameter (its field), loss (a pruned trial's: its loss so far), job_id, step (where
+        a pruned one stopped), message. `df.attrs` has best_params, best_loss, state."""
+        import pandas as pd
+        cal = CalibrationOut.model_validate(self.client._json("GET", f"/v1/studies/{self.id}/trials"))
+        rows = [{"number": t.number, "state": t.state, **t.params, "loss": t.loss, "job_id": t.job_id,
+                 "step": t.step, "message": t.message} for t in cal.trials]
+        fields = [p["field"] for p in (self.info.spec.get("calibrate") or {}).get("parameters", [])]
+        df = pd.DataFrame(rows, columns=["number", "state", *fields, "loss", "job_id", "step", "message"])
+        df.attrs.update(best_params=cal.best_params, best_loss=cal.best_loss, state=cal.state,
+                        calibrated_job_id=cal.calibrated_job_id)
+        return df.set_index("number")
 
     def fetch(self, out: Union[str, os.PathLike]) -> list[pathlib.Path]:
         """summary.csv and study.json, and each member's files in a folder of its own."""

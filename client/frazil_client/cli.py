@@ -195,6 +195,10 @@ def cmd_packings_rm(c: Client, a) -> int:
 
 
 def cmd_study(c: Client, a) -> int:
+    if a.kind != "calibrate" and (a.param or a.target or a.trials is not None):
+        raise UsageError("--param, --target and --trials belong to frazil study calibrate")
+    if a.kind == "calibrate":
+        return cmd_calibrate(c, a)
     if a.kind == "sweep":
         if not a.base:
             raise UsageError("frazil study sweep needs the base job: frazil study sweep BASE.json --axis FIELD=V1,V2")
@@ -211,6 +215,50 @@ def cmd_study(c: Client, a) -> int:
         for m in s.members:
             out.print(f"  {m.id} {m.label or ''}")
     return watch_and_report(c, s, a.poll) if a.watch else 0
+
+
+def cmd_calibrate(c: Client, a) -> int:
+    from .calibration_args import parse_param, parse_target
+    if not a.base:
+        raise UsageError("frazil study calibrate needs the base job: frazil study calibrate BASE.json "
+                         "--param restitution.e=0.3:0.95 --target packing_fraction@0.5=0.585+-0.005 --trials 40")
+    if not a.param or not a.target or a.trials is None:
+        raise UsageError("frazil study calibrate needs --param FIELD=LOW:HIGH, --target ... and --trials N")
+    if a.axis:
+        raise UsageError("a calibration takes --param, not --axis")
+    s = c.calibrate(a.base, [parse_param(p) for p in a.param], [parse_target(x) for x in a.target], a.trials,
+                    a.parallel, sampler=a.sampler, pruner=a.pruner, seed=a.seed, sensitivity=a.sensitivity,
+                    name=a.name, priority=a.priority, rerun=a.rerun)
+    out.print(s.id)
+    if not a.watch:
+        return 0
+    rc = watch_and_report(c, s, a.poll)
+    show_calibration(s)
+    return rc
+
+
+def show_calibration(s: Study) -> None:
+    """The trial table and the best parameters of a calibration study."""
+    s.refresh()
+    cal = s.calibration
+    if cal is None:
+        return
+    fields = [p["field"] for p in s.info.spec["calibrate"]["parameters"]]
+    t = Table("trial", "state", *fields, "loss", "job", box=None)
+    for r in cal.trials:
+        t.add_row(str(r.number), r.state, *(f"{r.params.get(f, float('nan')):.5g}" for f in fields),
+                  "" if r.loss is None else f"{r.loss:.4g}", r.job_id or "")
+    out.print(t)
+    if cal.best_params:
+        best = ", ".join(f"{k} = {v:.5g}" for k, v in cal.best_params.items())
+        out.print(f"best: {best} (loss {cal.best_loss:.4g}, trial {cal.best_trial}); "
+                  f"{cal.trials_pruned} pruned, {cal.trials_failed} failed; calibrated run {cal.calibrated_job_id}")
+        for v in cal.calibrated:
+            ok = "within sigma" if v.within_sigma else "OUTSIDE sigma"
+            out.print(f"  {v.name}: r^2 = {v.residual_squared:.3g} ({ok})" if v.residual_squared is not None
+                      else f"  {v.name}: no value")
+    else:
+        out.print(f"no trial completed ({cal.state}: {cal.message})")
 
 
 def cmd_watch(c: Client, a) -> int:
@@ -552,10 +600,26 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("ids", nargs="+", metavar="ID")
     ps.set_defaults(fn=cmd_packings_rm)
 
-    s = sub.add_parser("study", help="a preset study (frazil study paper --size reduced) or a sweep "
-                                     "(frazil study sweep BASE.json --axis material.friction=0,0.1,0.3)")
-    s.add_argument("kind", metavar="PRESET|sweep", help="a preset's name (paper) or sweep")
-    s.add_argument("base", nargs="?", metavar="BASE.json", help="sweep: the base job document")
+    s = sub.add_parser("study", help="a preset study (frazil study paper --size reduced), a sweep "
+                                     "(frazil study sweep BASE.json --axis material.friction=0,0.1,0.3) or a "
+                                     "calibration (frazil study calibrate BASE.json --param restitution.e=0.3:0.95 "
+                                     "--target packing_fraction@0.5=0.585+-0.005 --trials 40 --parallel 2)")
+    s.add_argument("kind", metavar="PRESET|sweep|calibrate", help="a preset's name (paper), sweep or calibrate")
+    s.add_argument("base", nargs="?", metavar="BASE.json", help="sweep, calibrate: the base job document")
+    s.add_argument("--param", action="append", metavar="FIELD=LOW:HIGH[:log]",
+                   help="calibrate: a number field and its bounds (repeat for more), e.g. restitution.e=0.3:0.95")
+    s.add_argument("--target", action="append", metavar="QUANTITY=VALUE+-SIGMA",
+                   help="calibrate: a measurement (repeat for more): SERIES@TIME=VALUE+-SIGMA, "
+                        "SERIES=CURVE.csv+-SIGMA[:log], STATISTIC[@TIME]=VALUE+-SIGMA; *WEIGHT at the end "
+                        "(docs/calibration.md)")
+    s.add_argument("--trials", type=int, help="calibrate: the budget of trials")
+    s.add_argument("--parallel", type=int, default=1, help="calibrate: trials at once (default 1)")
+    s.add_argument("--sampler", default="tpe", help="calibrate: tpe (default), cmaes or random")
+    s.add_argument("--pruner", default="median", help="calibrate: median (default) or none")
+    s.add_argument("--seed", type=int, default=0, help="calibrate: the sampler's seed (default 0)")
+    s.add_argument("--sensitivity", type=float, metavar="STEP",
+                   help="calibrate: after the calibrated run, each parameter moved STEP x its range either way "
+                        "(the sensitivity table), e.g. 0.1")
     s.add_argument("--axis", action="append", metavar="FIELD=V1,V2,...",
                    help="sweep: a field and its values (JSON each); repeat for more axes, first outermost")
     s.add_argument("--size", help="preset size: tiny, reduced or paper")
