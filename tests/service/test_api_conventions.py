@@ -75,8 +75,9 @@ def test_operation_ids_are_explicit_and_unique(app_client):
     spec = app_client.get("/openapi.json").json()
     ids = [op["operationId"] for ops in spec["paths"].values() for op in ops.values()]
     # 33, and issue 29's seven: patch_job, get/put_job_sharing, get_job_result_xdmf, patch_study,
-    # get/put_study_sharing.
-    assert len(ids) == len(set(ids)) == 40
+    # get/put_study_sharing; issue 31's three: get_calibration_trials and the convergence and
+    # targets plots.
+    assert len(ids) == len(set(ids)) == 43
     for i in ids:  # FastAPI's generated ids look like create_job_v1_jobs_post
         assert re.fullmatch(r"(get|list|create|cancel|delete|upload|continue|add|patch|put)_[a-z_]+", i) \
             and "_v1_" not in i, i

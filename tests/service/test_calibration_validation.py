@@ -124,3 +124,21 @@ def test_trials_are_queued_as_members_parallel_at_a_time_and_members_cannot_be_a
         assert s.execute(select(func.count()).select_from(Calibration)).scalar_one() == 0
         assert s.execute(select(func.count()).select_from(CalibrationLog)).scalar_one() == 0
     assert app_client.get(f"/v1/studies/{sid}/trials").status_code == 404
+
+
+def test_another_users_calibration_is_not_there(app_factory):
+    """Nothing of one user's calibration reaches another (docs/security.md): its detail, its
+    trials and plots are a 404, its cancel too; the owner's own requests still work."""
+    from frazil_service.auth import add_user
+    client, _ = app_factory()
+    db = client.app.state.ctx.db
+    a = {"Authorization": f"Bearer {add_user(db, 'ann')}"}
+    b = {"Authorization": f"Bearer {add_user(db, 'ben')}"}
+    sid = client.post("/v1/studies", json=body(trials=2), headers=a).json()["id"]
+    for path in (f"/v1/studies/{sid}", f"/v1/studies/{sid}/trials", f"/v1/studies/{sid}/plots/calibration/convergence.png",
+                 f"/v1/studies/{sid}/plots/calibration/targets.png"):
+        assert client.get(path, headers=b).status_code == 404, path
+        assert client.get(path, headers=a).status_code == 200, path
+    assert client.post(f"/v1/studies/{sid}/cancel", headers=b).status_code == 404
+    assert client.get("/v1/studies", headers=b).json()["total"] == 0
+    assert client.post(f"/v1/studies/{sid}/cancel", headers=a).json()["state"] == "cancelled"
