@@ -105,7 +105,10 @@ def params_label(params: dict[str, float]) -> str:
 
 
 def run_seconds(job: Job) -> float:
-    """The worker time a member took (its wall seconds, else started -> ended)."""
+    """The worker time a member took (its wall seconds, else started -> ended); none for a
+    member that took a twin's results (twins.py: never dispatched, attempt 0)."""
+    if not job.attempt:
+        return 0.0
     if job.wall_seconds:
         return float(job.wall_seconds)
     if job.started_at and job.finished_at and job.state != q.FINISHED:

@@ -60,3 +60,26 @@ def test_paper_study_notebook_runs_end_to_end(lab, tmp_path, monkeypatch):
     assert got[:4] == b"RRF2" and len(got) > 1000 and got == final, (len(got), len(final))
     # the slice came from the member's real result.h5 (downloaded into the cache)
     assert list((tmp_path / "cache" / "frazil" / "jobs").glob("*/result.h5"))
+
+
+CALIBRATION = NOTEBOOK.parent / "calibration.ipynb"
+
+
+def test_calibration_notebook_runs_end_to_end(lab, tmp_path, monkeypatch):
+    """docs/notebooks/calibration.ipynb (issue 31) at a smaller size: the hidden run, the
+    calibration watched to its end, the trial table, both plots and the sensitivity table."""
+    for k, v in lab.env().items():
+        if k.startswith("FRAZIL_"):
+            monkeypatch.setenv(k, v)
+    nb = nbformat.read(CALIBRATION, as_version=4)
+    assert nb.cells[1].metadata["tags"] == ["parameters"] and "TRIALS = 12" in nb.cells[1].source
+    nb.cells[1].source = "GRID = [8, 8, 5]\nHIDDEN_E = 0.62\nTRIALS = 4\nPARALLEL = 2\n"
+    NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
+    nbformat.write(nb, tmp_path / "calibration.executed.ipynb")
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert not [o for c in code for o in c.outputs if o.get("output_type") == "error"]
+    assert "finished best" in "".join(o.get("text", "") for o in code[2].outputs), code[2].outputs
+    table = code[3].outputs[-1]["data"]["text/plain"]
+    assert table.count("complete") + table.count("pruned") == 4, table
+    assert len(outputs(code[4], "image/png")) == 2
+    assert "sigmas_per_step" in code[5].outputs[-1]["data"]["text/plain"]
