@@ -54,8 +54,8 @@ def cpu() -> str:
 
 def base_job(e: float) -> dict:
     return {"name": "calibration bed", "restitution": {"model": "constant", "e": e},
-            "insertion": {"grid": [20, 20, 5], "base_height": 0.02}, "time": {"duration": 0.12},
-            "output": {"diagnostics_every": 200, "snapshot_interval": 0.12, "checkpoint_interval": 0.12}}
+            "insertion": {"grid": [20, 20, 5], "base_height": 0.02}, "time": {"duration": 0.25},
+            "output": {"diagnostics_every": 200, "snapshot_interval": 0.25, "checkpoint_interval": 0.25}}
 
 
 def wait(api: httpx.Client, path: str, done, timeout: float = 1800.0) -> dict:

@@ -390,7 +390,6 @@ class CalibrationDriver:
             return
         n = int(spec["trials"])
         doc = calibration_spec.trial_document(study.spec["base"], cal.base_full, best.params)
-        doc["name"] = f"{study.name}: calibrated"
         sens = []
         step = spec.get("sensitivity")
         if step:

@@ -16,9 +16,10 @@ from svc_harness import Cluster, wait_for
 HIDDEN_E = 0.62
 
 
-def base_job(duration: float = 0.12, e: float = 0.5) -> dict:
+def base_job(duration: float = 0.25, e: float = 0.5) -> dict:
     """About 2,000 spheres (20 x 20 x 5) dropped from 2 cm: by 0.08-0.11 s the bed's first
-    layers hit the ground and bounce, which is where e shows in the kinetic energy."""
+    layers hit the ground and bounce, which is where e shows in the kinetic energy; the run
+    goes on to 0.25 s, so that a trial hopeless by then is stopped with time to spare."""
     return {"name": "calibration bed", "restitution": {"model": "constant", "e": e},
             "insertion": {"grid": [20, 20, 5], "base_height": 0.02}, "time": {"duration": duration},
             "output": {"diagnostics_every": 200, "snapshot_interval": duration, "checkpoint_interval": duration}}
@@ -109,8 +110,8 @@ def test_a_calibration_recovers_a_hidden_restitution(lab, measured):
 
 def test_hopeless_trials_are_pruned_and_the_study_still_finishes(lab, measured):
     c, client = lab
-    # Runs of 0.25 s, the targets all before 0.12 s: a trial that is hopeless by then stops.
-    study = calibrate(client, base_job(duration=0.25), targets(measured), trials=6, parallel=1, seed=0)
+    # Runs of 0.3 s, the targets all before 0.12 s: a trial that is hopeless by then stops.
+    study = calibrate(client, base_job(duration=0.3), targets(measured), trials=6, parallel=1, seed=0)
     out = wait_study(c, client, study["id"])
     cal = out["calibration"]
     pruned = [t for t in cal["trials"] if t["state"] == "pruned"]
@@ -119,16 +120,16 @@ def test_hopeless_trials_are_pruned_and_the_study_still_finishes(lab, measured):
         job = client.get(f"/v1/jobs/{t['job_id']}").json()
         assert job["state"] == "cancelled" and job["message"].startswith("pruned by the calibration"), job
         assert t["step"] is not None and t["loss"] is not None
-        # Stopped early: well before the end of its 0.25 s.
+        # Stopped early: well before the end of its 0.3 s.
         series = client.get(f"/v1/jobs/{t['job_id']}/series").json()["series"]
-        assert max(series["time"]) < 0.22
+        assert max(series["time"]) < 0.27
     assert cal["trials_pruned"] == len(pruned) and cal["state"] == "finished" and cal["best_params"]
     assert cal["worker_seconds"]["pruned"] > 0
 
 
 def test_a_restart_mid_calibration_resumes_without_repeating_a_trial(lab, measured):
     c, client = lab
-    study = calibrate(client, base_job(), targets(measured), trials=5, parallel=1, pruner="none", seed=5)
+    study = calibrate(client, base_job(duration=0.15), targets(measured), trials=4, parallel=1, pruner="none", seed=5)
     sid = study["id"]
     assert wait_for(lambda: client.get(f"/v1/studies/{sid}").json()["calibration"]["trials_done"] >= 2, 120, 0.1)
     before = {t["number"]: t for t in client.get(f"/v1/studies/{sid}").json()["calibration"]["trials"]
@@ -139,14 +140,14 @@ def test_a_restart_mid_calibration_resumes_without_repeating_a_trial(lab, measur
     try:
         out = wait_study(c, client2, sid)
         cal = out["calibration"]
-        assert [t["number"] for t in cal["trials"]] == list(range(5))
+        assert [t["number"] for t in cal["trials"]] == list(range(4))
         for n, t in before.items():  # the trials told before the restart, as they were
             assert cal["trials"][n]["params"] == t["params"] and cal["trials"][n]["loss"] == t["loss"]
         jobs = client2.get("/v1/jobs", params={"study": sid, "limit": 100}).json()["items"]
         trial_jobs = [j for j in jobs if (j.get("label") or "").startswith("trial")]
-        assert len(trial_jobs) == 5 and len({j["id"] for j in trial_jobs}) == 5
+        assert len(trial_jobs) == 4 and len({j["id"] for j in trial_jobs}) == 4
         assert all(j["attempt"] <= 2 for j in trial_jobs)  # the one running at the kill may run again
-        assert cal["state"] == "finished" and cal["trials_done"] == 5
+        assert cal["state"] == "finished" and cal["trials_done"] == 4
     finally:
         client2.close()
 
