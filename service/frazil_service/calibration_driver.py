@@ -270,7 +270,12 @@ class CalibrationDriver:
             if running == 0 and len(trials) >= int(spec["trials"]):
                 self._finish_trials(ost, cal, study, user, jobs)
         elif cal.state == FINISHING:
-            self._check_finished(cal, jobs)
+            if not cal.calibrated_job_id:
+                # Stopped between the state change and the calibrated run's record: again
+                # (a member already stored is found, not queued twice).
+                self._finish_trials(ost, cal, study, user, jobs)
+            else:
+                self._check_finished(cal, jobs)
 
     def _follow(self, ost, cal, study, user, tr, job: Optional[Job]) -> None:
         """One running trial: tell Optuna how its job ended, or report and maybe prune it."""
@@ -404,7 +409,7 @@ class CalibrationDriver:
                     sens.append({"field": p["field"], "side": side, "value": min(max(v, lo), hi)})
         with self.ctx.db.write() as s:
             row = s.get(Calibration, cal.study_id)
-            if row is None or row.state != RUNNING:
+            if row is None or row.state not in ACTIVE:
                 return
             row.state, row.updated_at = FINISHING, time.time()
             row.message = f"the calibrated run: trial {best.number}'s parameters at the base job's size"
