@@ -304,3 +304,29 @@ def started_cluster(tmp: pathlib.Path, real_worker: bool):
         yield c.start()
     finally:
         c.close()
+
+
+def run_one_handed_out(ctx, dispatcher, engine_id: str, work: pathlib.Path) -> bool:
+    """Plays a worker on the service's DATA without Zenoh: takes the next job the dispatcher
+    hands out, runs it with the real engine (`frazil-engine run`), puts its files in the
+    job's folder as a worker there writes them, and reports it finished. False when no job
+    is queued."""
+    from frazil_service.models import Job
+    env = dispatcher.hand_out(engine_id)
+    if not env:
+        return False
+    job_id = json.loads(env)["job_id"]
+    with ctx.db.read() as s:
+        doc = s.get(Job, job_id).document
+    run = work / f"run-{job_id}"
+    run.mkdir(parents=True)
+    (run / "job.json").write_text(json.dumps(doc))
+    subprocess.run([str(ENGINE), "run", str(run / "job.json"), "--out", str(run / "out")], check=True,
+                   capture_output=True)
+    dest = ctx.settings.job_dir(job_id)
+    dest.mkdir(parents=True, exist_ok=True)
+    for f in (run / "out").iterdir():
+        f.replace(dest / f.name)
+    dispatcher.apply_status(job_id, "finished", 1.0, 0.0, "")
+    return True
+

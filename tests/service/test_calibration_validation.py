@@ -142,3 +142,33 @@ def test_another_users_calibration_is_not_there(app_factory):
     assert client.post(f"/v1/studies/{sid}/cancel", headers=b).status_code == 404
     assert client.get("/v1/studies", headers=b).json()["total"] == 0
     assert client.post(f"/v1/studies/{sid}/cancel", headers=a).json()["state"] == "cancelled"
+
+
+def test_cmaes_over_two_parameters_runs_its_trials(app_factory, tmp_path):
+    """The cmaes sampler over two parameters (one on a log scale): after its two startup
+    trials CMA-ES proposes the rest, each inside the box; every trial runs (the real engine,
+    on the service's DATA) and is told its loss; the study ends with the calibrated run."""
+    import time
+
+    from frazil_service.dispatch import Dispatcher
+    from svc_harness import run_one_handed_out
+    client, _ = app_factory()
+    ctx = client.app.state.ctx
+    params = [{"field": "material.friction", "low": 0.05, "high": 0.6, "scale": "log"},
+              {"field": "restitution.e", "low": 0.3, "high": 0.9}]
+    r = client.post("/v1/studies", json=body(parameters=params, trials=5, parallel=1, sampler="cmaes",
+                                             startup_trials=2, pruner="none"))
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    d = Dispatcher(ctx.settings, ctx.db)
+    end = time.monotonic() + 120
+    while client.get(f"/v1/studies/{sid}").json()["state"] == "running" and time.monotonic() < end:
+        if not run_one_handed_out(ctx, d, "cmaes-w", tmp_path):
+            time.sleep(0.05)
+    cal = client.get(f"/v1/studies/{sid}").json()["calibration"]
+    assert cal["state"] == "finished", cal
+    assert [t["state"] for t in cal["trials"]] == ["complete"] * 5
+    for t in cal["trials"]:
+        assert 0.05 <= t["params"]["material.friction"] <= 0.6 and 0.3 <= t["params"]["restitution.e"] <= 0.9
+    assert len({(t["params"]["material.friction"], t["params"]["restitution.e"]) for t in cal["trials"]}) == 5
+    assert cal["best_loss"] == min(t["loss"] for t in cal["trials"])

@@ -135,14 +135,13 @@ def test_postgres_calibration_keeps_optunas_journal_in_the_database(app_factory,
     service's own tables, the trials run (the real engine, on the service's DATA as a worker
     there writes them) and are told their loss; a second service on the same database shows
     the same trial table."""
-    import subprocess
     import time
 
     from frazil_service.auth import add_user
     from frazil_service.dispatch import Dispatcher
-    from frazil_service.models import CalibrationLog, Job
+    from frazil_service.models import CalibrationLog
     from sqlalchemy import func, select
-    from svc_harness import ENGINE, wait_for
+    from svc_harness import run_one_handed_out, wait_for
 
     client, settings = app_factory(database_url=pg_url, data_dir=tmp_path / "pgc")
     ctx = client.app.state.ctx
@@ -155,28 +154,9 @@ def test_postgres_calibration_keeps_optunas_journal_in_the_database(app_factory,
     sid = r.json()["id"]
     d = Dispatcher(ctx.settings, ctx.db)
 
-    def run_one() -> bool:
-        env = d.hand_out("pg-cal")
-        if not env:
-            return False
-        job_id = json.loads(env)["job_id"]
-        with ctx.db.read() as s:
-            doc = s.get(Job, job_id).document
-        work = tmp_path / f"run-{job_id}"
-        work.mkdir()
-        (work / "job.json").write_text(json.dumps(doc))
-        subprocess.run([str(ENGINE), "run", str(work / "job.json"), "--out", str(work / "out")], check=True,
-                       capture_output=True)
-        dest = settings.job_dir(job_id)
-        dest.mkdir(parents=True, exist_ok=True)
-        for f in (work / "out").iterdir():
-            f.replace(dest / f.name)
-        d.apply_status(job_id, "finished", 1.0, 0.0, "")
-        return True
-
     end = time.monotonic() + 120
     while client.get(f"/v1/studies/{sid}", headers=H).json()["state"] == "running" and time.monotonic() < end:
-        if not run_one():
+        if not run_one_handed_out(ctx, d, "pg-cal", tmp_path):
             time.sleep(0.1)
     out = client.get(f"/v1/studies/{sid}", headers=H).json()
     cal = out["calibration"]
