@@ -173,9 +173,18 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
     for (int k = 0; k < count; ++k) {
       const bool same = cols[k] == slab;
       if (same && nb[k] < key) continue;
-      if (same && nb[k] == key) st.own = st.count;
-      st.begin[st.count] = cell_start[nb[k]];
-      st.end[st.count++] = cell_start[nb[k] + 1];
+      const bool own = same && nb[k] == key;
+      const std::uint32_t b = cell_start[nb[k]], e = cell_start[nb[k] + 1];
+      // A cell whose particles follow the previous range's (the next cell up a column)
+      // extends it: the same partners in the same order, a third of the short loops
+      // (and their mispredicted exits) of two particles a cell.
+      if (!own && st.count > 0 && st.end[st.count - 1] == b) {
+        st.end[st.count - 1] = e;
+        continue;
+      }
+      if (own) st.own = st.count;
+      st.begin[st.count] = b;
+      st.end[st.count++] = e;
     }
   };
   auto visit = [&](std::size_t i, Stencil& st, auto&& emit) {
