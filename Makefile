@@ -17,7 +17,7 @@ setup-system:
 # dependencies of their own beyond the lockfile); re-made when either changes.
 LOCAL_PKGS := $(wildcard proto/python/pyproject.toml service/pyproject.toml viewer/pyproject.toml client/pyproject.toml)
 venv: $(VENV)/.stamp
-$(VENV)/.stamp: requirements.lock $(LOCAL_PKGS)
+$(VENV)/.stamp: requirements.lock $(LOCAL_PKGS) | setup-system
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q -r requirements.lock
 	for p in $(dir $(LOCAL_PKGS)); do $(PY) -m pip install -q --no-deps --no-build-isolation -e $$p || exit 1; done
@@ -45,7 +45,12 @@ test-python: build venv zenohd
 	FRAZIL_LOOPBACK_BIN=$(abspath $(BUILD_DIR))/bin/frazil-zenoh-loopback \
 	$(PY) -m pytest -q --durations=30 --timeout=300 tests
 
-test: test-engine test-python
+# The lockfile's downloads and installs (minutes, mostly waiting on the network) go on
+# while the engine and its Zenoh crate compile; then the two test suites, one after the
+# other.
+test:
+	$(MAKE) -j 2 build venv
+	$(MAKE) test-engine test-python
 
 # The paper's study on the embedded stack (demo/run_demo.py); SIZE=tiny|reduced|paper.
 SIZE ?= reduced
