@@ -2,8 +2,11 @@
 // layout, the sort, the build, and the history carried across rebuilds and checkpoints.
 #include "frazil/neighbor/contact_list.hpp"
 
+#include <immintrin.h>
+
 #include <algorithm>
 #include <cstdint>
+#include <cstring>
 #include <vector>
 #if defined(__GLIBC__)
 #include <malloc.h>
@@ -42,6 +45,80 @@ void release_if_short(ContactList& list, std::size_t n) {
 #if defined(__GLIBC__)
   malloc_trim(0);
 #endif
+}
+
+// A particle's search: the index ranges of the cells it covers (build_contact_list).
+struct Stencil {
+  std::int64_t key = -1;
+  int count = 0, own = -1;
+  std::uint32_t begin[27], end[27];
+};
+
+struct SearchInputs {
+  const double *x, *y, *z, *radius;
+  std::size_t n;
+  bool periodic;
+  double lx, ly, hx, hy, skin;
+};
+
+// Particle i's candidates [j0, e) of one range, four at a time (consecutive particles,
+// so plain loads; a lane past the range's end masked off), the last few of the array
+// by search_one: the same operations per lane as search_one, so the same pairs,
+// emitted in the same (ascending) order, with no branch per candidate (the scalar
+// test mispredicted at most hits). AVX2 registers: on baseline x86-64 the same code
+// spilled, slower than the scalar loop.
+template <class Emit>
+[[gnu::always_inline]] inline void search_one(const SearchInputs& in, std::size_t i, std::uint32_t j, Emit&& emit) {
+  double dx = in.x[j] - in.x[i], dy = in.y[j] - in.y[i];
+  const double dz = in.z[j] - in.z[i];
+  if (in.periodic) {
+    if (dx > in.hx) dx -= in.lx; else if (dx < -in.hx) dx += in.lx;
+    if (dy > in.hy) dy -= in.ly; else if (dy < -in.hy) dy += in.ly;
+  }
+  const double reach = (in.radius[i] + in.skin) + in.radius[j], r2 = dx * dx + dy * dy + dz * dz;
+  if (r2 < reach * reach) {
+    const double touch = in.radius[i] + in.radius[j];
+    emit(j, r2 < touch * touch);
+  }
+}
+
+template <class Emit>
+[[gnu::target("avx2")]] void search_avx2(const SearchInputs& in, std::size_t i, const Stencil& st, Emit&& emit) {
+  typedef double V4 __attribute__((vector_size(32)));
+  typedef long long M4 __attribute__((vector_size(32)));
+  auto load4 = [](const double* p) {
+    V4 v;
+    std::memcpy(&v, p, sizeof v);
+    return v;
+  };
+  const double xi = in.x[i], yi = in.y[i], zi = in.z[i], ri = in.radius[i] + in.skin, rad_i = in.radius[i];
+  for (int k = 0; k < st.count; ++k) {
+    const std::uint32_t j0 = k == st.own ? static_cast<std::uint32_t>(i) + 1 : st.begin[k], e = st.end[k];
+    std::uint32_t j = j0;
+    for (; j < e && j + 4 <= in.n; j += 4) {
+      V4 dx = load4(in.x + j) - xi, dy = load4(in.y + j) - yi;
+      const V4 dz = load4(in.z + j) - zi;
+      if (in.periodic) {
+        dx = dx > in.hx ? dx - in.lx : (dx < -in.hx ? dx + in.lx : dx);
+        dy = dy > in.hy ? dy - in.ly : (dy < -in.hy ? dy + in.ly : dy);
+      }
+      const V4 rj = load4(in.radius + j);
+      const V4 reach = ri + rj, r2 = dx * dx + dy * dy + dz * dz;
+      const M4 hit = r2 < reach * reach;
+      unsigned bits = static_cast<unsigned>(_mm256_movemask_pd(reinterpret_cast<__m256d>(hit)));
+      if (e - j < 4) bits &= (1u << (e - j)) - 1;
+      if (!bits) continue;
+      const V4 touch = rad_i + rj;
+      const M4 t = r2 < touch * touch;
+      const unsigned tb = static_cast<unsigned>(_mm256_movemask_pd(reinterpret_cast<__m256d>(t)));
+      while (bits) {
+        const int l = __builtin_ctz(bits);
+        emit(j + static_cast<std::uint32_t>(l), ((tb >> l) & 1u) != 0);
+        bits &= bits - 1;
+      }
+    }
+    for (; j < e; ++j) search_one(in, i, j, emit);
+  }
 }
 
 void fill_zero(std::vector<double>& v, std::size_t n) {
@@ -149,11 +226,6 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
   // per particle were a third of a rebuild. Within its own slab a particle pairs only
   // with higher indices: the slab's cells of lower key (lower indices) are left out, its
   // own cell searched from the particle on (own), the others whole.
-  struct Stencil {
-    std::int64_t key = -1;
-    int count = 0, own = -1;
-    std::uint32_t begin[27], end[27];
-  };
   auto stencil = [&](std::int64_t key, Stencil& st) {
     if (st.key == key) return;
     st.key = key;
@@ -187,24 +259,17 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
       st.end[st.count++] = e;
     }
   };
+  const SearchInputs search{x.data(), y.data(), z.data(), radius.data(), n, periodic, lx, ly, hx, hy, skin};
+  static const bool wide = __builtin_cpu_supports("avx2");
   auto visit = [&](std::size_t i, Stencil& st, auto&& emit) {
     stencil(cell[i], st);
-    const double xi = x[i], yi = y[i], zi = z[i], ri = radius[i] + skin;
+    if (wide) {
+      search_avx2(search, i, st, emit);
+      return;
+    }
     for (int k = 0; k < st.count; ++k) {
       const std::uint32_t j0 = k == st.own ? static_cast<std::uint32_t>(i) + 1 : st.begin[k];
-      for (std::uint32_t j = j0; j < st.end[k]; ++j) {
-        double dx = x[j] - xi, dy = y[j] - yi;
-        const double dz = z[j] - zi;
-        if (periodic) {
-          if (dx > hx) dx -= lx; else if (dx < -hx) dx += lx;
-          if (dy > hy) dy -= ly; else if (dy < -hy) dy += ly;
-        }
-        const double reach = ri + radius[j], r2 = dx * dx + dy * dy + dz * dz;
-        if (r2 < reach * reach) {
-          const double touch = radius[i] + radius[j];
-          emit(j, r2 < touch * touch);
-        }
-      }
+      for (std::uint32_t j = j0; j < st.end[k]; ++j) search_one(search, i, j, emit);
     }
   };
   // One search per particle: its partners go to a fixed number of scratch slots (a
