@@ -35,14 +35,19 @@ zenohd: build
 	PATH="$$HOME/.cargo/bin:$$PATH" cargo build --release --locked --quiet -p zenohd -j $(JOBS) \
 	  --manifest-path engine/transport/Cargo.toml --target-dir $(abspath $(BUILD_DIR))/transport/cargo
 
+# OMP_WAIT_POLICY=PASSIVE: the suites run several engines at once (ctest -j, a service's
+# workers), more OpenMP threads than cores; libgomp's default spinning at each barrier
+# then holds a core the awaited thread needs, and a 1 s engine run took 13-54 s (the
+# branch tests: 155 s in all against 19 s passive; the whole ctest 68 s).
 test-engine: build
-	cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS)
+	cd $(BUILD_DIR) && OMP_WAIT_POLICY=PASSIVE ctest --output-on-failure -j $(JOBS)
 
 # The binaries are required here (not skipped): a test that cannot find them fails.
 test-python: build venv zenohd
 	FRAZIL_ENGINE_BIN=$(abspath $(BUILD_DIR))/bin/frazil-engine \
 	FRAZIL_ZENOHD_BIN=$(abspath $(ZENOHD)) \
 	FRAZIL_LOOPBACK_BIN=$(abspath $(BUILD_DIR))/bin/frazil-zenoh-loopback \
+	OMP_WAIT_POLICY=PASSIVE \
 	$(PY) -m pytest -q --durations=30 --timeout=300 tests
 
 # The lockfile's downloads and installs (minutes, mostly waiting on the network) go on

@@ -49,14 +49,17 @@ inline int neighbour_cells(const CellGrid& g, CellIndex c, Column&& column, std:
   const bool wraps_onto_itself = g.periodic && (g.nx < 3 || g.ny < 3);
   int count = 0;
   for (int ddx = -1; ddx <= 1; ++ddx) {
+    // The wrap by a comparison, not a modulo: xx is within one of the grid, and the
+    // integer divisions (12 per cell) were most of what a list build spends outside the
+    // distance tests.
     int xx = c.cx + ddx;
-    if (g.periodic) xx = (xx + g.nx) % g.nx;
+    if (g.periodic) xx = xx < 0 ? xx + g.nx : (xx >= g.nx ? xx - g.nx : xx);
     else if (xx < 0 || xx >= g.nx) continue;
     const int t = column(xx);
     if (t < 0) continue;
     for (int ddy = -1; ddy <= 1; ++ddy) {
       int yy = c.cy + ddy;
-      if (g.periodic) yy = (yy + g.ny) % g.ny;
+      if (g.periodic) yy = yy < 0 ? yy + g.ny : (yy >= g.ny ? yy - g.ny : yy);
       else if (yy < 0 || yy >= g.ny) continue;
       for (int ddz = -1; ddz <= 1; ++ddz) {
         const int zz = c.cz + ddz;

@@ -209,14 +209,19 @@ void slab_sort_order(const CellGrid& grid, SlabLayout& layout, const std::vector
 void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Domain& domain, double skin,
                         const std::vector<double>& x, const std::vector<double>& y,
                         const std::vector<double>& z, const std::vector<double>& radius,
-                        bool tangential, ContactList& out, std::vector<std::uint32_t>* scratch) {
+                        bool tangential, ContactList& out, std::vector<std::uint32_t>* scratch,
+                        const std::vector<std::int64_t>* keys) {
   const std::size_t n = x.size();
   out.slabs = layout;
   // Particles are in key order already: each cell's members are one index range.
-  std::vector<std::int64_t> cell(n);
-  std::vector<std::uint32_t> cell_start;
+  std::vector<std::int64_t> own_keys;
+  if (!keys) {
+    own_keys.resize(n);
 #pragma omp parallel for schedule(static)
-  for (std::size_t i = 0; i < n; ++i) cell[i] = slab_key(grid, x[i], y[i], z[i]);
+    for (std::size_t i = 0; i < n; ++i) own_keys[i] = slab_key(grid, x[i], y[i], z[i]);
+  }
+  const std::vector<std::int64_t>& cell = keys ? *keys : own_keys;
+  std::vector<std::uint32_t> cell_start;
   counting_sort(cell, grid.count(), cell_start, nullptr);
   const bool periodic = domain.sides == Sides::periodic;
   const double lx = domain.size_x, ly = domain.size_y, hx = 0.5 * lx, hy = 0.5 * ly;
