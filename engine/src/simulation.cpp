@@ -126,14 +126,8 @@ void Simulation::build_lists(bool from_reference) {
     slab_sort_order(grid, layout, s.x_ref, s.y_ref, s.z_ref, order_, keys_);  // only the slab bounds are used
     for (std::size_t k = 0; k < n; ++k) old_to_new_[k] = static_cast<std::uint32_t>(k);
   }
-  // The sort's keys, brought into the sorted order: the build needs each particle's
-  // cell, and computing it again (divisions and floor per particle) was a sixth of a
-  // rebuild's own time.
-  sorted_keys_.resize(n);
-#pragma omp parallel for schedule(static)
-  for (std::size_t k = 0; k < n; ++k) sorted_keys_[k] = from_reference ? keys_[k] : keys_[order_[k]];
   build_contact_list(grid, layout, dom, skin, s.x_ref, s.y_ref, s.z_ref, s.radius,
-                     tangential_pairs_ || tangential_walls_, spare_, &list_scratch_, &sorted_keys_);
+                     tangential_pairs_ || tangential_walls_, spare_, &list_scratch_);
   transfer_history(list_, old_to_new_, spare_);
   std::swap(list_, spare_);
 #if defined(__GLIBC__)
@@ -204,8 +198,7 @@ std::size_t Simulation::bytes_held() const {
   for (auto* a : const_cast<ParticleState&>(state_).double_arrays()) b += a->capacity() * sizeof(double);
   b += state_.id.capacity() * 4;
   b += list_.bytes() + spare_.bytes();
-  b += (order_.capacity() + old_to_new_.capacity() + list_scratch_.capacity()) * 4 +
-       (keys_.capacity() + sorted_keys_.capacity()) * 8;
+  b += (order_.capacity() + old_to_new_.capacity() + list_scratch_.capacity()) * 4 + keys_.capacity() * 8;
   for (const auto& p : permute_buffer_) b += p.capacity() * 8;
   return b;
 }

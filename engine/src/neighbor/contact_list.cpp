@@ -61,12 +61,7 @@ struct SearchInputs {
   double lx, ly, hx, hy, skin;
 };
 
-// Particle i's candidates [j0, e) of one range, four at a time (consecutive particles,
-// so plain loads; a lane past the range's end masked off), the last few of the array
-// by search_one: the same operations per lane as search_one, so the same pairs,
-// emitted in the same (ascending) order, with no branch per candidate (the scalar
-// test mispredicted at most hits). AVX2 registers: on baseline x86-64 the same code
-// spilled, slower than the scalar loop.
+// Candidate j of particle i: emitted if within reach, marked if in touch.
 template <class Emit>
 [[gnu::always_inline]] inline void search_one(const SearchInputs& in, std::size_t i, std::uint32_t j, Emit&& emit) {
   double dx = in.x[j] - in.x[i], dy = in.y[j] - in.y[i];
@@ -82,6 +77,12 @@ template <class Emit>
   }
 }
 
+// Particle i's candidates, range by range, four at a time (consecutive particles, so
+// plain loads; a lane past the range's end masked off), the last few of the array by
+// search_one: the same operations per lane as search_one, so the same pairs, emitted in
+// the same (ascending) order, with no branch per candidate (the scalar test
+// mispredicted at most hits). AVX2 registers: on baseline x86-64 the same code spilled,
+// slower than the scalar loop.
 template <class Emit>
 [[gnu::target("avx2")]] void search_avx2(const SearchInputs& in, std::size_t i, const Stencil& st, Emit&& emit) {
   typedef double V4 __attribute__((vector_size(32)));
@@ -209,19 +210,14 @@ void slab_sort_order(const CellGrid& grid, SlabLayout& layout, const std::vector
 void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Domain& domain, double skin,
                         const std::vector<double>& x, const std::vector<double>& y,
                         const std::vector<double>& z, const std::vector<double>& radius,
-                        bool tangential, ContactList& out, std::vector<std::uint32_t>* scratch,
-                        const std::vector<std::int64_t>* keys) {
+                        bool tangential, ContactList& out, std::vector<std::uint32_t>* scratch) {
   const std::size_t n = x.size();
   out.slabs = layout;
   // Particles are in key order already: each cell's members are one index range.
-  std::vector<std::int64_t> own_keys;
-  if (!keys) {
-    own_keys.resize(n);
-#pragma omp parallel for schedule(static)
-    for (std::size_t i = 0; i < n; ++i) own_keys[i] = slab_key(grid, x[i], y[i], z[i]);
-  }
-  const std::vector<std::int64_t>& cell = keys ? *keys : own_keys;
+  std::vector<std::int64_t> cell(n);
   std::vector<std::uint32_t> cell_start;
+#pragma omp parallel for schedule(static)
+  for (std::size_t i = 0; i < n; ++i) cell[i] = slab_key(grid, x[i], y[i], z[i]);
   counting_sort(cell, grid.count(), cell_start, nullptr);
   const bool periodic = domain.sides == Sides::periodic;
   const double lx = domain.size_x, ly = domain.size_y, hx = 0.5 * lx, hy = 0.5 * ly;

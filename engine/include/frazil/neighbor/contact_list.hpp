@@ -98,9 +98,7 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
                         const std::vector<double>& x, const std::vector<double>& y,
                         const std::vector<double>& z, const std::vector<double>& radius,
                         bool tangential, ContactList& out,
-                        std::vector<std::uint32_t>* scratch = nullptr,  // kept between calls
-                        // the particles' slab_key (in their order), if the caller has them
-                        const std::vector<std::int64_t>* keys = nullptr);
+                        std::vector<std::uint32_t>* scratch = nullptr);  // kept between calls
 
 // Carries the history of contacts in touch from `old_list` (particle indices before a
 // permutation, old_to_new maps them) into `fresh`, negating the vector history where the
