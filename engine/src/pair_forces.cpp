@@ -1,6 +1,6 @@
 // The contacts of one slab: particle-particle contacts in lanes (pair_lanes.hpp, the
-// contact law on the chosen path), their forces scattered in list order; wall contacts
-// through contact_force (the same law on plain doubles).
+// contact law on the chosen path), their forces scattered in list order; then the wall
+// contacts, in lanes too.
 #include <omp.h>
 
 #include "frazil/simulation.hpp"
@@ -87,40 +87,102 @@ inline void scatter(const lanes::LaneOut& b, std::uint32_t c0, std::uint32_t c1,
 
 }  // namespace
 
-// Particle i's wall contacts (the wall is body j: R -> inf, m -> inf), added to its sums
-// after the touching group that reaches it (or after the slab's last). First touches are
-// counted into `impacts` (the thread's tally) as wall impacts.
-inline void Simulation::wall_contacts(std::uint32_t i, OwnerSums& acc, ImpactCounts* impacts) {
-  const std::uint32_t c0 = list_.wall_row[i], c1 = list_.wall_row[i + 1];
-  if (c0 == c1) return;
+// The wall contacts of owners [a, e) (the wall is body j: R -> inf, m -> inf): those
+// that touch or touched staged owner by owner, through the law in lanes, then each
+// owner's summed into its force and torque and their dissipation into g. First touches
+// are counted into `impacts` (the thread's tally) as wall impacts.
+void Simulation::wall_lanes(std::uint32_t a, std::uint32_t e, OwnerSums& g, ImpactCounts* impacts) {
+  const std::uint32_t* __restrict wall_row = list_.wall_row.data();
+  if (wall_row[a] == wall_row[e]) return;
   const ParticleState& s = state_;
-  const double xi = s.x[i], yi = s.y[i], zi = s.z[i], ri = s.radius[i], imi = s.inv_mass[i];
-  const Vec3 vi{s.vx[i], s.vy[i], s.vz[i]}, wi{s.wx[i], s.wy[i], s.wz[i]};
   HistoryArrays& W = list_.wall_history;
   const bool tw = tangential_walls_;
-  const double dt = config_.dt;
-  for (std::uint32_t c = c0; c < c1; ++c) {
-    ContactGeometry g;
-    wall_normal(list_.wall[c], xi, yi, zi, ri, config_.domain, g.n, g.overlap);
-    if (g.overlap <= 0 && W.overlap[c] <= 0) continue;  // apart, and was apart
-    g.v_rel = Vec3{-vi.x, -vi.y, -vi.z} - cross(ri * wi, g.n);
-    g.v_n = dot(g.v_rel, g.n);
-    g.w_rel = wi;
-    g.r_star = ri;
-    g.m_star = 1.0 / imi;
-    ContactHistory h = W.get(c);
-    const ContactResult res =
-        tw ? contact_force<true>(wall_params_, g, h, dt, impacts, ImpactKind::wall)
-           : contact_force<false>(wall_params_, g, h, dt, impacts, ImpactKind::wall);
-    W.set(c, h);
-    acc.f = acc.f - res.force_on_j;
-    acc.t = acc.t + (-ri * cross(g.n, res.tangential) + res.rolling_on_i);
-    acc.dn += res.dissipated_normal;
-    acc.dtg += res.dissipated_tangential;
-    acc.dsl += res.dissipated_slip;
-    acc.dst += res.dissipated_stiffness;
-    acc.drl += res.dissipated_rolling;
+  const LawParams P = law_params(wall_params_, config_.dt);
+  lanes::WallLanes& w = *static_cast<lanes::WallLanes*>(wall_scratch_[omp_get_thread_num()].get());
+  // The staged contacts [0, count) through the law, then into their owners, in order.
+  auto flush = [&](int count) {
+    if (count == 0) return;
+    if (tw) lanes::run_walls<true>(simd_, w, count, P, wall_params_, impacts);
+    else lanes::run_walls<false>(simd_, w, count, P, wall_params_, impacts);
+    OwnerSums acc{Vec3{}, Vec3{}, 0.0, 0.0, 0.0, 0.0, 0.0};
+    for (int k = 0; k < count; ++k) {
+      const std::uint32_t i = w.particle[k], c = w.contact[k];
+      W.damping[c] = w.hd[k];
+      W.overlap[c] = w.ho[k];
+      W.fx[c] = w.hfx[k]; W.fy[c] = w.hfy[k]; W.fz[c] = w.hfz[k];
+      if (!W.sx.empty()) { W.sx[c] = w.hsx[k]; W.sy[c] = w.hsy[k]; W.sz[c] = w.hsz[k]; }
+      const Vec3 n{w.nx[k], w.ny[k], w.nz[k]}, tang{w.tx[k], w.ty[k], w.tz[k]};
+      acc.f = acc.f - Vec3{w.Fx[k], w.Fy[k], w.Fz[k]};
+      acc.t = acc.t + (-s.radius[i] * cross(n, tang) + Vec3{w.rx[k], w.ry[k], w.rz[k]});
+      acc.dn += w.dn[k];
+      acc.dtg += w.dtg[k];
+      acc.dsl += w.dsl[k];
+      acc.dst += w.dst[k];
+      acc.drl += w.drl[k];
+      if (k + 1 == count || w.particle[k + 1] != i) {  // the owner's last
+        add_force(i, acc);
+        g.dn += acc.dn;
+        g.dtg += acc.dtg;
+        g.dsl += acc.dsl;
+        g.dst += acc.dst;
+        g.drl += acc.drl;
+        acc = OwnerSums{Vec3{}, Vec3{}, 0.0, 0.0, 0.0, 0.0, 0.0};
+      }
+    }
+  };
+  const double* __restrict x = s.x.data();
+  const double* __restrict y = s.y.data();
+  const double* __restrict z = s.z.data();
+  const double* __restrict vx = s.vx.data();
+  const double* __restrict vy = s.vy.data();
+  const double* __restrict vz = s.vz.data();
+  const double* __restrict wx = s.wx.data();
+  const double* __restrict wy = s.wy.data();
+  const double* __restrict wz = s.wz.data();
+  const double* __restrict rad = s.radius.data();
+  const double* __restrict im = s.inv_mass.data();
+  const double* __restrict h_d = W.damping.data();
+  const double* __restrict h_o = W.overlap.data();
+  const double* __restrict h_fx = W.fx.data();
+  const double* __restrict h_fy = W.fy.data();
+  const double* __restrict h_fz = W.fz.data();
+  const bool spring = !W.sx.empty();
+  const Wall* __restrict wall = list_.wall.data();
+  const std::uint32_t* __restrict wall_particle = list_.wall_particle.data();
+  const Domain& dom = config_.domain;
+  const std::uint32_t c_end = wall_row[e];
+  int count = 0;
+  for (std::uint32_t c = wall_row[a]; c < c_end; ++c) {
+    const std::uint32_t i = wall_particle[c];
+    // A particle's walls stay in one batch (up to five), so that its sum is whole.
+    if (count + 5 > lanes::kWallChunk && (count == 0 || w.particle[count - 1] != i)) {
+      flush(count);
+      count = 0;
+    }
+    const double ri = rad[i];
+    Vec3 n;
+    double overlap;
+    wall_normal(wall[c], x[i], y[i], z[i], ri, dom, n, overlap);
+    if (overlap <= 0 && h_o[c] <= 0) continue;  // apart, and was apart
+    const Vec3 vi{vx[i], vy[i], vz[i]}, wi{wx[i], wy[i], wz[i]};
+    const Vec3 v_rel = Vec3{-vi.x, -vi.y, -vi.z} - cross(ri * wi, n);
+    const int k = count++;
+    w.particle[k] = i;
+    w.contact[k] = c;
+    w.nx[k] = n.x; w.ny[k] = n.y; w.nz[k] = n.z;
+    w.d[k] = overlap;
+    w.vx[k] = v_rel.x; w.vy[k] = v_rel.y; w.vz[k] = v_rel.z;
+    w.vn[k] = dot(v_rel, n);
+    w.wx[k] = wi.x; w.wy[k] = wi.y; w.wz[k] = wi.z;
+    w.rs[k] = ri;
+    w.ms[k] = 1.0 / im[i];
+    w.hd[k] = h_d[c];
+    w.ho[k] = h_o[c];
+    w.hfx[k] = h_fx[c]; w.hfy[k] = h_fy[c]; w.hfz[k] = h_fz[c];
+    if (spring) { w.hsx[k] = W.sx[c]; w.hsy[k] = W.sy[c]; w.hsz[k] = W.sz[c]; }
+    else w.hsx[k] = w.hsy[k] = w.hsz[k] = 0.0;
   }
+  flush(count);
 }
 
 inline void Simulation::add_force(std::uint32_t i, const OwnerSums& acc) {
@@ -201,7 +263,9 @@ void Simulation::slab_forces_lanes(int slab) {
   // Summing per owner in registers first (a loop of 0-8 contacts per owner) cost a
   // mispredicted loop exit per owner; the flat pass, with its extra owner stores, is
   // faster (docs/performance.md). The walls of the owners a touching group reaches come
-  // after it (those of owners with no touching pair after the last).
+  // after it (those of owners with no touching pair after the last), while the group's
+  // particles are in cache: all of a slab's walls after its pairs cost 10 % more
+  // (docs/performance.md).
   const std::uint32_t* __restrict owner = list_.owner.data();
   double* __restrict d_n = s.diss_normal.data();
   double* __restrict d_t = s.diss_tangential.data();
@@ -213,21 +277,6 @@ void Simulation::slab_forces_lanes(int slab) {
                                   W.fz.data(),      W.sx.data(),      W.sy.data(), W.sz.data()};
   const std::uint32_t a = list_.slabs.start[slab], e = list_.slabs.start[slab + 1];
   std::uint32_t walls_from = a;  // the first owner whose walls are still to do
-  // Owners [walls_from, ob)'s walls: force and torque to the particle, dissipation to g.
-  auto walls = [&](std::uint32_t ob, OwnerSums& g) {
-    for (std::uint32_t i = walls_from; i < ob; ++i) {
-      if (wall_row[i] == wall_row[i + 1]) continue;
-      OwnerSums acc{Vec3{}, Vec3{}, 0.0, 0.0, 0.0, 0.0, 0.0};
-      wall_contacts(i, acc, impacts);
-      add_force(i, acc);
-      g.dn += acc.dn;
-      g.dtg += acc.dtg;
-      g.dsl += acc.dsl;
-      g.dst += acc.dst;
-      g.drl += acc.drl;
-    }
-    walls_from = ob;
-  };
   // Contacts [c0, c1), then (a touching group) the walls of the owners up to its last.
   auto group = [&](std::uint32_t c0, std::uint32_t c1, bool touching) {
     const std::uint32_t oa = owner[c0], ob = touching ? owner[c1 - 1] + 1 : walls_from;
@@ -255,7 +304,10 @@ void Simulation::slab_forces_lanes(int slab) {
     const ParticleSinks sinks{fx, fy, fz, tx, ty, tz};
     if (roll) scatter<kT, true>(b, c0, c1, owner, partner, rad, sinks, g.dn, g.dtg, g.dsl, g.dst, g.drl);
     else scatter<kT, false>(b, c0, c1, owner, partner, rad, sinks, g.dn, g.dtg, g.dsl, g.dst, g.drl);
-    if (touching) walls(ob, g);
+    if (touching) {
+      wall_lanes(walls_from, ob, g, impacts);
+      walls_from = ob;
+    }
     // The group's dissipation, summed in list order, is booked to its first owner: the
     // ledger needs the totals only (the per-particle arrays are its partial sums, in a
     // fixed order), and it saves four owner stores per contact (the walls' likewise, each
@@ -270,7 +322,8 @@ void Simulation::slab_forces_lanes(int slab) {
   if (walls_from < e) {  // the owners after the last touching pair's: their walls alone
     OwnerSums g{Vec3{}, Vec3{}, 0.0, 0.0, 0.0, 0.0, 0.0};
     const std::uint32_t first = walls_from;
-    walls(e, g);
+    wall_lanes(walls_from, e, g, impacts);
+    walls_from = e;
     add_dissipation(first, g);
   }
   for (std::uint32_t c = n0; c < n1; c += chunk) group(c, std::min(c + chunk, n1), false);

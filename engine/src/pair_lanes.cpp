@@ -52,6 +52,20 @@ template void run<true, false>(SimdPath, const LaneInputs&, std::uint32_t, int, 
 template void run<true, true>(SimdPath, const LaneInputs&, std::uint32_t, int, LaneOut&, const LawParams&);
 
 template <bool kT>
+void run_walls(SimdPath path, WallLanes& w, int count, const LawParams& P, const ContactParams& params,
+               ImpactCounts* impacts) {
+  int done = 0;
+#ifdef FRAZIL_SIMD_X86
+  if (path == SimdPath::avx512) done = avx512::run_wall_lanes<kT>(w, count, P, params, impacts);
+  else if (path == SimdPath::avx2) done = avx2::run_wall_lanes<kT>(w, count, P, params, impacts);
+#endif
+  if (done < count) scalar::wall_lanes<kT>(w, done, count, P, params, impacts);
+}
+
+template void run_walls<false>(SimdPath, WallLanes&, int, const LawParams&, const ContactParams&, ImpactCounts*);
+template void run_walls<true>(SimdPath, WallLanes&, int, const LawParams&, const ContactParams&, ImpactCounts*);
+
+template <bool kT>
 static void contact_lanes_t(SimdPath path, const ContactParams& p, std::size_t count, const ContactGeometry* g,
                             ContactHistory* h, ContactResult* r, double dt) {
   const LawParams P = law_params(p, dt);

@@ -36,6 +36,32 @@ struct alignas(64) LaneOut {
   alignas(64) bool idle[kStride];
 };
 
+// Wall contacts in lanes (Simulation::wall_lanes): the geometry and history of
+// up to kWallChunk contacts that touch or touched, staged contact by contact; the law
+// rewrites the history in place and leaves the results beside it. One lane per contact,
+// as the pairs': a wall contact through contact_force cost 2.5 times a lane
+// (docs/performance.md).
+constexpr int kWallChunk = 128;
+constexpr int kWallStride = kWallChunk + 8;  // arrays apart by more than a page multiple
+struct alignas(64) WallLanes {
+  alignas(64) double nx[kWallStride], ny[kWallStride], nz[kWallStride], d[kWallStride];
+  alignas(64) double vx[kWallStride], vy[kWallStride], vz[kWallStride], vn[kWallStride];
+  alignas(64) double wx[kWallStride], wy[kWallStride], wz[kWallStride], rs[kWallStride], ms[kWallStride];
+  alignas(64) double hd[kWallStride], ho[kWallStride], hfx[kWallStride], hfy[kWallStride], hfz[kWallStride];
+  alignas(64) double hsx[kWallStride], hsy[kWallStride], hsz[kWallStride];
+  alignas(64) double Fx[kWallStride], Fy[kWallStride], Fz[kWallStride], tx[kWallStride], ty[kWallStride],
+      tz[kWallStride];
+  alignas(64) double rx[kWallStride], ry[kWallStride], rz[kWallStride];
+  alignas(64) double dn[kWallStride], dtg[kWallStride], dsl[kWallStride], dst[kWallStride], drl[kWallStride];
+  alignas(64) std::uint32_t particle[kWallStride], contact[kWallStride];  // whose, and its wall list index
+};
+
+// Staged wall contacts [0, count) through the law on the chosen path (whole lanes, the
+// rest on plain doubles, the same bits); first touches are counted as wall impacts.
+template <bool kT>
+void run_walls(SimdPath path, WallLanes& w, int count, const LawParams& P, const ContactParams& params,
+               ImpactCounts* impacts);
+
 // Contacts [c0, c0 + count) into out[0, count), count <= kChunk: whole lanes of the
 // path's width, the rest on plain doubles (the same bits). kT: Mindlin tangential; kR:
 // rolling resistance.

@@ -105,6 +105,43 @@ int run_lanes(const LaneInputs& in, std::uint32_t c0, int count, LaneOut& out, c
   return done;
 }
 
+// Staged wall contacts [k_begin, k_end) (whole lanes) through contact_law on O.
+template <bool kT>
+[[gnu::always_inline]] inline void wall_lanes(WallLanes& w, int k_begin, int k_end, const LawParams& P,
+                                              const ContactParams& params, ImpactCounts* impacts) {
+  using V = typename O::V;
+  for (int k = k_begin; k < k_end; k += O::width) {
+    LawGeometry<V> g;
+    g.nx = O::load(w.nx + k); g.ny = O::load(w.ny + k); g.nz = O::load(w.nz + k);
+    g.d = O::load(w.d + k);
+    g.vx = O::load(w.vx + k); g.vy = O::load(w.vy + k); g.vz = O::load(w.vz + k);
+    g.vn = O::load(w.vn + k);
+    g.wx = O::load(w.wx + k); g.wy = O::load(w.wy + k); g.wz = O::load(w.wz + k);
+    g.rs = O::load(w.rs + k);
+    LawHistory<V> h{O::load(w.hd + k),  O::load(w.ho + k),  O::load(w.hfx + k), O::load(w.hfy + k),
+                    O::load(w.hfz + k), O::load(w.hsx + k), O::load(w.hsy + k), O::load(w.hsz + k)};
+    LawResult<V> r;
+    (contact_law<kT, O>)(P, g, h, r, [&](int l) {
+      return counted_first_touch(params, O::lane(g.vn, l), O::lane(g.rs, l), w.ms[k + l], impacts, ImpactKind::wall);
+    });
+    O::store(w.hd + k, h.damp); O::store(w.ho + k, h.ovp);
+    O::store(w.hfx + k, h.fx); O::store(w.hfy + k, h.fy); O::store(w.hfz + k, h.fz);
+    O::store(w.hsx + k, h.sx); O::store(w.hsy + k, h.sy); O::store(w.hsz + k, h.sz);
+    O::store(w.Fx + k, r.Fx); O::store(w.Fy + k, r.Fy); O::store(w.Fz + k, r.Fz);
+    O::store(w.tx + k, r.tx); O::store(w.ty + k, r.ty); O::store(w.tz + k, r.tz);
+    O::store(w.rx + k, r.rx); O::store(w.ry + k, r.ry); O::store(w.rz + k, r.rz);
+    O::store(w.dn + k, r.dn); O::store(w.dtg + k, r.dtg); O::store(w.dsl + k, r.dsl);
+    O::store(w.dst + k, r.dst); O::store(w.drl + k, r.drl);
+  }
+}
+
+template <bool kT>
+int run_wall_lanes(WallLanes& w, int count, const LawParams& P, const ContactParams& params, ImpactCounts* impacts) {
+  const int done = count / O::width * O::width;
+  wall_lanes<kT>(w, 0, done, P, params, impacts);
+  return done;
+}
+
 // Lanes [k, k + width) of the AoS contacts through contact_law on O.
 template <bool kT>
 [[gnu::always_inline]] inline void law_lanes(const ContactParams& p, const LawParams& P, std::size_t k, const ContactGeometry* g,

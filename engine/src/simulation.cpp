@@ -149,6 +149,7 @@ void Simulation::rebuild() {
 void Simulation::ensure_scratch() {
   const std::size_t threads = static_cast<std::size_t>(omp_get_max_threads());
   while (lane_scratch_.size() < threads) lane_scratch_.push_back(std::make_shared<lanes::LaneOut>());
+  while (wall_scratch_.size() < threads) wall_scratch_.push_back(std::make_shared<lanes::WallLanes>());
   impact_tally_.ensure_threads(threads);
 }
 

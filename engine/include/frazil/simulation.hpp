@@ -136,7 +136,8 @@ class Simulation {
     Vec3 f, t;
     double dn, dtg, dsl, dst, drl;
   };
-  void wall_contacts(std::uint32_t i, OwnerSums& acc, ImpactCounts* impacts);
+  // The wall contacts of owners [a, e), in lanes (pair_lanes.hpp); dissipation into g.
+  void wall_lanes(std::uint32_t a, std::uint32_t e, OwnerSums& g, ImpactCounts* impacts);
   void add_force(std::uint32_t i, const OwnerSums& acc);          // force and torque
   void add_dissipation(std::uint32_t i, const OwnerSums& acc);
   void init_forces(int slab);
@@ -161,6 +162,7 @@ class Simulation {
   std::size_t list_bytes_seen_ = 0;  // the lists' largest capacity so far
   SimdPath simd_ = SimdPath::scalar;
   std::vector<std::shared_ptr<void>> lane_scratch_;  // one lane buffer per thread
+  std::vector<std::shared_ptr<void>> wall_scratch_;  // one wall lane buffer per thread
   ImpactTally impact_tally_;
   SkinMonitor skin_;  // whether the lists hold
   SweepSchedule schedule_;  // the order of the force pass's operations

@@ -144,7 +144,8 @@ std::size_t HistoryArrays::bytes() const {
 }
 
 std::size_t ContactList::bytes() const {
-  return (row.capacity() + partner.capacity() + owner.capacity() + wall_row.capacity() + slabs.start.capacity()) * 4 +
+  return (row.capacity() + partner.capacity() + owner.capacity() + wall_row.capacity() + wall_particle.capacity() +
+          slabs.start.capacity()) * 4 +
          wall.capacity() + history.bytes() + wall_history.bytes();
 }
 
@@ -327,6 +328,7 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
   // Walls.
   out.wall_row.assign(n + 1, 0);
   out.wall.clear();
+  out.wall_particle.clear();
   const bool sides = domain.sides == Sides::walls;
   for (std::size_t i = 0; i < n; ++i) {
     const double reach = radius[i] + skin;
@@ -337,6 +339,7 @@ void build_contact_list(const CellGrid& grid, const SlabLayout& layout, const Do
       if (y[i] < reach) out.wall.push_back(Wall::y_low);
       if (domain.size_y - y[i] < reach) out.wall.push_back(Wall::y_high);
     }
+    out.wall_particle.resize(out.wall.size(), static_cast<std::uint32_t>(i));
     out.wall_row[i + 1] = static_cast<std::uint32_t>(out.wall.size());
   }
   out.wall_history.resize(out.wall.size(), tangential);

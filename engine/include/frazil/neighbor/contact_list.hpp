@@ -62,6 +62,7 @@ struct ContactList {
   HistoryArrays history;
   std::vector<std::uint32_t> wall_row;  // N + 1: wall contacts of particle i
   std::vector<Wall> wall;               // per wall contact: which wall
+  std::vector<std::uint32_t> wall_particle;  // per wall contact: its particle
   HistoryArrays wall_history;
   std::size_t size() const { return partner.size(); }
   std::size_t particles() const { return row.empty() ? 0 : (row.size() - 1) / 2; }
