@@ -264,8 +264,8 @@ void Simulation::slab_forces_lanes(int slab) {
   // mispredicted loop exit per owner; the flat pass, with its extra owner stores, is
   // faster (docs/performance.md). The walls of the owners a touching group reaches come
   // after it (those of owners with no touching pair after the last), while the group's
-  // particles are in cache (all of a slab's walls after its pairs: the staging's share
-  // of the step 3.5 % against 3.2 %, docs/performance.md).
+  // particles are in cache: all of a slab's walls after its pairs cost 10 % more
+  // (docs/performance.md).
   const std::uint32_t* __restrict owner = list_.owner.data();
   double* __restrict d_n = s.diss_normal.data();
   double* __restrict d_t = s.diss_tangential.data();

@@ -13,9 +13,7 @@ namespace law {
 template <class O, class V = typename O::V>
 [[gnu::always_inline]] inline void pair_geometry(V dx, V dy, V dz, V r, V ri, V rj, V reach, V dvx, V dvy, V dvz,
                                                  V wsx, V wsy, V wsz, LawGeometry<V>& g) {
-  // One division for 1/r and 1/(R_i + R_j) (the lane's divider is its slowest unit).
-  const V inv = O::splat(1.0) / (r * reach);
-  const V inv_r = reach * inv;
+  const V inv_r = O::splat(1.0) / r;
   g.nx = dx * inv_r;
   g.ny = dy * inv_r;
   g.nz = dz * inv_r;
@@ -24,7 +22,7 @@ template <class O, class V = typename O::V>
   g.vy = dvy - (wsz * g.nx - wsx * g.nz);
   g.vz = dvz - (wsx * g.ny - wsy * g.nx);
   g.vn = g.vx * g.nx + g.vy * g.ny + g.vz * g.nz;
-  g.rs = ri * rj * (r * inv);
+  g.rs = ri * rj / reach;
 }
 
 // Hertz elastic force k43 sqrt(R* d) d.
@@ -59,15 +57,9 @@ template <class O, class V = typename O::V, class M = typename O::M>
                                                     V& et_after) {
   const V zero = O::splat(0.0);
   const V vtx = g.vx - g.vn * g.nx, vty = g.vy - g.vn * g.ny, vtz = g.vz - g.vn * g.nz;
-  const V one = O::splat(1.0);
   const V kt = P.k8g * srd;
-  // 1/k_t and 1/k_t,prev from one division (the divider is the lane's slowest unit); 1
-  // stands in for the one that is not there (no previous stiffness at a first touch, no
-  // current one once apart), which keeps the other finite.
-  const V a = O::sel(g.d > zero, kt, one), b = O::sel(first, one, P.k8g * srp);
-  const V q = one / (a * b);
-  const V hokt = O::splat(0.5) * (b * q);
-  const V inv_ktp = a * q;
+  const V hokt = O::splat(0.5) / kt;
+  const V inv_ktp = O::splat(1.0) / (P.k8g * srp);
   const V s2_old = s0x * s0x + s0y * s0y + s0z * s0z;
   et_before = O::sel(first, zero, O::splat(0.5) * s2_old * inv_ktp);
   // Rotate into the tangent plane keeping the magnitude.
