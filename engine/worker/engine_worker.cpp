@@ -312,7 +312,7 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
                                  .commit = engine_commit()});
   const std::vector<std::uint8_t> announcement(wire::bytes_of(ab).begin(), wire::bytes_of(ab).end());
   z::Queryable announce_q = session.declare_queryable(engine_key, [&](const z::Query& q) { q.reply(announcement); });
-  session.put(engine_key, announcement);
+  session.put(engine_key, announcement, keys::kAnnouncementQos);
   // Files of jobs that travel over the fabric, offered for as long as this worker runs.
   FileShelf shelf(session, opt.engine_id, opt.data_dir);
 
@@ -336,7 +336,7 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
           busy_status.mac = mac;
         }
         wire::encode_status(b, busy_status);
-        session.put(keys::job_status(env.job_id), wire::bytes_of(b));
+        session.put(keys::job_status(env.job_id), wire::bytes_of(b), keys::kStatusQos);
       } catch (const std::exception& e) {
         log("rejected a pushed job while busy: %s%s", e.what());
       }

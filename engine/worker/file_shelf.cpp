@@ -134,7 +134,7 @@ void FileShelf::announce(std::uint64_t seq) {
   const nlohmann::json doc = {{"schema_version", 1}, {"job_id", o.job_id}, {"engine_id", engine_id_},
                               {"token", o.token},    {"name", o.name},     {"size", o.size},
                               {"sha256", digest},    {"seq", seq}};
-  session_.put(keys::job_files(o.job_id), zenoh::as_bytes(doc.dump()));
+  session_.put(keys::job_files(o.job_id), zenoh::as_bytes(doc.dump()), keys::kFilesQos);
 }
 
 void FileShelf::flush() {

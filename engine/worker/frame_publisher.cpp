@@ -18,10 +18,9 @@ FramePublisher::FramePublisher(const z::Session& session, std::string job_id, As
     : job_id_(std::move(job_id)), assignment_(std::move(assignment)), max_frames_(std::max<std::size_t>(1, max_queued_frames)) {
   // QoS per proto/keys.md: frames drop under congestion, stats and status block;
   // status is express so a final state is seen at once.
-  frames_pub_ = session.declare_publisher(keys::job_frames(job_id_), {.congestion_block = false, .priority = 5});
-  stats_pub_ = session.declare_publisher(keys::job_stats(job_id_), {.congestion_block = true, .priority = 5});
-  status_pub_ = session.declare_publisher(keys::job_status(job_id_),
-                                          {.congestion_block = true, .priority = 4, .express = true});
+  frames_pub_ = session.declare_publisher(keys::job_frames(job_id_), keys::kFramesQos);
+  stats_pub_ = session.declare_publisher(keys::job_stats(job_id_), keys::kStatsQos);
+  status_pub_ = session.declare_publisher(keys::job_status(job_id_), keys::kStatusQos);
   latest_q_ = session.declare_queryable(keys::job_latest_frame(job_id_), [this](const z::Query& q) {
     std::shared_ptr<const OwnedFrame> f;
     {

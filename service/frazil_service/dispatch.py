@@ -163,16 +163,13 @@ class Dispatcher:
         """Tells the engine to stop; the Cancel carries the job's control token (the engine
         ignores a Cancel without it). Callers that deleted the row pass the token."""
         from frazil_proto import codec, keys
-        import zenoh
         if self.session is None:
             return
         if control_token is None:
             with self.db.read() as s:
                 control_token = s.execute(select(Job.control_token).where(Job.id == job_id)).scalar() or ""
         payload = codec.encode_control(job_id, codec.ControlCommand.Cancel, reason, token=control_token)
-        self.session.put(keys.job_control(job_id), payload,
-                         congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.INTERACTIVE_HIGH,
-                         express=True)
+        self.session.put(keys.job_control(job_id), payload, **keys.put_qos(keys.job_control(job_id)))
 
     # ------------------------------------------------------------------ fabric configs
 

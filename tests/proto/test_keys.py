@@ -1,5 +1,9 @@
 """Key-expression helpers follow proto/keys.md."""
+import pathlib
+import re
+
 import pytest
+import zenoh
 
 from frazil_proto import keys
 
@@ -52,3 +56,28 @@ def test_announce_keys_and_payload():
                 b'{"job_id": "j", "particles": true, "state": "running"}', b" " * 2000):
         with pytest.raises(ValueError):
             announce.decode(bad)
+
+
+def test_every_put_keys_qos_is_the_one_keys_md_gives():
+    """keys.PUT_QOS is read back against the "QoS" column of proto/keys.md's table, so
+    the two cannot drift; a sender that skips put_qos puts with Zenoh's dropping default."""
+    table = (pathlib.Path(__file__).resolve().parents[2] / "proto" / "keys.md").read_text()
+    rows = {}
+    for line in table.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) != 5 or not cells[1].startswith("put"):
+            continue
+        m = re.match(r"^\**(block|drop)\**, priority (\d)", cells[4])
+        assert m, f"keys.md: the QoS of {cells[0]} is not 'block|drop, priority N[, express]': {cells[4]!r}"
+        rows[cells[0].strip("`")] = (m.group(1), int(m.group(2)), cells[4].endswith(", express"))
+    assert rows == keys.PUT_QOS
+    hpp = (pathlib.Path(__file__).resolve().parents[2] / "engine/transport/include/frazil/keys.hpp").read_text()
+    twin = {m.group(4): ("block" if m.group(1) == "true" else "drop", int(m.group(2)), m.group(3) == "true")
+            for m in re.finditer(r"inline constexpr Qos k\w+Qos\{(true|false), (\d), (true|false)\};\s*// (\S+)", hpp)}
+    assert twin == keys.PUT_QOS, "engine/transport/include/frazil/keys.hpp's Qos lines differ from proto/keys.md"
+    q = keys.put_qos(keys.job_control("job-1"))
+    assert (q["congestion_control"], q["priority"], q["express"]) == (
+        zenoh.CongestionControl.BLOCK, zenoh.Priority.INTERACTIVE_HIGH, True)
+    assert keys.put_qos(keys.job_frames("job-1"))["congestion_control"] == zenoh.CongestionControl.DROP
+    with pytest.raises(ValueError, match="not a put key"):
+        keys.put_qos(keys.job_latest_frame("job-1"))

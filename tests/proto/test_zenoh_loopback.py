@@ -229,7 +229,8 @@ def test_cancel_stops_the_job(service):
     try:
         assert wait_for(lambda: len(service.frames) >= 5)
         service.session.put(keys.job_control(service.job_id),
-                            codec.encode_control(service.job_id, "cancel", "test"))
+                            codec.encode_control(service.job_id, "cancel", "test"),
+                            **keys.put_qos(keys.job_control(service.job_id)))
         result = worker.read_result()
         assert result["cancelled"] and result["frames"] < 5000
         assert wait_for(lambda: any(s.state == codec.JobState.Cancelled for s in service.statuses()))

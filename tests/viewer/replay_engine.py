@@ -164,9 +164,9 @@ class ReplayEngine:
         self.data_dir = pathlib.Path(data_dir)
         self.serve_latest = serve_latest
         self.radii_in_first_frame = radii_in_first_frame
-        self.pub_frames = session.declare_publisher(keys.job_frames(job_id))
-        self.pub_stats = session.declare_publisher(keys.job_stats(job_id))
-        self.pub_status = session.declare_publisher(keys.job_status(job_id))
+        self.pub_frames = session.declare_publisher(keys.job_frames(job_id), **keys.put_qos(keys.job_frames(job_id)))
+        self.pub_stats = session.declare_publisher(keys.job_stats(job_id), **keys.put_qos(keys.job_stats(job_id)))
+        self.pub_status = session.declare_publisher(keys.job_status(job_id), **keys.put_qos(keys.job_status(job_id)))
         self.controls: list = []
         self._send_radii = False
         self._latest: Optional[dict] = None

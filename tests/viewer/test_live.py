@@ -345,7 +345,7 @@ def test_records_the_real_worker(tmp_path, net, recorders):
         rec.wait_line("subscribed to")
         time.sleep(0.5)
         envelope = {"schema_version": 1, "job_id": job_id, "job": TINY_JOB, "token": token}
-        session.put(keys.engine_jobs(engine_id), json.dumps(envelope).encode())
+        session.put(keys.engine_jobs(engine_id), json.dumps(envelope).encode(), **keys.put_qos(keys.engine_jobs(engine_id)))
         assert rec.wait(120) == 0, "\n".join(rec.lines)
     finally:
         worker.send_signal(signal.SIGTERM)

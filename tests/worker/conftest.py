@@ -88,7 +88,7 @@ class Hub:
 
     def push(self, engine_id: str, envelope) -> None:
         data = envelope if isinstance(envelope, bytes) else json.dumps(envelope).encode()
-        self.session.put(keys.engine_jobs(engine_id), data)
+        self.session.put(keys.engine_jobs(engine_id), data, **keys.put_qos(keys.engine_jobs(engine_id)))
 
     def states(self, job: str) -> list[str]:
         with self.lock:
@@ -99,10 +99,15 @@ class Hub:
             items = self.status.get(job, [])
             return items[-1] if items else None
 
-    def wait_state(self, job: str, state: str, timeout=90.0):
+    def wait_state(self, job: str, state: str, timeout=90.0, worker: "Worker | None" = None):
+        """The job's last status once it is `state`. With `worker`, a timeout or the worker's
+        death fails with the worker's log, which says whether the job ever reached it."""
         def final():
             s = self.last_status(job)
             return s if s is not None and STATE[s.state] == state else None
+        if worker is not None:
+            return worker.wait(final, timeout, f"job {job} to become {state}",
+                               context=lambda: f"(states so far: {self.states(job)})")
         return wait_for(final, timeout, f"job {job} to become {state} (states so far: {self.states(job)})")
 
     def engine_alive(self, engine_id: str) -> bool:

@@ -86,11 +86,12 @@ def test_cancel_stops_the_job_and_latest_frame_serves_late_subscribers(hub, work
     latest = codec.decode_frame(replies[0].ok.payload.to_bytes())
     assert latest.radii is not None and len(latest.ids) == 48 and latest.step > 0
     # An unverifiable control buffer is answered on the status key and changes nothing.
-    hub.session.put(keys.job_control("job-long"), b"FZCT but not a FlatBuffer")
+    hub.session.put(keys.job_control("job-long"), b"FZCT but not a FlatBuffer", **keys.put_qos(keys.job_control("job-long")))
     wait_for(lambda: any("ignored a control message" in s.message for s in hub.status["job-long"]), 30,
              "the answer to a bad control buffer")
     assert hub.last_status("job-long").state_name == "running"
-    hub.session.put(keys.job_control("job-long"), codec.encode_control("job-long", codec.control_command_from_name("cancel"), "test"))
+    hub.session.put(keys.job_control("job-long"), codec.encode_control("job-long", codec.control_command_from_name("cancel"), "test"),
+                    **keys.put_qos(keys.job_control("job-long")))
     status = hub.wait_state("job-long", "cancelled", timeout=30)
     assert "cancelled" in status.message
     # The worker serves on: the next job runs.
@@ -136,14 +137,14 @@ def test_malformed_input_fails_with_a_message_and_the_worker_serves_on(hub, work
     w = workers("w-bad")
     hub.push(w.engine_id, b"{not json")  # no id to answer on: logged, nothing else
     hub.push(w.engine_id, {"schema_version": 1, "job_id": "job-badfield", "job": {"restitution": {"model": "constant", "e": 1.5}}})
-    status = hub.wait_state("job-badfield", "failed", timeout=30)
+    status = hub.wait_state("job-badfield", "failed", timeout=30, worker=w)
     assert "restitution.e" in status.message
     hub.push(w.engine_id, {"schema_version": 2, "job_id": "job-badversion", "job": {}})
-    assert "schema_version" in hub.wait_state("job-badversion", "failed", timeout=30).message
+    assert "schema_version" in hub.wait_state("job-badversion", "failed", timeout=30, worker=w).message
     hub.push(w.engine_id, {"schema_version": 1, "job_id": "job-unknown", "job": {"bogus": 1}})
-    assert "bogus" in hub.wait_state("job-unknown", "failed", timeout=30).message
+    assert "bogus" in hub.wait_state("job-unknown", "failed", timeout=30, worker=w).message
     hub.push(w.engine_id, envelope("job-good", SMALL_JOB))
-    hub.wait_state("job-good", "finished")
+    hub.wait_state("job-good", "finished", worker=w)
     assert "not JSON" in w.output()
     assert w.proc.poll() is None
 
@@ -172,7 +173,8 @@ def test_worker_keeps_computing_without_the_network_and_reconnects(tmp_path):
             # It went on computing meanwhile: the first frame after the outage is well ahead.
             assert frame.step > step_before + 2000
             second.session.put(keys.job_control("job-net"),
-                               codec.encode_control("job-net", codec.control_command_from_name("cancel"), "test"))
+                               codec.encode_control("job-net", codec.control_command_from_name("cancel"), "test"),
+                               **keys.put_qos(keys.job_control("job-net")))
             second.wait_state("job-net", "cancelled", timeout=30)
         finally:
             second.close()

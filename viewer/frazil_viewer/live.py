@@ -575,7 +575,7 @@ class LiveRecorder:
         if self.session is None:
             return
         payload = codec.encode_control(job_id, codec.ControlCommand.SendRadii, "viewer bridge needs radii")
-        self.session.put(keys.job_control(job_id), payload)
+        self.session.put(keys.job_control(job_id), payload, **keys.put_qos(keys.job_control(job_id)))
 
     # ------------------------------------------------------------------ processing side
 

@@ -24,7 +24,15 @@ pub struct FzPublisherOptions {
     pub express: i32,
 }
 
-fn priority(p: i32) -> Result<Priority, String> {
+pub(crate) fn congestion(o: &FzPublisherOptions) -> CongestionControl {
+    if o.congestion_block != 0 {
+        CongestionControl::Block
+    } else {
+        CongestionControl::Drop
+    }
+}
+
+pub(crate) fn priority(p: i32) -> Result<Priority, String> {
     Ok(match p {
         0 | 5 => Priority::Data,
         1 => Priority::RealTime,
@@ -51,7 +59,7 @@ pub unsafe extern "C" fn fz_publisher_declare(
         let mut b = s.inner.declare_publisher(key);
         if let Some(o) = opts.as_ref() {
             b = b
-                .congestion_control(if o.congestion_block != 0 { CongestionControl::Block } else { CongestionControl::Drop })
+                .congestion_control(congestion(o))
                 .priority(priority(o.priority)?)
                 .express(o.express != 0);
         }

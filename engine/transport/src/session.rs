@@ -3,6 +3,7 @@ use std::ffi::c_char;
 use zenoh::{Config, Session, Wait};
 
 use crate::error::{bytes, c_str, guard, guard_void, out_ptr};
+use crate::publisher::{congestion, priority, FzPublisherOptions};
 
 pub struct FzSession {
     pub(crate) inner: Session,
@@ -87,14 +88,29 @@ pub unsafe extern "C" fn fz_session_zid(s: *const FzSession, buf: *mut c_char, c
     })
 }
 
-/// One-shot put without a declared publisher (status updates, control messages).
+/// One-shot put without a declared publisher (an announcement, a busy status, a file
+/// offer), with the key's QoS (proto/keys.md). `opts` NULL means Zenoh's defaults, which
+/// for a put is to drop the message when the link's queue stays full for a millisecond.
 #[no_mangle]
-pub unsafe extern "C" fn fz_put(s: *const FzSession, key: *const c_char, data: *const u8, len: usize) -> i32 {
+pub unsafe extern "C" fn fz_put(
+    s: *const FzSession,
+    key: *const c_char,
+    data: *const u8,
+    len: usize,
+    opts: *const FzPublisherOptions,
+) -> i32 {
     guard("fz_put", || {
         let s = s.as_ref().ok_or("session is NULL")?;
         let key = c_str(key, "key")?;
         let payload = bytes(data, len, "data")?.to_vec();
-        s.inner.put(key, payload).wait().map_err(|e| e.to_string())
+        let mut b = s.inner.put(key, payload);
+        if let Some(o) = opts.as_ref() {
+            b = b
+                .congestion_control(congestion(o))
+                .priority(priority(o.priority)?)
+                .express(o.express != 0);
+        }
+        b.wait().map_err(|e| e.to_string())
     })
 }
 

@@ -96,7 +96,7 @@ int run(const Args& args) {
   const std::vector<std::uint8_t> announcement(w::bytes_of(ab).begin(), w::bytes_of(ab).end());
   auto token = session.declare_liveliness_token(engine_key);
   auto announce_q = session.declare_queryable(engine_key, [&](const z::Query& q) { q.reply(announcement); });
-  session.put(engine_key, announcement);
+  session.put(engine_key, announcement, frazil::keys::kAnnouncementQos);
 
   // Ask for work until the service answers with a job (an empty reply means "none yet").
   std::string job;
@@ -136,8 +136,8 @@ int run(const Args& args) {
   // In this test the frame stream blocks instead of dropping (production QoS: drop, see
   // proto/keys.md) so that the test can require every frame to arrive.
   auto frames = session.declare_publisher(frazil::keys::job_frames(job), {.congestion_block = true});
-  auto stats = session.declare_publisher(frazil::keys::job_stats(job), {.congestion_block = true});
-  auto status = session.declare_publisher(frazil::keys::job_status(job), {.congestion_block = true, .express = true});
+  auto stats = session.declare_publisher(frazil::keys::job_stats(job), frazil::keys::kStatsQos);
+  auto status = session.declare_publisher(frazil::keys::job_status(job), frazil::keys::kStatusQos);
 
   flatbuffers::FlatBufferBuilder fb(64 + n * 44), sb, tb;
   put_status(status, tb, job, w::v1::JobState::Running, 0.0, "started");

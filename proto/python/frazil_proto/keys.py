@@ -158,3 +158,43 @@ def parse_engine_key(key: str) -> str:
     if not m:
         raise ValueError(f"not a frazil v1 engine key: {key!r}")
     return check_id(m.group(1))
+
+
+# What each sender of a put key uses, from proto/keys.md's "QoS" column (a test reads
+# that table, and engine/transport/include/frazil/keys.hpp's twin, back against this one):
+# (congestion control, Zenoh priority 1..7, express). A put with
+# Zenoh's defaults (drop, priority 5) can be dropped when the link's queue stays full for
+# a millisecond, which a loaded machine does: a lost job envelope or Cancel is a lost
+# instruction that nobody retries.
+PUT_QOS = {
+    "frazil/v1/jobs/{job}/frames": ("drop", 5, False),
+    "frazil/v1/jobs/{job}/stats": ("block", 5, False),
+    "frazil/v1/jobs/{job}/status": ("block", 4, True),
+    "frazil/v1/jobs/{job}/control": ("block", 2, True),
+    "frazil/v1/jobs/{job}/files": ("block", 5, False),
+    "frazil/v1/engines/{engine}": ("block", 5, False),
+    "frazil/v1/engines/{engine}/jobs": ("block", 4, True),
+}
+
+_TEMPLATE_OF = (
+    (re.compile(r"^frazil/v1/jobs/[^/]+/(frames|stats|status|control|files)$"), "frazil/v1/jobs/{job}/{}"),
+    (re.compile(r"^frazil/v1/engines/[^/]+/(jobs)$"), "frazil/v1/engines/{engine}/{}"),
+    (re.compile(r"^frazil/v1/engines/[^/]+()$"), "frazil/v1/engines/{engine}{}"),
+)
+
+
+def put_qos(key: str) -> dict:
+    """Keyword arguments for zenoh's `Session.put` or `declare_publisher` on `key` (a
+    concrete key such as `job_control(id)`), as proto/keys.md gives them."""
+    import zenoh  # here, so the key grammar itself needs no Zenoh
+
+    for pattern, template in _TEMPLATE_OF:
+        m = pattern.match(key)
+        if m:
+            congestion, priority, express = PUT_QOS[template.format(m.group(1), job="{job}", engine="{engine}")]
+            break
+    else:
+        raise ValueError(f"{key!r} is not a put key of proto/keys.md (one of {sorted(PUT_QOS)})")
+    levels = ("REAL_TIME", "INTERACTIVE_HIGH", "INTERACTIVE_LOW", "DATA_HIGH", "DATA", "DATA_LOW", "BACKGROUND")
+    return {"congestion_control": zenoh.CongestionControl.BLOCK if congestion == "block" else zenoh.CongestionControl.DROP,
+            "priority": getattr(zenoh.Priority, levels[priority - 1]), "express": express}

@@ -8,6 +8,23 @@
 
 namespace frazil::keys {
 
+// What the sender of each put key uses: the "QoS" column of proto/keys.md (a test reads
+// these lines back against it; frazil_proto.keys.PUT_QOS is the Python twin). Zenoh's
+// own default for a put drops the message when the link's queue stays full for a
+// millisecond, so every key but the frame stream blocks instead.
+struct Qos {
+  bool congestion_block = true;  // false: drop under congestion (the frame stream)
+  int priority = 0;              // 1 (real time) .. 7 (background); 0 = default (5)
+  bool express = false;          // true: no batching
+};
+inline constexpr Qos kFramesQos{false, 5, false};        // frazil/v1/jobs/{job}/frames
+inline constexpr Qos kStatsQos{true, 5, false};          // frazil/v1/jobs/{job}/stats
+inline constexpr Qos kStatusQos{true, 4, true};          // frazil/v1/jobs/{job}/status
+inline constexpr Qos kControlQos{true, 2, true};         // frazil/v1/jobs/{job}/control
+inline constexpr Qos kFilesQos{true, 5, false};          // frazil/v1/jobs/{job}/files
+inline constexpr Qos kAnnouncementQos{true, 5, false};   // frazil/v1/engines/{engine}
+inline constexpr Qos kEngineJobsQos{true, 4, true};      // frazil/v1/engines/{engine}/jobs
+
 inline constexpr std::string_view kPrefix = "frazil/v1";
 inline constexpr std::string_view kWorkRequest = "frazil/v1/work/request";
 inline constexpr std::string_view kEnginesWildcard = "frazil/v1/engines/*";

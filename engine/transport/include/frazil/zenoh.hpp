@@ -24,6 +24,7 @@
 #include <utility>
 #include <vector>
 
+#include <frazil/keys.hpp>
 #include <frazil/zenoh_c_abi.h>
 
 namespace frazil::zenoh {
@@ -141,11 +142,9 @@ struct Reply {
   bool is_error = false;
 };
 
-struct PublisherOptions {
-  bool congestion_block = true;  // false: drop under congestion (the frame stream)
-  int priority = 0;              // 1 (real time) .. 7 (background); 0 = default
-  bool express = false;          // true: no batching
-};
+// Congestion control, priority and express of a publisher or a one-shot put; each key's
+// own are in keys.hpp (proto/keys.md, "QoS").
+using PublisherOptions = keys::Qos;
 
 class Publisher {
  public:
@@ -231,8 +230,10 @@ class Session {
     return buf;
   }
 
-  void put(const std::string& key, Bytes data) const {
-    detail::check(fz_put(h_.get(), key.c_str(), data.data(), data.size()), "fz_put");
+  // The key's QoS from keys.hpp (the default blocks: lossless, priority 5).
+  void put(const std::string& key, Bytes data, const PublisherOptions& o = {}) const {
+    fz_publisher_options c{o.congestion_block ? 1 : 0, o.priority, o.express ? 1 : 0};
+    detail::check(fz_put(h_.get(), key.c_str(), data.data(), data.size(), &c), "fz_put");
   }
 
   Publisher declare_publisher(const std::string& key, const PublisherOptions& o = {}) const {

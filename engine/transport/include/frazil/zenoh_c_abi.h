@@ -55,7 +55,8 @@ int fz_init_log(const char* fallback_level);
 int fz_session_open(const char* json5, fz_session** out);
 void fz_session_close(fz_session* s);
 int fz_session_zid(const fz_session* s, char* buf, size_t cap);
-int fz_put(const fz_session* s, const char* key, const uint8_t* data, size_t len);
+/* One-shot put; opts as for a publisher (NULL: Zenoh's defaults, which drop under congestion). */
+int fz_put(const fz_session* s, const char* key, const uint8_t* data, size_t len, const fz_publisher_options* opts);
 
 /* Publisher (opts may be NULL: defaults) */
 int fz_publisher_declare(const fz_session* s, const char* key, const fz_publisher_options* opts,
