@@ -13,11 +13,11 @@ the workers longest first, as the queue hands them out.
 """
 from __future__ import annotations
 
-import json
 import math
-import pathlib
 import subprocess
 from dataclasses import dataclass
+
+from frazil_proto import settle_cost
 
 # Whole-case seconds over (particles x steps x calibration ns), AMD EPYC (Zen 2, AVX2):
 # reduced study with two 1-thread workers (2026-12-17, engine e5ba352: frictional
@@ -78,9 +78,8 @@ def estimate(cases: list[tuple[int, int, bool]], size: str, workers: int, ns: fl
 # proto/settle_cost_profile.json (measured on the full study of 2026-12-17; the bed forms
 # at the same time in every size, so the profile serves them all). A step-count ETA read
 # 16 min where 93 were still to come.
-_PROFILE = json.loads((pathlib.Path(__file__).resolve().parents[1] / "proto" / "settle_cost_profile.json").read_text())
-COST_PROFILE = {True: _PROFILE["cost_done"]["frictional"], False: _PROFILE["cost_done"]["frictionless"]}
-assert _PROFILE["steps_done"] == [k / 10 for k in range(11)], "cost_done below reads the profile at tenths of the steps"
+COST_PROFILE = settle_cost.COST_DONE
+assert settle_cost.STEPS_DONE == [k / 10 for k in range(11)], "cost_done below reads the profile at tenths of the steps"
 
 
 def cost_done(progress: float, frictional: bool) -> float:

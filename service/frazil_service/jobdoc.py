@@ -193,6 +193,14 @@ class JobFacts:
     def particle_steps(self) -> float:
         return float(self.particles) * float(self.steps)
 
+    @property
+    def relative_cost(self) -> float:
+        """Expected wall time in frictionless particle-steps (proto/settle_cost_profile.json):
+        what puts a study's members in order, dearest first."""
+        from frazil_proto import settle_cost
+        friction = float(self.full.get("material", {}).get("friction", 0.0))
+        return settle_cost.relative_cost(self.particles, self.steps, friction)
+
 
 class ValidatorUnavailable(RuntimeError):
     """The engine's validator could not be run: a server fault (503), not the user's."""

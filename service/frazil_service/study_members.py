@@ -29,9 +29,13 @@ def insert(ctx, s: Session, user: Principal, study_id: str, study_name: str, mem
     """Adds the members' rows in the caller's write transaction (twins_of: position in
     `members` -> the finished job it takes its results from); returns the jobs."""
     jobs, adopted = [], []
+    # Tiny creation-time offsets put the members into the FIFO dearest first (index order
+    # among equals): with several workers the study then ends when its dearest members
+    # do, not with one long member started last on a worker while the others idle (a
+    # longest-first list schedule; the paper study on two 1-thread workers, docs/paper-study.md).
+    rank = {k: r for r, k in enumerate(sorted(range(len(members)), key=lambda k: (-members[k].facts.relative_cost, k)))}
     for k, m in enumerate(members):
-        # Tiny creation-time offsets keep the members in index order in the FIFO.
-        job = crud.new_job(user, m.facts, priority, now + k * 1e-6, job_id=m.job_id, study_id=study_id,
+        job = crud.new_job(user, m.facts, priority, now + rank[k] * 1e-6, job_id=m.job_id, study_id=study_id,
                            index=m.index, label=m.label, name=st.job_name(study_name, m.label))
         if k in twins_of:
             twins.adopt(job, twins_of[k], now)

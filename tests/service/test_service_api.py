@@ -234,6 +234,26 @@ def test_fair_order_and_priorities(app_factory):
     assert d.hand_out("w9") == b""
 
 
+def test_a_studys_members_are_handed_out_dearest_first(app_factory):
+    """The paper preset alternates frictionless and frictional members; the frictional ones
+    cost 1.66 times as much (proto/settle_cost_profile.json) and go out first, each kind in
+    index order, so two workers end the study together instead of one running a frictional
+    case alone at the end. A later job of the same user still waits for the whole study."""
+    import json as _json
+    client, _ = app_factory()
+    study = client.post("/v1/studies", json={"preset": "paper", "size": "tiny"})
+    assert study.status_code == 201, study.text
+    members = client.get(f"/v1/studies/{study.json()['id']}").json()["members"]
+    later = submit(client, {**TINY_JOB, "material": {"friction": 0.5}, "name": "later"})["id"]
+    by_index = sorted(members, key=lambda m: m["id"])  # ids end in the member index, zero-padded
+    friction = {m["id"]: client.get(f"/v1/jobs/{m['id']}").json()["job"]["material"]["friction"] for m in by_index}
+    assert sorted(set(friction.values())) == [0.0, 0.3]
+    d = _dispatcher(client)
+    order = [_json.loads(d.hand_out(f"w{k}"))["job_id"] for k in range(len(members) + 1)]
+    expected = [m["id"] for m in by_index if friction[m["id"]] > 0] + [m["id"] for m in by_index if friction[m["id"]] == 0]
+    assert order == expected + [later]
+
+
 def test_each_job_handed_out_once_under_concurrency(app_factory):
     import json as _json
     client, _ = app_factory()
