@@ -100,8 +100,11 @@ constexpr auto kCheckpointHandOver = std::chrono::seconds(20);
 // One job from envelope to final status.
 class JobRun {
  public:
-  JobRun(const z::Session& session, const WorkerOptions& opt, const std::atomic<bool>& stop, FileShelf& shelf)
-      : session_(session), opt_(opt), stop_(stop), shelf_(shelf) {}
+  // busy: the worker's "runs a job" flag, which refuses pushed jobs; cleared as the final
+  // status goes out, so that a job pushed by whoever saw that status is queued, not refused.
+  JobRun(const z::Session& session, const WorkerOptions& opt, const std::atomic<bool>& stop, FileShelf& shelf,
+         std::atomic<bool>& busy)
+      : session_(session), opt_(opt), stop_(stop), shelf_(shelf), busy_(busy) {}
 
   // The job, and whether it finished with its result offered over the fabric.
   const std::string& job_id() const { return job_id_; }
@@ -113,10 +116,12 @@ class JobRun {
       env = parse_envelope(payload);
     } catch (const EnvelopeError& e) {
       if (e.job_id.empty()) {
+        busy_ = false;  // nothing to answer: ready for the next push at once
         log("rejected a job envelope: %s%s", e.what());
         return;
       }
       FramePublisher pub(session_, e.job_id);
+      pub.on_final([this] { busy_ = false; });
       pub.status({JobState::Failed, 0, -1, e.what()});
       pub.flush();
       log("job %s failed: %s", e.job_id, e.what());
@@ -124,6 +129,7 @@ class JobRun {
     }
     job_id_ = env.job_id;
     FramePublisher pub(session_, env.job_id, {opt_.engine_id, env.token, message_mac_key(env.control_token)});
+    pub.on_final([this] { busy_ = false; });
     try {
       execute(env, pub);
     } catch (const JobError& e) {
@@ -277,6 +283,7 @@ class JobRun {
   const WorkerOptions& opt_;
   const std::atomic<bool>& stop_;
   FileShelf& shelf_;
+  std::atomic<bool>& busy_;
   std::string job_id_;
   bool finished_over_fabric_ = false;
 };
@@ -397,7 +404,7 @@ int serve(const WorkerOptions& opt_in, const std::atomic<bool>& stop) {
       continue;
     }
     busy = true;
-    JobRun run(session, opt, stop, shelf);
+    JobRun run(session, opt, stop, shelf, busy);
     run.run(*job);
     if (run.finished_over_fabric()) {
       // The next work request waits for the service to have fetched this result: asked

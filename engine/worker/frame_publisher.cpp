@@ -83,6 +83,9 @@ void FramePublisher::stats(OwnedStats s) {
 }
 
 void FramePublisher::status(OwnedStatus s) {
+  using wire::v1::JobState;
+  if (on_final_ && (s.state == JobState::Finished || s.state == JobState::Failed || s.state == JobState::Cancelled))
+    on_final_();
   {
     std::lock_guard lock(mu_);
     status_.push_back(std::move(s));

@@ -6,6 +6,7 @@
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -69,6 +70,10 @@ class FramePublisher {
   void frame(std::shared_ptr<const OwnedFrame> f);
   void stats(OwnedStats s);
   void status(OwnedStatus s);
+  // Called (on the caller's thread) just before a final status (finished, failed,
+  // cancelled) is queued: whoever sees that status may at once hand its worker the next
+  // job, so the worker must be ready for it by then.
+  void on_final(std::function<void()> f) { on_final_ = std::move(f); }
   // Blocks until everything queued so far has been put (used before a final status).
   void flush();
 
@@ -96,6 +101,7 @@ class FramePublisher {
   double busy_s_ = 0;
   bool busy_ = false, done_ = false;
   flatbuffers::FlatBufferBuilder frame_builder_{1 << 20}, small_builder_{4096};
+  std::function<void()> on_final_;
   std::thread thread_;
 };
 

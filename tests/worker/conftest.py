@@ -81,6 +81,18 @@ class Hub:
             query.reply(keys.WORK_REQUEST, payload)
 
         self.queryable = self.session.declare_queryable(keys.WORK_REQUEST, on_work)
+        # Every closed session with a worker. Zenoh's TLS link reads and writes one rustls
+        # stream from two tasks at once (eclipse-zenoh/zenoh#2557, open in 1.10): now and
+        # then a link fails ("TX task failed: handshake not complete"), the worker
+        # reconnects, and what was in flight on the old link is lost.
+        self.transport_closes = 0
+
+        def on_transport(event):
+            if event.kind == zenoh.SampleKind.DELETE:
+                with self.lock:
+                    self.transport_closes += 1
+
+        self.transport_listener = self.session.info.declare_transport_events_listener(on_transport)
 
     def config_file(self, tmp: pathlib.Path) -> pathlib.Path:
         return fabric_testbed.write(tmp / f"zenoh-{free_port()}.json5",
@@ -110,6 +122,28 @@ class Hub:
                                context=lambda: f"(states so far: {self.states(job)})")
         return wait_for(final, timeout, f"job {job} to become {state} (states so far: {self.states(job)})")
 
+    def push_until_state(self, worker: "Worker", envelope: dict, state: str, timeout=30.0):
+        """Pushes the envelope and returns the job's status once it is `state`. Pushes it
+        again, at most twice, only when the session with a worker closed meanwhile (the
+        link bug above: the envelope or its status may have been lost with the link); the
+        service's own hand-out re-queues work in that case the same way. Fails with the
+        worker's log otherwise."""
+        job = envelope["job_id"]
+
+        def final():
+            s = self.last_status(job)
+            return s if s is not None and STATE[s.state] == state else None
+        for attempt in range(3):
+            closes = self.transport_closes
+            self.push(worker.engine_id, envelope)
+            worker.wait(lambda: final() or self.transport_closes != closes, timeout, f"job {job} to become {state}",
+                        context=lambda: f"(states so far: {self.states(job)})")
+            if final():
+                return final()
+            # The link closed: wait for the worker to be back, then push again.
+            worker.wait(lambda: self.engine_alive(worker.engine_id), 30, f"worker {worker.engine_id} back on the fabric")
+        raise AssertionError(f"job {job}: the link to the worker closed three times; worker log:\n{worker.output()}")
+
     def engine_alive(self, engine_id: str) -> bool:
         replies = list(self.session.liveliness().get(keys.engine(engine_id), timeout=1.0))
         return any(r.ok is not None for r in replies)
@@ -118,6 +152,7 @@ class Hub:
         for s in self.subs:
             s.undeclare()
         self.queryable.undeclare()
+        self.transport_listener.undeclare()
         self.session.close()
 
 

@@ -25,14 +25,17 @@ def test_pushed_job_streams_frames_and_stats_equal_to_its_result(hub, workers, t
     w = workers("w-push")
     hub.push(w.engine_id, envelope("job-push", SMALL_JOB))
     hub.wait_state("job-push", "finished")
-    frames = wait_for(lambda: hub.frames.get("job-push"), 5, "frames")
-    stats = hub.stats["job-push"]
     assert hub.states("job-push")[0] == "running"
 
     with result_of(tmp_path / "data", "job-push") as f:
         # Provenance (issue 29): the worker that ran it, by its engine id.
         assert f.attrs["worker_id"].decode() == w.engine_id == json.loads(f.attrs["provenance"])["segments"][0]["worker_id"]
         series = {k: f["series"][k][:] for k in f["series"]}
+        # The status is express and of a higher priority: "finished" may overtake the last
+        # statistics and frames (proto/keys.md, "Ordering"), so a reader counts them.
+        stats = wait_for(lambda: len(hub.stats.get("job-push", [])) >= len(series["step"]) and hub.stats["job-push"],
+                         10, "every statistic")
+        frames = wait_for(lambda: len(hub.frames.get("job-push", [])) >= 5 and hub.frames["job-push"], 10, "every frame")
         # Every statistic, every diagnostics row, same names, same values (float64 on the wire).
         assert [s.step for s in stats] == list(series["step"].astype(int))
         for s in stats:
@@ -136,16 +139,20 @@ def test_sigterm_checkpoints_and_another_worker_resumes_bitwise(hub, workers, tm
 def test_malformed_input_fails_with_a_message_and_the_worker_serves_on(hub, workers):
     w = workers("w-bad")
     hub.push(w.engine_id, b"{not json")  # no id to answer on: logged, nothing else
-    hub.push(w.engine_id, {"schema_version": 1, "job_id": "job-badfield", "job": {"restitution": {"model": "constant", "e": 1.5}}})
-    status = hub.wait_state("job-badfield", "failed", timeout=30, worker=w)
+    status = hub.push_until_state(w, {"schema_version": 1, "job_id": "job-badfield",
+                                      "job": {"restitution": {"model": "constant", "e": 1.5}}}, "failed")
     assert "restitution.e" in status.message
-    hub.push(w.engine_id, {"schema_version": 2, "job_id": "job-badversion", "job": {}})
-    assert "schema_version" in hub.wait_state("job-badversion", "failed", timeout=30, worker=w).message
-    hub.push(w.engine_id, {"schema_version": 1, "job_id": "job-unknown", "job": {"bogus": 1}})
-    assert "bogus" in hub.wait_state("job-unknown", "failed", timeout=30, worker=w).message
-    hub.push(w.engine_id, envelope("job-good", SMALL_JOB))
-    hub.wait_state("job-good", "finished", worker=w)
-    assert "not JSON" in w.output()
+    status = hub.push_until_state(w, {"schema_version": 2, "job_id": "job-badversion", "job": {}}, "failed")
+    assert "schema_version" in status.message
+    status = hub.push_until_state(w, {"schema_version": 1, "job_id": "job-unknown", "job": {"bogus": 1}}, "failed")
+    assert "bogus" in status.message
+    # Whoever sees a job's final status may hand the worker the next one at once: it is
+    # queued, never refused as busy (the worker stops being busy before that status goes).
+    for k in range(10):
+        status = hub.push_until_state(w, {"schema_version": 2, "job_id": f"job-next-{k}", "job": {}}, "failed")
+        assert "schema_version" in status.message, status.message
+    hub.push_until_state(w, envelope("job-good", SMALL_JOB), "finished", timeout=90)
+    assert "not JSON" in w.output() and "busy" not in w.output()
     assert w.proc.poll() is None
 
 
