@@ -19,14 +19,16 @@ from dataclasses import dataclass
 
 from frazil_proto import settle_cost
 
-# Whole-case seconds over (particles x steps x calibration ns), AMD EPYC (Zen 2, AVX2):
-# reduced study with two 1-thread workers (2026-12-17, engine e5ba352: frictional
+# Whole-case seconds over (particles x steps x calibration ns): the reduced study with
+# two 1-thread workers (AMD EPYC Zen 2, AVX2, 2026-12-17, engine e5ba352: frictional
 # 45.6-51.7 s, frictionless 28.0-34.5 s at 107 ns); the paper size from the full study
-# through the stack with one 2-thread worker (2026-12-17 21:00-22:35 UTC, main 849ce93:
-# frictional 538-870 s, mean 692 s, frictionless 354-571 s, mean 445 s, at 65 ns).
+# through the stack with one 2-thread worker (AMD EPYC Zen 3, AVX2, 2026-12-25
+# 08:47-09:47 UTC, engine 4d3fe66: frictional 371-486 s, mean 443 s, frictionless
+# 220-297 s, mean 266 s, at 52 ns; the shares of 2026-12-17 on Zen 2, 0.79 and 0.51,
+# had predicted 1 h 15 min for that 59-minute study).
 SHARE = {
     "reduced": {True: 0.58, False: 0.38},
-    "paper": {True: 0.79, False: 0.51},
+    "paper": {True: 0.63, False: 0.38},
     "tiny": {True: 0.58, False: 0.38},
 }
 
