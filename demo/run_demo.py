@@ -165,10 +165,10 @@ def main() -> int:
     a = ap.parse_args()
     # Measured on 2 cores (docs/paper-study.md, "How long it takes"): 8,000-sphere cases go
     # 13 % faster as two 1-thread workers than one after another on 2 threads (they fit
-    # the caches, and need no synchronisation); 135,000-sphere cases only 4 %, while a
-    # 2-thread worker gives each case's results in half the time and leaves no core idle
-    # at the end when cases differ in length. So: one 1-thread worker per core for the
-    # small sizes, one 2-thread worker per two cores for the paper's.
+    # the caches, and need no synchronisation); whole 135,000-sphere cases 11 % slower
+    # (Zen 3, 2026-12-25: two beds share the L3 and the memory bus), and a 2-thread worker
+    # gives each case's results in half the time. So: one 1-thread worker per core for
+    # the small sizes, one 2-thread worker per two cores for the paper's.
     cores = os.cpu_count() or 2
     if a.threads is None:
         a.threads = 2 if a.size == "paper" and cores >= 2 else 1
