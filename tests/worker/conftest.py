@@ -111,16 +111,14 @@ class Hub:
             items = self.status.get(job, [])
             return items[-1] if items else None
 
-    def wait_state(self, job: str, state: str, timeout=90.0, worker: "Worker | None" = None):
-        """The job's last status once it is `state`. With `worker`, a timeout or the worker's
-        death fails with the worker's log, which says whether the job ever reached it."""
-        def final():
-            s = self.last_status(job)
-            return s if s is not None and STATE[s.state] == state else None
-        if worker is not None:
-            return worker.wait(final, timeout, f"job {job} to become {state}",
-                               context=lambda: f"(states so far: {self.states(job)})")
-        return wait_for(final, timeout, f"job {job} to become {state} (states so far: {self.states(job)})")
+    def status_if(self, job: str, state: str):
+        """The job's last status if it is `state`, else None."""
+        s = self.last_status(job)
+        return s if s is not None and STATE[s.state] == state else None
+
+    def wait_state(self, job: str, state: str, timeout=90.0):
+        return wait_for(lambda: self.status_if(job, state), timeout,
+                        f"job {job} to become {state} (states so far: {self.states(job)})")
 
     def push_until_state(self, worker: "Worker", envelope: dict, state: str, timeout=30.0):
         """Pushes the envelope and returns the job's status once it is `state`. Pushes it
@@ -129,17 +127,13 @@ class Hub:
         service's own hand-out re-queues work in that case the same way. Fails with the
         worker's log otherwise."""
         job = envelope["job_id"]
-
-        def final():
-            s = self.last_status(job)
-            return s if s is not None and STATE[s.state] == state else None
         for attempt in range(3):
             closes = self.transport_closes
             self.push(worker.engine_id, envelope)
-            worker.wait(lambda: final() or self.transport_closes != closes, timeout, f"job {job} to become {state}",
-                        context=lambda: f"(states so far: {self.states(job)})")
-            if final():
-                return final()
+            worker.wait(lambda: self.status_if(job, state) or self.transport_closes != closes, timeout,
+                        f"job {job} to become {state}", context=lambda: f"(states so far: {self.states(job)})")
+            if self.status_if(job, state):
+                return self.status_if(job, state)
             # The link closed: wait for the worker to be back, then push again.
             worker.wait(lambda: self.engine_alive(worker.engine_id), 30, f"worker {worker.engine_id} back on the fabric")
         raise AssertionError(f"job {job}: the link to the worker closed three times; worker log:\n{worker.output()}")

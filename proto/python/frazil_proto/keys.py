@@ -176,25 +176,18 @@ PUT_QOS = {
     "frazil/v1/engines/{engine}/jobs": ("block", 4, True),
 }
 
-_TEMPLATE_OF = (
-    (re.compile(r"^frazil/v1/jobs/[^/]+/(frames|stats|status|control|files)$"), "frazil/v1/jobs/{job}/{}"),
-    (re.compile(r"^frazil/v1/engines/[^/]+/(jobs)$"), "frazil/v1/engines/{engine}/{}"),
-    (re.compile(r"^frazil/v1/engines/[^/]+()$"), "frazil/v1/engines/{engine}{}"),
-)
-
 
 def put_qos(key: str) -> dict:
     """Keyword arguments for zenoh's `Session.put` or `declare_publisher` on `key` (a
     concrete key such as `job_control(id)`), as proto/keys.md gives them."""
     import zenoh  # here, so the key grammar itself needs no Zenoh
 
-    for pattern, template in _TEMPLATE_OF:
-        m = pattern.match(key)
-        if m:
-            congestion, priority, express = PUT_QOS[template.format(m.group(1), job="{job}", engine="{engine}")]
-            break
-    else:
+    job, engine = _JOB_KEY_RE.match(key), _ENGINE_KEY_RE.match(key)
+    template = (f"{PREFIX}/jobs/{{job}}/{job.group(2)}" if job else
+                f"{PREFIX}/engines/{{engine}}{engine.group(2) or ''}" if engine else None)
+    if template not in PUT_QOS:
         raise ValueError(f"{key!r} is not a put key of proto/keys.md (one of {sorted(PUT_QOS)})")
+    congestion, priority, express = PUT_QOS[template]
     levels = ("REAL_TIME", "INTERACTIVE_HIGH", "INTERACTIVE_LOW", "DATA_HIGH", "DATA", "DATA_LOW", "BACKGROUND")
     return {"congestion_control": zenoh.CongestionControl.BLOCK if congestion == "block" else zenoh.CongestionControl.DROP,
             "priority": getattr(zenoh.Priority, levels[priority - 1]), "express": express}
